@@ -1,0 +1,348 @@
+"""Rule-based baseline controllers for the cooling-tower envs.
+
+Every controller follows one interface, :class:`Controller`: ``reset()`` at the start of an
+evaluation and ``act(obs, info) -> fan powers [kW], shape (n_fans,)`` at every control step.
+A controller is built from an env (any wrapper of ``CoolingTower-v0``, the surrogate env,
+or anything else exposing the same interface) or from its :class:`~coolingtower_env.task.TowerTask`;
+it reads P_max, the band and the observation indices *by name* from that configuration, so
+it never depends on the observation layout.
+
+| name | rule |
+|---|---|
+| "constant-min" | both fans at 0 kW (free convection only) |
+| "constant-mid" | both fans at P_max / 2 (the reference of the KPI ratios) |
+| "constant-max" | both fans at P_max |
+| "thermostat" | hysteresis on T_b: ``high_kw`` above ``on_above_c``, ``low_kw`` below ``off_below_c``, hold in between |
+| "wet-bulb-approach" | proportional rule holding T_b at max(T_wb + approach, band floor + margin) |
+
+The actions are fan powers in kW even for ``CoolingTowerDiscrete-v0``; :func:`to_env_action`
+maps them onto the env's action space (nearest discrete level there).
+
+Default thresholds of the thermostat (paper preset, "cost" reward, Greensboro weather)
+----------------------------------------------------------------------------------------
+The "cost" reward charges price x (fan energy + process energy) with the process energy
+k_proc (T_b - 9 °C)+, k_proc = 139 kW/K, plus 500 EUR per K·h outside [9, 36] °C.
+A cooler basin is therefore cheaper as long as the tower can cool it: one kelvin less saves
+139 kW of process power, while the fans' marginal cooling per kW falls with power (the
+air flow grows with P^(1/3)). Measured on the truth (constant fans, whole weeks), the best
+constant power is about 150 kW per fan in summer, where T_b never gets below about 16 °C even
+at 2 x 250 kW, but in winter any fan power above about 25 kW per fan drives T_b below the
+9 °C floor (the band and its penalty bite), while fans off let it rise to 30+ °C. A useful
+all-season thermostat must therefore (a) switch the fans *off* (``low_kw`` = 0) when the basin
+approaches the floor, since at 0.4 P_max the winter basin still falls to 1-5 °C, and (b) put
+its band low enough to be reached in winter, yet so that summer simply means "fans high".
+The basin is fast (with fans off it heats by ~30 K/h, i.e. up to ~8 K per 15-minute step;
+time constant 20-30 min at high fans), so a narrow dead band is useless: T_b overshoots by
+several kelvin whatever the thresholds are. The defaults, chosen by sweeping thresholds and
+levels over tuning weeks that exclude the documented evaluation weeks (see the report in
+``docs``), are: fans at ``high_kw`` = 0.6 P_max (150 kW) above 16 °C, off below 13 °C.
+0.6 P_max rather than P_max because in summer (T_b above 16 °C nearly always) the thermostat
+is then the best constant controller, and in winter a gentler high level lowers the overshoot
+below the floor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = [
+    "BASELINES", "ConstantPower", "Controller", "ControlSpec", "Thermostat", "WetBulbApproach",
+    "baseline_names", "constant_max", "constant_mid", "constant_min", "control_spec", "make_baseline",
+    "to_env_action",
+]
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A feedback controller of the tower fans.
+
+    ``reset()`` clears any internal state (call it at the start of an evaluation, not between
+    the days of one continuous run); ``act(obs, info)`` returns the fan powers [kW] for the next
+    control step, shape (n_fans,), inside [0, P_max]. ``info`` is the dict the env returned with
+    ``obs`` (from ``reset`` or the last ``step``); rule-based controllers may ignore it.
+    """
+
+    def reset(self) -> None: ...
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray: ...
+
+
+@dataclasses.dataclass(frozen=True)
+class ControlSpec:
+    """What a controller needs to know about an env: fans, band and observation layout."""
+
+    n_fans: int
+    fan_power_max_kw: float
+    """P_max, the upper bound of each fan's power [kW]."""
+    basin_temp_min_c: float
+    basin_temp_max_c: float
+    observation_names: tuple[str, ...]
+    discrete_levels_kw: tuple[float, ...] | None = None
+    """The fan levels of a MultiDiscrete env (action = level index), None for a Box env in kW."""
+
+    def index(self, name: str) -> int:
+        """Position of observation ``name``; ValueError naming the available ones."""
+        try:
+            return self.observation_names.index(name)
+        except ValueError:
+            raise ValueError(f"observation {name!r} not in the env's observation_names "
+                             f"{list(self.observation_names)}") from None
+
+
+def control_spec(source: Any) -> ControlSpec:
+    """The :class:`ControlSpec` of an env (wrapped or not), a task, or a ControlSpec passed through.
+
+    Looks for ``unwrapped``, then ``task`` (a :class:`~coolingtower_env.task.TowerTask` with
+    ``preset`` and ``observation_names``); without a task falls back to the env's own
+    ``observation_names`` and ``action_space.high``.
+    """
+    if isinstance(source, ControlSpec):
+        return source
+    base = getattr(source, "unwrapped", source)
+    task = getattr(base, "task", base)
+    names = getattr(task, "observation_names", None) or getattr(base, "observation_names", None)
+    if names is None:
+        raise TypeError(f"cannot build a controller from {source!r}: it has no observation_names "
+                        "(pass a CoolingTower env, its unwrapped env or its task)")
+    preset = getattr(task, "preset", None)
+    action_space = getattr(task, "action_space", None) or getattr(base, "action_space", None)
+    discrete = bool(getattr(task, "discrete", False))
+    if preset is not None:
+        p_max, n_fans = float(preset.fan_power_max_kw), int(preset.n_fans)
+        band = (float(preset.basin_temp_min_c), float(preset.basin_temp_max_c))
+        levels = tuple(float(level) for level in preset.fan_levels_kw) if discrete else None
+    else:
+        if action_space is None or not hasattr(action_space, "high"):
+            raise TypeError(f"cannot find P_max of {source!r}: no task.preset and no Box action_space")
+        p_max, n_fans = float(np.max(action_space.high)), int(action_space.shape[0])
+        band, levels = (9.0, 36.0), None
+    if not (math.isfinite(p_max) and p_max > 0):
+        raise ValueError(f"fan_power_max_kw must be a positive finite number, got {p_max!r}")
+    return ControlSpec(n_fans=n_fans, fan_power_max_kw=p_max, basin_temp_min_c=band[0],
+                       basin_temp_max_c=band[1], observation_names=tuple(names), discrete_levels_kw=levels)
+
+
+def to_env_action(spec: ControlSpec | Any, fan_kw: np.ndarray) -> np.ndarray:
+    """Fan powers [kW] as the env's action: float32 kW for a Box env, nearest level index if discrete."""
+    spec = control_spec(spec)
+    power = np.asarray(fan_kw, dtype=np.float64)
+    if spec.discrete_levels_kw is None:
+        return power.astype(np.float32)
+    levels = np.asarray(spec.discrete_levels_kw)
+    return np.abs(power[..., None] - levels).argmin(axis=-1).astype(np.int64)
+
+
+def _check_power(owner: str, name: str, value: float, p_max: float) -> float:
+    if not (isinstance(value, (int, float, np.floating)) and math.isfinite(value) and 0.0 <= value <= p_max):
+        raise ValueError(f"{owner}.{name} must be a fan power in [0, P_max={p_max:g}] kW, got {value!r}")
+    return float(value)
+
+
+def _check_finite(owner: str, name: str, value: float) -> float:
+    if isinstance(value, bool) or not (isinstance(value, (int, float, np.floating)) and math.isfinite(value)):
+        raise ValueError(f"{owner}.{name} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _observed(obs: np.ndarray, index: int, name: str) -> float:
+    value = float(np.asarray(obs).reshape(-1)[index])
+    if not math.isfinite(value):
+        raise ValueError(f"observation {name!r} is not finite: {value!r}")
+    return value
+
+
+class ConstantPower:
+    """Both fans at ``fraction`` x P_max, always."""
+
+    def __init__(self, env: Any, fraction: float = 0.5) -> None:
+        self.spec = control_spec(env)
+        if isinstance(fraction, bool) or not (isinstance(fraction, (int, float, np.floating))
+                                              and 0.0 <= fraction <= 1.0):
+            raise ValueError(f"ConstantPower.fraction must lie in [0, 1], got {fraction!r}")
+        self.fraction = float(fraction)
+        self.power_kw = self.fraction * self.spec.fan_power_max_kw
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        return np.full(self.spec.n_fans, self.power_kw)
+
+    def __repr__(self) -> str:
+        return f"ConstantPower(fraction={self.fraction:g}, power_kw={self.power_kw:g})"
+
+
+def constant_min(env: Any) -> ConstantPower:
+    """Fans off (0 kW): free convection only."""
+    return ConstantPower(env, 0.0)
+
+
+def constant_mid(env: Any) -> ConstantPower:
+    """Both fans at P_max / 2: the reference of all KPI ratios (and the env's start state)."""
+    return ConstantPower(env, 0.5)
+
+
+def constant_max(env: Any) -> ConstantPower:
+    """Both fans at P_max."""
+    return ConstantPower(env, 1.0)
+
+
+class Thermostat:
+    """Hysteresis (two-point) control of the basin temperature.
+
+    Both fans go to ``high_kw`` when T_b rises above ``on_above_c`` and to ``low_kw`` when it
+    falls below ``off_below_c``; in between the last choice is held. At the first step of an
+    episode with T_b inside the dead band there is no last choice yet: ``initial_high`` decides
+    (None: high if T_b is above the dead band's middle).
+
+    Args:
+        env: the env (or task) whose P_max and observation layout to use.
+        on_above_c: switch to ``high_kw`` above this basin temperature [°C].
+        off_below_c: switch to ``low_kw`` below this basin temperature [°C]; < ``on_above_c``.
+        high_kw: fan power when cooling [kW]; None = 0.6 P_max.
+        low_kw: fan power when not cooling [kW]; None = 0 (off).
+        initial_high: the state when the first T_b lies inside the dead band.
+
+    The defaults are tuned for the "paper" tower with the "cost" reward (module docstring).
+    """
+
+    DEFAULT_ON_ABOVE_C = 16.0
+    DEFAULT_OFF_BELOW_C = 13.0
+    DEFAULT_HIGH_FRACTION = 0.6
+    DEFAULT_LOW_FRACTION = 0.0
+
+    def __init__(self, env: Any, on_above_c: float = DEFAULT_ON_ABOVE_C, off_below_c: float = DEFAULT_OFF_BELOW_C,
+                 high_kw: float | None = None, low_kw: float | None = None,
+                 initial_high: bool | None = None) -> None:
+        self.spec = control_spec(env)
+        p_max = self.spec.fan_power_max_kw
+        self.on_above_c = _check_finite("Thermostat", "on_above_c", on_above_c)
+        self.off_below_c = _check_finite("Thermostat", "off_below_c", off_below_c)
+        if not self.off_below_c < self.on_above_c:
+            raise ValueError(f"Thermostat.off_below_c ({off_below_c}) must be below on_above_c ({on_above_c})")
+        self.high_kw = _check_power("Thermostat", "high_kw",
+                                    self.DEFAULT_HIGH_FRACTION * p_max if high_kw is None else high_kw, p_max)
+        self.low_kw = _check_power("Thermostat", "low_kw",
+                                   self.DEFAULT_LOW_FRACTION * p_max if low_kw is None else low_kw, p_max)
+        if not self.low_kw <= self.high_kw:
+            raise ValueError(f"Thermostat.low_kw ({self.low_kw}) must not exceed high_kw ({self.high_kw})")
+        if initial_high is not None and not isinstance(initial_high, (bool, np.bool_)):
+            raise ValueError(f"Thermostat.initial_high must be True, False or None, got {initial_high!r}")
+        self.initial_high = initial_high
+        self._index = self.spec.index("basin_temp_c")
+        self.high: bool | None = None
+
+    def reset(self) -> None:
+        self.high = None
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        temp = _observed(obs, self._index, "basin_temp_c")
+        if temp > self.on_above_c:
+            self.high = True
+        elif temp < self.off_below_c:
+            self.high = False
+        elif self.high is None:
+            self.high = (temp > 0.5 * (self.on_above_c + self.off_below_c) if self.initial_high is None
+                         else bool(self.initial_high))
+        return np.full(self.spec.n_fans, self.high_kw if self.high else self.low_kw)
+
+    def __repr__(self) -> str:
+        return (f"Thermostat(on_above_c={self.on_above_c:g}, off_below_c={self.off_below_c:g}, "
+                f"high_kw={self.high_kw:g}, low_kw={self.low_kw:g})")
+
+
+class WetBulbApproach:
+    """Proportional rule holding T_b at a fixed approach to the wet bulb.
+
+    Per fan: P = clip(bias_kw + gain_kw_per_k (T_b - T_target), 0, P_max) with
+    T_target = max(T_wb + approach_k, T_b,min + floor_margin_k). The wet bulb is the limit
+    of evaporative cooling, so a fixed approach is the classic "cool as far as the weather
+    allows" rule; the floor keeps the target inside the band on cold days (without it the
+    rule would drive a winter basin towards T_wb + 5 K, i.e. near or below 9 °C).
+
+    Args:
+        env: the env (or task) whose P_max, band and observation layout to use.
+        approach_k: target T_b - T_wb [K].
+        gain_kw_per_k: proportional gain [kW per K of error], per fan; None = 0.2 P_max / K.
+        bias_kw: fan power at zero error [kW]; None = P_max / 2.
+        floor_margin_k: the target never goes below T_b,min + this [K]; None = no floor.
+
+    Measured on the paper tower (saturated-hot-water model, the air leaves at T_b + 9 K) the
+    basin reaches T_wb - 3 K at full fans in summer, so a 5 K approach is a moderate target,
+    while the cost optimum lies nearer T_wb - 2 K: the rule is a plausible operator rule, not
+    an optimiser.
+    """
+
+    def __init__(self, env: Any, approach_k: float = 5.0, gain_kw_per_k: float | None = None,
+                 bias_kw: float | None = None, floor_margin_k: float | None = 4.0) -> None:
+        self.spec = control_spec(env)
+        p_max = self.spec.fan_power_max_kw
+        self.approach_k = _check_finite("WetBulbApproach", "approach_k", approach_k)
+        gain = 0.2 * p_max if gain_kw_per_k is None else gain_kw_per_k
+        self.gain_kw_per_k = _check_finite("WetBulbApproach", "gain_kw_per_k", gain)
+        if self.gain_kw_per_k < 0:
+            raise ValueError(f"WetBulbApproach.gain_kw_per_k must be >= 0, got {gain_kw_per_k!r}")
+        self.bias_kw = _check_power("WetBulbApproach", "bias_kw", 0.5 * p_max if bias_kw is None else bias_kw, p_max)
+        if floor_margin_k is None:
+            self.floor_c = -math.inf
+        else:
+            self.floor_c = self.spec.basin_temp_min_c + _check_finite("WetBulbApproach", "floor_margin_k",
+                                                                      floor_margin_k)
+        self.floor_margin_k = floor_margin_k
+        self._temp_index = self.spec.index("basin_temp_c")
+        self._wet_bulb_index = self.spec.index("wet_bulb_c")
+
+    def reset(self) -> None:
+        pass
+
+    def target_c(self, obs: np.ndarray) -> float:
+        """The basin temperature the rule aims at for this observation [°C]."""
+        return max(_observed(obs, self._wet_bulb_index, "wet_bulb_c") + self.approach_k, self.floor_c)
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        error = _observed(obs, self._temp_index, "basin_temp_c") - self.target_c(obs)
+        power = min(max(self.bias_kw + self.gain_kw_per_k * error, 0.0), self.spec.fan_power_max_kw)
+        return np.full(self.spec.n_fans, power)
+
+    def __repr__(self) -> str:
+        return (f"WetBulbApproach(approach_k={self.approach_k:g}, gain_kw_per_k={self.gain_kw_per_k:g}, "
+                f"bias_kw={self.bias_kw:g}, floor_margin_k={self.floor_margin_k})")
+
+
+BASELINES: Mapping[str, Callable[..., Controller]] = {
+    "constant-min": constant_min,
+    "constant-mid": constant_mid,
+    "constant-max": constant_max,
+    "thermostat": Thermostat,
+    "wet-bulb-approach": WetBulbApproach,
+}
+"""Baseline name -> factory ``(env, **kwargs) -> Controller``."""
+
+REFERENCE_BASELINE = "constant-mid"
+"""The baseline all KPI ratios refer to."""
+
+
+def baseline_names() -> list[str]:
+    """The registered baseline names, in registry order."""
+    return list(BASELINES)
+
+
+def make_baseline(name: str, env: Any, **kwargs: Any) -> Controller:
+    """Build baseline ``name`` for ``env`` (an env, wrapped or not, or its task).
+
+    ``kwargs`` go to the controller's constructor (e.g. ``on_above_c=`` for "thermostat");
+    the constant baselines take none. Unknown names raise ValueError listing the known ones.
+    """
+    if name not in BASELINES:
+        raise ValueError(f"unknown baseline {name!r}; known baselines: {', '.join(BASELINES)}")
+    try:
+        return BASELINES[name](env, **kwargs)
+    except TypeError as error:
+        if kwargs and "argument" in str(error):
+            raise ValueError(f"baseline {name!r} does not accept {sorted(kwargs)}: {error}") from None
+        raise

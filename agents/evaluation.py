@@ -1,0 +1,251 @@
+"""Run controllers on an env over consecutive days and compare their KPIs.
+
+:func:`run_controller` runs one controller for ``days`` consecutive days from ``start`` on an
+env built with any ``episode_days``: whenever the env truncates before the run is over it is
+reset at the next step's time with the basin temperature it ended at, so the run is one
+continuous trajectory (the controller is reset only once, at the start). Only the RoC in the
+observation right after such a continuation differs from an uninterrupted run (the env
+computes it at mid fan power on reset).
+
+:func:`evaluate_baselines` does this for several registered baselines on the same env and,
+with ``out_dir``, writes ``kpis.csv`` (one row per controller), ``kpis.md`` (the table of
+:func:`~agents.kpi.kpi_table`), ``steps_<name>.csv``, ``<name>.png`` (T_b, fans, price) and
+``basin_temp_comparison.png`` (T_b and total fan power of all controllers). All files are
+written atomically (temporary file + ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import tempfile
+import time as time_module
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.baselines import REFERENCE_BASELINE, BASELINES, Controller, control_spec, make_baseline, to_env_action
+from agents.kpi import EpisodeLog, kpi_table, kpis
+
+__all__ = ["evaluate_baselines", "run_controller", "save_comparison_figure", "save_episode_figure",
+           "steps_per_day"]
+
+
+def _task(env: Any) -> Any:
+    base = getattr(env, "unwrapped", env)
+    return getattr(base, "task", base)
+
+
+def steps_per_day(env: Any) -> int:
+    """Control steps per day of an env (from its task's ``control_interval_s``)."""
+    interval = getattr(_task(env), "control_interval_s", None)
+    if interval is None:
+        raise TypeError(f"cannot find control_interval_s of {env!r} (expected env.unwrapped.task)")
+    steps = 86400.0 / float(interval)
+    if abs(steps - round(steps)) > 1e-9:
+        raise ValueError(f"control_interval_s ({interval}) does not divide a day")
+    return round(steps)
+
+
+def run_controller(env: Any, controller: Controller, *, start: Any, days: float = 1.0,
+                   basin_temp_c: float | None = None, seed: int | None = None, name: str = "") -> EpisodeLog:
+    """Run ``controller`` on ``env`` for ``days`` consecutive days from ``start``.
+
+    Args:
+        env: a CoolingTower env (Box actions in kW, or MultiDiscrete: the controller's kW are
+            mapped to the nearest level), wrapped or not, or any env with the same interface.
+        controller: a :class:`~agents.baselines.Controller`.
+        start: the first observation's time (anything ``reset(options={"start": ...})`` takes).
+        days: run length [days]; a whole number of control steps.
+        basin_temp_c: initial T_b [°C]; None = the env's default (steady state at mid fans).
+        seed: passed to the first ``reset``.
+        name: label stored in the log.
+    """
+    if not (isinstance(days, (int, float)) and math.isfinite(days) and days > 0):
+        raise ValueError(f"days must be a positive number, got {days!r}")
+    per_day = steps_per_day(env)
+    total = round(days * per_day)
+    if abs(total - days * per_day) > 1e-6:
+        raise ValueError(f"days ({days}) must be a whole number of control steps ({per_day} per day)")
+    spec = control_spec(env)
+    soc_index, roc_index = spec.index("state_of_charge"), spec.index("rate_of_charge")
+    options: dict[str, Any] = {"start": start}
+    if basin_temp_c is not None:
+        options["basin_temp_c"] = basin_temp_c
+    began = time_module.perf_counter()
+    obs, info = env.reset(seed=seed, options=options)
+    log = EpisodeLog(start_time=np.datetime64(info["time"]) if "time" in info else None,
+                     start_basin_temp_c=float(info.get("basin_temp_c", math.nan)), name=name)
+    controller.reset()
+    for step in range(total):
+        fan_kw = np.asarray(controller.act(obs, info), dtype=np.float64)
+        if fan_kw.shape != (spec.n_fans,) or not np.all(np.isfinite(fan_kw)):
+            raise ValueError(f"{controller!r} returned {fan_kw!r}; expected {spec.n_fans} finite fan powers [kW]")
+        obs, reward, terminated, truncated, info = env.step(to_env_action(spec, fan_kw))
+        log.record_step(obs, reward, info, soc_index, roc_index)
+        if (terminated or truncated) and step + 1 < total:
+            obs, info = env.reset(options={"start": info["time"], "basin_temp_c": float(info["basin_temp_c"])})
+    log.compute_time_s = time_module.perf_counter() - began
+    return log
+
+
+# -- files --------------------------------------------------------------------------------------
+@contextlib.contextmanager
+def _atomic_path(path: Path):
+    """Yield a temporary path next to ``path``; on success it replaces ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(handle)
+    try:
+        yield Path(temporary)
+        os.replace(temporary, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)
+        raise
+
+
+def _write_text(path: Path, text: str) -> None:
+    with _atomic_path(path) as temporary:
+        temporary.write_text(text, encoding="utf-8")
+
+
+def _write_csv(path: Path, frame) -> None:
+    with _atomic_path(path) as temporary:
+        frame.to_csv(temporary, index=False)
+
+
+def _save_figure(figure, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    try:
+        with _atomic_path(path) as temporary:
+            figure.savefig(temporary, dpi=110, format="png")
+    finally:
+        plt.close(figure)
+
+
+def _with_start(log: EpisodeLog) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(time, T_b, fan1, fan2, price) with the run's initial state prepended when known."""
+    time, temp = log.column("time"), log.column("basin_temp_c")
+    fan1, fan2, price = log.column("fan1_kw"), log.column("fan2_kw"), log.column("price_eur_per_mwh")
+    if log.start_time is not None and math.isfinite(log.start_basin_temp_c):
+        time = np.concatenate([[np.datetime64(log.start_time, "ns")], time])
+        temp = np.concatenate([[log.start_basin_temp_c], temp])
+        fan1, fan2 = np.concatenate([[np.nan], fan1]), np.concatenate([[np.nan], fan2])
+        price = np.concatenate([price[:1], price])
+    return time, temp, fan1, fan2, price
+
+
+def save_episode_figure(log: EpisodeLog, preset: Any, path: str | os.PathLike, title: str = "") -> Path:
+    """T_b with the band, both fans and the price of a run as a PNG (atomic write)."""
+    from coolingtower_env.plotting import episode_figure
+
+    time, temp, fan1, fan2, price = _with_start(log)
+    figure = episode_figure(time, temp, fan1, fan2, price, preset, title=title)
+    path = Path(path)
+    _save_figure(figure, path)
+    return path
+
+
+def save_comparison_figure(logs: Mapping[str, EpisodeLog], preset: Any, path: str | os.PathLike,
+                           title: str = "") -> Path:
+    """T_b of several runs on one axis with the band, and their total fan power below (PNG)."""
+    from coolingtower_env import plotting  # noqa: F401  (selects the Agg backend)
+    import matplotlib.pyplot as plt
+
+    figure, (ax_temp, ax_fan) = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True,
+                                             gridspec_kw={"height_ratios": [2, 1]})
+    ax_temp.axhspan(preset.basin_temp_min_c, preset.basin_temp_max_c, color="tab:green", alpha=0.08,
+                    label="allowed band")
+    for bound in (preset.basin_temp_min_c, preset.basin_temp_max_c):
+        ax_temp.axhline(bound, color="tab:green", lw=0.8, ls="--")
+    for name, log in logs.items():
+        time, temp, fan1, fan2, _ = _with_start(log)
+        (line,) = ax_temp.plot(time, temp, lw=1.1, label=name)
+        ax_fan.step(time, fan1 + fan2, where="pre", lw=1.0, color=line.get_color(), label=name)
+    ax_temp.set_ylabel("T_b [°C]")
+    ax_temp.legend(loc="upper left", fontsize=8, ncol=3)
+    ax_fan.set_ylabel("total fan power [kW]")
+    ax_fan.set_ylim(-0.05 * 2 * preset.fan_power_max_kw, 1.08 * 2 * preset.fan_power_max_kw)
+    ax_fan.set_xlabel("time (local standard time)")
+    for axis in (ax_temp, ax_fan):
+        axis.grid(alpha=0.3)
+    if title:
+        ax_temp.set_title(title)
+    figure.autofmt_xdate()
+    figure.tight_layout()
+    path = Path(path)
+    _save_figure(figure, path)
+    return path
+
+
+def evaluate_baselines(names: Iterable[str] | None = None, *, env_kwargs: Mapping[str, Any] | None = None,
+                       start: Any, days: float = 1.0, out_dir: str | os.PathLike | None = None,
+                       env_id: str = "CoolingTower-v0",
+                       baseline_kwargs: Mapping[str, Mapping[str, Any]] | None = None
+                       ) -> dict[str, dict[str, float]]:
+    """KPIs of baselines ``names`` (None = all registered), each run for ``days`` from ``start``.
+
+    Args:
+        names: baseline names from :data:`~agents.baselines.BASELINES`.
+        env_kwargs: keyword arguments of ``gymnasium.make(env_id, ...)`` (one env is built
+            and shared by the runs).
+        start, days: the evaluation period (see :func:`run_controller`).
+        out_dir: if given, where to write the CSV, Markdown and PNG files (module docstring).
+        env_id: the env to evaluate on (truth by default).
+        baseline_kwargs: per-name constructor arguments, e.g. ``{"thermostat": {"on_above_c": 18}}``.
+
+    Returns:
+        ``{name: kpis}`` in the order of ``names``.
+    """
+    import gymnasium as gym
+
+    import coolingtower_env  # noqa: F401  (registers the env ids)
+
+    names = list(BASELINES) if names is None else list(dict.fromkeys(names))
+    if not names:
+        raise ValueError("names must list at least one baseline")
+    unknown = [name for name in names if name not in BASELINES]
+    if unknown:
+        raise ValueError(f"unknown baseline(s) {unknown}; known baselines: {', '.join(BASELINES)}")
+    baseline_kwargs = dict(baseline_kwargs or {})
+    stray = set(baseline_kwargs) - set(names)
+    if stray:
+        raise ValueError(f"baseline_kwargs for baselines not evaluated: {sorted(stray)}")
+    env = gym.make(env_id, **dict(env_kwargs or {}))
+    try:
+        logs: dict[str, EpisodeLog] = {}
+        results: dict[str, dict[str, float]] = {}
+        for name in names:
+            controller = make_baseline(name, env, **dict(baseline_kwargs.get(name, {})))
+            logs[name] = run_controller(env, controller, start=start, days=days, name=name)
+            results[name] = kpis(logs[name])
+        if out_dir is not None:
+            _write_outputs(Path(out_dir), logs, results, _task(env).preset, start, days)
+    finally:
+        env.close()
+    return results
+
+
+def _write_outputs(out_dir: Path, logs: Mapping[str, EpisodeLog], results: Mapping[str, Mapping[str, float]],
+                   preset: Any, start: Any, days: float) -> None:
+    import pandas as pd
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table = pd.DataFrame([{"controller": name, **values} for name, values in results.items()])
+    _write_csv(out_dir / "kpis.csv", table)
+    reference = REFERENCE_BASELINE
+    _write_text(out_dir / "kpis.md", f"# Baseline KPIs: {days:g} day(s) from {start}\n\n"
+                                     f"{kpi_table(results, reference=reference)}\n")
+    period = f"{days:g} day(s) from {np.datetime_as_string(next(iter(logs.values())).start_time, unit='m')}"
+    for name, log in logs.items():
+        _write_csv(out_dir / f"steps_{name}.csv", log.to_dataframe())
+        result = results[name]
+        title = (f"{name}: {period} | cost {result['cost_eur']:,.0f} EUR, fans {result['fan_energy_mwh']:.1f} MWh, "
+                 f"{result['violation_kh']:.2f} K·h outside band")
+        save_episode_figure(log, preset, out_dir / f"{name}.png", title=title)
+    save_comparison_figure(logs, preset, out_dir / "basin_temp_comparison.png", title=f"Basin temperature, {period}")

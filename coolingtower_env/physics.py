@@ -1,0 +1,284 @@
+"""Tower physics as pure compiled functions: ODE right-hand side, integrators, simulators.
+
+State: basin water temperature T_b [°C]. Per physics step the fans, the weather and
+the process heat are held constant. All functions take the preset as the float64
+vector of :meth:`coolingtower_env.presets.TowerPreset.as_vector` and are the only
+implementation of the tower equations: the scalar env, the vector env (``prange``
+over sub-envs of the same scalar code), data generation and the baselines call them.
+
+    C dT_b/dt = Q_p - Q_t(T_b, m_a, air),   C = rho_w V_w c_w           (SPEC §2)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from coolingtower_env import psychrometrics as psy
+from coolingtower_env.presets import (
+    AIRFLOW_FAN_LAW,
+    HEAT_SATURATED_HOT_WATER,
+    P_AIRFLOW_MODEL,
+    P_DENSITY_EXP,
+    P_FLOW_COEF,
+    P_HEAT_MODE,
+    P_NATURAL_FLOW,
+    P_NTU_C,
+    P_NTU_N,
+    P_RANGE,
+    P_THERMAL_MASS,
+    P_WATER_CP,
+    P_WATER_FLOW,
+)
+
+METHOD_RK4 = 0
+METHOD_EULER = 1
+METHODS = {"rk4": METHOD_RK4, "euler": METHOD_EULER}
+
+_jit = numba.njit(cache=True, nogil=True)
+
+
+@_jit
+def inlet_air(dry_bulb_c: float, hum_ratio: float, pressure_pa: float, params: np.ndarray) -> tuple[float, float]:
+    """(air factor, enthalpy [J/kg_da]) of the inlet air; flow = fan term x air factor.
+
+    "fan_law": per fan the moist-air flow is (2 eta A_fr² P rho^e / K)^(1/3) (e = 2 gives
+    rho V with V = (2 eta A_fr² P / (K rho))^(1/3)); dividing by (1 + W) gives dry air, so the
+    air factor is rho^(e/3) / (1 + W). "design_point": per fan m_des/n (P/P_des)^(1/3)
+    (rho/rho_des)^(2/3) of dry air, so the air factor is rho^(2/3). The factor depends on the
+    weather only, so the simulators tabulate it once per weather minute.
+    """
+    density = psy.moist_air_density_scalar(dry_bulb_c, hum_ratio, pressure_pa)
+    if params[P_AIRFLOW_MODEL] == AIRFLOW_FAN_LAW:
+        factor = density ** (params[P_DENSITY_EXP] / 3.0) / (1.0 + hum_ratio)
+    else:
+        factor = density ** (2.0 / 3.0)
+    return factor, psy.moist_air_enthalpy_scalar(dry_bulb_c, hum_ratio)
+
+
+@_jit
+def fan_term(fan1_w: float, fan2_w: float, params: np.ndarray) -> float:
+    """The fans' part of the air flow, P_FLOW_COEF (P_1^(1/3) + P_2^(1/3)) for powers in W."""
+    return params[P_FLOW_COEF] * (np.cbrt(fan1_w) + np.cbrt(fan2_w))
+
+
+@_jit
+def dry_air_flow_kg_s(fan_term_value: float, air_factor: float, params: np.ndarray) -> float:
+    """Dry-air mass flow [kg/s], floored at the free-convection flow (fans off)."""
+    return max(fan_term_value * air_factor, params[P_NATURAL_FLOW])
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def inlet_air_table(dry_bulb_c: np.ndarray, hum_ratio: np.ndarray, pressure_pa: np.ndarray,
+                    params: np.ndarray) -> np.ndarray:
+    """:func:`inlet_air` for every weather minute: shape (n, 2), columns (air factor, enthalpy)."""
+    table = np.empty((dry_bulb_c.shape[0], 2))
+    for m in numba.prange(dry_bulb_c.shape[0]):
+        factor, enthalpy = inlet_air(dry_bulb_c[m], hum_ratio[m], pressure_pa[m], params)
+        table[m, 0] = factor
+        table[m, 1] = enthalpy
+    return table
+
+
+@_jit
+def heat_rejection_w(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j_kg: float,
+                     pressure_pa: float, process_heat_w: float, params: np.ndarray) -> float:
+    """Heat Q_t [W] the air takes from the water (negative when hot humid air warms cold water).
+
+    "saturated_hot_water": air leaves saturated at the hot-water temperature T_b + range.
+    "effectiveness_ntu": Braun's effectiveness with the saturation-enthalpy slope c_s found
+    by three fixed-point passes from T_wo = T_wi - 3 K.
+    """
+    if params[P_HEAT_MODE] == HEAT_SATURATED_HOT_WATER:
+        leaving = psy.sat_air_enthalpy_scalar(basin_temp_c + params[P_RANGE], pressure_pa)
+        return air_flow_kg_s * (leaving - air_enthalpy_j_kg)
+    water_capacity_w_k = params[P_WATER_FLOW] * params[P_WATER_CP]
+    water_in_c = basin_temp_c + process_heat_w / water_capacity_w_k
+    sat_in = psy.sat_air_enthalpy_scalar(water_in_c, pressure_pa)
+    ntu = params[P_NTU_C] * (params[P_WATER_FLOW] / air_flow_kg_s) ** (1.0 + params[P_NTU_N])
+    water_out_c = water_in_c - 3.0
+    heat_w = 0.0
+    for _ in range(3):
+        drop_k = water_in_c - water_out_c
+        if abs(drop_k) < 1e-3:  # c_s is a chord slope: keep the chord finite
+            drop_k = 1e-3
+        slope = (sat_in - psy.sat_air_enthalpy_scalar(water_in_c - drop_k, pressure_pa)) / drop_k
+        capacity_ratio = air_flow_kg_s * slope / water_capacity_w_k
+        if abs(1.0 - capacity_ratio) < 1e-6:
+            effectiveness = ntu / (1.0 + ntu)
+        else:
+            decay = math.exp(-ntu * (1.0 - capacity_ratio))
+            effectiveness = (1.0 - decay) / (1.0 - capacity_ratio * decay)
+        heat_w = effectiveness * air_flow_kg_s * (sat_in - air_enthalpy_j_kg)
+        water_out_c = water_in_c - heat_w / water_capacity_w_k
+    return heat_w
+
+
+@_jit
+def physics_step(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j_kg: float,
+                 pressure_pa: float, process_heat_w: float, dt_s: float, method: int,
+                 params: np.ndarray) -> tuple[float, float]:
+    """One fixed step of the basin balance: returns (T_b after dt [°C], step-mean Q_t [W]).
+
+    The step-mean Q_t is the integrator's own weighting of its stage values, so that
+    C (T_b,new - T_b) = (Q_p - Q_t) dt holds to rounding.
+    """
+    inv_mass = 1.0 / params[P_THERMAL_MASS]
+    q1 = heat_rejection_w(basin_temp_c, air_flow_kg_s, air_enthalpy_j_kg, pressure_pa, process_heat_w, params)
+    if method == METHOD_EULER:
+        return basin_temp_c + dt_s * (process_heat_w - q1) * inv_mass, q1
+    half = 0.5 * dt_s
+    q2 = heat_rejection_w(basin_temp_c + half * (process_heat_w - q1) * inv_mass, air_flow_kg_s,
+                          air_enthalpy_j_kg, pressure_pa, process_heat_w, params)
+    q3 = heat_rejection_w(basin_temp_c + half * (process_heat_w - q2) * inv_mass, air_flow_kg_s,
+                          air_enthalpy_j_kg, pressure_pa, process_heat_w, params)
+    q4 = heat_rejection_w(basin_temp_c + dt_s * (process_heat_w - q3) * inv_mass, air_flow_kg_s,
+                          air_enthalpy_j_kg, pressure_pa, process_heat_w, params)
+    mean_heat_w = (q1 + 2.0 * q2 + 2.0 * q3 + q4) / 6.0
+    return basin_temp_c + dt_s * (process_heat_w - mean_heat_w) * inv_mass, mean_heat_w
+
+
+@_jit
+def basin_temp_rate_k_s(basin_temp_c: float, fan1_w: float, fan2_w: float, dry_bulb_c: float,
+                        hum_ratio: float, pressure_pa: float, process_heat_w: float,
+                        params: np.ndarray) -> float:
+    """dT_b/dt [K/s] at one state, fan setting and weather (the ODE right-hand side)."""
+    factor, enthalpy = inlet_air(dry_bulb_c, hum_ratio, pressure_pa, params)
+    flow = dry_air_flow_kg_s(fan_term(fan1_w, fan2_w, params), factor, params)
+    heat = heat_rejection_w(basin_temp_c, flow, enthalpy, pressure_pa, process_heat_w, params)
+    return (process_heat_w - heat) / params[P_THERMAL_MASS]
+
+
+@_jit
+def steady_basin_temp_c(fan1_w: float, fan2_w: float, dry_bulb_c: float, hum_ratio: float,
+                        pressure_pa: float, process_heat_w: float, params: np.ndarray) -> float:
+    """Basin temperature [°C] where Q_t = Q_p: bisection on [-60, 80] °C.
+
+    Q_t rises with T_b up to near boiling, where saturated air stops being defined;
+    80 °C is returned when Q_p cannot be rejected below it.
+    """
+    lo, hi = -60.0, 80.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if basin_temp_rate_k_s(mid, fan1_w, fan2_w, dry_bulb_c, hum_ratio, pressure_pa,
+                               process_heat_w, params) > 0.0:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-10:
+            break
+    return 0.5 * (lo + hi)
+
+
+@_jit
+def _weather_minute(start_minute: int, k: int, dt_s: float, n_minutes: int) -> int:
+    """Minute index of physics step k: start + floor(k dt / 60), wrapped around the weather year."""
+    minute = start_minute + int(k * dt_s / 60.0)
+    while minute >= n_minutes:
+        minute -= n_minutes
+    return minute
+
+
+@_jit
+def simulate_trajectory(basin_temp0_c: float, fan_w: np.ndarray, air_table: np.ndarray,
+                        pressure_pa: np.ndarray, start_minute: int, process_heat_w: np.ndarray,
+                        dt_s: float, method: int, params: np.ndarray, out_basin_temp_c: np.ndarray,
+                        out_heat_w: np.ndarray, out_air_flow_kg_s: np.ndarray) -> None:
+    """Integrate one tower over ``len(fan_w)`` physics steps, writing T_b at each step's end.
+
+    Step k uses the weather of minute ``start_minute + floor(k dt / 60)`` (wrapping around
+    the weather year; ``air_table`` from :func:`inlet_air_table`) and fan powers ``fan_w[k]`` [W].
+    """
+    n_minutes = pressure_pa.shape[0]
+    temp = basin_temp0_c
+    for k in range(fan_w.shape[0]):
+        minute = _weather_minute(start_minute, k, dt_s, n_minutes)
+        flow = dry_air_flow_kg_s(fan_term(fan_w[k, 0], fan_w[k, 1], params), air_table[minute, 0], params)
+        temp, heat = physics_step(temp, flow, air_table[minute, 1], pressure_pa[minute], process_heat_w[k],
+                                  dt_s, method, params)
+        out_basin_temp_c[k] = temp
+        out_heat_w[k] = heat
+        out_air_flow_kg_s[k] = flow
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def simulate_batch(basin_temp0_c: np.ndarray, fan_w: np.ndarray, air_table: np.ndarray,
+                   pressure_pa: np.ndarray, start_minute: np.ndarray, process_heat_w: np.ndarray,
+                   dt_s: float, method: int, params: np.ndarray, out_basin_temp_c: np.ndarray,
+                   out_heat_w: np.ndarray, out_air_flow_kg_s: np.ndarray) -> None:
+    """:func:`simulate_trajectory` for a batch of towers (leading axis), in parallel."""
+    for b in numba.prange(fan_w.shape[0]):
+        simulate_trajectory(basin_temp0_c[b], fan_w[b], air_table, pressure_pa, start_minute[b],
+                            process_heat_w[b], dt_s, method, params, out_basin_temp_c[b], out_heat_w[b],
+                            out_air_flow_kg_s[b])
+
+
+@_jit
+def advance_control_step(basin_temp_c: float, fan1_w: float, fan2_w: float, air_table: np.ndarray,
+                         pressure_pa: np.ndarray, start_minute: int, n_steps: int, dt_s: float,
+                         process_heat_w: float, method: int, params: np.ndarray, reference_temp_c: float,
+                         band_low_c: float, band_high_c: float
+                         ) -> tuple[float, float, float, float, float, float]:
+    """Advance one control interval of ``n_steps`` physics steps with the fans held.
+
+    Returns (T_b at the end [°C], mean Q_t [W], mean dry-air flow [kg/s],
+    integral of (T_b - reference)+ [K·s], integral of the band violation [K·s],
+    dT_b/dt at the end [K/s]). Integrals use the trapezoid rule over physics steps.
+    """
+    n_minutes = pressure_pa.shape[0]
+    fans = fan_term(fan1_w, fan2_w, params)
+    start = start_minute % n_minutes
+    temp = basin_temp_c
+    heat_sum = 0.0
+    flow_sum = 0.0
+    excess_ks = 0.0
+    violation_ks = 0.0
+    excess_prev = max(temp - reference_temp_c, 0.0)
+    violation_prev = max(band_low_c - temp, 0.0) + max(temp - band_high_c, 0.0)
+    flow = 0.0
+    minute = start
+    for k in range(n_steps):
+        minute = _weather_minute(start, k, dt_s, n_minutes)
+        flow = dry_air_flow_kg_s(fans, air_table[minute, 0], params)
+        temp, heat = physics_step(temp, flow, air_table[minute, 1], pressure_pa[minute], process_heat_w,
+                                  dt_s, method, params)
+        heat_sum += heat
+        flow_sum += flow
+        excess = max(temp - reference_temp_c, 0.0)
+        violation = max(band_low_c - temp, 0.0) + max(temp - band_high_c, 0.0)
+        excess_ks += 0.5 * (excess_prev + excess) * dt_s
+        violation_ks += 0.5 * (violation_prev + violation) * dt_s
+        excess_prev = excess
+        violation_prev = violation
+    rate = (process_heat_w - heat_rejection_w(temp, flow, air_table[minute, 1], pressure_pa[minute],
+                                              process_heat_w, params)) / params[P_THERMAL_MASS]
+    return temp, heat_sum / n_steps, flow_sum / n_steps, excess_ks, violation_ks, rate
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def advance_control_step_batch(basin_temp_c: np.ndarray, fan_w: np.ndarray, air_table: np.ndarray,
+                               pressure_pa: np.ndarray, start_minute: np.ndarray, n_steps: int, dt_s: float,
+                               process_heat_w: float, method: int, params: np.ndarray,
+                               reference_temp_c: float, band_low_c: float, band_high_c: float,
+                               out: np.ndarray) -> None:
+    """:func:`advance_control_step` for many towers; row b of ``out`` gets its six results."""
+    for b in numba.prange(basin_temp_c.shape[0]):
+        result = advance_control_step(basin_temp_c[b], fan_w[b, 0], fan_w[b, 1], air_table, pressure_pa,
+                                      start_minute[b], n_steps, dt_s, process_heat_w, method, params,
+                                      reference_temp_c, band_low_c, band_high_c)
+        for j in range(6):
+            out[b, j] = result[j]
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def steady_basin_temp_batch(fan_w: np.ndarray, dry_bulb_c: np.ndarray, hum_ratio: np.ndarray,
+                            pressure_pa: np.ndarray, process_heat_w: np.ndarray,
+                            params: np.ndarray) -> np.ndarray:
+    """:func:`steady_basin_temp_c` for many fan settings, air states and process heats (one per row)."""
+    out = np.empty(fan_w.shape[0])
+    for b in numba.prange(fan_w.shape[0]):
+        out[b] = steady_basin_temp_c(fan_w[b, 0], fan_w[b, 1], dry_bulb_c[b], hum_ratio[b],
+                                     pressure_pa[b], process_heat_w[b], params)
+    return out

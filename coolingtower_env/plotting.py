@@ -1,0 +1,49 @@
+"""Matplotlib figures of tower episodes (Agg backend: no screen needed)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from coolingtower_env.presets import TowerPreset  # noqa: E402
+
+
+def episode_figure(time: np.ndarray, basin_temp_c: np.ndarray, fan1_kw: np.ndarray, fan2_kw: np.ndarray,
+                   price_eur_per_mwh: np.ndarray, preset: TowerPreset, title: str = "") -> plt.Figure:
+    """Three stacked panels: T_b with the band, both fans' power (held per step), price."""
+    figure, (ax_temp, ax_fan, ax_price) = plt.subplots(3, 1, figsize=(10, 7), sharex=True,
+                                                       gridspec_kw={"height_ratios": [2, 1.2, 1]})
+    ax_temp.axhspan(preset.basin_temp_min_c, preset.basin_temp_max_c, color="tab:green", alpha=0.08,
+                    label="allowed band")
+    for bound in (preset.basin_temp_min_c, preset.basin_temp_max_c):
+        ax_temp.axhline(bound, color="tab:green", lw=0.8, ls="--")
+    ax_temp.plot(time, basin_temp_c, color="tab:blue", lw=1.3, label="basin T_b")
+    ax_temp.set_ylabel("T_b [°C]")
+    ax_temp.legend(loc="upper right", fontsize=8)
+    # fan values belong to the interval that ends at their timestamp
+    ax_fan.step(time, fan1_kw, where="pre", lw=1.1, label="fan 1")
+    ax_fan.step(time, fan2_kw, where="pre", lw=1.1, ls="--", label="fan 2")
+    ax_fan.set_ylabel("fan power [kW]")
+    ax_fan.set_ylim(-0.05 * preset.fan_power_max_kw, 1.08 * preset.fan_power_max_kw)
+    ax_fan.legend(loc="upper right", fontsize=8)
+    ax_price.step(time, price_eur_per_mwh, where="post", color="tab:red", lw=1.1)
+    ax_price.set_ylabel("price [EUR/MWh]")
+    ax_price.set_xlabel("time (local standard time)")
+    if title:
+        ax_temp.set_title(title)
+    for axis in (ax_temp, ax_fan, ax_price):
+        axis.grid(alpha=0.3)
+    figure.autofmt_xdate()
+    figure.tight_layout()
+    return figure
+
+
+def figure_to_rgb(figure: plt.Figure) -> np.ndarray:
+    """The figure as an (H, W, 3) uint8 array; the figure is closed."""
+    figure.canvas.draw()
+    rgb = np.asarray(figure.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(figure)
+    return rgb

@@ -1,0 +1,225 @@
+"""Tower parameter presets: frozen dataclasses, one field per physical constant, with units.
+
+``PRESETS["paper"]`` is the 33 MW industrial tower of Lahariya et al. (2022) with the
+constants of the authors' published simulator; ``PRESETS["package"]`` is a small
+packaged tower (40 kW) with a Braun effectiveness-NTU heat exchange. The numba kernels
+receive a preset as a flat float64 vector (:meth:`TowerPreset.as_vector`); the
+``P_*`` indices below name its entries.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal
+
+import numpy as np
+
+from coolingtower_env import psychrometrics as psy
+
+WATER_SPECIFIC_HEAT_J_KG_K = 4186.0
+WATER_DENSITY_KG_M3 = 997.0
+
+AIRFLOW_FAN_LAW = 0  # V = (2 eta A_fr^2 P / (K rho))^(1/3) per fan, from eta P = dp V
+AIRFLOW_DESIGN_POINT = 1  # m = m_des/n (P/P_des)^(1/3) (rho/rho_des)^(2/3) per fan
+HEAT_SATURATED_HOT_WATER = 0
+HEAT_EFFECTIVENESS_NTU = 1
+
+AirflowModel = Literal["fan_law", "design_point"]
+HeatRejectionMode = Literal["saturated_hot_water", "effectiveness_ntu"]
+
+
+@dataclasses.dataclass(frozen=True)
+class TowerPreset:
+    """Physical constants of one induced-draft tower (all SI unless the name says otherwise)."""
+
+    name: str
+    basin_volume_m3: float
+    """Water volume V_w in the basin and circuit [m³]."""
+    process_heat_w: float
+    """Default process heat Q_p delivered to the water [W]."""
+    fan_power_max_kw: float
+    """Upper bound of each fan's electric power, the action's high [kW]."""
+    fan_levels_kw: tuple[float, ...]
+    """Discrete fan levels of CoolingTowerDiscrete-v0 and of the 'paper' schedule [kW], 0 = off."""
+    airflow_model: AirflowModel
+    natural_air_flow_kg_s: float
+    """Free-convection dry-air flow floor when the fans are (nearly) off [kg/s]; <0 = derive."""
+    heat_rejection: HeatRejectionMode
+    n_fans: int = 2
+    # fan law ("fan_law")
+    frontal_area_m2: float = 0.0
+    """Tower frontal area A_fr per fan cell [m²]."""
+    fan_diameter_m: float = 0.0
+    eliminator_k: float = 0.0
+    """Drift-eliminator loss coefficient K_el [-]."""
+    fan_efficiency: float = 0.0
+    motor_efficiency: float = 0.0
+    density_exponent: float = 2.0
+    """e in m = (2 eta A² P rho^e / K)^(1/3); 2 is dimensionally right, 1 is the authors' code."""
+    # design point ("design_point")
+    design_air_flow_kg_s: float = 0.0
+    """Dry-air flow of all fans together at design fan power and density [kg/s]."""
+    design_fan_power_kw: float = 0.0
+    design_air_density_kg_m3: float = 0.0
+    # heat rejection
+    range_k: float = 0.0
+    """Hot-water range dT_range above the basin for 'saturated_hot_water' [K]."""
+    water_flow_kg_s: float = 0.0
+    """Circulating water flow m_w for 'effectiveness_ntu' (and T_wi = T_b + Q_p/(m_w c_w)) [kg/s]."""
+    ntu_c: float = 0.0
+    ntu_n: float = 0.0
+    """NTU = c (m_w / m_a)^(1 + n) (Braun, Klein & Mitchell 1989)."""
+    # operating band and flexibility (paper eqs. 6-7)
+    basin_temp_min_c: float = 9.0
+    basin_temp_max_c: float = 36.0
+    flexibility_factor: float = 0.6
+    """k = 1/eta in SoC = k (T_b - T_b,min) and RoC = k dT_b/dt [K/h]."""
+    water_specific_heat_j_kg_k: float = WATER_SPECIFIC_HEAT_J_KG_K
+    water_density_kg_m3: float = WATER_DENSITY_KG_M3
+
+    def __post_init__(self) -> None:
+        positive = ["basin_volume_m3", "fan_power_max_kw", "water_specific_heat_j_kg_k", "water_density_kg_m3"]
+        if self.airflow_model == "fan_law":
+            positive += ["frontal_area_m2", "fan_diameter_m", "fan_efficiency", "motor_efficiency"]
+        elif self.airflow_model == "design_point":
+            positive += ["design_air_flow_kg_s", "design_fan_power_kw", "design_air_density_kg_m3"]
+        else:
+            raise ValueError(f"airflow_model must be 'fan_law' or 'design_point', got {self.airflow_model!r}")
+        if self.heat_rejection == "saturated_hot_water":
+            positive += ["range_k"]
+        elif self.heat_rejection == "effectiveness_ntu":
+            positive += ["water_flow_kg_s", "ntu_c"]
+        else:
+            raise ValueError("heat_rejection must be 'saturated_hot_water' or 'effectiveness_ntu', "
+                             f"got {self.heat_rejection!r}")
+        for field in positive:
+            value = getattr(self, field)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"TowerPreset.{field} must be a positive finite number, got {value!r}")
+        if self.n_fans != 2:
+            raise ValueError(f"TowerPreset.n_fans must be 2 (the env has two fan actions), got {self.n_fans!r}")
+        if not self.basin_temp_min_c < self.basin_temp_max_c:
+            raise ValueError(f"basin_temp_min_c ({self.basin_temp_min_c}) must be below "
+                             f"basin_temp_max_c ({self.basin_temp_max_c})")
+        if any(not 0 <= level <= self.fan_power_max_kw for level in self.fan_levels_kw):
+            raise ValueError(f"fan_levels_kw {self.fan_levels_kw} must lie in [0, fan_power_max_kw="
+                             f"{self.fan_power_max_kw}]")
+
+    @property
+    def thermal_mass_j_k(self) -> float:
+        """C = rho_w V_w c_w [J/K]."""
+        return self.water_density_kg_m3 * self.basin_volume_m3 * self.water_specific_heat_j_kg_k
+
+    @property
+    def fan_loss_coefficient(self) -> float:
+        """K = 6.5 + K_el + 2 (A_fr/A_fan)² of the fan law [-]."""
+        fan_area_m2 = math.pi * self.fan_diameter_m**2 / 4.0
+        return 6.5 + self.eliminator_k + 2.0 * (self.frontal_area_m2 / fan_area_m2) ** 2
+
+    @property
+    def process_energy_coefficient_kw_k(self) -> float:
+        """k_proc: extra electric power of the served process per K of basin above T_b,min [kW/K].
+
+        0.0042/K x Q_p, about 2.5 %/K of a COP-5 chiller's electric power (SPEC §3).
+        """
+        return 0.0042 * self.process_heat_w / 1000.0
+
+    def replace(self, **changes) -> "TowerPreset":
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def as_vector(self) -> np.ndarray:
+        """The flat float64 parameter vector the numba kernels read (indices ``P_*``)."""
+        vector = np.zeros(N_PARAMS)
+        vector[P_AIRFLOW_MODEL] = AIRFLOW_FAN_LAW if self.airflow_model == "fan_law" else AIRFLOW_DESIGN_POINT
+        vector[P_HEAT_MODE] = (HEAT_SATURATED_HOT_WATER if self.heat_rejection == "saturated_hot_water"
+                               else HEAT_EFFECTIVENESS_NTU)
+        vector[P_THERMAL_MASS] = self.thermal_mass_j_k
+        vector[P_WATER_CP] = self.water_specific_heat_j_kg_k
+        # dry-air flow = P_FLOW_COEF (P_1^(1/3) + P_2^(1/3)) x air factor (physics.inlet_air)
+        if self.airflow_model == "fan_law":
+            eta = self.fan_efficiency * self.motor_efficiency
+            vector[P_FLOW_COEF] = (2.0 * eta * self.frontal_area_m2**2 / self.fan_loss_coefficient) ** (1 / 3)
+            vector[P_DENSITY_EXP] = self.density_exponent
+        else:
+            per_fan_kg_s = self.design_air_flow_kg_s / self.n_fans
+            vector[P_FLOW_COEF] = (per_fan_kg_s / (self.design_fan_power_kw * 1000.0) ** (1 / 3)
+                                   / self.design_air_density_kg_m3 ** (2 / 3))
+            vector[P_DENSITY_EXP] = 2.0
+        vector[P_NATURAL_FLOW] = self.natural_air_flow_kg_s
+        vector[P_RANGE] = self.range_k
+        vector[P_WATER_FLOW] = self.water_flow_kg_s
+        vector[P_NTU_C] = self.ntu_c
+        vector[P_NTU_N] = self.ntu_n
+        return vector
+
+
+(P_AIRFLOW_MODEL, P_HEAT_MODE, P_THERMAL_MASS, P_WATER_CP, P_FLOW_COEF, P_DENSITY_EXP,
+ P_NATURAL_FLOW, P_RANGE, P_WATER_FLOW, P_NTU_C, P_NTU_N) = range(11)
+N_PARAMS = 11
+
+
+def _design_density_kg_m3() -> float:
+    """Moist-air density at the CTI 95/85/78 °F design point: 35 °C dry bulb, 25.56 °C wet bulb, 101,325 Pa."""
+    hum_ratio = psy.hum_ratio_from_wet_bulb_scalar(35.0, 25.56, 101_325.0)
+    return psy.moist_air_density_scalar(35.0, hum_ratio, 101_325.0)
+
+
+def _paper_natural_flow_kg_s() -> float:
+    """Half the dry-air flow of one paper fan at 110 kW, at 20 °C, 50 % RH, 101,325 Pa."""
+    hum_ratio = psy.hum_ratio_from_rel_humidity_scalar(20.0, 0.5, 101_325.0)
+    density = psy.moist_air_density_scalar(20.0, hum_ratio, 101_325.0)
+    eta = 0.55 * 0.95
+    fan_area = math.pi * 6.2**2 / 4.0
+    loss = 6.5 + 1.0 + 2.0 * (132.0 / fan_area) ** 2
+    moist_flow = (2.0 * eta * 132.0**2 * 110_000.0 * density**2 / loss) ** (1 / 3)
+    return 0.5 * moist_flow / (1.0 + hum_ratio)
+
+
+PAPER_LEVELS_KW = (0.0, 100.0, 150.0, 200.0, 250.0)
+
+PRESETS: dict[str, TowerPreset] = {
+    "paper": TowerPreset(
+        name="paper",
+        basin_volume_m3=900.0,
+        process_heat_w=33e6,
+        fan_power_max_kw=250.0,
+        fan_levels_kw=PAPER_LEVELS_KW,
+        airflow_model="fan_law",
+        natural_air_flow_kg_s=_paper_natural_flow_kg_s(),
+        heat_rejection="saturated_hot_water",
+        frontal_area_m2=132.0,
+        fan_diameter_m=6.2,
+        eliminator_k=1.0,
+        fan_efficiency=0.55,
+        motor_efficiency=0.95,
+        density_exponent=2.0,
+        range_k=9.0,
+    ),
+    "package": TowerPreset(
+        name="package",
+        basin_volume_m3=4.0,
+        process_heat_w=40e3,
+        fan_power_max_kw=0.25,
+        fan_levels_kw=tuple(level / 1000.0 for level in PAPER_LEVELS_KW),
+        airflow_model="design_point",
+        natural_air_flow_kg_s=0.1 * 1.468,
+        heat_rejection="effectiveness_ntu",
+        design_air_flow_kg_s=1.468,
+        design_fan_power_kw=0.25,
+        design_air_density_kg_m3=_design_density_kg_m3(),
+        water_flow_kg_s=2.05,
+        ntu_c=1.534,
+        ntu_n=-0.6,
+    ),
+}
+
+
+def get_preset(preset: str | TowerPreset) -> TowerPreset:
+    """Resolve a preset name or pass a :class:`TowerPreset` through."""
+    if isinstance(preset, TowerPreset):
+        return preset
+    if isinstance(preset, str) and preset in PRESETS:
+        return PRESETS[preset]
+    raise ValueError(f"preset must be one of {sorted(PRESETS)} or a TowerPreset, got {preset!r}")

@@ -1,0 +1,286 @@
+"""The control task around a tower model: spaces, observations, starts, actions and rewards.
+
+Everything here is independent of how T_b is advanced, so the truth envs (white-box
+physics) and the surrogate envs (a learned model) share it and therefore share the
+interface exactly. Time-dependent observation columns (weather, time of day, prices)
+are tabulated once per minute of the weather year, which makes an observation a row
+lookup plus three state values, identical in the scalar and the batched envs.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import functools
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+from gymnasium import spaces
+
+from coolingtower_env.flexibility import rate_of_charge, state_of_charge
+from coolingtower_env.physics import METHODS
+from coolingtower_env.presets import TowerPreset, get_preset
+from coolingtower_env.rewards import StepOutcome, make_reward
+from coolingtower_env.signals import make_price_signal
+from coolingtower_env.simulation import inlet_air_table
+from coolingtower_env.weather import Weather, load_weather
+
+MINUTES_PER_DAY = 1440
+FORECAST_MINUTES = (60, 240)
+
+OBSERVATION_NAMES = (
+    "dry_bulb_c", "rel_humidity", "pressure_kpa", "wet_bulb_c",
+    "basin_temp_c", "state_of_charge", "rate_of_charge",
+    "time_of_day_sin", "time_of_day_cos",
+    "price_eur_per_mwh", "price_in_1h_eur_per_mwh", "price_in_4h_eur_per_mwh",
+)
+_EXOGENOUS_BEFORE_STATE = 4  # observation columns 0-3 come from the table, 4-6 from the state
+BASIN_TEMP_RANGE_C = (-100.0, 150.0)
+RATE_OF_CHARGE_RANGE = (-1000.0, 1000.0)  # k x (-1667..1667) K/h: far beyond any tower here
+
+
+@functools.lru_cache(maxsize=8)
+def _exogenous_table(weather: Weather, price_signal) -> tuple[np.ndarray, np.ndarray]:
+    """Per minute: the float32 observation columns that do not depend on the state, and
+    the float64 price [EUR/MWh] charged in that minute."""
+    price = np.ascontiguousarray(price_signal.prices(weather.time), dtype=np.float64)
+    if price.shape != (len(weather),) or not np.all(np.isfinite(price)):
+        raise ValueError(f"price signal {price_signal!r} must give one finite price per weather minute")
+    angle = 2.0 * np.pi * weather.minute_of_day / MINUTES_PER_DAY
+    minutes = np.arange(len(weather))
+    forecasts = [price[(minutes + lead) % len(weather)] for lead in FORECAST_MINUTES]
+    table = np.column_stack([weather.dry_bulb_c, weather.rel_humidity, weather.pressure_pa / 1000.0,
+                             weather.wet_bulb_c, np.sin(angle), np.cos(angle), price, *forecasts])
+    table = np.ascontiguousarray(table, dtype=np.float32)
+    table.setflags(write=False)
+    price.setflags(write=False)
+    return table, price
+
+
+def _day_index(weather: Weather, when, field: str) -> int:
+    """The day (index from the weather's first day) of a date-like value."""
+    try:
+        minute = weather.index_of(when)
+    except (ValueError, TypeError) as error:
+        raise ValueError(f"{field}: {error}") from None
+    return minute // MINUTES_PER_DAY
+
+
+class StepResult(NamedTuple):
+    """A control step's reward and its ``info`` entries (floats, or arrays over sub-envs)."""
+
+    reward: Any
+    info: dict[str, Any]
+
+
+class TowerTask:
+    """Configuration and bookkeeping of one cooling-tower control task.
+
+    Args:
+        preset: tower preset name or :class:`TowerPreset`.
+        weather: a :class:`Weather`, a path to a weather file, or None (Greensboro TMY3).
+        price: price signal: None (time-of-use tariff), EUR/MWh constant, CSV path, or object.
+        reward: "cost", "fan_energy", "demand_response" or a reward object.
+        control_interval_s: seconds between actions (a multiple of ``physics_dt_s``).
+        physics_dt_s: integration step [s].
+        episode_days: episode length [days]; a whole number of control steps.
+        method: "rk4" or "euler".
+        process_heat_w: constant process heat Q_p [W]; None = preset's.
+        exclude_dates: days never drawn as random starts (e.g. evaluation days).
+        start_dates: the days random starts are drawn from (default: every weather day).
+        discrete: MultiDiscrete actions over the preset's fan levels instead of a Box in kW.
+    """
+
+    def __init__(self, preset: str | TowerPreset = "paper", weather: Weather | str | None = None,
+                 price=None, reward="cost", control_interval_s: float = 900.0,
+                 physics_dt_s: float = 60.0, episode_days: float = 1.0, method: str = "rk4",
+                 process_heat_w: float | None = None, exclude_dates=(), start_dates=None,
+                 discrete: bool = False) -> None:
+        self.preset = get_preset(preset)
+        self.weather = weather if isinstance(weather, Weather) else load_weather(weather)
+        self.price_signal = make_price_signal(price)
+        self.reward_fn = make_reward(reward)
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+        self.method = method
+        for name, value in (("control_interval_s", control_interval_s), ("physics_dt_s", physics_dt_s),
+                            ("episode_days", episode_days)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        self.n_physics_steps = round(control_interval_s / physics_dt_s)
+        if self.n_physics_steps < 1 or abs(self.n_physics_steps * physics_dt_s - control_interval_s) > 1e-9:
+            raise ValueError(f"control_interval_s ({control_interval_s}) must be a whole multiple of "
+                             f"physics_dt_s ({physics_dt_s})")
+        self.control_interval_s = float(control_interval_s)
+        self.physics_dt_s = float(physics_dt_s)
+        self.control_minutes = self.control_interval_s / 60.0
+        if self.control_minutes != int(self.control_minutes):
+            raise ValueError(f"control_interval_s must be a whole number of minutes, got {control_interval_s}")
+        self.control_minutes = int(self.control_minutes)
+        self.episode_steps = round(episode_days * 86400.0 / self.control_interval_s)
+        if abs(self.episode_steps * self.control_interval_s - episode_days * 86400.0) > 1e-6:
+            raise ValueError(f"episode_days ({episode_days}) must be a whole number of control intervals "
+                             f"({self.control_interval_s} s)")
+        heat = self.preset.process_heat_w if process_heat_w is None else process_heat_w
+        if not (isinstance(heat, (int, float)) and math.isfinite(heat) and heat >= 0):
+            raise ValueError(f"process_heat_w must be a finite number >= 0, got {process_heat_w!r}")
+        self.process_heat_w = float(heat)
+        self.params = self.preset.as_vector()
+        self.air_table = inlet_air_table(self.weather, self.preset)
+        self.pressure_pa = np.ascontiguousarray(self.weather.pressure_pa, dtype=np.float64)
+        self.interval_h = self.control_interval_s / 3600.0
+        self.process_energy_kw_k = 0.0042 * self.process_heat_w / 1000.0
+
+        self.obs_table, self.price = _exogenous_table(self.weather, self.price_signal)
+        self.start_minutes = self._allowed_start_minutes(start_dates, exclude_dates)
+        if self.reward_fn.uses_demand_response:
+            self.dr_cap_kw = np.where(self.reward_fn.events.active(self.weather.time),
+                                      self.reward_fn.events.cap_fraction(self.weather.time)
+                                      * self.preset.n_fans * self.preset.fan_power_max_kw, np.inf)
+        else:
+            self.dr_cap_kw = None
+
+        self.discrete = bool(discrete)
+        self.fan_levels_kw = np.asarray(self.preset.fan_levels_kw, dtype=np.float64)
+        p_max = self.preset.fan_power_max_kw
+        if self.discrete:
+            self.action_space = spaces.MultiDiscrete([len(self.fan_levels_kw)] * self.preset.n_fans)
+        else:
+            self.action_space = spaces.Box(0.0, p_max, shape=(self.preset.n_fans,), dtype=np.float32)
+        self.fan_high_kw = float(self.action_space.high[0]) if not self.discrete else p_max
+        low, high = self._observation_bounds()
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        state_columns = slice(_EXOGENOUS_BEFORE_STATE, _EXOGENOUS_BEFORE_STATE + 3)
+        self._state_low, self._state_high = low[state_columns], high[state_columns]
+        self.observation_names = OBSERVATION_NAMES
+
+    # -- spaces -------------------------------------------------------------------------------
+    def _observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Physical bounds; the price columns span [min(0, lowest price), highest price] of the signal."""
+        soc_range = state_of_charge(np.array(BASIN_TEMP_RANGE_C), self.preset)
+        price_low = min(float(self.price.min()), 0.0)
+        price_high = max(float(self.price.max()), price_low + 1.0)  # a constant price still spans a range
+        low = np.array([-70, 0, 30, -70, BASIN_TEMP_RANGE_C[0], soc_range[0], RATE_OF_CHARGE_RANGE[0], -1, -1,
+                        price_low, price_low, price_low], dtype=np.float32)
+        high = np.array([70, 1, 120, 70, BASIN_TEMP_RANGE_C[1], soc_range[1], RATE_OF_CHARGE_RANGE[1], 1, 1,
+                         price_high, price_high, price_high], dtype=np.float32)
+        return low, high
+
+    # -- starts -------------------------------------------------------------------------------
+    def _allowed_start_minutes(self, start_dates, exclude_dates) -> np.ndarray:
+        n_days = len(self.weather) // MINUTES_PER_DAY
+        if start_dates is None:
+            days = set(range(n_days))
+        else:
+            days = {_day_index(self.weather, when, "start_dates") for when in start_dates}
+        days -= {_day_index(self.weather, when, "exclude_dates") for when in exclude_dates}
+        if not days:
+            raise ValueError("no start dates left: start_dates minus exclude_dates is empty")
+        return np.array(sorted(days), dtype=np.int64) * MINUTES_PER_DAY
+
+    def sample_start_minute(self, rng: np.random.Generator) -> int:
+        """Midnight of a day drawn uniformly from the allowed start days."""
+        return int(self.start_minutes[rng.integers(len(self.start_minutes))])
+
+    def resolve_start(self, options: dict | None, rng: np.random.Generator) -> tuple[int, float | None]:
+        """(start minute, initial T_b or None) from reset options ``start`` and ``basin_temp_c``."""
+        options = options or {}
+        unknown = set(options) - {"start", "basin_temp_c"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; known: 'start', 'basin_temp_c'")
+        start = options.get("start")
+        if start is None:
+            minute = self.sample_start_minute(rng)
+        elif isinstance(start, (int, np.integer)) and not isinstance(start, bool):
+            if not 0 <= start < len(self.weather):
+                raise ValueError(f"options['start'] minute index must lie in [0, {len(self.weather)}), got {start}")
+            minute = int(start)
+        elif isinstance(start, (str, np.datetime64, dt.date)):
+            try:
+                minute = self.weather.index_of(start)
+            except (ValueError, TypeError) as error:
+                raise ValueError(f"options['start']: {error}") from None
+        else:
+            raise TypeError(f"options['start'] must be a minute index or a date/datetime, got {start!r}")
+        temp = options.get("basin_temp_c")
+        if temp is not None:
+            if not (isinstance(temp, (int, float, np.floating)) and math.isfinite(temp)
+                    and BASIN_TEMP_RANGE_C[0] <= temp <= BASIN_TEMP_RANGE_C[1]):
+                raise ValueError(f"options['basin_temp_c'] must be a finite °C value in {BASIN_TEMP_RANGE_C}, "
+                                 f"got {temp!r}")
+            temp = float(temp)
+        return minute, temp
+
+    # -- actions ------------------------------------------------------------------------------
+    def fan_power_kw(self, action, num_envs: int | None = None) -> tuple[np.ndarray, Any]:
+        """Fan powers [kW] of one action (shape (2,)) or, given ``num_envs``, of a batch
+        (shape (num_envs, 2)), and whether each action was clipped."""
+        array = np.asarray(action)
+        shape = (self.preset.n_fans,) if num_envs is None else (num_envs, self.preset.n_fans)
+        if array.shape != shape:
+            name = "action" if num_envs is None else "actions"
+            raise ValueError(f"{name} must have shape {shape}, got shape {array.shape}")
+        if not (np.issubdtype(array.dtype, np.number) or array.dtype == np.bool_):
+            raise TypeError(f"action must be numeric, got dtype {array.dtype}")
+        if self.discrete:
+            if not np.issubdtype(array.dtype, np.integer) and not np.all(array == np.round(array)):
+                raise ValueError(f"discrete action must hold integer level indices, got {action!r}")
+            index = array.astype(np.int64)
+            if np.any(index < 0) or np.any(index >= len(self.fan_levels_kw)):
+                raise ValueError(f"discrete action indices must lie in [0, {len(self.fan_levels_kw) - 1}], "
+                                 f"got {action!r}")
+            return self.fan_levels_kw[index], np.zeros(array.shape[:-1], dtype=bool)
+        power = array.astype(np.float64)
+        if not np.all(np.isfinite(power)):
+            raise ValueError(f"action must be finite fan powers in kW, got {action!r}")
+        clipped_power = np.clip(power, 0.0, self.fan_high_kw)
+        return clipped_power, np.any(clipped_power != power, axis=-1)
+
+    # -- observations -------------------------------------------------------------------------
+    def observe(self, minute, basin_temp_c, rate_k_s) -> np.ndarray:
+        """Observation(s) at minute index/indices for T_b [°C] and dT_b/dt [K/s]."""
+        rows = self.obs_table[np.asarray(minute) % len(self.weather)]
+        temp = np.asarray(basin_temp_c, dtype=np.float64)
+        state = np.stack([temp, state_of_charge(temp, self.preset),
+                          rate_of_charge(np.asarray(rate_k_s, dtype=np.float64), self.preset)], axis=-1)
+        # T_b, SoC and RoC are clipped into the Box (info keeps the raw values)
+        state = np.clip(state.astype(np.float32), self._state_low, self._state_high)
+        return np.concatenate([rows[..., :_EXOGENOUS_BEFORE_STATE], state,
+                               rows[..., _EXOGENOUS_BEFORE_STATE:]], axis=-1)
+
+    # -- rewards ------------------------------------------------------------------------------
+    def step_result(self, start_minute, fan_kw: np.ndarray, clipped, basin_temp_c, heat_w, air_flow_kg_s,
+                    excess_ks, violation_ks, rate_k_s) -> StepResult:
+        """Reward and info of a control step that began at ``start_minute`` (scalar or per env)."""
+        minute = np.asarray(start_minute) % len(self.weather)
+        total_kw = fan_kw.sum(axis=-1)
+        outcome = StepOutcome(
+            fan_power_kw=total_kw,
+            fan_energy_kwh=total_kw * self.interval_h,
+            process_energy_kwh=self.process_energy_kw_k * excess_ks / 3600.0,
+            violation_kh=violation_ks / 3600.0,
+            price_eur_per_mwh=self.price[minute],
+            dr_cap_kw=self.dr_cap_kw[minute] if self.dr_cap_kw is not None else np.inf,
+            interval_h=self.interval_h,
+        )
+        reward, terms = self.reward_fn(outcome)
+        info = {
+            "fan_power_kw": fan_kw,
+            "action_clipped": clipped,
+            "air_flow_kg_s": air_flow_kg_s,
+            "heat_rejection_w": heat_w,
+            "process_heat_w": self.process_heat_w,
+            "basin_temp_c": basin_temp_c,
+            "basin_temp_rate_k_per_h": rate_k_s * 3600.0,
+            "price_eur_per_mwh": outcome.price_eur_per_mwh,
+            "fan_energy_kwh": outcome.fan_energy_kwh,
+            "process_energy_kwh": outcome.process_energy_kwh,
+            "cost_eur": outcome.price_eur_per_mwh * (outcome.fan_energy_kwh + outcome.process_energy_kwh) / 1000.0,
+            "violation_kh": outcome.violation_kh,
+            **terms,
+        }
+        return StepResult(reward, info)
+
+    def time_at(self, minute) -> np.ndarray:
+        """Timestamp(s) of minute index/indices (wrapping around the weather year)."""
+        return self.weather.time[np.asarray(minute) % len(self.weather)]

@@ -1,0 +1,246 @@
+"""CoolingTower-v0 and CoolingTowerDiscrete-v0: spaces, starts, steps, rewards, checkers, rendering."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import coolingtower_env  # noqa: F401  (registers the ids)
+from coolingtower_env import PRESETS, physics
+from coolingtower_env.rewards import CostReward, DemandResponseReward, FanEnergyReward
+from coolingtower_env.task import OBSERVATION_NAMES
+
+# The one warning both checkers give, documented in the README: the action is in kW, not [-1, 1].
+ACTION_SPACE_ADVICE = "symmetric and normalized"
+
+
+def make(**kwargs):
+    return gym.make("CoolingTower-v0", **kwargs)
+
+
+def test_spaces_and_observation_names():
+    env = make()
+    assert env.action_space == gym.spaces.Box(0.0, 250.0, (2,), np.float32)
+    assert env.observation_space.shape == (12,) and env.observation_space.dtype == np.float32
+    assert env.unwrapped.observation_names == OBSERVATION_NAMES
+    assert np.all(np.isfinite(env.observation_space.low)) and np.all(np.isfinite(env.observation_space.high))
+    discrete = gym.make("CoolingTowerDiscrete-v0")
+    assert discrete.action_space == gym.spaces.MultiDiscrete([5, 5])
+    package = make(preset="package")
+    assert package.action_space.high.tolist() == [0.25, 0.25]
+
+
+@pytest.mark.parametrize("env_id", ["CoolingTower-v0", "CoolingTowerDiscrete-v0"])
+def test_gymnasium_and_sb3_checkers_pass_with_only_the_documented_warning(env_id):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check_env(gym.make(env_id).unwrapped, skip_render_check=False)
+        sb3_check_env(gym.make(env_id).unwrapped)
+    messages = [str(w.message) for w in caught]
+    unexpected = [m for m in messages if ACTION_SPACE_ADVICE not in m]
+    assert unexpected == []
+    if env_id == "CoolingTower-v0":
+        assert any(ACTION_SPACE_ADVICE in m for m in messages)
+
+
+def test_reset_starts_at_a_midnight_in_steady_state():
+    env = make()
+    obs, info = env.reset(seed=3)
+    task = env.unwrapped.task
+    minute = info["start_minute"]
+    assert minute % 1440 == 0
+    assert obs[OBSERVATION_NAMES.index("time_of_day_cos")] == pytest.approx(1.0)
+    mid_w = 0.5 * 250e3
+    rate = physics.basin_temp_rate_k_s(info["basin_temp_c"], mid_w, mid_w, task.weather.dry_bulb_c[minute],
+                                       task.weather.hum_ratio[minute], task.weather.pressure_pa[minute],
+                                       33e6, task.params)
+    assert abs(rate) < 1e-9
+    assert obs[4] == np.float32(info["basin_temp_c"])
+    assert obs[5] == np.float32((info["basin_temp_c"] - 9.0) * 0.6)
+    assert abs(obs[6]) < 1e-5
+
+
+def test_random_starts_are_seeded_and_respect_exclusions():
+    env = make(exclude_dates=["2017-01-01", "2017-01-02"], start_dates=["2017-01-01", "2017-01-02", "2017-01-03"])
+    starts = {env.reset(seed=s)[1]["start_minute"] for s in range(20)}
+    assert starts == {2 * 1440}
+    env = make()
+    first = [env.reset(seed=7)[1]["start_minute"] for _ in range(2)]
+    assert first[0] == first[1]
+    assert len({env.reset()[1]["start_minute"] for _ in range(30)}) > 20
+    with pytest.raises(ValueError, match="no start dates left"):
+        make(start_dates=["2017-03-01"], exclude_dates=["2017-03-01"])
+
+
+def test_fixed_start_options():
+    env = make()
+    obs, info = env.reset(options={"start": "2017-07-01 06:00"})
+    assert info["time"] == np.datetime64("2017-07-01T06:00")
+    assert info["start_minute"] == 181 * 1440 + 360
+    _, info = env.reset(options={"start": 100, "basin_temp_c": 20.0})
+    assert info["start_minute"] == 100 and info["basin_temp_c"] == 20.0
+    for options, match in [({"start": "2018-05-01"}, "start"), ({"start": 10**9}, "start"),
+                           ({"basin_temp_c": float("nan")}, "basin_temp_c"), ({"begin": 0}, "unknown")]:
+        with pytest.raises(ValueError, match=match):
+            env.reset(options=options)
+    with pytest.raises(TypeError, match="start"):
+        env.reset(options={"start": 1.5})
+
+
+def test_step_advances_time_and_reports_physics():
+    env = make()
+    env.reset(options={"start": "2017-07-01"})
+    obs, reward, terminated, truncated, info = env.step(np.array([200.0, 100.0], dtype=np.float32))
+    assert info["time"] == np.datetime64("2017-07-01T00:15")
+    assert not terminated and not truncated
+    assert info["fan_power_kw"].tolist() == [200.0, 100.0]
+    assert info["fan_energy_kwh"] == pytest.approx(300.0 * 0.25)
+    assert info["process_heat_w"] == 33e6 and info["basin_temp_c"] == pytest.approx(obs[4], abs=1e-4)
+    expected_cost = info["price_eur_per_mwh"] * (info["fan_energy_kwh"] + info["process_energy_kwh"]) / 1000
+    assert info["cost_eur"] == pytest.approx(expected_cost)
+    assert reward == pytest.approx(-(info["energy_cost_eur"] + info["violation_penalty_eur"]))
+    # k_proc (T_b - 9)+ for 15 minutes: 139 kW/K for the paper tower
+    assert info["process_energy_kwh"] == pytest.approx(138.6 * (info["basin_temp_c"] - 9.0) * 0.25, rel=0.02)
+    assert 500.0 < info["air_flow_kg_s"] < 1200.0 and info["heat_rejection_w"] > 0
+
+
+def test_the_trajectory_equals_simulate():
+    env = make()
+    _, info = env.reset(options={"start": "2017-04-10"})
+    actions = np.array([[250.0, 250.0], [0.0, 0.0], [120.0, 30.0], [80.0, 240.0]])
+    temps = [env.step(a)[4]["basin_temp_c"] for a in actions]
+    reference = coolingtower_env.simulate(np.repeat(actions, 15, axis=0), env.unwrapped.task.weather,
+                                          basin_temp0_c=info["basin_temp_c"], start=info["start_minute"])
+    assert np.array_equal(np.array(temps), reference[14::15])
+
+
+def test_episode_truncates_after_a_day_and_follows_the_control_interval():
+    env = make()
+    env.reset(seed=0)
+    flags = [env.step(env.action_space.sample())[3] for _ in range(96)]
+    assert flags[-1] and not any(flags[:-1])
+    hourly = make(control_interval_s=3600, episode_days=2)
+    hourly.reset(seed=0)
+    flags = [hourly.step(np.array([100.0, 100.0]))[3] for _ in range(48)]
+    assert flags[-1] and not any(flags[:-1])
+    for kwargs, match in [({"control_interval_s": 90}, "multiple"), ({"episode_days": 0.01}, "episode_days"),
+                          ({"physics_dt_s": -1}, "physics_dt_s"), ({"method": "ab2"}, "method")]:
+        with pytest.raises(ValueError, match=match):
+            make(**kwargs)
+
+
+def test_actions_are_clipped_and_flagged_or_rejected():
+    env = make()
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([300.0, -5.0]))
+    assert info["action_clipped"] and info["fan_power_kw"].tolist() == [250.0, 0.0]
+    _, _, _, _, info = env.step(np.array([10.0, 20.0]))
+    assert not info["action_clipped"]
+    for bad in ([np.nan, 1.0], [np.inf, 0.0], [1.0, 2.0, 3.0], [[1.0, 2.0]]):
+        with pytest.raises(ValueError, match="action"):
+            env.step(np.array(bad))
+    with pytest.raises(TypeError, match="numeric"):
+        env.step(np.array(["a", "b"]))
+
+
+def test_discrete_actions_map_to_the_paper_levels():
+    env = gym.make("CoolingTowerDiscrete-v0")
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0, 4]))
+    assert info["fan_power_kw"].tolist() == [0.0, 250.0]
+    _, _, _, _, info = env.step(np.array([1, 3]))
+    assert info["fan_power_kw"].tolist() == [100.0, 200.0]
+    with pytest.raises(ValueError, match="indices"):
+        env.step(np.array([5, 0]))
+
+
+def test_reward_variants_return_their_terms():
+    actions = [np.array([250.0, 250.0])] * 4
+    results = {}
+    for reward in ("cost", "fan_energy", "demand_response"):
+        env = make(reward=reward)
+        env.reset(options={"start": "2017-07-03 16:00"})  # a Monday: the DR event starts at 17:00
+        results[reward] = [env.step(a) for a in actions * 2]
+    fan = results["fan_energy"][0]
+    assert fan[1] == pytest.approx(-(125.0 + fan[4]["violation_penalty_kwh"]))
+    cost = results["cost"]
+    dr = results["demand_response"]
+    for (_, r_cost, *_), (_, r_dr, _, _, info) in zip(cost, dr):
+        assert r_dr == pytest.approx(r_cost - info["dr_penalty_eur"])
+    before, during = dr[3][4], dr[4][4]
+    assert before["dr_over_cap_kwh"] == 0.0
+    assert during["dr_over_cap_kwh"] == pytest.approx((500.0 - 250.0) * 0.25)
+    with pytest.raises(ValueError, match="reward"):
+        make(reward="profit")
+    custom = make(reward=CostReward(violation_penalty_eur_per_kh=0.0))
+    assert custom.unwrapped.task.reward_fn.violation_penalty_eur_per_kh == 0.0
+    assert isinstance(make(reward=FanEnergyReward()).unwrapped.task.reward_fn, FanEnergyReward)
+    with pytest.raises(ValueError, match="dr_penalty_eur_per_kwh"):
+        DemandResponseReward(dr_penalty_eur_per_kwh=-1.0)
+
+
+def test_violation_is_penalised_in_winter_with_fans_at_full_power():
+    env = make()
+    env.reset(options={"start": "2017-01-08", "basin_temp_c": 9.5})
+    infos = [env.step(np.array([250.0, 250.0]))[4] for _ in range(8)]
+    violation = sum(i["violation_kh"] for i in infos)
+    assert violation > 0
+    assert sum(i["violation_penalty_eur"] for i in infos) == pytest.approx(500.0 * violation)
+    # the integral is the trapezoid of the distance below 9 °C
+    assert all(i["violation_kh"] <= max(0.0, 9.0 - i["basin_temp_c"]) * 0.25 + 1e-9 for i in infos[-3:])
+
+
+def test_price_sources_and_forecasts():
+    env = make(price=42.0)
+    obs, _ = env.reset(seed=0)
+    assert obs[9:].tolist() == [42.0, 42.0, 42.0]
+    env = make()
+    obs, _ = env.reset(options={"start": "2017-07-03 16:00"})  # Monday: shoulder, then peak
+    assert obs[9:].tolist() == [110.0, 180.0, 180.0]
+    obs, _ = env.reset(options={"start": "2017-07-03 20:00"})
+    assert obs[9:].tolist() == [180.0, 60.0, 60.0]
+    assert env.observation_space.contains(obs)
+
+
+def test_same_seed_same_trajectory_bit_for_bit():
+    def rollout(seed):
+        env = make()
+        obs, _ = env.reset(seed=seed)
+        env.action_space.seed(seed)
+        out = [obs]
+        for _ in range(100):
+            obs, reward, _, truncated, _ = env.step(env.action_space.sample())
+            out.append(np.r_[obs, reward])
+            if truncated:
+                out.append(env.reset()[0])
+        return np.concatenate(out)
+
+    assert np.array_equal(rollout(11), rollout(11))
+    assert not np.array_equal(rollout(11), rollout(12))
+
+
+def test_render_rgb_array():
+    env = make(render_mode="rgb_array")
+    env.reset(seed=0)
+    for _ in range(12):
+        env.step(np.array([150.0, 100.0]))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 0  # something was drawn
+    no_render = make()
+    no_render.reset(seed=0)
+    assert no_render.render() is None
+    with pytest.raises(ValueError, match="render_mode"):
+        coolingtower_env.CoolingTowerEnv(render_mode="ansi")
+
+
+def test_package_preset_env_runs():
+    env = make(preset="package")
+    obs, info = env.reset(seed=1)
+    for _ in range(10):
+        obs, reward, *_ = env.step(env.action_space.sample())
+    assert np.all(np.isfinite(obs)) and np.isfinite(reward)
+    assert env.unwrapped.task.process_heat_w == PRESETS["package"].process_heat_w

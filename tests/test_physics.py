@@ -1,0 +1,204 @@
+"""The truth tower: conservation, integrator accuracy, steady state, monotonicity, presets."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from coolingtower_env import PRESETS, physics, psychrometrics as psy, simulate
+from coolingtower_env.presets import TowerPreset
+
+JULY = 181 * 1440
+
+
+def stepped_fans(rng, n_minutes, p_max_kw, hold_minutes=180):
+    levels = rng.uniform(0.0, p_max_kw, (n_minutes // hold_minutes + 1, 2))
+    return np.repeat(levels, hold_minutes, axis=0)[:n_minutes]
+
+
+@pytest.mark.parametrize("preset", ["paper", "package"])
+@pytest.mark.parametrize("method", ["rk4", "euler"])
+def test_energy_balance_closes(weather, rng, preset, method):
+    tower = PRESETS[preset]
+    fans = stepped_fans(rng, 2 * 1440, tower.fan_power_max_kw)
+    temp0 = 34.0
+    traj = simulate(fans, weather, preset=preset, basin_temp0_c=temp0, start=JULY, method=method,
+                    return_details=True)
+    heat_in_j = np.sum((tower.process_heat_w - traj.heat_rejection_w) * 60.0)
+    stored_j = tower.thermal_mass_j_k * (traj.basin_temp_c[-1] - temp0)
+    assert abs(stored_j) > 1e3 * tower.thermal_mass_j_k * 1e-3  # a real temperature change
+    assert heat_in_j == pytest.approx(stored_j, rel=1e-9)
+    # and step by step
+    steps = np.diff(np.r_[temp0, traj.basin_temp_c]) * tower.thermal_mass_j_k
+    np.testing.assert_allclose(steps, (tower.process_heat_w - traj.heat_rejection_w) * 60.0,
+                               rtol=1e-9, atol=1e-9 * np.abs(steps).max())
+
+
+@pytest.mark.parametrize("preset", ["paper", "package"])
+def test_rk4_matches_solve_ivp_over_a_week(weather, rng, preset):
+    tower = PRESETS[preset]
+    params = tower.as_vector()
+    n_minutes = 7 * 1440
+    fans_kw = stepped_fans(rng, n_minutes, tower.fan_power_max_kw, hold_minutes=240)
+    ours = simulate(fans_kw, weather, preset=preset, basin_temp0_c=30.0, start=JULY)
+    temp = 30.0
+    reference = np.empty(n_minutes)
+    for k in range(n_minutes):
+        m = JULY + k
+        args = (fans_kw[k, 0] * 1e3, fans_kw[k, 1] * 1e3, weather.dry_bulb_c[m], weather.hum_ratio[m],
+                weather.pressure_pa[m], tower.process_heat_w, params)
+        solution = solve_ivp(lambda t, y: [physics.basin_temp_rate_k_s(y[0], *args)], (0.0, 60.0), [temp],
+                             method="DOP853", rtol=1e-10, atol=1e-12)
+        temp = solution.y[0, -1]
+        reference[k] = temp
+    assert np.max(np.abs(ours - reference)) <= 1e-6
+
+
+@pytest.mark.parametrize("preset", ["paper", "package"])
+def test_steady_state_balances_heat(weather, preset):
+    tower = PRESETS[preset]
+    params = tower.as_vector()
+    fan_w = 0.5 * tower.fan_power_max_kw * 1e3
+    m = JULY + 600
+    args = (weather.dry_bulb_c[m], weather.hum_ratio[m], weather.pressure_pa[m], tower.process_heat_w, params)
+    steady = physics.steady_basin_temp_c(fan_w, fan_w, *args)
+    rate = physics.basin_temp_rate_k_s(steady, fan_w, fan_w, *args)
+    # |dT/dt| x C is the heat imbalance: below a watt per MW of process heat
+    assert abs(rate) * tower.thermal_mass_j_k <= 1e-6 * tower.process_heat_w
+    assert physics.basin_temp_rate_k_s(steady + 1.0, fan_w, fan_w, *args) < 0
+    assert physics.basin_temp_rate_k_s(steady - 1.0, fan_w, fan_w, *args) > 0
+    # held weather: the steady state does not move
+    constant = type(weather)(time=weather.time[:100], dry_bulb_c=np.full(100, args[0]),
+                             dew_point_c=np.full(100, weather.dew_point_c[m]),
+                             rel_humidity=np.full(100, weather.rel_humidity[m]),
+                             hum_ratio=np.full(100, args[1]), pressure_pa=np.full(100, args[2]),
+                             wet_bulb_c=np.full(100, weather.wet_bulb_c[m]), source="constant")
+    temps = simulate(np.full((100, 2), 0.5 * tower.fan_power_max_kw), constant, preset=preset,
+                     basin_temp0_c=steady)
+    assert np.max(np.abs(temps - steady)) <= 1e-8
+    default = simulate(np.full((5, 2), 0.5 * tower.fan_power_max_kw), constant, preset=preset)
+    np.testing.assert_allclose(default, steady, atol=1e-8)
+
+
+@pytest.mark.parametrize("preset", ["paper", "package"])
+def test_more_fan_power_gives_colder_water(weather, preset):
+    tower = PRESETS[preset]
+    settings = np.linspace(0.0, tower.fan_power_max_kw, 6)
+    fans = np.repeat(settings[:, None, None], 2, axis=2) * np.ones((1, 3 * 1440, 1))
+    temps = simulate(fans, weather, preset=preset, basin_temp0_c=25.0, start=np.full(len(settings), JULY))
+    assert np.all(np.diff(temps, axis=0) < 0)
+
+
+@pytest.mark.parametrize("preset", ["paper", "package"])
+def test_a_year_at_any_constant_fan_setting_stays_finite(weather, preset):
+    tower = PRESETS[preset]
+    settings = np.r_[np.asarray(tower.fan_levels_kw), 0.37 * tower.fan_power_max_kw]
+    fans = np.repeat(settings[:, None, None], 2, axis=2) * np.ones((1, len(weather), 1))
+    temps = simulate(fans, weather, preset=preset, start=np.zeros(len(settings), dtype=int))
+    assert np.all(np.isfinite(temps))
+    assert np.all((temps > -30.0) & (temps < 80.0))
+
+
+def test_paper_tower_magnitudes(weather):
+    tower = PRESETS["paper"]
+    params = tower.as_vector()
+    m = JULY + 720  # a July noon
+    factor, _ = physics.inlet_air(weather.dry_bulb_c[m], weather.hum_ratio[m], weather.pressure_pa[m], params)
+    one_fan = physics.dry_air_flow_kg_s(physics.fan_term(150e3, 0.0, params), factor, params)
+    assert 400.0 < one_fan < 430.0  # SPEC: ~415 kg/s of air per fan at 150 kW
+    # fans off: free convection only
+    off = physics.dry_air_flow_kg_s(physics.fan_term(0.0, 0.0, params), factor, params)
+    assert off == tower.natural_air_flow_kg_s
+    # fans off, the tower sits in the low-to-high 30s
+    temps = simulate(np.zeros((30 * 1440, 2)), weather, start=JULY)
+    assert 29.0 < temps.min() and temps.max() < 40.0
+
+
+def test_fan_law_matches_its_closed_form(weather):
+    tower = PRESETS["paper"]
+    params = tower.as_vector()
+    m = 1000
+    density = psy.moist_air_density_scalar(weather.dry_bulb_c[m], weather.hum_ratio[m], weather.pressure_pa[m])
+    fan_area = np.pi * 6.2**2 / 4
+    loss = 6.5 + 1.0 + 2 * (132.0 / fan_area) ** 2
+    volume_flow = (2 * 0.55 * 0.95 * 132.0**2 * 200e3 / (loss * density)) ** (1 / 3)
+    factor, _ = physics.inlet_air(weather.dry_bulb_c[m], weather.hum_ratio[m], weather.pressure_pa[m], params)
+    flow = physics.dry_air_flow_kg_s(physics.fan_term(200e3, 200e3, params), factor, params)
+    assert flow == pytest.approx(2 * density * volume_flow / (1 + weather.hum_ratio[m]), rel=1e-12)
+    # the authors' density exponent 1 scales the flow by rho^(-1/3)
+    authors = tower.replace(density_exponent=1.0).as_vector()
+    factor1, _ = physics.inlet_air(weather.dry_bulb_c[m], weather.hum_ratio[m], weather.pressure_pa[m], authors)
+    flow1 = physics.dry_air_flow_kg_s(physics.fan_term(200e3, 200e3, authors), factor1, authors)
+    assert flow1 == pytest.approx(flow * density ** (-1 / 3), rel=1e-12)
+
+
+def test_package_design_point_and_effectiveness():
+    tower = PRESETS["package"]
+    params = tower.as_vector()
+    pressure = 101_325.0
+    hum_ratio = psy.hum_ratio_from_wet_bulb_scalar(35.0, 25.56, pressure)
+    factor, enthalpy = physics.inlet_air(35.0, hum_ratio, pressure, params)
+    flow = physics.dry_air_flow_kg_s(physics.fan_term(250.0, 250.0, params), factor, params)
+    assert flow == pytest.approx(1.468, rel=1e-12)
+    # Braun's effectiveness stays within [0, 1] and Q_t is bounded by the ideal exchange
+    for basin in (20.0, 30.0, 40.0):
+        heat = physics.heat_rejection_w(basin, flow, enthalpy, pressure, tower.process_heat_w, params)
+        water_in = basin + tower.process_heat_w / (tower.water_flow_kg_s * 4186.0)
+        ideal = flow * (psy.sat_air_enthalpy_scalar(water_in, pressure) - enthalpy)
+        assert 0.0 <= heat / ideal <= 1.0
+
+
+def test_euler_converges_to_rk4(weather, rng):
+    fans = stepped_fans(rng, 1440, 250.0)
+    rk4 = simulate(fans, weather, basin_temp0_c=30.0, start=JULY)
+    euler = simulate(fans, weather, basin_temp0_c=30.0, start=JULY, method="euler")
+    assert 1e-4 < np.max(np.abs(euler - rk4)) < 0.5
+
+
+def test_batched_simulation_equals_single_runs_bit_for_bit(weather, rng):
+    fans = rng.uniform(0, 250, (3, 500, 2))
+    starts = np.array([0, JULY, len(weather) - 100])  # the last one wraps into January
+    batch = simulate(fans, weather, start=starts, basin_temp0_c=[20.0, 25.0, 30.0])
+    for b in range(3):
+        single = simulate(fans[b], weather, start=int(starts[b]), basin_temp0_c=[20.0, 25.0, 30.0][b])
+        assert np.array_equal(batch[b], single)
+
+
+def test_process_heat_series_and_dt(weather):
+    fans = np.full((120, 2), 150.0)
+    steady = simulate(fans, weather, basin_temp0_c=25.0, start=JULY)
+    more_heat = simulate(fans, weather, basin_temp0_c=25.0, start=JULY, process_heat_w=np.full(120, 40e6))
+    assert np.all(more_heat > steady)
+    half = simulate(np.repeat(fans, 2, axis=0), weather, basin_temp0_c=25.0, start=JULY, dt_s=30.0)
+    assert np.max(np.abs(half[1::2] - steady)) < 1e-4
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"fan_power_kw": np.full((5, 3), 100.0)}, "shape"),
+    ({"fan_power_kw": np.full((5, 2), np.nan)}, "fan_power_kw must be finite"),
+    ({"fan_power_kw": np.full((5, 2), -1.0)}, ">= 0"),
+    ({"start": 10**7}, "start must lie"),
+    ({"start": 1.5}, "start must be an int"),
+    ({"method": "rk45"}, "method"),
+    ({"dt_s": 0.0}, "dt_s"),
+    ({"preset": "huge"}, "preset"),
+    ({"process_heat_w": np.ones(4)}, "process_heat_w must broadcast"),
+    ({"basin_temp0_c": np.inf}, "basin_temp0_c must be finite"),
+])
+def test_simulate_rejects_bad_input(weather, kwargs, match):
+    call = {"fan_power_kw": np.full((5, 2), 100.0), **kwargs}
+    fans = call.pop("fan_power_kw")
+    error = TypeError if match == "start must be an int" else ValueError
+    with pytest.raises(error, match=match):
+        simulate(fans, weather, **call)
+
+
+def test_preset_validation_names_the_field():
+    with pytest.raises(ValueError, match="basin_volume_m3"):
+        PRESETS["paper"].replace(basin_volume_m3=-1.0)
+    with pytest.raises(ValueError, match="heat_rejection"):
+        PRESETS["paper"].replace(heat_rejection="magic")
+    with pytest.raises(ValueError, match="fan_levels_kw"):
+        PRESETS["paper"].replace(fan_levels_kw=(0.0, 300.0))
+    assert isinstance(PRESETS["package"], TowerPreset)
+    with pytest.raises(AttributeError):
+        PRESETS["paper"].basin_volume_m3 = 1.0
