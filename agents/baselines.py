@@ -18,27 +18,40 @@ it never depends on the observation layout.
 The actions are fan powers in kW even for ``CoolingTowerDiscrete-v0``; :func:`to_env_action`
 maps them onto the env's action space (nearest discrete level there).
 
-Default thresholds of the thermostat (paper preset, "cost" reward, Greensboro weather)
-----------------------------------------------------------------------------------------
-The "cost" reward charges price x (fan energy + process energy) with the process energy
-k_proc (T_b - 9 °C)+, k_proc = 139 kW/K, plus 500 EUR per K·h outside [9, 36] °C.
-A cooler basin is therefore cheaper as long as the tower can cool it: one kelvin less saves
-139 kW of process power, while the fans' marginal cooling per kW falls with power (the
-air flow grows with P^(1/3)). Measured on the truth (constant fans, whole weeks), the best
-constant power is about 150 kW per fan in summer, where T_b never gets below about 16 °C even
-at 2 x 250 kW, but in winter any fan power above about 25 kW per fan drives T_b below the
-9 °C floor (the band and its penalty bite), while fans off let it rise to 30+ °C. A useful
-all-season thermostat must therefore (a) switch the fans *off* (``low_kw`` = 0) when the basin
-approaches the floor, since at 0.4 P_max the winter basin still falls to 1-5 °C, and (b) put
-its band low enough to be reached in winter, yet so that summer simply means "fans high".
-The basin is fast (with fans off it heats by ~30 K/h, i.e. up to ~8 K per 15-minute step;
-time constant 20-30 min at high fans), so a narrow dead band is useless: T_b overshoots by
-several kelvin whatever the thresholds are. The defaults, chosen by sweeping thresholds and
-levels over tuning weeks that exclude the documented evaluation weeks (see the report in
-``docs``), are: fans at ``high_kw`` = 0.6 P_max (150 kW) above 16 °C, off below 13 °C.
-0.6 P_max rather than P_max because in summer (T_b above 16 °C nearly always) the thermostat
-is then the best constant controller, and in winter a gentler high level lowers the overshoot
-below the floor.
+Default parameters (paper preset, "cost" reward, Greensboro TMY3 weather)
+---------------------------------------------------------------------------
+The "cost" reward charges price x (fan energy + process energy), the process energy being
+k_proc (T_b - 9 °C)+ with k_proc = 139 kW/K, plus 500 EUR per K·h outside [9, 36] °C. A cooler
+basin is cheaper as long as the fans can cool it cheaply: one kelvin less saves 139 kW of
+process power, while the cooling per fan kW falls with power (air flow ~ P^(1/3)). Measured on
+the truth with constant fans over whole weeks: in summer the best constant power is about
+150 kW per fan (0.6 P_max; T_b stays above ~16 °C even at 2 x 250 kW, so the band never bites),
+whereas in winter anything above ~25 kW per fan drives T_b below the 9 °C floor and fans off
+let it rise to 30+ °C. The basin is fast: with the fans off it heats by up to ~30 K/h (several
+kelvin per 15-minute step), with the fans on its time constant is 20-30 min.
+
+Thermostat: on above 13 °C, off below 11 °C, ``high_kw`` = 0.6 P_max, ``low_kw`` = 0.1 P_max.
+  - The band sits just above the floor, so in summer (T_b > 13 °C always) the thermostat is
+    the best constant controller (0.6 P_max), and in winter it keeps the basin as cold as the
+    floor allows (the process energy is lowest there) with ~2 K of margin for the overshoot.
+  - ``low_kw`` = 0.1 P_max rather than off: fans off heat the basin by several kelvin per step
+    and the next "on" phase then undershoots below 9 °C; 25 kW per fan roughly balances Q_p on
+    cold days. 0.6 P_max rather than P_max for the same reason (and because it is the summer
+    optimum).
+  - The suggested 26/22 °C with 1.0/0.4 P_max is far worse: 0.4 P_max alone drives a winter
+    basin to 1-5 °C (~600 K·h outside the band over the tuning weeks).
+  Chosen by a grid search (on 12-26 °C, dead band 1-6 K, high 0.4-1.0 P_max, low 0-0.4 P_max)
+  over 12 one-week periods, one per month, that exclude the evaluation weeks starting
+  2017-01-09 and 2017-07-01: 13/11 °C with 0.6/0.1 P_max is within ~1 % of the best reward sum
+  found and has the fewest band violations (~1 K·h in 12 weeks) among the near-best settings.
+
+Wet-bulb approach: approach 2 K, gain 0.1 P_max per K (25 kW/K), target floor T_b,min + 4 K.
+  In this model (air leaves saturated at T_b + 9 K) the basin gets below the wet bulb in
+  summer (T_b - T_wb ~ -0.4 K at 150 kW per fan, -1.5 K at full fans), so the classic 5 K
+  design approach runs the fans too slowly in summer (~7 % higher reward cost over the tuning
+  weeks); approaches -2..2 K are within ~2 % of each other, 2 K is the smallest "physical"
+  (positive) one. The floor (13 °C) keeps the winter target inside the band; a higher gain
+  makes the rule overshoot at the 15-minute step.
 """
 
 from __future__ import annotations
@@ -205,16 +218,16 @@ class Thermostat:
         on_above_c: switch to ``high_kw`` above this basin temperature [°C].
         off_below_c: switch to ``low_kw`` below this basin temperature [°C]; < ``on_above_c``.
         high_kw: fan power when cooling [kW]; None = 0.6 P_max.
-        low_kw: fan power when not cooling [kW]; None = 0 (off).
+        low_kw: fan power when not cooling [kW]; None = 0.1 P_max.
         initial_high: the state when the first T_b lies inside the dead band.
 
     The defaults are tuned for the "paper" tower with the "cost" reward (module docstring).
     """
 
-    DEFAULT_ON_ABOVE_C = 16.0
-    DEFAULT_OFF_BELOW_C = 13.0
+    DEFAULT_ON_ABOVE_C = 13.0
+    DEFAULT_OFF_BELOW_C = 11.0
     DEFAULT_HIGH_FRACTION = 0.6
-    DEFAULT_LOW_FRACTION = 0.0
+    DEFAULT_LOW_FRACTION = 0.1
 
     def __init__(self, env: Any, on_above_c: float = DEFAULT_ON_ABOVE_C, off_below_c: float = DEFAULT_OFF_BELOW_C,
                  high_kw: float | None = None, low_kw: float | None = None,
@@ -268,22 +281,20 @@ class WetBulbApproach:
     Args:
         env: the env (or task) whose P_max, band and observation layout to use.
         approach_k: target T_b - T_wb [K].
-        gain_kw_per_k: proportional gain [kW per K of error], per fan; None = 0.2 P_max / K.
+        gain_kw_per_k: proportional gain [kW per K of error], per fan; None = 0.1 P_max / K.
         bias_kw: fan power at zero error [kW]; None = P_max / 2.
         floor_margin_k: the target never goes below T_b,min + this [K]; None = no floor.
 
-    Measured on the paper tower (saturated-hot-water model, the air leaves at T_b + 9 K) the
-    basin reaches T_wb - 3 K at full fans in summer, so a 5 K approach is a moderate target,
-    while the cost optimum lies nearer T_wb - 2 K: the rule is a plausible operator rule, not
-    an optimiser.
+    The defaults (2 K, 0.1 P_max per K, floor margin 4 K) are justified in the module docstring;
+    the rule is a plausible operator rule, not an optimiser.
     """
 
-    def __init__(self, env: Any, approach_k: float = 5.0, gain_kw_per_k: float | None = None,
+    def __init__(self, env: Any, approach_k: float = 2.0, gain_kw_per_k: float | None = None,
                  bias_kw: float | None = None, floor_margin_k: float | None = 4.0) -> None:
         self.spec = control_spec(env)
         p_max = self.spec.fan_power_max_kw
         self.approach_k = _check_finite("WetBulbApproach", "approach_k", approach_k)
-        gain = 0.2 * p_max if gain_kw_per_k is None else gain_kw_per_k
+        gain = 0.1 * p_max if gain_kw_per_k is None else gain_kw_per_k
         self.gain_kw_per_k = _check_finite("WetBulbApproach", "gain_kw_per_k", gain)
         if self.gain_kw_per_k < 0:
             raise ValueError(f"WetBulbApproach.gain_kw_per_k must be >= 0, got {gain_kw_per_k!r}")

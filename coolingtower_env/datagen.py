@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from coolingtower_env import physics
@@ -82,7 +83,7 @@ COLUMN_UNITS = {
 }
 COLUMNS = tuple(COLUMN_UNITS)
 
-ScheduleFn = Callable[[int, np.random.Generator, "str | TowerPreset"], np.ndarray]
+ScheduleFn = Callable[[int, np.random.Generator, str | TowerPreset], np.ndarray]
 
 
 def _check_minutes(n_minutes: int) -> int:
@@ -96,6 +97,7 @@ def _hold_schedule(n_minutes: int, rng: np.random.Generator, min_hold: int,
                    draw_levels: Callable[[np.random.Generator, int], np.ndarray]) -> np.ndarray:
     """(n, 2) fan powers: per fan, levels held for drawn durations [min], cut at n minutes."""
     out = np.empty((n_minutes, N_FANS))
+    # Child streams (Generator.spawn) make the fans statistically independent of each other.
     streams = rng.spawn(2 * N_FANS)
     for fan in range(N_FANS):
         duration_rng, level_rng = streams[2 * fan], streams[2 * fan + 1]
@@ -173,7 +175,7 @@ def _start_index(start: int | TimeLike, weather: Weather) -> int:
 
 
 def generate_dataset(*, schedule: str = "paper", days: float = 365, seed: int = 0,
-                     preset: str | TowerPreset = "paper", weather: Weather | None = None,
+                     preset: str | TowerPreset = "paper", weather: Weather | str | os.PathLike[str] | None = None,
                      start: int | TimeLike = 0, noise_std_k: float = 0.05,
                      process_heat_w: float | np.ndarray | None = None) -> pd.DataFrame:
     """Simulate one row per minute of fan schedule, weather and basin temperature.
@@ -184,7 +186,8 @@ def generate_dataset(*, schedule: str = "paper", days: float = 365, seed: int = 
         seed: seeds ``np.random.default_rng``; the schedule and the noise use separate
             child streams, so ``noise_std_k`` never changes the schedule.
         preset: preset name or :class:`TowerPreset`.
-        weather: minute weather; None loads the default (Greensboro TMY3).
+        weather: minute weather, or a weather file for :func:`load_weather`; None loads
+            the default (Greensboro TMY3).
         start: first minute, a weather index or a time on the weather's grid.
         noise_std_k: standard deviation of the Gaussian noise on T_b [K] (0 = none).
         process_heat_w: Q_p [W]: None for the preset's constant, a scalar, or one value per minute.
@@ -202,14 +205,16 @@ def generate_dataset(*, schedule: str = "paper", days: float = 365, seed: int = 
             or not math.isfinite(noise_std_k) or noise_std_k < 0):
         raise ValueError(f"noise_std_k must be a finite number >= 0 [K], got {noise_std_k!r}")
     tower = get_preset(preset)
-    weather = load_weather() if weather is None else weather
+    weather = weather if isinstance(weather, Weather) else load_weather(weather)
     first = _start_index(start, weather)
     heat = np.asarray(tower.process_heat_w if process_heat_w is None else process_heat_w, dtype=np.float64)
     if heat.ndim == 0:
         heat = np.full(n_minutes, float(heat))
-    if heat.shape != (n_minutes,) or not np.all(np.isfinite(heat)):
-        raise ValueError(f"process_heat_w must be a finite scalar or {n_minutes} finite values [W], "
-                         f"got shape {heat.shape}")
+    if heat.shape != (n_minutes,):
+        raise ValueError(f"process_heat_w must be a scalar or have shape ({n_minutes},) [W], got shape {heat.shape}")
+    if not np.all(np.isfinite(heat)):
+        bad = int(np.argmin(np.isfinite(heat)))
+        raise ValueError(f"process_heat_w must be finite [W], got {heat[bad]!r} at minute {bad}")
 
     schedule_rng, noise_rng = np.random.default_rng(int(seed)).spawn(2)
     fans = SCHEDULES[schedule](n_minutes, schedule_rng, tower)
@@ -221,9 +226,7 @@ def generate_dataset(*, schedule: str = "paper", days: float = 365, seed: int = 
                      process_heat_w=heat)
     noisy = truth + noise_std_k * noise_rng.standard_normal(n_minutes)
 
-    rows = first + np.arange(n_minutes)
-    wraps = rows[-1] >= len(weather)
-    index = rows % len(weather) if wraps else slice(first, first + n_minutes)
+    index = (first + np.arange(n_minutes)) % len(weather)  # the weather year repeats
     columns = {"time": weather.time[first] + np.arange(n_minutes).astype("timedelta64[m]"),
                "fan1_kw": fans[:, 0], "fan2_kw": fans[:, 1], "process_heat_w": heat}
     columns.update({name: getattr(weather, name)[index] for name in WEATHER_COLUMNS})
@@ -265,21 +268,24 @@ def _sidecar(path: Path) -> Path:
     return path.with_name(path.name + ".meta.json")
 
 
-def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write`` on a fresh temp file next to ``path``, then move it over ``path``.
+def _atomic_write(writers: dict[Path, Callable[[Path], None]]) -> None:
+    """Write each file to a fresh temp file next to it, then move them all into place.
 
-    os.replace is atomic within a directory, so readers see the old file or the complete
-    new one; on any failure the temp file is removed and ``path`` is untouched.
+    os.replace is atomic within a directory, so a reader sees an old file or a complete new
+    one. All temp files are written before the first replace, so a failed write (disk full,
+    a serialisation error) leaves every target untouched; temp files never stay behind.
     """
-    temp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    temps = {path: path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp") for path in writers}
     try:
-        write(temp)
-        with open(temp, "rb+") as handle:  # flush to disk before the rename makes it visible
-            os.fsync(handle.fileno())
-        os.replace(temp, path)
-    except BaseException:
-        temp.unlink(missing_ok=True)
-        raise
+        for path, write in writers.items():
+            write(temps[path])
+            with open(temps[path], "rb+") as handle:  # on disk before the rename makes it visible
+                os.fsync(handle.fileno())
+        for path, temp in temps.items():
+            os.replace(temp, path)
+    finally:
+        for temp in temps.values():
+            temp.unlink(missing_ok=True)
 
 
 def save_dataset(df: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
@@ -304,11 +310,10 @@ def save_dataset(df: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     if suffix == ".parquet":
         table = pa.Table.from_pandas(frame, preserve_index=False)
         table = table.replace_schema_metadata({**table.schema.metadata, METADATA_KEY: text.encode("utf-8")})
-        _atomic_write(path, lambda temp: pq.write_table(table, temp))
+        _atomic_write({path: lambda temp: pq.write_table(table, temp)})
     else:
-        # The data file goes last: a reader that finds it finds its matching sidecar.
-        _atomic_write(_sidecar(path), lambda temp: temp.write_text(text, encoding="utf-8"))
-        _atomic_write(path, lambda temp: frame.to_csv(temp, index=False))
+        _atomic_write({_sidecar(path): lambda temp: temp.write_text(text, encoding="utf-8"),
+                       path: lambda temp: frame.to_csv(temp, index=False)})
     return path
 
 
@@ -348,16 +353,13 @@ def load_dataset(path: str | os.PathLike[str]) -> pd.DataFrame:
         if not sidecar.is_file():
             raise ValueError(f"{path}: metadata sidecar {sidecar} not found; not written by save_dataset")
         metadata = _parse_metadata(sidecar.read_bytes(), str(sidecar))
+        # pyarrow's CSV reader parses floats exactly (pandas' C parser before 3.0 could be
+        # off by one ulp), so the round trip is bit-exact; time is read as naive ns.
+        options = pacsv.ConvertOptions(column_types={"time": pa.timestamp("ns")})
         try:
-            # round_trip: the C parser's default float conversion can be off by one ulp.
-            frame = pd.read_csv(path, float_precision="round_trip")
-        except (ValueError, pd.errors.ParserError) as error:
+            frame = pacsv.read_csv(path, convert_options=options).to_pandas()
+        except pa.ArrowException as error:
             raise ValueError(f"{path}: not readable as CSV: {error}") from error
-        if "time" in frame.columns:
-            try:
-                frame["time"] = pd.to_datetime(frame["time"], format="ISO8601").astype("datetime64[ns]")
-            except (ValueError, TypeError) as error:
-                raise ValueError(f"{path}: column 'time' is not ISO 8601 times: {error}") from error
     missing = [column for column in COLUMNS if column not in frame.columns]
     if missing:
         raise ValueError(f"{path}: dataset columns {missing} missing; found {list(frame.columns)}")

@@ -175,6 +175,15 @@ def test_wraps_around_the_weather_year_and_custom_heat(weather):
     np.testing.assert_array_equal(df["basin_temp_c"], expected)
 
 
+def test_weather_from_file(tmp_path):
+    frame = pd.DataFrame({"time": pd.date_range("2020-06-01", periods=48, freq="h"),
+                          "dry_bulb_c": 25.0, "pressure_pa": 101_000.0, "dew_point_c": 15.0})
+    frame.to_csv(tmp_path / "weather.csv", index=False)
+    df = generate_dataset(days=1, weather=tmp_path / "weather.csv", noise_std_k=0)
+    assert df.attrs["metadata"]["weather_source"].endswith("weather.csv")
+    assert (df["dry_bulb_c"] == 25.0).all() and df["time"].iloc[0] == pd.Timestamp("2020-06-01")
+
+
 def test_package_preset(weather):
     df = generate_dataset(days=1, preset="package", schedule="rich", weather=weather)
     assert df["fan1_kw"].max() <= 0.25 and (df["process_heat_w"] == 40e3).all()
@@ -185,13 +194,16 @@ def test_package_preset(weather):
 def test_year_smoke(weather):
     df = generate_dataset(weather=weather, schedule="rich")
     assert len(df) == YEAR and df["time"].iloc[-1] == pd.Timestamp("2017-12-31 23:59")
-    assert df["basin_temp_c"].between(0, 60).all()
+    # No freezing model: full fans on a cold night take the paper tower a few K below 0 °C.
+    assert df["basin_temp_c"].between(-10, 45).all()
 
 
 # -- files -------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])
 def test_round_trip(dataset, tmp_path, suffix):
+    # overwriting an existing file works too
+    save_dataset(dataset.iloc[:3], tmp_path / f"data{suffix}")
     path = save_dataset(dataset, tmp_path / f"data{suffix}")
     assert path == tmp_path / f"data{suffix}"
     loaded = load_dataset(path)
@@ -213,7 +225,9 @@ def test_parquet_metadata_key(dataset, tmp_path):
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])
 def test_failed_write_leaves_old_file(dataset, tmp_path, monkeypatch, suffix):
     path = tmp_path / f"data{suffix}"
-    save_dataset(dataset.iloc[:10], path)
+    old = dataset.iloc[:10].copy()
+    old.attrs = {"metadata": {**dataset.attrs["metadata"], "seed": 99}}
+    save_dataset(old, path)
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
 
     def fail_midway(data, target, **kwargs):
@@ -229,13 +243,14 @@ def test_failed_write_leaves_old_file(dataset, tmp_path, monkeypatch, suffix):
         save_dataset(dataset, path)
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
     monkeypatch.undo()
-    assert len(load_dataset(path)) == 10
+    assert len(load_dataset(path)) == 10 and load_dataset(path).attrs["metadata"]["seed"] == 99
 
 
-def test_failed_replace_leaves_no_temp(dataset, tmp_path, monkeypatch):
-    path = tmp_path / "data.parquet"
+@pytest.mark.parametrize("suffix", [".parquet", ".csv"])
+def test_failed_replace_leaves_no_temp(dataset, tmp_path, monkeypatch, suffix):
+    path = tmp_path / f"data{suffix}"
     save_dataset(dataset.iloc[:10], path)
-    before = path.read_bytes()
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
 
     def refuse(*args):
         raise PermissionError("no")
@@ -243,7 +258,7 @@ def test_failed_replace_leaves_no_temp(dataset, tmp_path, monkeypatch):
     monkeypatch.setattr(os, "replace", refuse)
     with pytest.raises(PermissionError):
         save_dataset(dataset, path)
-    assert [p.name for p in tmp_path.iterdir()] == ["data.parquet"] and path.read_bytes() == before
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
 def test_file_errors(dataset, tmp_path):
@@ -266,6 +281,11 @@ def test_file_errors(dataset, tmp_path):
     csv.with_name("plain.csv.meta.json").write_text("[1, 2]")
     with pytest.raises(ValueError, match="corrupt"):
         load_dataset(csv)
+    bad_time = tmp_path / "bad_time.csv"
+    dataset.iloc[:3].assign(time="yesterday").to_csv(bad_time, index=False)
+    bad_time.with_name("bad_time.csv.meta.json").write_text("{}")
+    with pytest.raises(ValueError, match="bad_time.csv.*CSV"):
+        load_dataset(bad_time)
     garbage = tmp_path / "garbage.parquet"
     garbage.write_bytes(b"not parquet at all")
     with pytest.raises(ValueError, match="garbage.parquet"):

@@ -1,0 +1,122 @@
+"""Benchmarks of the truth tower, each next to a reference measured in the same run.
+
+    python scripts/bench.py            # full run (about a minute)
+    python scripts/bench.py --quick    # fewer repetitions
+
+Prints steps per second of CoolingTower-v0 (15-min control, 60 s RK4 physics) in a single
+env and in the native vector env (1024 and 4096 envs), the time to simulate a year of minutes,
+and CartPole-v1 (single and its 64-env vector env) as the reference, with ratios and the
+targets of the truth-env issue. Numba compilation is excluded (everything is warmed up first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import coolingtower_env  # noqa: F401  (registers the ids)
+from coolingtower_env import load_weather, simulate
+
+TARGETS = {"single_env_steps_per_s": 20_000, "vector_4096_env_steps_per_s": 500_000, "year_simulation_s": 2.0}
+
+
+def best_rate(run, repeats: int) -> float:
+    """The best of ``repeats`` runs of ``run() -> (count, seconds)``, as count per second."""
+    return max(count / seconds for count, seconds in (run() for _ in range(repeats)))
+
+
+def single_env_rate(env_id: str, n_steps: int, repeats: int) -> float:
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(n_steps)]
+
+    def run():
+        start = time.perf_counter()
+        for action in actions:
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        return n_steps, time.perf_counter() - start
+
+    run()
+    return best_rate(run, repeats)
+
+
+def vector_env_rate(env_id: str, num_envs: int, n_steps: int, repeats: int) -> float:
+    vector = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
+    vector.reset(seed=0)
+    vector.action_space.seed(0)
+    actions = [vector.action_space.sample() for _ in range(n_steps)]
+
+    def run():
+        start = time.perf_counter()
+        for action in actions:
+            vector.step(action)
+        return n_steps * num_envs, time.perf_counter() - start
+
+    run()
+    return best_rate(run, repeats)
+
+
+def year_simulation_seconds(repeats: int) -> float:
+    weather = load_weather()
+    fans = np.random.default_rng(0).uniform(0.0, 250.0, (len(weather), 2))
+    simulate(fans[:10], weather)
+    timings = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        simulate(fans, weather)
+        timings.append(time.perf_counter() - start)
+    return min(timings)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="fewer steps and repetitions")
+    parser.add_argument("--json", help="also write the results to this JSON file")
+    args = parser.parse_args()
+    repeats = 2 if args.quick else 5
+    steps = 5_000 if args.quick else 20_000
+
+    results = {
+        "single_env_steps_per_s": single_env_rate("CoolingTower-v0", steps, repeats),
+        "cartpole_single_steps_per_s": single_env_rate("CartPole-v1", steps, repeats),
+        "vector_1024_env_steps_per_s": vector_env_rate("CoolingTower-v0", 1024, 20 if args.quick else 50, repeats),
+        "vector_4096_env_steps_per_s": vector_env_rate("CoolingTower-v0", 4096, 10 if args.quick else 25, repeats),
+        "cartpole_vector_64_env_steps_per_s": vector_env_rate("CartPole-v1", 64, steps // 10, repeats),
+        "year_simulation_s": year_simulation_seconds(repeats),
+    }
+    results["physics_minutes_per_s_4096"] = results["vector_4096_env_steps_per_s"] * 15
+
+    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
+    rows = [
+        ("CoolingTower-v0 single env [steps/s]", "single_env_steps_per_s", "cartpole_single_steps_per_s"),
+        ("CoolingTower vector 1024 [env-steps/s]", "vector_1024_env_steps_per_s", "cartpole_vector_64_env_steps_per_s"),
+        ("CoolingTower vector 4096 [env-steps/s]", "vector_4096_env_steps_per_s", "cartpole_vector_64_env_steps_per_s"),
+        ("CartPole-v1 single [steps/s]", "cartpole_single_steps_per_s", None),
+        ("CartPole-v1 vector 64 [env-steps/s]", "cartpole_vector_64_env_steps_per_s", None),
+    ]
+    print(f"{'benchmark':44s} {'value':>14s} {'vs CartPole':>12s} {'target':>10s}")
+    for label, key, reference in rows:
+        ratio = f"{results[key] / results[reference]:.3f}x" if reference else ""
+        target = f">= {TARGETS[key]:,}" if key in TARGETS else ""
+        print(f"{label:44s} {results[key]:14,.0f} {ratio:>12s} {target:>10s}")
+    print(f"{'year of minutes, one tower (simulate) [s]':44s} {results['year_simulation_s']:14.3f} "
+          f"{'':>12s} {'<= 2.0':>10s}")
+    lower_is_better = {"year_simulation_s"}
+    met = {key: (results[key] <= target if key in lower_is_better else results[key] >= target)
+           for key, target in TARGETS.items()}
+    print("targets met: " + ", ".join(f"{key}={'yes' if ok else 'NO'}" for key, ok in met.items()))
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(results, handle, indent=2)
+
+
+if __name__ == "__main__":
+    main()
