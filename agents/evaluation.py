@@ -16,10 +16,8 @@ written atomically (temporary file + ``os.replace``).
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
-import tempfile
 import time as time_module
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -29,6 +27,7 @@ import numpy as np
 
 from agents.baselines import REFERENCE_BASELINE, BASELINES, Controller, control_spec, make_baseline, to_env_action
 from agents.kpi import EpisodeLog, kpi_table, kpis
+from coolingtower_env.files import atomic_write, atomic_write_text
 
 __all__ = ["evaluate_baselines", "run_controller", "save_comparison_figure", "save_episode_figure",
            "steps_per_day"]
@@ -93,37 +92,19 @@ def run_controller(env: Any, controller: Controller, *, start: Any, days: float 
 
 
 # -- files --------------------------------------------------------------------------------------
-@contextlib.contextmanager
-def _atomic_path(path: Path):
-    """Yield a temporary path next to ``path``; on success it replaces ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(handle)
-    try:
-        yield Path(temporary)
-        os.replace(temporary, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temporary)
-        raise
-
-
 def _write_text(path: Path, text: str) -> None:
-    with _atomic_path(path) as temporary:
-        temporary.write_text(text, encoding="utf-8")
+    atomic_write_text(path, text)
 
 
 def _write_csv(path: Path, frame) -> None:
-    with _atomic_path(path) as temporary:
-        frame.to_csv(temporary, index=False)
+    atomic_write({path: lambda temp: frame.to_csv(temp, index=False)})
 
 
 def _save_figure(figure, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     try:
-        with _atomic_path(path) as temporary:
-            figure.savefig(temporary, dpi=110, format="png")
+        atomic_write({path: lambda temp: figure.savefig(temp, dpi=110, format="png")})
     finally:
         plt.close(figure)
 

@@ -34,7 +34,6 @@ import json
 import math
 import numbers
 import os
-import uuid
 from collections.abc import Callable
 from pathlib import Path
 
@@ -45,6 +44,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from coolingtower_env import physics
+from coolingtower_env.files import atomic_write
 from coolingtower_env.presets import TowerPreset, get_preset
 from coolingtower_env.simulation import simulate
 from coolingtower_env.weather import TimeLike, Weather, load_weather
@@ -268,26 +268,6 @@ def _sidecar(path: Path) -> Path:
     return path.with_name(path.name + ".meta.json")
 
 
-def _atomic_write(writers: dict[Path, Callable[[Path], None]]) -> None:
-    """Write each file to a fresh temp file next to it, then move them all into place.
-
-    os.replace is atomic within a directory, so a reader sees an old file or a complete new
-    one. All temp files are written before the first replace, so a failed write (disk full,
-    a serialisation error) leaves every target untouched; temp files never stay behind.
-    """
-    temps = {path: path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp") for path in writers}
-    try:
-        for path, write in writers.items():
-            write(temps[path])
-            with open(temps[path], "rb+") as handle:  # on disk before the rename makes it visible
-                os.fsync(handle.fileno())
-        for path, temp in temps.items():
-            os.replace(temp, path)
-    finally:
-        for temp in temps.values():
-            temp.unlink(missing_ok=True)
-
-
 def save_dataset(df: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     """Write a dataset with its ``attrs["metadata"]``: ``.parquet`` or ``.csv`` (+ ``.meta.json``).
 
@@ -310,9 +290,9 @@ def save_dataset(df: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     if suffix == ".parquet":
         table = pa.Table.from_pandas(frame, preserve_index=False)
         table = table.replace_schema_metadata({**table.schema.metadata, METADATA_KEY: text.encode("utf-8")})
-        _atomic_write({path: lambda temp: pq.write_table(table, temp)})
+        atomic_write({path: lambda temp: pq.write_table(table, temp)})
     else:
-        _atomic_write({_sidecar(path): lambda temp: temp.write_text(text, encoding="utf-8"),
+        atomic_write({_sidecar(path): lambda temp: temp.write_text(text, encoding="utf-8"),
                        path: lambda temp: frame.to_csv(temp, index=False)})
     return path
 

@@ -188,16 +188,32 @@ def _ufunc(scalar_function, n_args: int, target: str = "cpu"):
     return ufunc
 
 
-sat_vapor_pressure_pa = _ufunc(sat_vapor_pressure_pa_scalar, 1)
-hum_ratio_from_vapor_pressure = _ufunc(hum_ratio_from_vapor_pressure_scalar, 2)
-sat_hum_ratio = _ufunc(sat_hum_ratio_scalar, 2)
-hum_ratio_from_rel_humidity = _ufunc(hum_ratio_from_rel_humidity_scalar, 3)
-hum_ratio_from_dew_point = _ufunc(hum_ratio_from_dew_point_scalar, 2)
-rel_humidity_from_hum_ratio = _ufunc(rel_humidity_from_hum_ratio_scalar, 3)
-moist_air_enthalpy = _ufunc(moist_air_enthalpy_scalar, 2)
-sat_air_enthalpy = _ufunc(sat_air_enthalpy_scalar, 2)
-moist_air_density = _ufunc(moist_air_density_scalar, 3)
-dew_point_from_hum_ratio = _ufunc(dew_point_from_hum_ratio_scalar, 3)
-hum_ratio_from_wet_bulb = _ufunc(hum_ratio_from_wet_bulb_scalar, 3)
-# the iterative solve is the one cost of loading a year of weather: spread it over the cores
-wet_bulb_from_hum_ratio = _ufunc(wet_bulb_from_hum_ratio_scalar, 3, target="parallel")
+# The numpy ufuncs are built on first use (module __getattr__): each costs ~0.1 s to load from
+# numba's cache, which would otherwise be paid by every import of the package.
+_UFUNCS = {
+    "sat_vapor_pressure_pa": (sat_vapor_pressure_pa_scalar, 1, "cpu"),
+    "hum_ratio_from_vapor_pressure": (hum_ratio_from_vapor_pressure_scalar, 2, "cpu"),
+    "sat_hum_ratio": (sat_hum_ratio_scalar, 2, "cpu"),
+    "hum_ratio_from_rel_humidity": (hum_ratio_from_rel_humidity_scalar, 3, "cpu"),
+    "hum_ratio_from_dew_point": (hum_ratio_from_dew_point_scalar, 2, "cpu"),
+    "rel_humidity_from_hum_ratio": (rel_humidity_from_hum_ratio_scalar, 3, "cpu"),
+    "moist_air_enthalpy": (moist_air_enthalpy_scalar, 2, "cpu"),
+    "sat_air_enthalpy": (sat_air_enthalpy_scalar, 2, "cpu"),
+    "moist_air_density": (moist_air_density_scalar, 3, "cpu"),
+    "dew_point_from_hum_ratio": (dew_point_from_hum_ratio_scalar, 3, "cpu"),
+    "hum_ratio_from_wet_bulb": (hum_ratio_from_wet_bulb_scalar, 3, "cpu"),
+    # the iterative solve is the one cost of loading a year of weather: spread it over the cores
+    "wet_bulb_from_hum_ratio": (wet_bulb_from_hum_ratio_scalar, 3, "parallel"),
+}
+
+
+def __getattr__(name: str):
+    if name not in _UFUNCS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    ufunc = _ufunc(*_UFUNCS[name])
+    globals()[name] = ufunc
+    return ufunc
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_UFUNCS))

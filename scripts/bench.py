@@ -5,7 +5,7 @@
 
 Prints steps per second of CoolingTower-v0 (15-min control, 60 s RK4 physics) in a single
 env and in the native vector env (1024 and 4096 envs), the time to simulate a year of minutes,
-and CartPole-v1 (single and its 64-env vector env) as the reference, with ratios and the
+the time to generate and write a year's dataset, and CartPole-v1 (single and its 64-env vector env) as the reference, with ratios and the
 targets of the truth-env issue. Numba compilation is excluded (everything is warmed up first).
 """
 
@@ -14,15 +14,21 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import tempfile
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 import coolingtower_env  # noqa: F401  (registers the ids)
 from coolingtower_env import load_weather, simulate
+from coolingtower_env.datagen import generate_dataset, save_dataset
+from coolingtower_env.files import atomic_write_text
 
-TARGETS = {"single_env_steps_per_s": 20_000, "vector_4096_env_steps_per_s": 500_000, "year_simulation_s": 2.0}
+TARGETS = {"single_env_steps_per_s": 20_000, "vector_4096_env_steps_per_s": 500_000, "year_simulation_s": 2.0,
+           "dataset_year_s": 2.0}
+LOWER_IS_BETTER = {"year_simulation_s", "dataset_year_s"}
 
 
 def best_rate(run, repeats: int) -> float:
@@ -76,6 +82,19 @@ def year_simulation_seconds(repeats: int) -> float:
     return min(timings)
 
 
+def dataset_year_seconds(repeats: int) -> float:
+    """What ``coolingtower simulate --days 365`` does: generate the paper-schedule year and write Parquet."""
+    with tempfile.TemporaryDirectory() as directory:
+        path = Path(directory) / "year.parquet"
+        generate_dataset(days=1)
+        timings = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            save_dataset(generate_dataset(schedule="paper", days=365, seed=0), path)
+            timings.append(time.perf_counter() - start)
+    return min(timings)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer steps and repetitions")
@@ -91,6 +110,7 @@ def main() -> None:
         "vector_4096_env_steps_per_s": vector_env_rate("CoolingTower-v0", 4096, 10 if args.quick else 25, repeats),
         "cartpole_vector_64_env_steps_per_s": vector_env_rate("CartPole-v1", 64, steps // 10, repeats),
         "year_simulation_s": year_simulation_seconds(repeats),
+        "dataset_year_s": dataset_year_seconds(repeats),
     }
     results["physics_minutes_per_s_4096"] = results["vector_4096_env_steps_per_s"] * 15
 
@@ -109,13 +129,13 @@ def main() -> None:
         print(f"{label:44s} {results[key]:14,.0f} {ratio:>12s} {target:>10s}")
     print(f"{'year of minutes, one tower (simulate) [s]':44s} {results['year_simulation_s']:14.3f} "
           f"{'':>12s} {'<= 2.0':>10s}")
-    lower_is_better = {"year_simulation_s"}
-    met = {key: (results[key] <= target if key in lower_is_better else results[key] >= target)
+    print(f"{'year dataset generated + Parquet written [s]':44s} {results['dataset_year_s']:14.3f} "
+          f"{'':>12s} {'<= 2.0':>10s}")
+    met = {key: (results[key] <= target if key in LOWER_IS_BETTER else results[key] >= target)
            for key, target in TARGETS.items()}
     print("targets met: " + ", ".join(f"{key}={'yes' if ok else 'NO'}" for key, ok in met.items()))
     if args.json:
-        with open(args.json, "w") as handle:
-            json.dump(results, handle, indent=2)
+        atomic_write_text(args.json, json.dumps(results, indent=2))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,69 @@
+"""The ``coolingtower`` command line, called in-process and as the installed console script."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from agents.cli import main
+from coolingtower_env.datagen import load_dataset
+
+
+def test_simulate_writes_a_dataset_with_metadata(tmp_path, capsys):
+    out = tmp_path / "rich.parquet"
+    assert main(["simulate", "--schedule", "rich", "--days", "0.5", "--seed", "3", "--out", str(out)]) == 0
+    frame = load_dataset(out)
+    assert len(frame) == 720
+    assert frame.attrs["metadata"]["schedule"] == "rich" and frame.attrs["metadata"]["seed"] == 3
+    assert "wrote 720 minutes" in capsys.readouterr().out
+
+
+def test_simulate_csv_equals_parquet(tmp_path):
+    for suffix in ("parquet", "csv"):
+        assert main(["simulate", "--days", "0.25", "--out", str(tmp_path / f"d.{suffix}")]) == 0
+    parquet, csv = load_dataset(tmp_path / "d.parquet"), load_dataset(tmp_path / "d.csv")
+    pd.testing.assert_frame_equal(parquet, csv)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["simulate", "--days", "-1", "--out", "x.parquet"], "days"),
+    (["simulate", "--days", "1", "--out", "x.txt"], "suffix"),
+    (["simulate", "--days", "1", "--noise-std-k", "-0.1", "--out", "x.parquet"], "noise_std_k"),
+    (["evaluate", "--days", "1", "--preset", "nope"], "nope"),
+])
+def test_bad_arguments_exit_2_with_a_message(tmp_path, monkeypatch, capsys, argv, message):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())  # nothing half-written
+
+
+def test_unknown_baseline_is_refused():
+    with pytest.raises(SystemExit, match="unknown"):
+        main(["evaluate", "--baseline", "thermostat,bogus", "--days", "1"])
+
+
+def test_evaluate_prints_the_kpi_table_and_saves_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["evaluate", "--baseline", "thermostat", "--start", "2017-03-06", "--days", "1",
+                 "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "| fan_energy_mwh" in printed and "thermostat" in printed and "constant-mid" in printed
+    assert {"kpis.csv", "kpis.md", "thermostat.png", "constant-mid.png", "basin_temp_comparison.png"} <= {
+        path.name for path in out.iterdir()}
+
+
+def test_evaluate_with_constant_price(tmp_path, capsys):
+    assert main(["evaluate", "--baseline", "constant-max", "--days", "1", "--price", "100",
+                 "--reward", "fan_energy"]) == 0
+    assert "reward fan_energy" in capsys.readouterr().out
+
+
+def test_console_script_is_installed():
+    script = Path(sys.executable).with_name("coolingtower")  # installed next to the interpreter
+    result = subprocess.run([str(script), "--help"], capture_output=True, text=True, check=False)
+    assert result.returncode == 0 and "simulate" in result.stdout and "evaluate" in result.stdout
