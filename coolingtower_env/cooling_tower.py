@@ -106,6 +106,7 @@ class CoolingTowerEnv(gym.Env):
         rate = physics.basin_temp_rate_k_s(temp, mid_w, mid_w, dry_bulb, hum_ratio, pressure,
                                            self.task.process_heat_w, self.task.params)
         self._minute, self._basin_temp_c, self._steps = minute, temp, 0
+        self._start_plant(minute, temp)
         self._history = [(minute, temp, np.nan, np.nan)] if self.render_mode else []
         info = {"basin_temp_c": temp, "time": self.task.time_at(minute), "start_minute": minute}
         return self.task.observe(minute, temp, rate), info
@@ -113,11 +114,7 @@ class CoolingTowerEnv(gym.Env):
     def step(self, action):
         fan_kw, clipped = self.task.fan_power_kw(action)
         task = self.task
-        temp, heat, flow, excess_ks, violation_ks, rate = physics.advance_control_step(
-            self._basin_temp_c, fan_kw[0] * 1000.0, fan_kw[1] * 1000.0, task.air_table, task.pressure_pa,
-            self._minute, task.n_physics_steps, task.physics_dt_s, task.process_heat_w,
-            physics.METHODS[task.method], task.params, task.preset.basin_temp_min_c,
-            task.preset.basin_temp_min_c, task.preset.basin_temp_max_c)
+        temp, heat, flow, excess_ks, violation_ks, rate = self._advance_plant(fan_kw)
         result = task.step_result(self._minute, fan_kw, bool(clipped), temp, heat, flow,
                                   excess_ks, violation_ks, rate)
         self._minute += task.control_minutes
@@ -128,6 +125,20 @@ class CoolingTowerEnv(gym.Env):
             self._history.append((self._minute, temp, fan_kw[0], fan_kw[1]))
         truncated = self._steps >= task.episode_steps
         return task.observe(self._minute, temp, rate), float(result.reward), False, truncated, result.info
+
+    def _start_plant(self, minute: int, basin_temp_c: float) -> None:
+        """Hook for plants with internal state (the surrogate's model); the truth has none."""
+
+    def _advance_plant(self, fan_kw: np.ndarray) -> tuple[float, float, float, float, float, float]:
+        """One control interval with ``fan_kw`` held: (T_b [°C], mean Q_t [W], mean m_a [kg/s],
+        (T_b - T_ref)+ [K·s], band violation [K·s], dT_b/dt at the end [K/s]), as
+        :func:`coolingtower_env.physics.advance_control_step`."""
+        task = self.task
+        return physics.advance_control_step(
+            self._basin_temp_c, fan_kw[0] * 1000.0, fan_kw[1] * 1000.0, task.air_table, task.pressure_pa,
+            self._minute, task.n_physics_steps, task.physics_dt_s, task.process_heat_w,
+            physics.METHODS[task.method], task.params, task.preset.basin_temp_min_c,
+            task.preset.basin_temp_min_c, task.preset.basin_temp_max_c)
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -188,7 +199,22 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
                                                      hum_ratio[j], pressure[j], heat[j], self.task.params)
                          for j in range(len(index))])
         self._minute[index], self._basin_temp_c[index], self._steps[index] = minute, temp, 0
+        self._start_plants(index, minute, temp)
         return temp, rate
+
+    def _start_plants(self, index: np.ndarray, minute: np.ndarray, basin_temp_c: np.ndarray) -> None:
+        """Hook for plants with internal state (the surrogate's model); the truth has none."""
+
+    def _advance_plants(self, fan_kw: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`CoolingTowerEnv._advance_plant` for all sub-envs: six arrays of shape (num_envs,)."""
+        task = self.task
+        out = self._out
+        physics.advance_control_step_batch(
+            self._basin_temp_c, np.ascontiguousarray(fan_kw * 1000.0), task.air_table, task.pressure_pa, self._minute,
+            task.n_physics_steps, task.physics_dt_s, task.process_heat_w, physics.METHODS[task.method],
+            task.params, task.preset.basin_temp_min_c, task.preset.basin_temp_min_c,
+            task.preset.basin_temp_max_c, out)
+        return tuple(out[:, j].copy() for j in range(6))
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         if seed is None or isinstance(seed, (int, np.integer)):
@@ -210,13 +236,7 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
     def step(self, actions):
         task = self.task
         fan_kw, clipped = task.fan_power_kw(actions, self.num_envs)
-        out = self._out
-        physics.advance_control_step_batch(
-            self._basin_temp_c, np.ascontiguousarray(fan_kw * 1000.0), task.air_table, task.pressure_pa, self._minute,
-            task.n_physics_steps, task.physics_dt_s, task.process_heat_w, physics.METHODS[task.method],
-            task.params, task.preset.basin_temp_min_c, task.preset.basin_temp_min_c,
-            task.preset.basin_temp_max_c, out)
-        temp, heat, flow, excess_ks, violation_ks, rate = (out[:, j].copy() for j in range(6))
+        temp, heat, flow, excess_ks, violation_ks, rate = self._advance_plants(fan_kw)
         result = task.step_result(self._minute, fan_kw, clipped, temp, heat, flow, excess_ks, violation_ks, rate)
         self._minute += task.control_minutes
         self._basin_temp_c[:] = temp
