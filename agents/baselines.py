@@ -1,4 +1,4 @@
-"""Rule-based baseline controllers for the cooling-tower envs.
+"""Baseline controllers for the cooling-tower envs: rules and the MPC reference.
 
 Every controller follows one interface, :class:`Controller`: ``reset()`` at the start of an
 evaluation and ``act(obs, info) -> fan powers [kW], shape (n_fans,)`` at every control step.
@@ -14,6 +14,7 @@ it never depends on the observation layout.
 | "constant-max" | both fans at P_max |
 | "thermostat" | hysteresis on T_b: ``high_kw`` above ``on_above_c``, ``low_kw`` below ``off_below_c``, hold in between |
 | "wet-bulb-approach" | proportional rule holding T_b at max(T_wb + approach, band floor + margin) |
+| "mpc" | receding-horizon optimum over 24 h with perfect forecasts on the truth model (:mod:`agents.mpc`) |
 
 The actions are fan powers in kW even for ``CoolingTowerDiscrete-v0``; :func:`to_env_action`
 maps them onto the env's action space (nearest discrete level there).
@@ -66,6 +67,7 @@ import numpy as np
 __all__ = [
     "BASELINES", "ConstantPower", "Controller", "ControlSpec", "Thermostat", "WetBulbApproach",
     "baseline_names", "constant_max", "constant_mid", "constant_min", "control_spec", "make_baseline",
+    "model_predictive_control",
     "to_env_action",
 ]
 
@@ -325,12 +327,20 @@ class WetBulbApproach:
                 f"bias_kw={self.bias_kw:g}, floor_margin_k={self.floor_margin_k})")
 
 
+def model_predictive_control(env: Any, **kwargs: Any) -> Controller:
+    """Receding-horizon MPC with perfect forecasts on the truth model (:mod:`agents.mpc`)."""
+    from agents.mpc import ModelPredictiveControl  # mpc builds on this module
+
+    return ModelPredictiveControl(env, **kwargs)
+
+
 BASELINES: Mapping[str, Callable[..., Controller]] = {
     "constant-min": constant_min,
     "constant-mid": constant_mid,
     "constant-max": constant_max,
     "thermostat": Thermostat,
     "wet-bulb-approach": WetBulbApproach,
+    "mpc": model_predictive_control,
 }
 """Baseline name -> factory ``(env, **kwargs) -> Controller``."""
 

@@ -273,6 +273,29 @@ def advance_control_step_batch(basin_temp_c: np.ndarray, fan_w: np.ndarray, air_
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
+def control_sequences_batch(basin_temp_c: float, fan_w: np.ndarray, air_table: np.ndarray,
+                            pressure_pa: np.ndarray, start_minute: int, control_minutes: int, n_steps: int,
+                            dt_s: float, process_heat_w: float, method: int, params: np.ndarray,
+                            reference_temp_c: float, band_low_c: float, band_high_c: float,
+                            out: np.ndarray) -> None:
+    """Candidate fan sequences from one state: ``fan_w`` (batch, steps, 2) [W] held per control step.
+
+    Sequence b runs :func:`advance_control_step` step after step from ``basin_temp_c`` at minute
+    ``start_minute``; ``out[b, j]`` gets step j's six results. A model-predictive controller
+    evaluates a plan and its perturbations (finite-difference gradient) in one parallel call.
+    """
+    for b in numba.prange(fan_w.shape[0]):
+        temp = basin_temp_c
+        for j in range(fan_w.shape[1]):
+            result = advance_control_step(temp, fan_w[b, j, 0], fan_w[b, j, 1], air_table, pressure_pa,
+                                          start_minute + j * control_minutes, n_steps, dt_s, process_heat_w,
+                                          method, params, reference_temp_c, band_low_c, band_high_c)
+            for k in range(6):
+                out[b, j, k] = result[k]
+            temp = result[0]
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
 def steady_basin_temp_batch(fan_w: np.ndarray, dry_bulb_c: np.ndarray, hum_ratio: np.ndarray,
                             pressure_pa: np.ndarray, process_heat_w: np.ndarray,
                             params: np.ndarray) -> np.ndarray:

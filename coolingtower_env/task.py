@@ -249,12 +249,13 @@ class TowerTask:
                                rows[..., _EXOGENOUS_BEFORE_STATE:]], axis=-1)
 
     # -- rewards ------------------------------------------------------------------------------
-    def step_result(self, start_minute, fan_kw: np.ndarray, clipped, basin_temp_c, heat_w, air_flow_kg_s,
-                    excess_ks, violation_ks, rate_k_s) -> StepResult:
-        """Reward and info of a control step that began at ``start_minute`` (scalar or per env)."""
+    def step_outcome(self, start_minute, fan_kw: np.ndarray, excess_ks, violation_ks) -> StepOutcome:
+        """The reward's inputs for control step(s) that began at ``start_minute`` (any leading shape):
+        ``fan_kw`` [kW] has a last axis over fans, ``excess_ks`` = ∫(T_b - T_ref)+ dt and
+        ``violation_ks`` = ∫ band violation dt over the step [K·s]."""
         minute = np.asarray(start_minute) % len(self.weather)
         total_kw = fan_kw.sum(axis=-1)
-        outcome = StepOutcome(
+        return StepOutcome(
             fan_power_kw=total_kw,
             fan_energy_kwh=total_kw * self.interval_h,
             process_energy_kwh=self.process_energy_kw_k * excess_ks / 3600.0,
@@ -263,6 +264,11 @@ class TowerTask:
             dr_cap_kw=self.dr_cap_kw[minute] if self.dr_cap_kw is not None else np.inf,
             interval_h=self.interval_h,
         )
+
+    def step_result(self, start_minute, fan_kw: np.ndarray, clipped, basin_temp_c, heat_w, air_flow_kg_s,
+                    excess_ks, violation_ks, rate_k_s) -> StepResult:
+        """Reward and info of a control step that began at ``start_minute`` (scalar or per env)."""
+        outcome = self.step_outcome(start_minute, fan_kw, excess_ks, violation_ks)
         reward, terms = self.reward_fn(outcome)
         info = {
             "fan_power_kw": fan_kw,

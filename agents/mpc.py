@@ -1,0 +1,151 @@
+"""Model-predictive control on the truth model: the reference optimum of the baselines.
+
+At every control step the controller plans the fan powers of the next ``horizon_h`` hours
+(24 h by default) with perfect forecasts of weather and price (the env's own tables), by
+maximising the env's own reward summed over the plan, simulated with the truth physics
+(:func:`coolingtower_env.physics.control_sequences_batch`, the same compiled step as the env).
+It applies the first step of the plan and re-plans at the next step (receding horizon).
+
+Decision variables: one power per block of ``block_steps`` control steps (hourly by default), the
+same for both fans. That loses nothing: the reward depends on the fans through their total
+energy and the air flow, which grows with P_1^(1/3) + P_2^(1/3); for any pair, the equal split
+with the same air flow ((P_1^(1/3) + P_2^(1/3)) / 2)³ x 2 uses at most as much power (power-mean
+inequality), so an optimal plan can always use equal fans.
+
+The optimiser is scipy's L-BFGS-B within [0, P_max] with a forward-difference gradient: the plan
+and its one-variable perturbations are simulated in a single parallel call (one tower per
+variable), which is cheaper here than a torch graph of 1440 RK4 minutes. The next plan starts
+from the previous one shifted by a step (warm start), so later solves need few iterations.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from agents.baselines import control_spec
+from coolingtower_env import physics
+
+__all__ = ["ModelPredictiveControl"]
+
+
+def _check_positive(name: str, value: Any, integer: bool = False) -> None:
+    kinds = (int, np.integer) if integer else (int, float, np.integer, np.floating)
+    if isinstance(value, bool) or not isinstance(value, kinds) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"ModelPredictiveControl.{name} must be a positive {'int' if integer else 'number'}, "
+                         f"got {value!r}")
+
+
+class ModelPredictiveControl:
+    """Receding-horizon optimal control of the fans with perfect forecasts on the truth model.
+
+    Args:
+        env: a CoolingTower env (truth or surrogate; the plan always uses the truth physics of
+            its task's preset, weather, price and reward).
+        horizon_h: planning horizon [h]; a whole number of control steps.
+        block_steps: control steps per decision variable (default 4: hourly moves, re-planned
+            every step; 1 = a power for every step, ~4x slower and measured 0.7 % better on a March day).
+        max_iterations: L-BFGS-B iterations per plan after the first one.
+        first_iterations: iterations of the first plan of a run (no warm start yet).
+        perturbation_kw: finite-difference step of the gradient [kW].
+    """
+
+    def __init__(self, env: Any, horizon_h: float = 24.0, block_steps: int = 4, max_iterations: int = 15,
+                 first_iterations: int = 60, perturbation_kw: float | None = None) -> None:
+        self.spec = control_spec(env)
+        base = getattr(env, "unwrapped", env)
+        self.task = getattr(base, "task", base)
+        if not hasattr(self.task, "air_table"):
+            raise TypeError(f"ModelPredictiveControl needs a CoolingTower env (with a task), got {env!r}")
+        _check_positive("horizon_h", horizon_h)
+        _check_positive("block_steps", block_steps, integer=True)
+        _check_positive("max_iterations", max_iterations, integer=True)
+        _check_positive("first_iterations", first_iterations, integer=True)
+        steps = horizon_h * 3600.0 / self.task.control_interval_s
+        if abs(steps - round(steps)) > 1e-9 or round(steps) % block_steps:
+            raise ValueError(f"ModelPredictiveControl.horizon_h ({horizon_h}) must be a whole number of blocks of "
+                             f"{block_steps} control step(s) of {self.task.control_interval_s:g} s")
+        self.horizon_h = float(horizon_h)
+        self.horizon_steps = round(steps)
+        self.block_steps = int(block_steps)
+        self.n_blocks = self.horizon_steps // self.block_steps
+        self.max_iterations = int(max_iterations)
+        self.first_iterations = int(first_iterations)
+        p_max = self.spec.fan_power_max_kw
+        self.perturbation_kw = 2e-3 * p_max if perturbation_kw is None else float(perturbation_kw)
+        _check_positive("perturbation_kw", self.perturbation_kw)
+        self._plan_kw: np.ndarray | None = None
+        self._out = np.empty((self.n_blocks + 1, self.horizon_steps, 6))
+        self.last_plan_reward = math.nan
+
+    def reset(self) -> None:
+        self._plan_kw = None
+
+    # -- the plan's value and gradient --------------------------------------------------------
+    def _rewards(self, basin_temp_c: float, minute: int, block_kw: np.ndarray) -> np.ndarray:
+        """Reward summed over the horizon for each row of ``block_kw`` (batch, n_blocks) [kW]."""
+        task = self.task
+        step_kw = np.repeat(block_kw, self.block_steps, axis=1)
+        fan_kw = np.repeat(step_kw[:, :, None], self.spec.n_fans, axis=2)
+        out = self._out[:len(block_kw)]
+        physics.control_sequences_batch(
+            basin_temp_c, np.ascontiguousarray(fan_kw * 1000.0), task.air_table, task.pressure_pa, minute,
+            task.control_minutes, task.n_physics_steps, task.physics_dt_s, task.process_heat_w,
+            physics.METHODS[task.method], task.params, task.preset.basin_temp_min_c,
+            task.preset.basin_temp_min_c, task.preset.basin_temp_max_c, out)
+        starts = minute + task.control_minutes * np.arange(self.horizon_steps)
+        outcome = task.step_outcome(np.broadcast_to(starts, out.shape[:2]), fan_kw, out[:, :, 3], out[:, :, 4])
+        reward, _ = task.reward_fn(outcome)
+        return np.asarray(reward).sum(axis=1)
+
+    def _objective(self, block_kw: np.ndarray, basin_temp_c: float, minute: int) -> tuple[float, np.ndarray]:
+        """(negative planned reward, its forward-difference gradient) for L-BFGS-B."""
+        step = self.perturbation_kw
+        # Perturb towards the inside of [0, P_max] so every candidate is a valid fan power.
+        signs = np.where(block_kw + step <= self.spec.fan_power_max_kw, 1.0, -1.0)
+        candidates = np.repeat(block_kw[None, :], self.n_blocks + 1, axis=0)
+        candidates[1:] += np.diag(signs * step)
+        rewards = self._rewards(basin_temp_c, minute, candidates)
+        gradient = -(rewards[1:] - rewards[0]) / (signs * step)
+        return -float(rewards[0]), gradient
+
+    def plan(self, basin_temp_c: float, minute: int, initial_kw: np.ndarray | None = None,
+             iterations: int | None = None) -> np.ndarray:
+        """The optimised power per block [kW] from state ``basin_temp_c`` at weather minute ``minute``."""
+        p_max = self.spec.fan_power_max_kw
+        start = np.full(self.n_blocks, 0.5 * p_max) if initial_kw is None else np.clip(initial_kw, 0.0, p_max)
+        result = minimize(self._objective, start, args=(float(basin_temp_c), int(minute)), jac=True,
+                          method="L-BFGS-B", bounds=[(0.0, p_max)] * self.n_blocks,
+                          options={"maxiter": iterations or self.max_iterations})
+        self.last_plan_reward = -float(result.fun)
+        return np.asarray(result.x)
+
+    # -- Controller interface -----------------------------------------------------------------
+    def _minute(self, info: dict) -> int:
+        if "time" not in info:
+            raise ValueError("ModelPredictiveControl needs info['time'] (the env's current time) to forecast")
+        time = np.datetime64(info["time"], "m")
+        minute = int((time - self.task.weather.time[0].astype("datetime64[m]")) // np.timedelta64(1, "m"))
+        return minute % len(self.task.weather)
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        temp = float(info["basin_temp_c"]) if "basin_temp_c" in info else float(
+            np.asarray(obs).reshape(-1)[self.spec.index("basin_temp_c")])
+        if not math.isfinite(temp):
+            raise ValueError(f"ModelPredictiveControl: basin temperature is not finite: {temp!r}")
+        minute = self._minute(info)
+        if self._plan_kw is None:
+            self._plan_kw = self.plan(temp, minute, iterations=self.first_iterations)
+        else:
+            # Shift by one control step: within a block only the block's remaining length changes,
+            # which the next solve absorbs; the last block repeats.
+            warm = np.concatenate([self._plan_kw[1:], self._plan_kw[-1:]]) if self.block_steps == 1 else self._plan_kw
+            self._plan_kw = self.plan(temp, minute, initial_kw=warm)
+        return np.full(self.spec.n_fans, float(self._plan_kw[0]))
+
+    def __repr__(self) -> str:
+        return (f"ModelPredictiveControl(horizon_h={self.horizon_h:g}, block_steps={self.block_steps}, "
+                f"max_iterations={self.max_iterations})")
