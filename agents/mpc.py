@@ -14,8 +14,8 @@ inequality), so an optimal plan can always use equal fans.
 
 The optimiser is scipy's L-BFGS-B within [0, P_max] with a forward-difference gradient: the plan
 and its one-variable perturbations are simulated in a single parallel call (one tower per
-variable), which is cheaper here than a torch graph of 1440 RK4 minutes. The next plan starts
-from the previous one shifted by a step (warm start), so later solves need few iterations.
+variable), which is cheaper here than a torch graph of 1440 RK4 minutes. Each solve starts from
+the best of the previous plan shifted by a step (warm start) and the constant plans.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ class ModelPredictiveControl:
             every step; 1 = a power for every step, ~4x slower and measured 0.7 % better on a March day).
         max_iterations: L-BFGS-B iterations per plan after the first one.
         first_iterations: iterations of the first plan of a run (no warm start yet).
-        perturbation_kw: finite-difference step of the gradient [kW].
+        perturbation_kw: finite-difference step of the gradient [kW]; None = 0.01 P_max.
     """
 
     def __init__(self, env: Any, horizon_h: float = 24.0, block_steps: int = 4, max_iterations: int = 15,
@@ -75,10 +75,12 @@ class ModelPredictiveControl:
         self.max_iterations = int(max_iterations)
         self.first_iterations = int(first_iterations)
         p_max = self.spec.fan_power_max_kw
-        self.perturbation_kw = 2e-3 * p_max if perturbation_kw is None else float(perturbation_kw)
+        # 1 % of P_max: wider than the free-convection plateau of the paper tower (flow floor below
+        # ~2 kW per fan), so a plan that starts with the fans off still sees the gain of switching on.
+        self.perturbation_kw = 0.01 * p_max if perturbation_kw is None else float(perturbation_kw)
         _check_positive("perturbation_kw", self.perturbation_kw)
         self._plan_kw: np.ndarray | None = None
-        self._out = np.empty((self.n_blocks + 1, self.horizon_steps, 6))
+        self._out = np.empty((max(self.n_blocks + 1, 12), self.horizon_steps, 6))
         self.last_plan_reward = math.nan
 
     def reset(self) -> None:
@@ -112,11 +114,28 @@ class ModelPredictiveControl:
         gradient = -(rewards[1:] - rewards[0]) / (signs * step)
         return -float(rewards[0]), gradient
 
+    def _initial_plan(self, basin_temp_c: float, minute: int, initial_kw: np.ndarray | None) -> np.ndarray:
+        """The best of the constant plans at 0, 0.1, ..., 1 P_max and ``initial_kw``, in one batch.
+
+        Why: with the fans nearly off the air flow sits on its free-convection floor, where the
+        reward does not depend on the fans; a local optimiser started there (or drawn there)
+        sees a zero gradient and stays. Starting from the best constant plan avoids that trap.
+        """
+        p_max = self.spec.fan_power_max_kw
+        candidates = [np.full(self.n_blocks, fraction * p_max) for fraction in np.linspace(0.0, 1.0, 11)]
+        if initial_kw is not None:
+            candidates.append(np.clip(initial_kw, 0.0, p_max))
+        candidates = np.array(candidates)
+        return candidates[int(np.argmax(self._rewards(basin_temp_c, minute, candidates)))]
+
     def plan(self, basin_temp_c: float, minute: int, initial_kw: np.ndarray | None = None,
              iterations: int | None = None) -> np.ndarray:
-        """The optimised power per block [kW] from state ``basin_temp_c`` at weather minute ``minute``."""
+        """The optimised power per block [kW] from state ``basin_temp_c`` at weather minute ``minute``.
+
+        The optimiser starts from the best of ``initial_kw`` and the constant plans (:meth:`_initial_plan`).
+        """
         p_max = self.spec.fan_power_max_kw
-        start = np.full(self.n_blocks, 0.5 * p_max) if initial_kw is None else np.clip(initial_kw, 0.0, p_max)
+        start = self._initial_plan(basin_temp_c, minute, initial_kw)
         result = minimize(self._objective, start, args=(float(basin_temp_c), int(minute)), jac=True,
                           method="L-BFGS-B", bounds=[(0.0, p_max)] * self.n_blocks,
                           options={"maxiter": iterations or self.max_iterations})

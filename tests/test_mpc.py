@@ -32,7 +32,7 @@ def test_planned_reward_equals_the_env_rolled_out_with_the_plan(env):
 
 
 def test_gradient_matches_central_differences(env):
-    mpc = ModelPredictiveControl(env, horizon_h=4.0)
+    mpc = ModelPredictiveControl(env, horizon_h=4.0, perturbation_kw=0.1)
     _, info = env.reset(options={"start": "2017-03-06 12:00"})
     plan_kw = np.array([60.0, 90.0, 120.0, 150.0])
     value, gradient = mpc._objective(plan_kw, info["basin_temp_c"], info["start_minute"])
