@@ -46,12 +46,196 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.price is not None:
         env_kwargs["price"] = _price_argument(args.price)
     results = evaluate_baselines(names, env_kwargs=env_kwargs, start=args.start, days=args.days,
-                                 out_dir=args.out)
+                                 out_dir=args.out, controllers=_load_agents(args.agent))
     print(f"{args.days:g} days from {args.start}, preset {args.preset}, reward {args.reward}")
     print(kpi_table(results))
     if args.out:
         print(f"wrote KPIs, per-step CSVs and figures to {Path(args.out).resolve()}")
     return 0
+
+
+def _load_agents(paths: Sequence[str] | None) -> dict[str, object]:
+    """--agent: trained agents as controllers by name (torch on one thread: fastest for small policies)."""
+    if not paths:
+        return {}
+    import torch
+
+    from agents.rl import load_agent
+
+    torch.set_num_threads(1)
+    agents = [load_agent(path) for path in paths]
+    return {agent.name: agent for agent in agents}
+
+
+def _train_agent(args: argparse.Namespace) -> int:
+    from agents.rl import train_agent
+
+    env_kwargs = {"preset": args.preset, "reward": args.reward}
+    began = time.perf_counter()
+    run_dir = train_agent(out=args.out, env=args.env, algo=args.algo, timesteps=args.timesteps, seed=args.seed,
+                          n_envs=args.n_envs, normalize=args.normalize, threads=args.threads,
+                          env_kwargs=env_kwargs, hyperparams=dict(args.hyperparams or []),
+                          eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq,
+                          progress_bar=args.progress, verbose=args.verbose)
+    print(f"trained {args.algo} on {args.env} in {time.perf_counter() - began:.1f} s; run written to {run_dir}")
+    print(f"evaluate it: coolingtower evaluate --agent {run_dir}")
+    return 0
+
+
+def _hyperparameter(text: str) -> tuple[str, object]:
+    """--hyperparams KEY:VALUE like rl-zoo3's -params, without eval: a Python literal, else YAML."""
+    import ast
+
+    import yaml
+
+    key, colon, value = text.partition(":")
+    if not colon or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY:VALUE, got {text!r}")
+    try:
+        return key, ast.literal_eval(value)  # numbers as Python reads them (YAML takes 1e-4 for a string)
+    except (ValueError, SyntaxError):
+        return key, yaml.safe_load(value)
+
+
+def add_train_agent_command(commands) -> None:
+    """The ``train-agent`` subcommand (SB3 PPO/SAC/TD3 on the native vector env, rl-zoo3 layout)."""
+    # no argparse choices here: importing agents.rl (torch, SB3) would slow every command down;
+    # train_agent names the valid values in its error
+    train = commands.add_parser("train-agent", help="train an SB3 agent (PPO, SAC, TD3) on the truth or surrogate env")
+    train.add_argument("--env", default="truth", help="env to train on: truth (default) or surrogate")
+    train.add_argument("--algo", default="ppo", help="ppo (default), sac or td3")
+    train.add_argument("--timesteps", type=int, default=None, help="env steps of 15 min (default: per algo)")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--n-envs", type=int, default=None, help="sub-envs of the vector env (default: per algo)")
+    train.add_argument("--out", required=True, help="output root; the run goes to OUT/logs/<algo>/<EnvId>_<N>")
+    train.add_argument("--normalize", action=argparse.BooleanOptionalAction, default=True,
+                       help="VecNormalize observations and rewards, saved with the agent (default: on)")
+    train.add_argument("--threads", type=int, default=1, help="torch and numba threads (default 1, fastest for small nets)")
+    train.add_argument("--eval-freq", type=int, default=10_000,
+                       help="env steps between truth evaluations (default 10000; 0: none)")
+    train.add_argument("--checkpoint-freq", type=int, default=50_000,
+                       help="env steps between checkpoints (default 50000; 0: none)")
+    train.add_argument("--hyperparams", nargs="+", type=_hyperparameter, metavar="KEY:VALUE",
+                       help="override SB3 hyper-parameters, values in YAML, e.g. learning_rate:1e-4 "
+                            "\"policy_kwargs:{net_arch: [32, 32]}\"")
+    train.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bar (default: on)")
+    train.add_argument("--verbose", type=int, choices=[0, 1], default=1)
+    train.add_argument("--preset", default="paper")
+    train.add_argument("--reward", default="cost", choices=["cost", "fan_energy", "demand_response"])
+    train.set_defaults(handler=_train_agent)
+
+
+# -- identified models and the surrogate env ------------------------------------------------------
+# Model kinds by CLI name; equal to surrogates.models.KINDS + GreyBox (a test checks), spelled out
+# here so that building the parser does not import torch.
+SURROGATE_MODELS = {"nn": "NN", "lstm": "LSTM", "phynn": "PhyNN", "phylstm_wof": "PhyLSTM_WOF",
+                    "phylstm_wf": "PhyLSTM_WF", "greybox": "GreyBox"}
+TRAINING_OPTIONS = ("adam_iterations", "lbfgs_max_evaluations", "learning_rate", "l2_lambda", "physics_weight",
+                    "batch_windows", "lbfgs_windows", "segment_minutes", "training_mode")
+
+
+def _train_surrogate(args: argparse.Namespace) -> int:
+    import torch
+
+    from surrogates.training import TrainingConfig
+    from surrogates.workflows import train_surrogate
+
+    torch.set_num_threads(args.threads)
+    given = {name: getattr(args, name) for name in TRAINING_OPTIONS if getattr(args, name) is not None}
+    config = TrainingConfig(**given, seed=args.seed, torch_threads=args.threads, progress=args.progress)
+    summary = train_surrogate(args.model, out_dir=args.out, data=args.data, simulate=args.simulate,
+                              schedule=args.schedule, months=args.months, start=args.start, data_seed=args.data_seed,
+                              input_set=args.inputs, preset=args.preset, validate_days=args.validate_days,
+                              config=config)
+    print(f"trained {summary['model']} on {summary['data']['train_minutes']:,} minutes in "
+          f"{summary['training_seconds']:.1f} s -> {Path(args.out) / 'model.safetensors'}")
+    for schedule, result in summary["validation"].items():
+        maes = ", ".join(f"{key[4:-2]} {value:.3f} K" for key, value in result.items() if key.startswith("mae_"))
+        print(f"free-run MAE on the next {args.validate_days:g} days, {schedule} schedule: {maes}; "
+              f"SoC MAE {result['soc_mae']:.3f}")
+    return 0
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from surrogates.checkpoint import load
+    from surrogates.workflows import predict_period, save_prediction_figure
+
+    model = load(args.model)
+    evaluation, table = predict_period(model, start=args.start, days=args.days, schedule=args.schedule,
+                                       seed=args.seed)
+    maes = ", ".join(f"{horizon} min {mae:.3f} K" for horizon, mae in evaluation.mae_k.items())
+    print(f"{type(model).__name__} free run, {args.days:g} days from {args.start}, {args.schedule} schedule: "
+          f"MAE {maes}; SoC MAE {evaluation.soc_mae:.3f}")
+    if args.out:
+        from coolingtower_env.files import atomic_write
+
+        out = Path(args.out)
+        atomic_write({out / "prediction.csv": lambda temp: table.to_csv(temp, index=False)})
+        save_prediction_figure(table, out / "prediction.png", f"{type(model).__name__}, {args.schedule} schedule")
+        print(f"wrote {out / 'prediction.csv'} and {out / 'prediction.png'}")
+    return 0
+
+
+def _evaluate_surrogate(args: argparse.Namespace) -> int:
+    from agents.surrogate_evaluation import evaluate_surrogate, summary_table
+
+    days = [day.strip() for day in args.days.split(",") if day.strip()]
+    sequences = [name.strip() for name in args.sequences.split(",") if name.strip()]
+    frame = evaluate_surrogate(days=days, sequences=sequences, length_days=args.length_days,
+                               model_path=args.model, seed=args.seed, out_dir=args.out)
+    print(f"truth vs surrogate, {len(days)} start day(s) x {args.length_days:g} days; means over days:")
+    print(summary_table(frame))
+    if args.out:
+        print(f"wrote metrics.csv and overlay PNGs to {Path(args.out).resolve()}")
+    return 0
+
+
+def add_surrogate_commands(commands) -> None:
+    """The ``train-surrogate``, ``predict`` and ``evaluate-surrogate`` subcommands."""
+    train = commands.add_parser("train-surrogate", help="train an identified model (default PhyLSTM_WF) on truth data")
+    train.add_argument("--model", default="phylstm_wf", choices=list(SURROGATE_MODELS))
+    train.add_argument("--inputs", default="weather", choices=["paper", "weather"], help="input set")
+    source = train.add_mutually_exclusive_group(required=True)
+    source.add_argument("--data", help="dataset file from `coolingtower simulate` (.parquet or .csv)")
+    source.add_argument("--simulate", action="store_true", help="simulate the training data with the truth")
+    train.add_argument("--schedule", default="rich", choices=["paper", "rich"], help="with --simulate (default rich)")
+    train.add_argument("--months", type=float, default=7.0, help="training months of 30 days (default 7)")
+    train.add_argument("--start", default="2017-01-01", help="with --simulate: first minute")
+    train.add_argument("--data-seed", type=int, default=0, help="with --simulate: schedule and noise seed")
+    train.add_argument("--preset", default="paper", help="with --simulate: tower preset")
+    train.add_argument("--validate-days", type=float, default=5.0,
+                       help="free-run validation on the days after the training window (default 5)")
+    train.add_argument("--mode", dest="training_mode", choices=["teacher_forcing", "free_run"],
+                       help="PhyLSTM_WF: teacher forcing (the paper's, default) or free-run rollout loss")
+    for name in TRAINING_OPTIONS[:-1]:
+        kind = int if name in ("adam_iterations", "lbfgs_max_evaluations", "batch_windows", "lbfgs_windows",
+                               "segment_minutes") else float
+        train.add_argument("--" + name.replace("_", "-").replace("-max-", "-"), dest=name, type=kind,
+                           help="see surrogates.training.TrainingConfig (default: the paper's budget)")
+    train.add_argument("--seed", type=int, default=0, help="weight init and window sampling")
+    train.add_argument("--threads", type=int, default=1, help="torch threads (default 1, fastest here)")
+    train.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
+    train.add_argument("--out", required=True, help="output directory")
+    train.set_defaults(handler=_train_surrogate)
+
+    predict = commands.add_parser("predict", help="free-run a checkpoint against the truth over a date range")
+    predict.add_argument("--model", required=True, help="a .safetensors checkpoint")
+    predict.add_argument("--start", required=True, help="first predicted minute (date or datetime)")
+    predict.add_argument("--days", type=float, default=5.0)
+    predict.add_argument("--schedule", default="paper", choices=["paper", "rich"], help="fans driving the truth")
+    predict.add_argument("--seed", type=int, default=0)
+    predict.add_argument("--out", default=None, help="directory for prediction.csv and prediction.png")
+    predict.set_defaults(handler=_predict)
+
+    compare = commands.add_parser("evaluate-surrogate", help="truth vs surrogate env under the same actions")
+    compare.add_argument("--days", default="2017-08-01,2017-10-15", help="comma-separated start days")
+    compare.add_argument("--length-days", type=float, default=5.0, help="length of each run [days]")
+    compare.add_argument("--sequences", default="paper,rich,random,thermostat",
+                         help="open-loop paper, rich, random, a baseline name or an agent directory")
+    compare.add_argument("--model", default=None, help="surrogate checkpoint (default: the bundled PhyLSTM_WF)")
+    compare.add_argument("--seed", type=int, default=0)
+    compare.add_argument("--out", default=None, help="directory for metrics.csv and overlay PNGs")
+    compare.set_defaults(handler=_evaluate_surrogate)
 
 
 def _price_argument(value: str):
@@ -89,7 +273,11 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--reward", default="cost", choices=["cost", "fan_energy", "demand_response"])
     evaluate.add_argument("--price", default=None, help="constant EUR/MWh or a price CSV (default: time-of-use)")
     evaluate.add_argument("--weather", default=None)
+    evaluate.add_argument("--agent", action="append", metavar="DIR", default=None,
+                          help="also evaluate a trained agent (run dir or .zip, of train-agent or rl_zoo3); repeatable")
     evaluate.set_defaults(handler=_evaluate)
+    add_train_agent_command(commands)
+    add_surrogate_commands(commands)
     return parser
 
 

@@ -29,8 +29,17 @@ from agents.baselines import REFERENCE_BASELINE, BASELINES, Controller, control_
 from agents.kpi import EpisodeLog, kpi_table, kpis
 from coolingtower_env.files import atomic_write, atomic_write_text
 
-__all__ = ["evaluate_baselines", "run_controller", "save_comparison_figure", "save_episode_figure",
-           "steps_per_day"]
+__all__ = ["EVALUATION_DAYS", "evaluate_baselines", "evaluate_on_days", "run_controller", "save_comparison_figure",
+           "save_episode_figure", "steps_per_day"]
+
+EVALUATION_DAYS = (
+    "2017-01-09", "2017-01-27", "2017-02-15", "2017-03-05", "2017-03-23", "2017-04-11", "2017-04-29",
+    "2017-05-17", "2017-06-05", "2017-06-23", "2017-07-11", "2017-07-29", "2017-08-17", "2017-09-04",
+    "2017-09-22", "2017-10-11", "2017-10-29", "2017-11-16", "2017-12-05", "2017-12-23",
+)
+"""The fixed evaluation days: 20 days spread evenly over 2017 (every ~18.3 days from 9 January,
+so every season and every weekday, 6 of them weekend days). Agents train with
+``exclude_dates=EVALUATION_DAYS`` so that no training episode starts on them."""
 
 
 def _task(env: Any) -> Any:
@@ -89,6 +98,26 @@ def run_controller(env: Any, controller: Controller, *, start: Any, days: float 
             obs, info = env.reset(options={"start": info["time"], "basin_temp_c": float(info["basin_temp_c"])})
     log.compute_time_s = time_module.perf_counter() - began
     return log
+
+
+def evaluate_on_days(env: Any, controller: Controller, days: Iterable[Any] = EVALUATION_DAYS, *,
+                     name: str = "") -> tuple[list[dict[str, float]], EpisodeLog]:
+    """Run ``controller`` for one day from each midnight of ``days``, each from the env's start state.
+
+    Returns (the KPIs of each day, one log of all days' steps in order). Days are independent
+    episodes: each starts at the steady state of its first minute, the controller is reset.
+    """
+    per_day: list[dict[str, float]] = []
+    combined = EpisodeLog(name=name, compute_time_s=0.0)
+    for day in days:
+        log = run_controller(env, controller, start=day, days=1.0, name=name)
+        per_day.append({"day": str(day), **kpis(log)})
+        combined.records.extend(log.records)
+        combined.compute_time_s += log.compute_time_s
+    if not per_day:
+        raise ValueError("days must name at least one day")
+    combined.start_time, combined.start_basin_temp_c = None, math.nan
+    return per_day, combined
 
 
 # -- files --------------------------------------------------------------------------------------
@@ -167,8 +196,8 @@ def save_comparison_figure(logs: Mapping[str, EpisodeLog], preset: Any, path: st
 def evaluate_baselines(names: Iterable[str] | None = None, *, env_kwargs: Mapping[str, Any] | None = None,
                        start: Any, days: float = 1.0, out_dir: str | os.PathLike | None = None,
                        env_id: str = "CoolingTower-v0",
-                       baseline_kwargs: Mapping[str, Mapping[str, Any]] | None = None
-                       ) -> dict[str, dict[str, float]]:
+                       baseline_kwargs: Mapping[str, Mapping[str, Any]] | None = None,
+                       controllers: Mapping[str, Controller] | None = None) -> dict[str, dict[str, float]]:
     """KPIs of baselines ``names`` (None = all registered), each run for ``days`` from ``start``.
 
     Args:
@@ -179,9 +208,11 @@ def evaluate_baselines(names: Iterable[str] | None = None, *, env_kwargs: Mappin
         out_dir: if given, where to write the CSV, Markdown and PNG files (module docstring).
         env_id: the env to evaluate on (truth by default).
         baseline_kwargs: per-name constructor arguments, e.g. ``{"thermostat": {"on_above_c": 18}}``.
+        controllers: further controllers by name (e.g. trained agents, :func:`agents.rl.load_agent`),
+            run after the baselines on the same env and written alike.
 
     Returns:
-        ``{name: kpis}`` in the order of ``names``.
+        ``{name: kpis}`` in the order of ``names``, then of ``controllers``.
     """
     import gymnasium as gym
 
@@ -197,12 +228,17 @@ def evaluate_baselines(names: Iterable[str] | None = None, *, env_kwargs: Mappin
     stray = set(baseline_kwargs) - set(names)
     if stray:
         raise ValueError(f"baseline_kwargs for baselines not evaluated: {sorted(stray)}")
+    controllers = dict(controllers or {})
+    clashes = sorted(set(controllers) & set(names))
+    if clashes:
+        raise ValueError(f"controllers {clashes} have the names of evaluated baselines")
     env = gym.make(env_id, **dict(env_kwargs or {}))
     try:
         logs: dict[str, EpisodeLog] = {}
         results: dict[str, dict[str, float]] = {}
-        for name in names:
-            controller = make_baseline(name, env, **dict(baseline_kwargs.get(name, {})))
+        runs = {**{name: make_baseline(name, env, **dict(baseline_kwargs.get(name, {}))) for name in names},
+                **controllers}
+        for name, controller in runs.items():
             logs[name] = run_controller(env, controller, start=start, days=days, name=name)
             results[name] = kpis(logs[name])
         if out_dir is not None:

@@ -1,16 +1,26 @@
 """coolingtower_env: the white-box induced-draft evaporative cooling tower ("the truth").
 
 Importing the package registers the Gymnasium ids ``CoolingTower-v0`` (continuous fan
-powers in kW) and ``CoolingTowerDiscrete-v0`` (the paper's fan levels), each with a native
-batched ``vector_entry_point``.
+powers in kW), ``CoolingTowerDiscrete-v0`` (the paper's fan levels) and
+``CoolingTowerSurrogate-v0`` (the same task with T_b predicted by a trained PhyLSTM_WF, from the
+``surrogates`` package, imported only when that env is made), each with a native batched
+``vector_entry_point``.
 """
 
-import gymnasium as gym
+import os
 
-from coolingtower_env.cooling_tower import CoolingTowerEnv, CoolingTowerVectorEnv
-from coolingtower_env.presets import PRESETS, TowerPreset, get_preset
-from coolingtower_env.simulation import Trajectory, simulate
-from coolingtower_env.weather import Weather, load_weather
+# The numba kernels' OpenMP threads otherwise spin after each parallel step and starve the
+# learner (torch) of the second core: measured 4x slower PPO training on 2 cores. libgomp reads
+# this when it loads, so it only helps if set before torch or numba start their threads; an
+# explicit setting of the user's wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import gymnasium as gym  # noqa: E402
+
+from coolingtower_env.cooling_tower import CoolingTowerEnv, CoolingTowerVectorEnv  # noqa: E402
+from coolingtower_env.presets import PRESETS, TowerPreset, get_preset  # noqa: E402
+from coolingtower_env.simulation import Trajectory, simulate  # noqa: E402
+from coolingtower_env.weather import Weather, load_weather  # noqa: E402
 
 __all__ = ["PRESETS", "TowerPreset", "Trajectory", "Weather", "get_preset", "load_weather", "simulate",
            "CoolingTowerEnv", "CoolingTowerVectorEnv"]
@@ -24,6 +34,11 @@ def _register() -> None:
         if env_id not in gym.registry:
             gym.register(env_id, entry_point=entry, vector_entry_point=vector_entry, kwargs=kwargs,
                          disable_env_checker=False)
+    if "CoolingTowerSurrogate-v0" not in gym.registry:
+        # A string entry point: coolingtower_env never imports surrogates (which builds on it).
+        gym.register("CoolingTowerSurrogate-v0", entry_point="surrogates.surrogate_env:CoolingTowerSurrogateEnv",
+                     vector_entry_point="surrogates.surrogate_env:CoolingTowerSurrogateVectorEnv",
+                     disable_env_checker=False)
 
 
 _register()

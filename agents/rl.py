@@ -1,0 +1,486 @@
+"""Train Stable-Baselines3 agents (PPO, SAC, TD3) on the cooling-tower envs and run them as controllers.
+
+:func:`train_agent` (CLI ``coolingtower train-agent``) trains on the native vector env of the truth
+or the surrogate, through :class:`coolingtower_env.sb3.SB3VecEnv`, with actions rescaled to
+[-1, 1] and (by default) observations and rewards normalised by ``VecNormalize``. It writes an
+rl-zoo3 layout::
+
+    OUT/logs/<algo>/<EnvId>_<N>/              N = 1, 2, ... per run, as rl-zoo3 counts
+        <EnvId>.zip                           final model
+        best_model.zip, evaluations.npz       EvalCallback on the truth (fixed evaluation days)
+        best_model_vecnormalize.pkl           the normalisation statistics of the best model
+        rl_model_<n>_steps.zip (+ rl_model_vecnormalize_<n>_steps.pkl)   checkpoints
+        progress.csv, events.out.tfevents.*   SB3 logger (CSV, TensorBoard)
+        monitor.csv                           training episodes (VecMonitor)
+        <EnvId>/config.yml, args.yml, command.txt   the run as rl-zoo3 describes it
+        <EnvId>/vecnormalize.pkl              final normalisation statistics (if normalised)
+        <EnvId>/agent.json                    the fan-power bounds [kW] the [-1, 1] actions map to
+
+:func:`load_agent` turns such a run (or one that ``rl_zoo3 train`` wrote with
+:mod:`agents.hyperparams`) back into an :class:`~agents.baselines.Controller` in kW, so agents run
+through :func:`~agents.evaluation.run_controller` exactly like the baselines.
+
+Default hyper-parameters (:data:`DEFAULT_HYPERPARAMS`, shared with rl-zoo3 via :func:`zoo_hyperparams`)
+---------------------------------------------------------------------------------------------------
+- ``normalize`` on (obs and reward): the observation mixes units of very different scale (prices
+  60-180 EUR/MWh, pressure ~100 kPa, T_b 9-36 °C, sin/cos in [-1, 1]) and the "cost" reward is
+  about -3 to -110 EUR per 15-minute step (mean -30 over the evaluation days with the thermostat;
+  the process energy dominates) with rare band-penalty spikes of several hundred EUR, so a
+  96-step return is thousands of EUR. Without scaling
+  the critic's targets are huge and PPO's value loss swamps the policy loss; VecNormalize
+  adapts to the reward variant and preset without a hand-tuned scale, and its statistics are
+  saved with the agent.
+- gamma 0.98 (a ~12 h horizon): the basin's time constant is 20-30 min and the price forecast
+  reaches 4 h, so a day-long horizon (0.99) adds variance without information; episodes are one
+  day and are truncated (bootstrapped), not terminated.
+- PPO: 8 envs x 192 steps (16 simulated days per update), minibatches of 192 (a divisor of the
+  rollout for any number of envs), 10 epochs, lr 3e-4, [64, 64].
+- SAC/TD3: one env, one update per step, learning starts after 10 days (960 steps), [64, 64]
+  rather than SB3's [256, 256]: 12 inputs and 2 actions need no wider net, and an update is
+  ~2.5x faster on one CPU thread (SAC with [64, 64] reached PPO's level on the evaluation days
+  within 20k steps). TD3 exploration noise 0.1 (in the [-1, 1] scale, 5 % of the fan range).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import inspect
+import json
+import os
+import pickle
+import re
+import sys
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numba
+import numpy as np
+import torch
+import yaml
+from gymnasium.wrappers import RescaleAction
+from gymnasium.wrappers.vector import RescaleAction as VectorRescaleAction
+from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
+
+from agents.evaluation import EVALUATION_DAYS
+from coolingtower_env.files import atomic_write, atomic_write_text
+from coolingtower_env.sb3 import SB3VecEnv  # importing coolingtower_env registers its env ids
+
+__all__ = ["ALGOS", "DEFAULT_EVAL_DAYS", "DEFAULT_HYPERPARAMS", "ENV_IDS", "TRUTH_ENV_ID", "AgentController",
+           "load_agent", "train_agent", "zoo_hyperparams"]
+
+ENV_IDS: dict[str, str] = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
+"""``--env`` choice -> Gymnasium id (both take the same kwargs)."""
+TRUTH_ENV_ID = ENV_IDS["truth"]
+
+ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3}
+
+DEFAULT_EVAL_DAYS = EVALUATION_DAYS[::5]
+"""Days of the EvalCallback: one per season (9 Jan, 11 Apr, 11 Jul, 11 Oct 2017)."""
+
+_RESCALE_WRAPPER = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
+_UNIT_LOW, _UNIT_HIGH = np.float32(-1.0), np.float32(1.0)  # float32 like the env's Box (float64 makes Gymnasium warn)
+
+DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "ppo": {"policy": "MlpPolicy", "n_envs": 8, "n_timesteps": 200_000, "n_steps": 192, "batch_size": 192,
+            "n_epochs": 10, "gamma": 0.98, "gae_lambda": 0.95, "learning_rate": 3e-4, "clip_range": 0.2,
+            "ent_coef": 0.0, "policy_kwargs": {"net_arch": [64, 64]}},
+    "sac": {"policy": "MlpPolicy", "n_envs": 1, "n_timesteps": 50_000, "learning_rate": 3e-4,
+            "buffer_size": 100_000, "learning_starts": 960, "batch_size": 256, "gamma": 0.98, "tau": 0.005,
+            "train_freq": 1, "gradient_steps": 1, "policy_kwargs": {"net_arch": [64, 64]}},
+    "td3": {"policy": "MlpPolicy", "n_envs": 1, "n_timesteps": 50_000, "learning_rate": 1e-3,
+            "buffer_size": 100_000, "learning_starts": 960, "batch_size": 256, "gamma": 0.98, "tau": 0.005,
+            "train_freq": 1, "gradient_steps": 1, "noise_type": "normal", "noise_std": 0.1,
+            "policy_kwargs": {"net_arch": [64, 64]}},
+}
+"""rl-zoo3-style hyper-parameters per algorithm (``n_envs``, ``n_timesteps`` and ``noise_*`` as in
+rl-zoo3's yml files; everything else goes to the SB3 constructor). Rationale: module docstring."""
+
+# keys of a config that describe the run, not the SB3 constructor (rl-zoo3's names)
+_RUN_KEYS = ("n_envs", "n_timesteps", "normalize", "env_wrapper", "env_kwargs", "noise_type", "noise_std")
+
+
+def _check_choice(field: str, value: Any, choices: Sequence[str]) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{field} must be one of {', '.join(choices)}; got {value!r}")
+    return value
+
+
+def _check_int(field: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{field} must be an int, got {value!r}")
+    if value < minimum:
+        raise ValueError(f"{field} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def zoo_hyperparams(algo: str) -> dict[str, dict[str, Any]]:
+    """rl-zoo3 ``hyperparams`` of ``algo``: ``{env_id: config}`` for the truth and the surrogate id.
+
+    Adds what rl-zoo3 has to do per env that :func:`train_agent` does at the vector level: the
+    [-1, 1] action rescaling, VecNormalize and the exclusion of the evaluation days.
+    """
+    config = copy.deepcopy(DEFAULT_HYPERPARAMS[_check_choice("algo", algo, tuple(ALGOS))])
+    config.update(normalize={"norm_obs": True, "norm_reward": True}, env_wrapper=[dict(_RESCALE_WRAPPER)],
+                  env_kwargs={"exclude_dates": list(EVALUATION_DAYS)})
+    return {env_id: copy.deepcopy(config) for env_id in ENV_IDS.values()}
+
+
+def _registered_env_id(env: str) -> str:
+    """The Gymnasium id of ``env`` ("truth" or "surrogate"); ValueError if it is not registered."""
+    env_id = ENV_IDS[_check_choice("env", env, tuple(ENV_IDS))]
+    if env_id not in gym.registry:
+        raise ValueError(f"env {env!r} needs the Gymnasium id {env_id!r}, which is not registered "
+                         "(import the package that registers it)")
+    return env_id
+
+
+# -- files ---------------------------------------------------------------------------------
+def _new_run_dir(log_folder: Path, algo: str, env_id: str) -> Path:
+    """``log_folder/<algo>/<env_id>_<N>`` with N one above the highest existing run (rl-zoo3's rule)."""
+    parent = log_folder / algo
+    parent.mkdir(parents=True, exist_ok=True)
+    pattern = re.compile(rf"{re.escape(env_id)}_(\d+)")
+    numbers = [int(match.group(1)) for path in parent.iterdir() if (match := pattern.fullmatch(path.name))]
+    number = max(numbers, default=0) + 1
+    while True:  # another run may create the same directory between the scan and mkdir
+        run_dir = parent / f"{env_id}_{number}"
+        try:
+            run_dir.mkdir()
+            return run_dir
+        except FileExistsError:
+            number += 1
+
+
+def _yaml_data(value: Any) -> Any:
+    """``value`` as plain YAML data (paths and other objects become strings)."""
+    if isinstance(value, Mapping):
+        return {str(key): _yaml_data(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_yaml_data(item) for item in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return str(value)
+
+
+def _write_yaml(path: Path, data: Mapping[str, Any]) -> None:
+    atomic_write_text(path, yaml.safe_dump(_yaml_data(data), sort_keys=True))
+
+
+class _ZooLoader(yaml.SafeLoader):
+    """A safe YAML loader that also reads the OrderedDicts and tuples rl-zoo3 dumps (as dicts, lists)."""
+
+
+_ZooLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict",
+                           lambda loader, node: dict(loader.construct_sequence(node, deep=True)[0]))
+_ZooLoader.add_constructor("tag:yaml.org,2002:python/tuple",
+                           lambda loader, node: loader.construct_sequence(node, deep=True))
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    with open(path, encoding="utf-8") as handle:
+        data = yaml.load(handle, Loader=_ZooLoader)  # noqa: S506 (a SafeLoader subclass)
+    if not isinstance(data, dict):
+        raise ValueError(f"{path} must hold a mapping, got {type(data).__name__}")
+    return data
+
+
+# -- training ------------------------------------------------------------------------------
+@contextlib.contextmanager
+def _compute_threads(threads: int) -> Iterator[None]:
+    """Run the block with ``threads`` torch and numba threads (process-wide settings, restored afterwards).
+
+    Both matter on a small machine: numba's OpenMP workers spin for a while after each parallel
+    env step and so steal the cores torch needs next; with one numba thread PPO trains ~4x and
+    SAC ~3x faster on 2 cores (the env step is a small part of the time at these batch sizes).
+    """
+    previous = torch.get_num_threads(), numba.get_num_threads()
+    torch.set_num_threads(threads)
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous[0])
+        numba.set_num_threads(previous[1])
+
+
+class _CycleStarts(gym.Wrapper):
+    """Reset to the next of ``days`` in turn, so that n evaluation episodes cover n fixed days.
+
+    The autoreset after an evaluation's last episode consumes one day, so the next evaluation
+    covers the same days in a rotated order (the same mean return).
+    """
+
+    def __init__(self, env: gym.Env, days: Sequence[Any]) -> None:
+        super().__init__(env)
+        self.days = tuple(days)
+        self._next = 0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        start = self.days[self._next % len(self.days)]
+        self._next += 1
+        return self.env.reset(seed=seed, options={**(options or {}), "start": start})
+
+
+class _SaveVecNormalize(BaseCallback):
+    """Called on a new best evaluation: saves the training env's VecNormalize statistics to ``path``."""
+
+    def __init__(self, path: Path) -> None:
+        super().__init__()
+        self.path = path
+
+    def _on_step(self) -> bool:
+        atomic_write({self.path: self.model.get_vec_normalize_env().save})
+        return True
+
+
+def _check_hyperparams(algorithm: type[BaseAlgorithm], config: Mapping[str, Any]) -> None:
+    """ValueError for a key the SB3 constructor does not take (before any file is written)."""
+    accepted = set(inspect.signature(algorithm).parameters) - {"env", "seed", "device", "verbose"}
+    for key in config:
+        if key not in accepted and key not in _RUN_KEYS:
+            raise ValueError(f"hyperparams: {algorithm.__name__} takes no argument {key!r}")
+
+
+def _model_kwargs(config: Mapping[str, Any], n_actions: int) -> dict[str, Any]:
+    """SB3 constructor arguments of an rl-zoo3-style config (its ``noise_type`` becomes ``action_noise``)."""
+    kwargs = {key: value for key, value in config.items() if key not in _RUN_KEYS}
+    noise_type = config.get("noise_type")
+    if noise_type is not None:
+        if noise_type != "normal":
+            raise ValueError(f"hyperparams noise_type must be 'normal', got {noise_type!r}")
+        sigma = np.full(n_actions, float(config["noise_std"]))
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), sigma)
+    if isinstance(kwargs.get("train_freq"), list):  # YAML has no tuples
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    return kwargs
+
+
+def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = "ppo", timesteps: int | None = None,
+                seed: int = 0, n_envs: int | None = None, normalize: bool = True, threads: int = 1,
+                env_kwargs: Mapping[str, Any] | None = None, eval_env_kwargs: Mapping[str, Any] | None = None,
+                hyperparams: Mapping[str, Any] | None = None, eval_freq: int = 10_000,
+                eval_days: Sequence[Any] = DEFAULT_EVAL_DAYS, checkpoint_freq: int = 50_000,
+                progress_bar: bool = True, verbose: int = 1) -> Path:
+    """Train ``algo`` on ``env`` and write the run under ``out/logs`` (module docstring); returns the run dir.
+
+    Args:
+        out: output root; the run goes to ``out/logs/<algo>/<EnvId>_<N>``.
+        env: "truth" or "surrogate" (:data:`ENV_IDS`).
+        algo: "ppo", "sac" or "td3".
+        timesteps: env steps (15 min each) to train for; None = the algorithm's default.
+        seed: seeds torch, numpy, the env starts and the model; the same seed gives the same run.
+        n_envs: sub-envs of the native vector env; None = the algorithm's default.
+        normalize: VecNormalize observations and rewards (the statistics are saved with the agent).
+        threads: torch and numba threads while training (1 is fastest for these small networks).
+        env_kwargs: kwargs of the training env (``preset``, ``reward``, ...); the evaluation days
+            are always excluded from its starts.
+        eval_env_kwargs: kwargs of the truth evaluation env; None = ``env_kwargs``.
+        hyperparams: overrides of :data:`DEFAULT_HYPERPARAMS` (SB3 constructor arguments).
+        eval_freq: evaluate on the truth every this many env steps (0: never).
+        eval_days: the days of each evaluation (one deterministic episode each).
+        checkpoint_freq: save a checkpoint every this many env steps (0: never).
+        progress_bar: show SB3's progress bar.
+        verbose: 0 silent, 1 SB3's log on stdout.
+    """
+    env_id = _registered_env_id(env)
+    algorithm = ALGOS[_check_choice("algo", algo, tuple(ALGOS))]
+    seed = _check_int("seed", seed, 0)
+    threads = _check_int("threads", threads, 1)
+    eval_freq = _check_int("eval_freq", eval_freq, 0)
+    checkpoint_freq = _check_int("checkpoint_freq", checkpoint_freq, 0)
+    eval_days = tuple(eval_days)
+    if eval_freq and not eval_days:
+        raise ValueError("eval_days must name at least one day when eval_freq > 0")
+    overrides = copy.deepcopy(dict(hyperparams or {}))
+    stray = sorted(set(overrides) & {"normalize", "env_wrapper", "env_kwargs"})
+    if stray:
+        raise ValueError(f"hyperparams {stray} are set by train_agent's own arguments (normalize, env_kwargs)")
+    config = {**copy.deepcopy(DEFAULT_HYPERPARAMS[algo]), **overrides}
+    timesteps = _check_int("timesteps", config["n_timesteps"] if timesteps is None else timesteps, 1)
+    n_envs = _check_int("n_envs", config["n_envs"] if n_envs is None else n_envs, 1)
+    train_kwargs = {**dict(env_kwargs or {}), "exclude_dates": tuple(EVALUATION_DAYS)}
+    eval_kwargs = dict(env_kwargs or {}) if eval_env_kwargs is None else dict(eval_env_kwargs)
+    normalize_kwargs = {"norm_obs": True, "norm_reward": True, "gamma": config.get("gamma", 0.99)}
+    config.update(n_timesteps=timesteps, n_envs=n_envs, normalize=normalize_kwargs if normalize else False,
+                  env_wrapper=[dict(_RESCALE_WRAPPER)], env_kwargs=train_kwargs)
+
+    _check_hyperparams(algorithm, config)
+    with _compute_threads(threads):
+        set_random_seed(seed)
+        # training env: the native vector env (made first: bad env kwargs then leave no run dir behind),
+        # actions in [-1, 1], episode statistics, normalisation
+        native = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **train_kwargs)
+        run_dir = _new_run_dir(Path(out) / "logs", algo, env_id)
+        params_dir = run_dir / env_id
+        vec_env: VecEnv = VecMonitor(SB3VecEnv(VectorRescaleAction(native, _UNIT_LOW, _UNIT_HIGH)),
+                                     filename=str(run_dir))
+        if normalize:
+            vec_env = VecNormalize(vec_env, **normalize_kwargs)
+        model = algorithm(env=vec_env, seed=seed, verbose=verbose, device="cpu",
+                          **_model_kwargs(config, native.single_action_space.shape[0]))
+        model.set_logger(configure(str(run_dir), (["stdout"] if verbose else []) + ["csv", "tensorboard"]))
+
+        # describe the run before training, as rl-zoo3 does, so that a crashed run is identifiable
+        _write_yaml(params_dir / "config.yml", config)
+        _write_yaml(params_dir / "args.yml", {
+            "algo": algo, "env": env_id, "env_kind": env, "seed": seed, "n_timesteps": timesteps, "n_envs": n_envs,
+            "normalize": normalize, "num_threads": threads, "eval_freq": eval_freq, "eval_days": eval_days,
+            "env_kwargs": train_kwargs, "eval_env_kwargs": eval_kwargs, "save_freq": checkpoint_freq,
+            "log_folder": Path(out) / "logs", "hyperparams": overrides})
+        atomic_write_text(params_dir / "command.txt", " ".join(getattr(sys, "orig_argv", sys.argv)))
+        atomic_write_text(params_dir / "agent.json", json.dumps({
+            "algo": algo, "env_id": env_id, "fan_power_low_kw": native.single_action_space.low.tolist(),
+            "fan_power_high_kw": native.single_action_space.high.tolist(),
+            "observation_names": list(native.unwrapped.observation_names)}, indent=2) + "\n")
+
+        callbacks: list[BaseCallback] = []
+        if checkpoint_freq:  # SB3 counts callback calls, one per vector step of n_envs env steps
+            callbacks.append(CheckpointCallback(save_freq=max(checkpoint_freq // n_envs, 1), save_path=str(run_dir),
+                                                name_prefix="rl_model", save_vecnormalize=normalize))
+        if eval_freq:
+            def make_eval_env() -> gym.Env:
+                truth = RescaleAction(gym.make(TRUTH_ENV_ID, **eval_kwargs), _UNIT_LOW, _UNIT_HIGH)
+                return _CycleStarts(truth, eval_days)
+
+            eval_env: VecEnv = VecMonitor(DummyVecEnv([make_eval_env]))
+            if normalize:  # EvalCallback copies the training statistics in before every evaluation
+                eval_env = VecNormalize(eval_env, training=False, norm_reward=False, gamma=normalize_kwargs["gamma"])
+            on_best = _SaveVecNormalize(run_dir / "best_model_vecnormalize.pkl") if normalize else None
+            callbacks.append(EvalCallback(eval_env, n_eval_episodes=len(eval_days),
+                                          eval_freq=max(eval_freq // n_envs, 1), deterministic=True,
+                                          best_model_save_path=str(run_dir), log_path=str(run_dir),
+                                          callback_on_new_best=on_best, verbose=verbose))
+        try:
+            model.learn(timesteps, callback=callbacks, progress_bar=progress_bar)
+            atomic_write({run_dir / f"{env_id}.zip": model.save})
+            if normalize:
+                atomic_write({params_dir / "vecnormalize.pkl": vec_env.save})
+        finally:
+            vec_env.close()
+            for callback in callbacks:
+                if isinstance(callback, EvalCallback):
+                    callback.eval_env.close()
+        return run_dir
+
+
+# -- trained agents as controllers ---------------------------------------------------------
+class AgentController:
+    """A trained SB3 policy as a :class:`~agents.baselines.Controller` in kW.
+
+    ``act`` normalises the observation with the saved VecNormalize statistics (if any), takes the
+    deterministic action of the policy and maps it affinely from the policy's action box (e.g.
+    [-1, 1]) onto the fan powers [``low_kw``, ``high_kw``].
+
+    Args:
+        model: the SB3 model.
+        low_kw, high_kw: the fan-power bounds [kW] that the policy's action bounds map to.
+        vec_normalize: the training env's VecNormalize (only its observation statistics are used).
+        name: a label for KPI tables and file names.
+    """
+
+    def __init__(self, model: BaseAlgorithm, low_kw: Sequence[float], high_kw: Sequence[float],
+                 vec_normalize: VecNormalize | None = None, name: str = "agent") -> None:
+        space = model.action_space
+        self.low_kw, self.high_kw = np.asarray(low_kw, dtype=np.float64), np.asarray(high_kw, dtype=np.float64)
+        if not isinstance(space, gym.spaces.Box) or space.shape != self.low_kw.shape or \
+                self.high_kw.shape != self.low_kw.shape:
+            raise ValueError(f"the model's action space {space} does not match fan-power bounds of shape "
+                             f"{self.low_kw.shape}")
+        if not (np.all(np.isfinite(self.low_kw)) and np.all(self.high_kw > self.low_kw)):
+            raise ValueError(f"fan-power bounds must be finite with high > low, got {low_kw!r}, {high_kw!r}")
+        self.model, self.vec_normalize, self.name = model, vec_normalize, name
+        self._low, self._high = space.low.astype(np.float64), space.high.astype(np.float64)
+        self.observation_shape = model.observation_space.shape
+
+    def reset(self) -> None:
+        """Nothing to clear: the policies are feed-forward."""
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        """Fan powers [kW] for ``obs``, shape (n_fans,), inside [low_kw, high_kw]."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.shape != self.observation_shape or not np.all(np.isfinite(obs)):
+            raise ValueError(f"{self.name}: observation must be finite with shape {self.observation_shape}, "
+                             f"got shape {obs.shape}")
+        if self.vec_normalize is not None:
+            obs = self.vec_normalize.normalize_obs(obs)
+        action, _ = self.model.predict(obs, deterministic=True)
+        fraction = (np.clip(np.asarray(action, dtype=np.float64), self._low, self._high) - self._low) / (
+            self._high - self._low)
+        return self.low_kw + fraction * (self.high_kw - self.low_kw)
+
+    def __repr__(self) -> str:
+        return f"AgentController({self.name!r}, {type(self.model).__name__})"
+
+
+def _vecnormalize_path(model_path: Path, params_dir: Path) -> Path:
+    """The statistics saved with ``model_path``: the checkpoint's or best model's own, else the final."""
+    checkpoint = re.fullmatch(r"rl_model_(\d+)_steps", model_path.stem)
+    if checkpoint:
+        own = model_path.with_name(f"rl_model_vecnormalize_{checkpoint.group(1)}_steps.pkl")
+    else:
+        own = model_path.with_name(f"{model_path.stem}_vecnormalize.pkl")
+    return own if own.is_file() else params_dir / "vecnormalize.pkl"
+
+
+def _fan_power_bounds_kw(params_dir: Path, env_id: str,
+                         config: Mapping[str, Any]) -> tuple[list[float], list[float]]:
+    """The kW bounds of a run: from ``agent.json``, or (an rl-zoo3 run) from the env its config builds."""
+    described = params_dir / "agent.json"
+    if described.is_file():
+        meta = json.loads(described.read_text(encoding="utf-8"))
+        return meta["fan_power_low_kw"], meta["fan_power_high_kw"]
+    env = gym.make(env_id, **(config.get("env_kwargs") or {}))
+    try:
+        return env.action_space.low.tolist(), env.action_space.high.tolist()
+    finally:
+        env.close()
+
+
+def load_agent(path: str | os.PathLike[str], name: str | None = None) -> AgentController:
+    """Load a trained agent as a controller in kW.
+
+    Args:
+        path: a run directory ``.../logs/<algo>/<EnvId>_<N>`` (its final model ``<EnvId>.zip``), or
+            a model ``.zip`` inside one (``best_model.zip``, a checkpoint). Runs of ``coolingtower
+            train-agent`` and of ``rl_zoo3 train`` both work.
+        name: the controller's label; None = ``<algo>-<run>`` (plus the model's stem if not final).
+    """
+    path = Path(path)
+    run_dir = path.parent if path.suffix == ".zip" else path
+    if not run_dir.is_dir():
+        raise FileNotFoundError(f"agent path {str(path)!r}: no such run directory")
+    params_dirs = sorted(config.parent for config in run_dir.glob("*/args.yml"))
+    if len(params_dirs) != 1:
+        raise ValueError(f"agent path {str(path)!r}: expected one <EnvId>/args.yml in {run_dir}, "
+                         f"found {len(params_dirs)} (is this a run directory of train-agent or rl_zoo3?)")
+    params_dir = params_dirs[0]
+    args, config = _read_yaml(params_dir / "args.yml"), _read_yaml(params_dir / "config.yml")
+    env_id = str(args.get("env", params_dir.name))
+    algo = _check_choice(f"algo in {params_dir / 'args.yml'}", args.get("algo"), tuple(ALGOS))
+    model_path = path if path.suffix == ".zip" else run_dir / f"{env_id}.zip"
+    if not model_path.is_file():
+        raise FileNotFoundError(f"agent path {str(path)!r}: no model {model_path}")
+    model = ALGOS[algo].load(model_path, device="cpu")
+    vec_normalize = None
+    if config.get("normalize"):
+        stats_path = _vecnormalize_path(model_path, params_dir)
+        if not stats_path.is_file():  # the policy would see raw observations and act on nonsense
+            raise FileNotFoundError(f"agent path {str(path)!r}: the run was normalised but {stats_path} is missing")
+        with open(stats_path, "rb") as handle:  # SB3's own format (VecNormalize.load needs a live env)
+            vec_normalize = pickle.load(handle)
+        vec_normalize.training, vec_normalize.norm_reward = False, False
+    low_kw, high_kw = _fan_power_bounds_kw(params_dir, env_id, config)
+    if name is None:
+        name = f"{algo}-{run_dir.name}" + ("" if model_path.stem == env_id else f"-{model_path.stem}")
+    return AgentController(model, low_kw, high_kw, vec_normalize, name=name)

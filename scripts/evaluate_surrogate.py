@@ -1,0 +1,13 @@
+"""Truth vs surrogate side by side (a thin wrapper of ``coolingtower evaluate-surrogate``).
+
+    python scripts/evaluate_surrogate.py --days 2017-08-01,2017-10-15 --out runs/surrogate_eval
+
+See agents/surrogate_evaluation.py for what is compared and written.
+"""
+
+import sys
+
+from agents.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main(["evaluate-surrogate", *sys.argv[1:]]))

@@ -1,0 +1,263 @@
+"""SB3 agents: train-agent CLI, the rl-zoo3 layout, reloading as a controller, determinism, rl_zoo3 itself."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numba
+import numpy as np
+import pytest
+import torch
+import yaml
+from tqdm import TqdmExperimentalWarning
+
+import agents.rl as rl
+from agents.baselines import control_spec
+from agents.cli import main
+from agents.evaluation import EVALUATION_DAYS, evaluate_on_days, run_controller
+
+ENV_ID = "CoolingTower-v0"
+# tiny budgets: one PPO rollout of 2 envs x 96 steps, an evaluation and a checkpoint along the way
+PPO_ARGS = ["train-agent", "--algo", "ppo", "--timesteps", "192", "--n-envs", "2", "--seed", "3",
+            "--eval-freq", "96", "--checkpoint-freq", "96", "--hyperparams", "n_steps:96", "batch_size:96",
+            "n_epochs:2", "learning_rate:1e-4", "--verbose", "0", "--no-progress"]
+
+
+@pytest.fixture(autouse=True)
+def keep_torch_threads():
+    """``coolingtower evaluate --agent`` sets torch's process-wide thread count; other tests keep theirs."""
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+def train(tmp_path, *extra: str, args: list[str] = PPO_ARGS) -> None:
+    """``coolingtower train-agent`` into ``tmp_path`` (``extra`` options override ``args``)."""
+    assert main([*args, *extra, "--out", str(tmp_path)]) == 0
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    """One normalised PPO run (with its progress bar), trained through the CLI."""
+    out = tmp_path_factory.mktemp("ppo")
+    with warnings.catch_warnings():  # SB3's progress bar uses tqdm.rich, which tqdm calls experimental
+        warnings.simplefilter("ignore", TqdmExperimentalWarning)
+        train(out, args=[arg for arg in PPO_ARGS if arg != "--no-progress"])
+    return out / "logs" / "ppo" / f"{ENV_ID}_1"
+
+
+@pytest.fixture(scope="module")
+def truth_env():
+    env = gym.make(ENV_ID)
+    yield env
+    env.close()
+
+
+def test_ppo_run_has_the_rl_zoo_layout(ppo_run):
+    params = ppo_run / ENV_ID
+    for name in (f"{ENV_ID}.zip", "best_model.zip", "best_model_vecnormalize.pkl", "evaluations.npz",
+                 "progress.csv", "monitor.csv", "rl_model_96_steps.zip", "rl_model_vecnormalize_96_steps.pkl"):
+        assert (ppo_run / name).is_file(), name
+    assert list(ppo_run.glob("events.out.tfevents.*")), "no TensorBoard log"
+    for name in ("config.yml", "args.yml", "command.txt", "vecnormalize.pkl", "agent.json"):
+        assert (params / name).is_file(), name
+    config = yaml.safe_load((params / "config.yml").read_text())
+    assert config["n_steps"] == 96 and config["n_envs"] == 2 and config["n_timesteps"] == 192
+    assert config["learning_rate"] == 1e-4  # a number, though YAML alone would read "1e-4" as a string
+    assert config["normalize"]["norm_reward"] and config["normalize"]["gamma"] == config["gamma"]
+    assert config["env_kwargs"]["exclude_dates"] == list(EVALUATION_DAYS)
+    args = yaml.safe_load((params / "args.yml").read_text())
+    assert (args["algo"], args["env"], args["seed"]) == ("ppo", ENV_ID, 3)
+    evaluations = np.load(ppo_run / "evaluations.npz")
+    assert evaluations["results"].shape == (2, len(rl.DEFAULT_EVAL_DAYS))  # evaluated at 96 and 192 steps
+    assert np.all(evaluations["ep_lengths"] == 96)
+
+
+def test_runs_are_numbered_like_rl_zoo(tmp_path):
+    torch.set_num_threads(2)
+    numba_threads = numba.get_num_threads()
+    for _ in range(2):
+        train(tmp_path, "--eval-freq", "0", "--checkpoint-freq", "0", "--no-normalize")
+    assert torch.get_num_threads() == 2, "train-agent trains on --threads 1 but restores the caller's setting"
+    assert numba.get_num_threads() == numba_threads
+    runs = sorted(path.name for path in (tmp_path / "logs" / "ppo").iterdir())
+    assert runs == [f"{ENV_ID}_1", f"{ENV_ID}_2"]
+    assert not (tmp_path / "logs" / "ppo" / f"{ENV_ID}_2" / ENV_ID / "vecnormalize.pkl").exists()
+    controller = rl.load_agent(tmp_path / "logs" / "ppo" / f"{ENV_ID}_2")
+    assert controller.vec_normalize is None
+
+
+def test_saved_agent_evaluates_like_a_baseline(ppo_run, truth_env):
+    controller = rl.load_agent(ppo_run)
+    assert controller.name == f"ppo-{ENV_ID}_1"
+    assert controller.vec_normalize is not None and not controller.vec_normalize.training
+    log = run_controller(truth_env, controller, start="2017-07-11", days=1.0, name=controller.name)
+    fans = np.column_stack([log.column("fan1_kw"), log.column("fan2_kw")])
+    p_max = control_spec(truth_env).fan_power_max_kw
+    assert fans.shape == (96, 2) and np.all((fans >= 0.0) & (fans <= p_max))
+    assert np.ptp(fans) > 0.0, "the policy should react to its observations"
+    per_day, _ = evaluate_on_days(truth_env, controller, EVALUATION_DAYS[:2], name=controller.name)
+    assert [day["steps"] for day in per_day] == [96, 96]
+
+
+def test_controller_applies_the_saved_normalisation(ppo_run, truth_env):
+    controller = rl.load_agent(ppo_run)
+    obs, info = truth_env.reset(options={"start": "2017-04-11"})
+    action, _ = controller.model.predict(controller.vec_normalize.normalize_obs(obs), deterministic=True)
+    expected = (np.clip(action, -1, 1) + 1.0) / 2.0 * 250.0
+    np.testing.assert_allclose(controller.act(obs, info), expected, rtol=1e-6)
+    raw, _ = controller.model.predict(obs, deterministic=True)
+    assert not np.allclose(raw, action), "normalised and raw observations should give different actions"
+
+
+def test_best_model_and_checkpoints_load_with_their_own_statistics(ppo_run):
+    best = rl.load_agent(ppo_run / "best_model.zip")
+    checkpoint = rl.load_agent(ppo_run / "rl_model_96_steps.zip")
+    final = rl.load_agent(ppo_run)
+    assert best.name == f"ppo-{ENV_ID}_1-best_model"
+    # the checkpoint at 96 steps has seen half the observations of the final statistics
+    assert checkpoint.vec_normalize.obs_rms.count < final.vec_normalize.obs_rms.count
+
+
+def test_same_seed_same_agent_other_seed_other_agent(tmp_path, truth_env):
+    for seed in ("3", "3", "4"):  # argparse keeps the last of repeated options
+        train(tmp_path, "--eval-freq", "0", "--checkpoint-freq", "0", "--seed", seed)
+    runs = [rl.load_agent(tmp_path / "logs" / "ppo" / f"{ENV_ID}_{n}") for n in (1, 2, 3)]
+    params = [run.model.policy.state_dict() for run in runs]
+    assert all(torch.equal(params[0][key], params[1][key]) for key in params[0])
+    assert not all(torch.equal(params[0][key], params[2][key]) for key in params[0])
+    obs, info = truth_env.reset(options={"start": "2017-01-27"})
+    first = [run.act(obs, info) for run in runs]
+    np.testing.assert_array_equal(first[0], first[1])
+    assert not np.array_equal(first[0], first[2])
+
+
+@pytest.mark.parametrize("algo, extra", [
+    ("sac", ["learning_starts:32", "batch_size:32"]),
+    ("td3", ["learning_starts:32", "batch_size:32", "noise_std:0.2"]),
+])
+def test_off_policy_algorithms_train_and_reload(tmp_path, truth_env, algo, extra):
+    train(tmp_path, args=["train-agent", "--algo", algo, "--timesteps", "96", "--n-envs", "2",
+                          "--eval-freq", "0", "--checkpoint-freq", "0", "--verbose", "0", "--no-progress",
+                          "--hyperparams", *extra])
+    run_dir = tmp_path / "logs" / algo / f"{ENV_ID}_1"
+    config = yaml.safe_load((run_dir / ENV_ID / "config.yml").read_text())
+    assert config["learning_starts"] == 32 and config["n_envs"] == 2
+    controller = rl.load_agent(run_dir)
+    assert type(controller.model).__name__ == algo.upper()
+    log = run_controller(truth_env, controller, start="2017-10-11", days=0.25)
+    fans = np.column_stack([log.column("fan1_kw"), log.column("fan2_kw")])
+    assert np.all((fans >= 0.0) & (fans <= 250.0))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--algo", "dqn"], "algo must be one of ppo, sac, td3; got 'dqn'"),
+    (["--env", "moon"], "env must be one of truth, surrogate; got 'moon'"),
+    (["--timesteps", "0"], "timesteps must be an int >= 1, got 0"),
+    (["--n-envs", "0"], "n_envs must be an int >= 1, got 0"),
+    (["--threads", "0"], "threads must be an int >= 1, got 0"),
+    (["--hyperparams", "normalize:false"], "hyperparams ['normalize'] are set by train_agent"),
+    (["--hyperparams", "no_such_option:1"], "hyperparams: PPO takes no argument 'no_such_option'"),
+    (["--preset", "nope"], "nope"),
+])
+def test_bad_train_arguments_exit_2_with_a_message(tmp_path, capsys, argv, message):
+    assert main(["train-agent", "--out", str(tmp_path), "--timesteps", "96", "--no-progress", *argv]) == 2
+    assert message in capsys.readouterr().err
+    assert not list(tmp_path.glob("logs/*/*")), "a failed start must leave no run directory"
+
+
+@pytest.mark.parametrize("kwargs, error, message", [
+    ({"timesteps": 96.5}, TypeError, "timesteps must be an int, got 96.5"),
+    ({"n_envs": True}, TypeError, "n_envs must be an int, got True"),
+    ({"seed": -1}, ValueError, "seed must be an int >= 0, got -1"),
+    ({"eval_days": ()}, ValueError, "eval_days must name at least one day"),
+])
+def test_bad_train_agent_arguments_name_the_field(tmp_path, kwargs, error, message):
+    with pytest.raises(error, match=re.escape(message)):
+        rl.train_agent(out=tmp_path, **{"timesteps": 96, **kwargs})
+    assert not (tmp_path / "logs").exists()
+
+
+def test_unregistered_env_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.setitem(rl.ENV_IDS, "nowhere", "CoolingTowerNowhere-v0")
+    with pytest.raises(ValueError, match="'CoolingTowerNowhere-v0', which is not registered"):
+        rl.train_agent(out=tmp_path, env="nowhere", timesteps=96)
+    assert not (tmp_path / "logs").exists()
+
+
+def test_load_agent_rejects_what_is_not_a_run(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no such run directory"):
+        rl.load_agent(tmp_path / "missing")
+    with pytest.raises(ValueError, match="expected one <EnvId>/args.yml"):
+        rl.load_agent(tmp_path)
+
+
+def test_load_agent_refuses_a_normalised_run_without_its_statistics(ppo_run, tmp_path):
+    copy = tmp_path / ppo_run.name
+    shutil.copytree(ppo_run, copy, ignore=shutil.ignore_patterns("*vecnormalize*"))
+    with pytest.raises(FileNotFoundError, match="normalised but .*vecnormalize.pkl is missing"):
+        rl.load_agent(copy)
+    with pytest.raises(FileNotFoundError, match="no model"):
+        rl.load_agent(copy / "nope.zip")
+
+
+def test_evaluate_cli_runs_an_agent_next_to_the_baselines(ppo_run, tmp_path, capsys):
+    out = tmp_path / "eval"
+    assert main(["evaluate", "--baseline", "thermostat", "--agent", str(ppo_run), "--start", "2017-07-11",
+                 "--days", "1", "--out", str(out)]) == 0
+    name = f"ppo-{ENV_ID}_1"
+    assert name in capsys.readouterr().out
+    kpis = (out / "kpis.csv").read_text()
+    assert all(controller in kpis for controller in ("thermostat", "constant-mid", name))
+    assert (out / f"steps_{name}.csv").is_file() and (out / f"{name}.png").is_file()
+
+
+def test_rl_zoo3_trains_with_the_shipped_config_and_the_run_loads(tmp_path, truth_env):
+    """The README's command (the venv's ``rl_zoo3`` console script), with a tiny budget."""
+    command = [str(Path(sys.executable).with_name("rl_zoo3")), "train", "--algo", "ppo", "--env", ENV_ID,
+               "--gym-packages", "coolingtower_env", "-conf", "agents.hyperparams.ppo", "-n", "256",
+               "--seed", "0", "--num-threads", "1", "-f", str(tmp_path / "logs"),
+               "-params", "n_envs:2", "n_steps:64", "batch_size:64", "n_epochs:1"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-3000:]
+    run_dir = tmp_path / "logs" / "ppo" / f"{ENV_ID}_1"
+    assert (run_dir / f"{ENV_ID}.zip").is_file() and (run_dir / ENV_ID / "vecnormalize.pkl").is_file()
+    controller = rl.load_agent(run_dir)  # no agent.json: the kW bounds come from the env its config builds
+    assert controller.vec_normalize is not None
+    np.testing.assert_array_equal(controller.high_kw, [250.0, 250.0])
+    log = run_controller(truth_env, controller, start="2017-01-09", days=0.25)
+    fans = np.column_stack([log.column("fan1_kw"), log.column("fan2_kw")])
+    assert np.all((fans >= 0.0) & (fans <= 250.0))
+
+
+def test_zoo_hyperparams_are_the_train_agent_defaults():
+    for algo in rl.ALGOS:
+        configs = rl.zoo_hyperparams(algo)
+        assert set(configs) == set(rl.ENV_IDS.values())
+        config = configs[ENV_ID]
+        assert {key: config[key] for key in rl.DEFAULT_HYPERPARAMS[algo]} == rl.DEFAULT_HYPERPARAMS[algo]
+        rescale = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
+        assert config["env_wrapper"] == [rescale] and config["normalize"]["norm_obs"]
+
+
+def test_rl_zoo3_enjoy_replays_a_train_agent_run(ppo_run):
+    """Our config.yml / args.yml / vecnormalize.pkl are what rl-zoo3 reads back."""
+    command = [sys.executable, "-m", "rl_zoo3.enjoy", "--algo", "ppo", "--env", ENV_ID, "--gym-packages",
+               "coolingtower_env", "-f", str(ppo_run.parents[1]), "--exp-id", "1", "-n", "96", "--no-render",
+               "--deterministic"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "Loading running average" in result.stdout and "Episode Length 96" in result.stdout
+
+
+def test_training_threads_are_set_for_torch_and_numba_and_restored():
+    before = torch.get_num_threads(), numba.get_num_threads()
+    with rl._compute_threads(1):
+        assert (torch.get_num_threads(), numba.get_num_threads()) == (1, 1)
+    assert (torch.get_num_threads(), numba.get_num_threads()) == before
