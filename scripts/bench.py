@@ -4,7 +4,8 @@
     python scripts/bench.py --quick    # fewer repetitions
 
 Prints steps per second of CoolingTower-v0 (15-min control, 60 s RK4 physics) in a single
-env and in the native vector env (1024 and 4096 envs), the time to simulate a year of minutes,
+env and in the native vector env (1024 and 4096 envs), of CoolingTowerSurrogate-v0 (single, 1024)
+next to the truth, the time to simulate a year of minutes,
 the time to generate and write a year's dataset, and CartPole-v1 (single and its 64-env vector env) as the reference, with ratios and the
 targets of the truth-env issue. Numba compilation is excluded (everything is warmed up first).
 """
@@ -27,8 +28,10 @@ from coolingtower_env.datagen import generate_dataset, save_dataset
 from coolingtower_env.files import atomic_write_text
 
 TARGETS = {"single_env_steps_per_s": 20_000, "vector_4096_env_steps_per_s": 500_000, "year_simulation_s": 2.0,
-           "dataset_year_s": 2.0}
-LOWER_IS_BETTER = {"year_simulation_s", "dataset_year_s"}
+           "dataset_year_s": 2.0, "surrogate_single_ms_per_minute": 0.1,
+           "surrogate_vector_1024_env_minutes_per_s": 200_000}
+LOWER_IS_BETTER = {"year_simulation_s", "dataset_year_s", "surrogate_single_ms_per_minute"}
+MINUTES_PER_STEP = 15
 
 
 def best_rate(run, repeats: int) -> float:
@@ -36,8 +39,8 @@ def best_rate(run, repeats: int) -> float:
     return max(count / seconds for count, seconds in (run() for _ in range(repeats)))
 
 
-def single_env_rate(env_id: str, n_steps: int, repeats: int) -> float:
-    env = gym.make(env_id)
+def single_env_rate(env_id: str, n_steps: int, repeats: int, **kwargs) -> float:
+    env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
     env.action_space.seed(0)
     actions = [env.action_space.sample() for _ in range(n_steps)]
@@ -54,8 +57,8 @@ def single_env_rate(env_id: str, n_steps: int, repeats: int) -> float:
     return best_rate(run, repeats)
 
 
-def vector_env_rate(env_id: str, num_envs: int, n_steps: int, repeats: int) -> float:
-    vector = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
+def vector_env_rate(env_id: str, num_envs: int, n_steps: int, repeats: int, **kwargs) -> float:
+    vector = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
     vector.reset(seed=0)
     vector.action_space.seed(0)
     actions = [vector.action_space.sample() for _ in range(n_steps)]
@@ -99,7 +102,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer steps and repetitions")
     parser.add_argument("--json", help="also write the results to this JSON file")
+    parser.add_argument("--surrogate-model", default=None,
+                        help="checkpoint for CoolingTowerSurrogate-v0 (default: the bundled PhyLSTM_WF)")
     args = parser.parse_args()
+    surrogate = {"model_path": args.surrogate_model}
     repeats = 2 if args.quick else 5
     steps = 5_000 if args.quick else 20_000
 
@@ -111,18 +117,26 @@ def main() -> None:
         "cartpole_vector_64_env_steps_per_s": vector_env_rate("CartPole-v1", 64, steps // 10, repeats),
         "year_simulation_s": year_simulation_seconds(repeats),
         "dataset_year_s": dataset_year_seconds(repeats),
+        "surrogate_single_steps_per_s": single_env_rate("CoolingTowerSurrogate-v0", steps // 4, repeats, **surrogate),
+        "surrogate_vector_1024_env_steps_per_s": vector_env_rate("CoolingTowerSurrogate-v0", 1024,
+                                                                 10 if args.quick else 25, repeats, **surrogate),
     }
-    results["physics_minutes_per_s_4096"] = results["vector_4096_env_steps_per_s"] * 15
+    results["surrogate_single_ms_per_minute"] = 1000.0 / (results["surrogate_single_steps_per_s"] * MINUTES_PER_STEP)
+    results["surrogate_vector_1024_env_minutes_per_s"] = results["surrogate_vector_1024_env_steps_per_s"] * MINUTES_PER_STEP
+    results["physics_minutes_per_s_4096"] = results["vector_4096_env_steps_per_s"] * MINUTES_PER_STEP
 
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
     rows = [
         ("CoolingTower-v0 single env [steps/s]", "single_env_steps_per_s", "cartpole_single_steps_per_s"),
         ("CoolingTower vector 1024 [env-steps/s]", "vector_1024_env_steps_per_s", "cartpole_vector_64_env_steps_per_s"),
         ("CoolingTower vector 4096 [env-steps/s]", "vector_4096_env_steps_per_s", "cartpole_vector_64_env_steps_per_s"),
+        ("Surrogate single env [steps/s]", "surrogate_single_steps_per_s", "single_env_steps_per_s"),
+        ("Surrogate vector 1024 [env-steps/s]", "surrogate_vector_1024_env_steps_per_s",
+         "vector_1024_env_steps_per_s"),
         ("CartPole-v1 single [steps/s]", "cartpole_single_steps_per_s", None),
         ("CartPole-v1 vector 64 [env-steps/s]", "cartpole_vector_64_env_steps_per_s", None),
     ]
-    print(f"{'benchmark':44s} {'value':>14s} {'vs CartPole':>12s} {'target':>10s}")
+    print(f"{'benchmark':44s} {'value':>14s} {'vs reference':>12s} {'target':>10s}")
     for label, key, reference in rows:
         ratio = f"{results[key] / results[reference]:.3f}x" if reference else ""
         target = f">= {TARGETS[key]:,}" if key in TARGETS else ""
@@ -131,6 +145,12 @@ def main() -> None:
           f"{'':>12s} {'<= 2.0':>10s}")
     print(f"{'year dataset generated + Parquet written [s]':44s} {results['dataset_year_s']:14.3f} "
           f"{'':>12s} {'<= 2.0':>10s}")
+    print(f"{'surrogate single env [ms per simulated minute]':44s} {results['surrogate_single_ms_per_minute']:14.4f} "
+          f"{'':>12s} {'<= 0.1':>10s}")
+    print(f"{'surrogate vector 1024 [env-minutes/s]':44s} {results['surrogate_vector_1024_env_minutes_per_s']:14,.0f} "
+          f"{'':>12s} {'>= 200,000':>10s}")
+    print("references: CoolingTower rows vs CartPole-v1 (single) or its 64-env vector env; surrogate rows vs "
+          "the truth's same configuration")
     met = {key: (results[key] <= target if key in LOWER_IS_BETTER else results[key] >= target)
            for key, target in TARGETS.items()}
     print("targets met: " + ", ".join(f"{key}={'yes' if ok else 'NO'}" for key, ok in met.items()))

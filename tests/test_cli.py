@@ -67,3 +67,42 @@ def test_console_script_is_installed():
     script = Path(sys.executable).with_name("coolingtower")  # installed next to the interpreter
     result = subprocess.run([str(script), "--help"], capture_output=True, text=True, check=False)
     assert result.returncode == 0 and "simulate" in result.stdout and "evaluate" in result.stdout
+
+
+def test_cli_model_names_are_the_model_kinds():
+    from agents.cli import SURROGATE_MODELS
+    from surrogates.workflows import MODEL_NAMES
+
+    assert SURROGATE_MODELS == MODEL_NAMES
+
+
+def test_train_surrogate_predict_and_evaluate_surrogate(tmp_path, capsys):
+    out = tmp_path / "wf"
+    assert main(["train-surrogate", "--model", "phylstm_wf", "--simulate", "--months", "0.05", "--validate-days", "0.5",
+                 "--adam-iterations", "5", "--lbfgs-evaluations", "3", "--no-progress", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "trained PhyLSTM_WF on 2,160 minutes" in printed and "rich schedule" in printed and "paper schedule" in printed
+    assert {"model.safetensors", "loss.csv", "summary.json", "validation_rich.csv", "validation_paper.csv"} <= {
+        path.name for path in out.iterdir()}
+    losses = pd.read_csv(out / "loss.csv")
+    assert list(losses["phase"].unique()) == ["adam", "lbfgs"] and len(losses) >= 8
+
+    assert main(["predict", "--model", str(out / "model.safetensors"), "--start", "2017-03-01", "--days", "0.25",
+                 "--out", str(tmp_path / "pred")]) == 0
+    assert "PhyLSTM_WF free run" in capsys.readouterr().out
+    prediction = pd.read_csv(tmp_path / "pred" / "prediction.csv")
+    assert len(prediction) == 360 and prediction["abs_error_k"].notna().all()
+    assert (tmp_path / "pred" / "prediction.png").read_bytes()[:4] == b"\x89PNG"
+
+    assert main(["evaluate-surrogate", "--model", str(out / "model.safetensors"), "--days", "2017-03-01",
+                 "--length-days", "0.25", "--sequences", "random,thermostat", "--out", str(tmp_path / "cmp")]) == 0
+    assert "| random |" in capsys.readouterr().out
+    metrics = pd.read_csv(tmp_path / "cmp" / "metrics.csv")
+    assert metrics["sequence"].tolist() == ["random", "thermostat"]
+    assert (metrics["mae_basin_temp_k_run"] >= 0).all()
+    assert (tmp_path / "cmp" / "overlay_random.png").is_file()
+
+
+def test_train_surrogate_refuses_bad_input(tmp_path, capsys):
+    assert main(["train-surrogate", "--simulate", "--months", "-1", "--out", str(tmp_path / "x")]) == 2
+    assert "months" in capsys.readouterr().err

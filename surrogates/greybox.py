@@ -1,0 +1,374 @@
+"""GreyBox: the tower ODE with a few physical unknowns fitted to measured basin temperatures.
+
+The structure and the known constants (psychrometrics, fan law, process heat, water flow,
+NTU exponent, ...) come from a :class:`~coolingtower_env.presets.TowerPreset`; three scalar
+unknowns come from data. They scale or replace entries of the preset vector that the numba
+kernels of :mod:`coolingtower_env.physics` integrate, so a fit or a rollout costs one compiled
+batch simulation:
+
+- ``airflow_scale`` [-]: multiplies the fan-law coefficient and the natural-draft flow
+  (``P_FLOW_COEF``, ``P_NATURAL_FLOW``): the true dry-air flow over the preset's.
+- ``range_k`` [K] ("saturated_hot_water" towers): the hot-water range dT_range; the air leaves
+  saturated at T_b + dT_range (``P_RANGE``).
+- ``ntu_c`` [-] ("effectiveness_ntu" towers): c in NTU = c (m_w / m_a)^(1 + n) (``P_NTU_C``).
+- ``thermal_mass_scale`` [-]: multiplies C = rho_w V_w c_w (``P_THERMAL_MASS``): the water
+  really taking part in the basin balance over the preset's volume.
+
+Fit (:meth:`GreyBox.fit`): scipy.optimize.least_squares (trust-region reflective, bounds) on the
+FREE-RUN simulation error of the measured ``basin_temp_noisy_c``, in log-parameter space so
+that the three unknowns are on one scale. The data are cut into segments (default one day):
+each is simulated from the measured T_b just before it, with predictions fed back, and every
+predicted minute gives a residual simulated - measured. One free run over months would make
+the residuals of late minutes depend on everything before them (a badly conditioned, nearly
+chaotic objective); daily segments (a simple multiple shooting with the segment starts pinned
+to the measurements) keep each residual a smooth function of the unknowns over ~50 time
+constants, which is still a long-horizon error. The fit starts from a generic guess
+(:data:`INITIAL_GUESS`: nominal flow and mass, a 6 K range, c = 1), not from the truth.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from scipy.optimize import least_squares
+
+from coolingtower_env import physics
+from coolingtower_env.presets import (
+    P_FLOW_COEF,
+    P_NATURAL_FLOW,
+    P_NTU_C,
+    P_RANGE,
+    P_THERMAL_MASS,
+    PRESETS,
+    TowerPreset,
+    get_preset,
+)
+from coolingtower_env.simulation import inlet_air_table
+from coolingtower_env.weather import Weather
+from surrogates.models import rollout_inputs
+
+__all__ = ["BOUNDS", "GreyBox", "INITIAL_GUESS", "PARAMETER_UNITS", "parameter_names"]
+
+DT_S = 60.0
+"""Row spacing of the data and physics step of the rollout [s]."""
+MIN_FIT_ROWS = 61
+"""Fewest data rows :meth:`GreyBox.fit` accepts: one start value and an hour of predictions."""
+CHECKPOINT_VERSION = 1
+_DIVERGED_RESIDUAL_K = 1e3  # stands in for a non-finite simulation so least_squares can back off
+
+PARAMETER_UNITS = {"airflow_scale": "-", "range_k": "K", "ntu_c": "-", "thermal_mass_scale": "-"}
+INITIAL_GUESS = {"airflow_scale": 1.0, "range_k": 6.0, "ntu_c": 1.0, "thermal_mass_scale": 1.0}
+"""Generic start of the fit: the preset's nominal air flow and water mass, a 6 K range, c = 1
+(not the "paper" range of 9 K nor the "package" c of 1.534)."""
+BOUNDS = {"airflow_scale": (0.05, 20.0), "range_k": (0.5, 30.0), "ntu_c": (0.05, 20.0),
+          "thermal_mass_scale": (0.05, 20.0)}
+"""Physically plausible (lower, upper) of each unknown."""
+DATA_COLUMNS = ("fan1_kw", "fan2_kw", "process_heat_w", "dry_bulb_c", "hum_ratio", "pressure_pa",
+                "basin_temp_noisy_c")
+
+
+def parameter_names(preset: str | TowerPreset) -> tuple[str, ...]:
+    """The unknowns of a grey box on ``preset``: the second depends on its heat-rejection mode."""
+    tower = get_preset(preset)
+    middle = "range_k" if tower.heat_rejection == "saturated_hot_water" else "ntu_c"
+    return ("airflow_scale", middle, "thermal_mass_scale")
+
+
+def _positive_int(name: str, value: Any, minimum: int = 1) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+class GreyBox:
+    """The tower ODE of ``preset`` with unknowns :func:`parameter_names` fitted to data.
+
+    Args:
+        preset: preset name or :class:`TowerPreset` giving the structure and known constants.
+        parameters: known values of the unknowns (name -> value), e.g. to roll out a given
+            model; None until :meth:`fit`.
+    """
+
+    def __init__(self, preset: str | TowerPreset = "paper", *, parameters: Mapping[str, float] | None = None):
+        self.preset = get_preset(preset)
+        self.names = parameter_names(self.preset)
+        self._values: np.ndarray | None = None
+        self.cost: float | None = None
+        self.nfev: int | None = None
+        self.fit_report: dict[str, Any] | None = None
+        if parameters is not None:
+            self._values = self._checked_values(parameters, "parameters")
+
+    def _checked_values(self, values: Mapping[str, float], field: str) -> np.ndarray:
+        if not isinstance(values, Mapping):
+            raise TypeError(f"{field} must be a mapping name -> value, got {type(values).__name__}")
+        if set(values) != set(self.names):
+            raise ValueError(f"{field} must have exactly the keys {list(self.names)} for preset "
+                             f"{self.preset.name!r} ({self.preset.heat_rejection}), got {sorted(values)}")
+        out = np.array([float(values[name]) for name in self.names])
+        for name, value in zip(self.names, out):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{field}[{name!r}] must be a positive finite number, got {value!r}")
+        return out
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        """The unknowns, name -> value (units in :data:`PARAMETER_UNITS`)."""
+        return dict(zip(self.names, map(float, self._fitted_values())))
+
+    def _fitted_values(self) -> np.ndarray:
+        if self._values is None:
+            raise RuntimeError("GreyBox has no parameters yet: call fit() or pass parameters=")
+        return self._values
+
+    def params_vector(self, values: np.ndarray | None = None) -> np.ndarray:
+        """The preset vector (``TowerPreset.as_vector``) with the unknowns applied."""
+        airflow, middle, mass = self._fitted_values() if values is None else values
+        vector = self.preset.as_vector()
+        vector[P_FLOW_COEF] *= airflow
+        vector[P_NATURAL_FLOW] *= airflow
+        vector[P_RANGE if self.names[1] == "range_k" else P_NTU_C] = middle
+        vector[P_THERMAL_MASS] *= mass
+        return vector
+
+    # ------------------------------------------------------------------ fit
+    def fit(self, frame: pd.DataFrame, *, segment_minutes: int = 1440, verbose: int = 0,
+            initial: Mapping[str, float] | None = None) -> GreyBox:
+        """Fit the unknowns to ``frame`` (rows of :func:`coolingtower_env.datagen.generate_dataset`).
+
+        Args:
+            frame: consecutive minute rows with columns :data:`DATA_COLUMNS` (inputs held during
+                the minute, ``basin_temp_noisy_c`` [°C] measured at its end).
+            segment_minutes: length of each free-run segment [min]; each starts from the
+                measured T_b of the row before it.
+            verbose: passed to scipy.optimize.least_squares (0, 1 or 2).
+            initial: start of the fit (name -> value); default :data:`INITIAL_GUESS`.
+
+        Returns:
+            self, with :attr:`parameters`, :attr:`cost` (0.5 sum of squared residuals [K²]),
+            :attr:`nfev` and :attr:`fit_report` set.
+        """
+        segment_minutes = _positive_int("segment_minutes", segment_minutes, minimum=2)
+        if verbose not in (0, 1, 2):
+            raise ValueError(f"verbose must be 0, 1 or 2, got {verbose!r}")
+        start_values = self._checked_values(
+            {name: INITIAL_GUESS[name] for name in self.names} if initial is None else initial, "initial")
+        data = self._fit_data(frame)
+        problem = _SegmentProblem(data, segment_minutes, self)
+        lower = np.log([BOUNDS[name][0] for name in self.names])
+        upper = np.log([BOUNDS[name][1] for name in self.names])
+        for name, value in zip(self.names, start_values):
+            if not BOUNDS[name][0] <= value <= BOUNDS[name][1]:
+                raise ValueError(f"initial[{name!r}] = {value!r} lies outside the fit bounds {BOUNDS[name]}")
+        x0 = np.log(start_values)
+        began = time.perf_counter()
+        result = least_squares(problem.residuals, x0, bounds=(lower, upper), method="trf", x_scale=1.0,
+                               xtol=1e-10, ftol=1e-10, gtol=1e-10, verbose=verbose)
+        seconds = time.perf_counter() - began
+        self._values = np.exp(result.x)
+        self.cost = float(result.cost)
+        self.nfev = int(result.nfev)
+        n_res = result.fun.size
+        dof = max(n_res - len(self.names), 1)
+        # Gauss-Newton covariance in log space: its diagonal is the variance of ln(value)
+        covariance = np.linalg.pinv(result.jac.T @ result.jac) * (2.0 * result.cost / dof)
+        self.fit_report = {
+            "parameters": self.parameters,
+            "relative_std": dict(zip(self.names, map(float, np.sqrt(np.clip(np.diag(covariance), 0.0, None))))),
+            "initial": dict(zip(self.names, map(float, start_values))),
+            "cost": self.cost,
+            "rmse_k": float(math.sqrt(2.0 * result.cost / n_res)),
+            "nfev": self.nfev,
+            "njev": int(result.njev) if result.njev is not None else None,
+            "status": int(result.status),
+            "message": str(result.message),
+            "optimality": float(result.optimality),
+            "fit_seconds": seconds,
+            "n_rows": data["n_rows"],
+            "n_residuals": int(n_res),
+            "n_segments": problem.n_segments,
+            "segment_minutes": segment_minutes,
+            "data_start": data["first_time"],
+            "data_end": data["last_time"],
+        }
+        return self
+
+    def _fit_data(self, frame: pd.DataFrame) -> dict[str, Any]:
+        if not isinstance(frame, pd.DataFrame):
+            raise TypeError(f"frame must be a pandas DataFrame, got {type(frame).__name__}")
+        missing = [column for column in DATA_COLUMNS if column not in frame.columns]
+        if missing:
+            raise ValueError(f"frame is missing columns {missing}; found {list(frame.columns)}")
+        n_rows = len(frame)
+        if n_rows < MIN_FIT_ROWS:
+            raise ValueError(f"frame has {n_rows} rows; the fit needs at least {MIN_FIT_ROWS} minutes")
+        data: dict[str, Any] = {"n_rows": n_rows}
+        for column in DATA_COLUMNS:
+            values = frame[column].to_numpy(dtype=np.float64)
+            finite = np.isfinite(values)
+            if not finite.all():
+                bad = int(np.argmin(finite))
+                raise ValueError(f"frame[{column!r}] must be finite, got {values[bad]!r} at row {bad}")
+            data[column] = np.ascontiguousarray(values)
+        for column in ("fan1_kw", "fan2_kw"):
+            if np.any(data[column] < 0):
+                bad = int(np.argmax(data[column] < 0))
+                raise ValueError(f"frame[{column!r}] must be >= 0 kW, got {data[column][bad]!r} at row {bad}")
+        metadata = frame.attrs.get("metadata") or {}
+        if "preset" in metadata and metadata["preset"] != self.preset.name:
+            raise ValueError(f"frame.attrs['metadata']['preset'] is {metadata['preset']!r} but this GreyBox "
+                             f"uses preset {self.preset.name!r}")
+        if "dt_s" in metadata and float(metadata["dt_s"]) != DT_S:
+            raise ValueError(f"frame.attrs['metadata']['dt_s'] must be {DT_S} s (minute rows), "
+                             f"got {metadata['dt_s']!r}")
+        data["first_time"] = data["last_time"] = None
+        if "time" in frame.columns:
+            times = pd.to_datetime(frame["time"]).to_numpy()
+            steps = np.diff(times)
+            if np.any(steps != np.timedelta64(1, "m")):
+                bad = int(np.argmax(steps != np.timedelta64(1, "m")))
+                raise ValueError(f"frame['time'] must advance by 1 minute per row; rows {bad} -> {bad + 1} "
+                                 f"advance by {steps[bad]}")
+            data["first_time"] = str(np.datetime_as_string(times[0], unit="m"))
+            data["last_time"] = str(np.datetime_as_string(times[-1], unit="m"))
+        return data
+
+    # ------------------------------------------------------------------ rollout
+    def rollout(self, fan_power_kw: np.ndarray, weather: Weather, start: int | np.ndarray, horizon: int,
+                history: np.ndarray, *, history_fan_power_kw: np.ndarray | None = None,
+                process_heat_w: float | np.ndarray | None = None) -> np.ndarray:
+        """Free-run prediction of T_b [°C] at the end of each of ``horizon`` minutes.
+
+        Args:
+            fan_power_kw: fans held during each predicted minute [kW], (horizon, 2) or (batch, horizon, 2).
+            weather: the weather the minutes index into.
+            start: weather minute index of the first predicted minute, int or (batch,) ints.
+            horizon: number of predicted minutes.
+            history: measured T_b [°C] at the ends of the K >= 1 minutes before ``start``, (K,) or
+                (batch, K); the grey box starts from the last value.
+            history_fan_power_kw: fans of the history minutes [kW], (K, 2) or (batch, K, 2);
+                checked for the shared contract, not needed by the ODE.
+            process_heat_w: Q_p [W]: None for the preset's, a scalar, or (horizon,) / (batch, horizon).
+
+        Unbatched arguments broadcast against batched ones
+        (:func:`surrogates.models.rollout_inputs`).
+
+        Returns:
+            T_b [°C], shape (horizon,) or (batch, horizon).
+        """
+        values = self._fitted_values()
+        # the validation and broadcasting shared with the neural models, so the contract is one
+        inputs = rollout_inputs(fan_power_kw, weather, start, horizon, history, history_fan_power_kw,
+                                process_heat_w)
+        k = inputs.history_minutes
+        fan_w = np.ascontiguousarray(inputs.fan_power_kw[:, k:] * 1000.0)
+        batch = fan_w.shape[0]
+        if inputs.process_heat_w is None:
+            heat = np.full((batch, horizon), self.preset.process_heat_w)
+        else:
+            heat = inputs.process_heat_w
+        out = np.empty((batch, horizon))
+        scratch_heat = np.empty((batch, horizon))
+        scratch_flow = np.empty((batch, horizon))
+        # the air factor depends on the airflow model and density exponent only, not on the unknowns
+        physics.simulate_batch(np.ascontiguousarray(inputs.history_c[:, -1]), fan_w,
+                               inlet_air_table(weather, self.preset),
+                               np.ascontiguousarray(weather.pressure_pa, dtype=np.float64),
+                               np.ascontiguousarray(inputs.minute_index[:, k], dtype=np.int64), heat, DT_S,
+                               physics.METHOD_RK4, self.params_vector(values), out, scratch_heat, scratch_flow)
+        return out[0] if inputs.single else out
+
+    # ------------------------------------------------------------------ checkpoint
+    def to_checkpoint(self) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        """(tensors, JSON-able metadata) for surrogates.checkpoint; see :meth:`from_checkpoint`."""
+        values = self._fitted_values()
+        fields = {key: list(value) if isinstance(value, tuple) else value
+                  for key, value in dataclasses.asdict(self.preset).items()}
+        metadata = {
+            "kind": "greybox",
+            "version": CHECKPOINT_VERSION,
+            "preset": self.preset.name,
+            "preset_fields": fields,
+            "parameter_names": list(self.names),
+            "parameter_units": [PARAMETER_UNITS[name] for name in self.names],
+            "fit_report": self.fit_report,
+        }
+        return {"parameters": torch.tensor(values, dtype=torch.float64)}, metadata
+
+    @classmethod
+    def from_checkpoint(cls, tensors: Mapping[str, torch.Tensor], metadata: Mapping[str, Any]) -> GreyBox:
+        """Rebuild a GreyBox from :meth:`to_checkpoint`'s output; a mismatch is a ValueError naming the field."""
+        if not isinstance(metadata, Mapping) or metadata.get("kind") != "greybox":
+            kind = metadata.get("kind") if isinstance(metadata, Mapping) else metadata
+            raise ValueError(f"checkpoint metadata['kind'] must be 'greybox', got {kind!r}")
+        if metadata.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"checkpoint metadata['version'] must be {CHECKPOINT_VERSION}, "
+                             f"got {metadata.get('version')!r}")
+        fields = metadata.get("preset_fields")
+        if not isinstance(fields, Mapping):
+            raise ValueError(f"checkpoint metadata['preset_fields'] must be a dict, got {type(fields).__name__}")
+        try:
+            preset = TowerPreset(**{key: tuple(value) if isinstance(value, list) else value
+                                    for key, value in fields.items()})
+        except TypeError as error:
+            raise ValueError(f"checkpoint metadata['preset_fields'] does not describe a TowerPreset: {error}") from None
+        if preset.name in PRESETS and PRESETS[preset.name] == preset:
+            preset = PRESETS[preset.name]
+        names = list(parameter_names(preset))
+        if metadata.get("parameter_names") != names:
+            raise ValueError(f"checkpoint metadata['parameter_names'] must be {names} for a "
+                             f"{preset.heat_rejection} preset, got {metadata.get('parameter_names')!r}")
+        tensor = tensors.get("parameters") if isinstance(tensors, Mapping) else None
+        if not isinstance(tensor, torch.Tensor) or tuple(tensor.shape) != (len(names),):
+            shape = tuple(tensor.shape) if isinstance(tensor, torch.Tensor) else type(tensor).__name__
+            raise ValueError(f"checkpoint tensor 'parameters' must have shape ({len(names)},), got {shape}")
+        model = cls(preset, parameters=dict(zip(names, tensor.detach().to(torch.float64).tolist())))
+        model.fit_report = metadata.get("fit_report")
+        if isinstance(model.fit_report, Mapping):
+            model.cost = model.fit_report.get("cost")
+            model.nfev = model.fit_report.get("nfev")
+        return model
+
+
+class _SegmentProblem:
+    """Residuals simulated - measured over the segments of one dataset, for least_squares."""
+
+    def __init__(self, data: dict[str, Any], segment_minutes: int, model: GreyBox):
+        n_rows = data["n_rows"]
+        anchors = np.arange(0, n_rows - 1, segment_minutes)
+        self.n_segments = int(anchors.size)
+        rows = anchors[:, None] + 1 + np.arange(segment_minutes)
+        self.mask = rows < n_rows
+        # the last segment is padded with its final row; the padded minutes are masked out
+        rows = np.minimum(rows, n_rows - 1)
+        fans_w = np.stack([data["fan1_kw"], data["fan2_kw"]], axis=1) * 1000.0
+        self.fan_w = np.ascontiguousarray(fans_w[rows])
+        self.heat = np.ascontiguousarray(data["process_heat_w"][rows])
+        self.measured = data["basin_temp_noisy_c"][rows][self.mask]
+        self.temp0 = np.ascontiguousarray(data["basin_temp_noisy_c"][anchors])
+        self.starts = np.ascontiguousarray(anchors + 1, dtype=np.int64)
+        self.pressure = data["pressure_pa"]
+        self.air_table = physics.inlet_air_table(data["dry_bulb_c"], data["hum_ratio"], self.pressure,
+                                                 model.preset.as_vector())
+        self.model = model
+        shape = rows.shape
+        self._out = np.empty(shape)
+        self._scratch_heat = np.empty(shape)
+        self._scratch_flow = np.empty(shape)
+
+    def residuals(self, log_values: np.ndarray) -> np.ndarray:
+        """Simulated - measured T_b [K] of every predicted minute, for ln(unknowns) = ``log_values``."""
+        params = self.model.params_vector(np.exp(log_values))
+        physics.simulate_batch(self.temp0, self.fan_w, self.air_table, self.pressure, self.starts, self.heat, DT_S,
+                               physics.METHOD_RK4, params, self._out, self._scratch_heat, self._scratch_flow)
+        residual = self._out[self.mask] - self.measured
+        residual[~np.isfinite(residual)] = _DIVERGED_RESIDUAL_K
+        return residual

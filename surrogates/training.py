@@ -1,0 +1,326 @@
+"""Training of the identified models, as in the paper (§V-B): Adam, then L-BFGS, MSE + physics + L2.
+
+Loss (units: K² and (K/min)²):
+
+    L = MSE(T_b^n - T_b_hat) + physics_weight * MSE(f) + l2_lambda * sum(theta²)
+
+with the physics term only for PhyNN, PhyLSTM_WOF and PhyLSTM_WF. The residual is taken on
+the minute grid (see :func:`physics_residual_k_per_min`): f_k = (T_hat_k - T_prev_k) / 1 min
+minus the truth's mean rate over that minute from T_prev_k, both in K/min. The published code
+compared a per-minute difference with a per-second rate (a factor 60); here both sides are K/min.
+
+Samples are windows of consecutive minutes of the training frame: for the recurrent models
+K = 60 warm-up minutes from a zero state (measured T_b fed back to PhyLSTM_WF) plus a predicted
+segment of ``segment_minutes``, the loss on the segment only (the mode :meth:`rollout` predicts
+in); for NN/PhyNN one lead minute (the "previous" prediction of the residual) plus the segment.
+Adam draws ``batch_windows`` windows per iteration from a seeded generator; L-BFGS works on one
+fixed seeded subset of ``lbfgs_windows`` windows (a deterministic objective, as L-BFGS needs).
+
+``training_mode="free_run"`` (PhyLSTM_WF only, beyond the paper) feeds the model's own
+predictions back over the segment instead of the measured T_b (teacher forcing, the paper's
+default). A horizon curriculum grows the free-run segment from ``curriculum_start_minutes`` to
+``segment_minutes`` over the Adam iterations (short horizons first keep early gradients sane);
+L-BFGS uses the full segment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+import time
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from tqdm.auto import tqdm
+
+from coolingtower_env.presets import TowerPreset
+from surrogates import torch_physics
+from surrogates.features import frame_features, frame_physics_inputs
+from surrogates.models import (
+    Normalization,
+    RecurrentSurrogate,
+    SurrogateModel,
+    make_model,
+    preset_from_fields,
+)
+
+MINUTE_S = 60.0
+TRAINING_MODES = ("teacher_forcing", "free_run")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainingConfig:
+    """Budgets and hyper-parameters; the defaults are the paper's (Adam 1000 x 1e-3, L-BFGS <= 5000 evals).
+
+    Window sizes are in minutes; ``torch_threads`` None leaves torch's setting alone (1 is much
+    faster here for these small nets). The L-BFGS subset must be large: with 128 windows
+    (7,680 predicted minutes of 302,400) PhyLSTM_WF reached a loss 40x lower on its subset than
+    on unseen windows; 1024 windows generalise. One PhyLSTM_WF L-BFGS evaluation on 1024
+    windows costs ~0.75 s on one core here, so a 15-minute budget allows ~1000 evaluations, not
+    5000. ``torch.optim.LBFGS`` checks ``max_eval`` between iterations, so its last line search
+    may add a few evaluations.
+    """
+
+    adam_iterations: int = 1000
+    learning_rate: float = 1e-3
+    lbfgs_max_evaluations: int = 5000
+    lbfgs_tolerance_grad: float = 1e-9
+    lbfgs_tolerance_change: float = 1e-12
+    lbfgs_history_size: int = 50
+    l2_lambda: float = 1e-7
+    physics_weight: float = 1.0
+    batch_windows: int = 128
+    lbfgs_windows: int = 1024
+    segment_minutes: int = 60
+    training_mode: str = "teacher_forcing"
+    curriculum_start_minutes: int = 5
+    seed: int = 0
+    torch_threads: int | None = 1
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        counts = {"adam_iterations": 0, "lbfgs_max_evaluations": 0, "lbfgs_history_size": 1, "batch_windows": 1,
+                  "lbfgs_windows": 1, "segment_minutes": 1, "curriculum_start_minutes": 1, "seed": 0}
+        for name, low in counts.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
+                raise ValueError(f"TrainingConfig.{name} must be an int >= {low}, got {value!r}")
+        for name in ("learning_rate", "lbfgs_tolerance_grad", "lbfgs_tolerance_change", "l2_lambda",
+                     "physics_weight"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"TrainingConfig.{name} must be a finite number >= 0, got {value!r}")
+        if self.training_mode not in TRAINING_MODES:
+            raise ValueError(f"TrainingConfig.training_mode must be one of {TRAINING_MODES}, got {self.training_mode!r}")
+        if self.torch_threads is not None and (not isinstance(self.torch_threads, int) or self.torch_threads < 1):
+            raise ValueError(f"TrainingConfig.torch_threads must be None or an int >= 1, got {self.torch_threads!r}")
+
+
+@dataclasses.dataclass
+class TrainingResult:
+    """Per optimiser step (Adam iteration or L-BFGS loss evaluation): phase and loss terms.
+
+    loss = data_mse_k2 + physics_weight * physics_mse + L2 term; seconds per phase are wall time.
+    """
+
+    phase: list[str]
+    loss: list[float]
+    data_mse_k2: list[float]
+    physics_mse_k2_per_min2: list[float]
+    adam_seconds: float = 0.0
+    lbfgs_seconds: float = 0.0
+
+    @property
+    def adam_seconds_per_iteration(self) -> float:
+        n = self.phase.count("adam")
+        return self.adam_seconds / n if n else float("nan")
+
+    @property
+    def lbfgs_seconds_per_evaluation(self) -> float:
+        n = self.phase.count("lbfgs")
+        return self.lbfgs_seconds / n if n else float("nan")
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready totals for the checkpoint metadata."""
+        return {"adam_iterations": self.phase.count("adam"), "lbfgs_evaluations": self.phase.count("lbfgs"),
+                "final_loss": self.loss[-1] if self.loss else None,
+                "adam_seconds_per_iteration": self.adam_seconds_per_iteration,
+                "lbfgs_seconds_per_evaluation": self.lbfgs_seconds_per_evaluation,
+                "seconds": self.adam_seconds + self.lbfgs_seconds}
+
+
+def truth_increment_k(prev_basin_temp_c: torch.Tensor, physics_inputs: torch.Tensor,
+                      params: torch.Tensor) -> torch.Tensor:
+    """The truth's one-minute change of T_b [K] from ``prev_basin_temp_c``: one 60 s RK4 step - T_prev.
+
+    ``physics_inputs[..., :]``: minute k's fans, weather and Q_p in the order of
+    :data:`surrogates.features.PHYSICS_COLUMNS`. Float64 (the heat balance is a difference of
+    ~33 MW terms).
+    """
+    prev = prev_basin_temp_c.double()
+    fan1, fan2, dry_bulb, hum_ratio, pressure, heat = physics_inputs.double().unbind(-1)
+    return torch_physics.rk4_step(prev, fan1, fan2, dry_bulb, hum_ratio, pressure, heat, MINUTE_S, params) - prev
+
+
+def physics_residual_k_per_min(basin_temp_c: torch.Tensor, prev_basin_temp_c: torch.Tensor,
+                               physics_inputs: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+    """f = dT_b/dt - H on the minute grid [K/min].
+
+    dT_b/dt is the one-minute difference (T_b[k] - T_prev[k]) / 1 min; H is the truth's mean rate
+    over minute k from T_prev[k], :func:`truth_increment_k` / 1 min. The truth integrates with the
+    same RK4 step, so the residual of the true trajectory is zero to rounding; a point value
+    H(T_prev) would leave an O(1 min²) discretisation residual.
+    """
+    increment = basin_temp_c.double() - prev_basin_temp_c.double()
+    return (increment - truth_increment_k(prev_basin_temp_c, physics_inputs, params)).to(basin_temp_c.dtype)
+
+
+def _physics_params(preset: TowerPreset) -> torch.Tensor:
+    return torch.as_tensor(preset.as_vector(), dtype=torch.float64)
+
+
+class WindowData:
+    """A training frame as tensors, and windows (B, lead + segment minutes) gathered from it."""
+
+    def __init__(self, frame: pd.DataFrame, input_set: str, preset: TowerPreset) -> None:
+        self.n_minutes = len(frame)
+        self.features = torch.as_tensor(frame_features(frame, input_set), dtype=torch.float32)
+        self.measured_c = torch.as_tensor(frame["basin_temp_noisy_c"].to_numpy(dtype=np.float64, copy=True),
+                                          dtype=torch.float32)
+        self.physics_inputs = torch.as_tensor(frame_physics_inputs(frame), dtype=torch.float64)
+        measured_prev = torch.cat([self.measured_c[:1], self.measured_c[:-1]])
+        # Teacher-forced PhyLSTM_WF gets the measured previous T_b, so its residual's physics
+        # part depends on data only: computed once here instead of 4 H calls per loss evaluation.
+        self.measured_truth_increment_k = truth_increment_k(measured_prev, self.physics_inputs,
+                                                            _physics_params(preset)).float()
+
+    def gather(self, starts: np.ndarray, length: int) -> dict[str, torch.Tensor]:
+        """Windows of ``length`` minutes starting at rows ``starts``."""
+        index = torch.as_tensor(starts[:, None] + np.arange(length))
+        return {"features": self.features[index], "measured_c": self.measured_c[index],
+                "physics_inputs": self.physics_inputs[index], "measured_truth_increment_k": self.measured_truth_increment_k[index]}
+
+
+def window_loss(model: SurrogateModel, windows: dict[str, torch.Tensor], lead: int, free_run: bool,
+                config: TrainingConfig, params: torch.Tensor) -> tuple[torch.Tensor, float, float]:
+    """(total loss, data MSE [K²], physics MSE [(K/min)²]) over the segment after ``lead`` minutes."""
+    measured = windows["measured_c"]
+    if isinstance(model, RecurrentSurrogate):
+        predicted, prev = model.unroll(windows["features"], measured, lead, free_run=free_run)
+    else:
+        outputs = model(windows["features"])
+        predicted, prev = outputs[:, lead:], outputs[:, lead - 1:-1]
+    data_mse = torch.mean((predicted - measured[:, lead:]) ** 2)
+    loss = data_mse
+    physics_mse = torch.zeros(())
+    if model.physics_informed and config.physics_weight > 0:
+        if model.feedback and not free_run:
+            residual = (predicted - prev) - windows["measured_truth_increment_k"][:, lead:]
+        else:
+            residual = physics_residual_k_per_min(predicted, prev, windows["physics_inputs"][:, lead:], params)
+        physics_mse = torch.mean(residual ** 2)
+        loss = loss + config.physics_weight * physics_mse
+    if config.l2_lambda > 0:
+        loss = loss + config.l2_lambda * sum(torch.sum(p ** 2) for p in model.parameters())
+    return loss, float(data_mse.detach()), float(physics_mse.detach())
+
+
+def _window_starts(rng: np.random.Generator, n_minutes: int, length: int, count: int, replace: bool) -> np.ndarray:
+    n_starts = n_minutes - length + 1
+    if n_starts < 1:
+        raise ValueError(f"training data has {n_minutes} minutes, fewer than one window of {length}")
+    return np.sort(rng.choice(n_starts, size=count, replace=replace or count > n_starts))
+
+
+def _free_run_horizon(iteration: int, config: TrainingConfig) -> int:
+    """Curriculum: free-run segment length at Adam iteration ``iteration``, geometric in between."""
+    first, last = min(config.curriculum_start_minutes, config.segment_minutes), config.segment_minutes
+    fraction = iteration / max(config.adam_iterations - 1, 1)
+    return int(round(first * (last / first) ** fraction))
+
+
+def _preset_of(frame: pd.DataFrame, preset: str | TowerPreset | None) -> str | TowerPreset:
+    if preset is not None:
+        return preset
+    fields = frame.attrs.get("metadata", {}).get("preset_fields")
+    return preset_from_fields(fields) if fields else "paper"
+
+
+def train_model(model: SurrogateModel, frame: pd.DataFrame, config: TrainingConfig = TrainingConfig()
+                ) -> TrainingResult:
+    """Train ``model`` in place on all rows of a dataset frame; returns the loss history.
+
+    Adam (``adam_iterations`` mini-batches) then L-BFGS (``torch.optim.LBFGS`` with a strong
+    Wolfe line search, up to ``lbfgs_max_evaluations`` loss evaluations or its tolerances).
+    Deterministic for ``config.seed`` (and the model's init seed) with a fixed thread count.
+    """
+    if config.training_mode == "free_run" and not model.feedback:
+        raise ValueError(f"training_mode 'free_run' needs output feedback (PhyLSTM_WF), got {model.kind}")
+    if config.torch_threads is not None:
+        torch.set_num_threads(config.torch_threads)
+    free_run = config.training_mode == "free_run"
+    lead = model.history_minutes if isinstance(model, RecurrentSurrogate) else 1
+    data = WindowData(frame, model.input_set, model.preset)
+    params = _physics_params(model.preset)
+    rng = np.random.default_rng(config.seed)
+    result = TrainingResult([], [], [], [])
+    bar = tqdm(total=config.adam_iterations + config.lbfgs_max_evaluations, disable=not config.progress,
+               desc=f"train {model.kind}", unit="step")
+
+    def record(phase: str, loss: torch.Tensor, data_mse: float, physics_mse: float) -> None:
+        result.phase.append(phase)
+        result.loss.append(float(loss.detach()))
+        result.data_mse_k2.append(data_mse)
+        result.physics_mse_k2_per_min2.append(physics_mse)
+        bar.update(1)
+        bar.set_postfix(phase=phase, loss=f"{result.loss[-1]:.3g}", refresh=False)
+
+    model.train()
+    adam = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    started = time.perf_counter()
+    for iteration in range(config.adam_iterations):
+        segment = _free_run_horizon(iteration, config) if free_run else config.segment_minutes
+        starts = _window_starts(rng, data.n_minutes, lead + segment, config.batch_windows, replace=True)
+        loss, data_mse, physics_mse = window_loss(model, data.gather(starts, lead + segment), lead, free_run,
+                                                  config, params)
+        adam.zero_grad(set_to_none=True)
+        loss.backward()
+        adam.step()
+        record("adam", loss, data_mse, physics_mse)
+    result.adam_seconds = time.perf_counter() - started
+
+    if config.lbfgs_max_evaluations:
+        length = lead + config.segment_minutes
+        windows = data.gather(_window_starts(rng, data.n_minutes, length, config.lbfgs_windows, replace=False),
+                              length)
+        lbfgs = torch.optim.LBFGS(model.parameters(), lr=1.0, max_iter=config.lbfgs_max_evaluations,
+                                  max_eval=config.lbfgs_max_evaluations, tolerance_grad=config.lbfgs_tolerance_grad,
+                                  tolerance_change=config.lbfgs_tolerance_change,
+                                  history_size=config.lbfgs_history_size, line_search_fn="strong_wolfe")
+
+        def closure() -> torch.Tensor:
+            lbfgs.zero_grad(set_to_none=True)
+            loss, data_mse, physics_mse = window_loss(model, windows, lead, free_run, config, params)
+            loss.backward()
+            record("lbfgs", loss, data_mse, physics_mse)
+            return loss
+
+        started = time.perf_counter()
+        lbfgs.step(closure)
+        result.lbfgs_seconds = time.perf_counter() - started
+    bar.close()
+    model.eval()
+    return result
+
+
+def _data_range(frame: pd.DataFrame) -> dict[str, Any]:
+    time_column = frame["time"].to_numpy()
+    metadata = frame.attrs.get("metadata", {})
+    return {"first_minute": str(np.datetime_as_string(time_column[0], unit="m")),
+            "last_minute": str(np.datetime_as_string(time_column[-1], unit="m")), "n_minutes": len(frame),
+            # the surrogate env flags actions outside this range (the model was not trained there)
+            "fan_power_range_kw": [float(frame[["fan1_kw", "fan2_kw"]].to_numpy().min()),
+                                   float(frame[["fan1_kw", "fan2_kw"]].to_numpy().max())],
+            **{key: metadata[key] for key in ("schedule", "seed", "weather_source", "noise_std_k", "start_index")
+               if key in metadata}}
+
+
+def fit(kind: str, frame: pd.DataFrame, *, input_set: str = "weather", config: TrainingConfig = TrainingConfig(),
+        preset: str | TowerPreset | None = None, model_seed: int | None = None,
+        **hyperparameters: Any) -> tuple[SurrogateModel, TrainingResult]:
+    """A new model of ``kind`` z-scored on ``frame`` and trained on it; returns (model, loss history).
+
+    ``preset`` (the physics of the residual) defaults to the frame's metadata preset;
+    ``model_seed`` (the weight init) to ``config.seed``. ``model.training_info`` records the data
+    range, the configuration and the timings for the checkpoint.
+    """
+    features = frame_features(frame, input_set)
+    normalization = Normalization.fit(features, frame["basin_temp_noisy_c"].to_numpy(dtype=np.float64))
+    model = make_model(kind, input_set, normalization, _preset_of(frame, preset),
+                       seed=config.seed if model_seed is None else model_seed, **hyperparameters)
+    result = train_model(model, frame, config)
+    model.training_info = {"data": _data_range(frame), "config": dataclasses.asdict(config), **result.summary()}
+    return model, result

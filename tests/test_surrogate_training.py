@@ -1,0 +1,126 @@
+"""surrogates.training: physics residual units, determinism, loss decrease, free-run option, config errors."""
+
+import numpy as np
+import pytest
+import torch
+
+from coolingtower_env import get_preset
+from coolingtower_env.datagen import generate_dataset
+from surrogates import torch_physics
+from surrogates.features import frame_physics_inputs
+from surrogates.training import TrainingConfig, fit, physics_residual_k_per_min
+
+torch.set_num_threads(1)
+
+TINY = dict(adam_iterations=6, lbfgs_max_evaluations=6, batch_windows=6, lbfgs_windows=6, segment_minutes=8,
+            progress=False, curriculum_start_minutes=2)
+
+
+@pytest.fixture(scope="module")
+def frame(weather):
+    return generate_dataset(schedule="rich", days=1, seed=5, weather=weather, start=150 * 1440)
+
+
+def _truth_pairs(frame):
+    truth = torch.as_tensor(frame["basin_temp_c"].to_numpy(copy=True))
+    inputs = torch.as_tensor(frame_physics_inputs(frame))
+    return truth[1:], truth[:-1], inputs[1:]
+
+
+def test_residual_of_the_true_trajectory_is_zero_in_k_per_min(frame):
+    temp, prev, inputs = _truth_pairs(frame)
+    params = torch.as_tensor(get_preset("paper").as_vector())
+    residual = physics_residual_k_per_min(temp, prev, inputs, params)
+    rate_k_per_min = temp - prev  # one-minute differences of the truth
+    assert rate_k_per_min.abs().max() > 0.05  # the data moves: a unit error would show
+    assert residual.abs().max() < 1e-9
+    # H itself at the minute's midpoint state is the same K/min rate to O(dt²), not 1/60 or 60 times it
+    fan1, fan2, dry_bulb, hum_ratio, pressure, heat = inputs.unbind(-1)
+    midpoint_rate = torch_physics.basin_temp_rate_k_per_min(0.5 * (temp + prev), fan1, fan2, dry_bulb, hum_ratio,
+                                                             pressure, heat, params)
+    assert torch.allclose(midpoint_rate, rate_k_per_min, atol=2e-3 * rate_k_per_min.abs().max())
+
+
+def test_residual_sees_a_wrong_prediction(frame):
+    temp, prev, inputs = _truth_pairs(frame)
+    params = torch.as_tensor(get_preset("paper").as_vector())
+    residual = physics_residual_k_per_min(temp + 0.01, prev, inputs, params)
+    np.testing.assert_allclose(residual.numpy(), 0.01, atol=1e-9)
+
+
+@pytest.mark.parametrize("kind", ["NN", "PhyLSTM_WF"])
+def test_same_seed_same_loss_history_and_weights(kind, frame):
+    config = TrainingConfig(**TINY, seed=7)
+    first, result1 = fit(kind, frame, config=config)
+    second, result2 = fit(kind, frame, config=config)
+    assert result1.loss == result2.loss and len(result1.loss) >= 7
+    for (name, a), (_, b) in zip(first.state_dict().items(), second.state_dict().items()):
+        assert torch.equal(a, b), name
+    third, result3 = fit(kind, frame, config=TrainingConfig(**TINY, seed=8))
+    assert result3.loss != result1.loss
+
+
+@pytest.mark.parametrize("kind", ["NN", "LSTM", "PhyNN", "PhyLSTM_WOF", "PhyLSTM_WF"])
+def test_training_reduces_the_loss(kind, frame):
+    config = TrainingConfig(**(TINY | dict(adam_iterations=30, lbfgs_max_evaluations=25)))
+    model, result = fit(kind, frame, config=config, input_set="paper")
+    assert result.phase.count("adam") == 30 and 1 <= result.phase.count("lbfgs") <= 25
+    lbfgs = [loss for loss, phase in zip(result.loss, result.phase) if phase == "lbfgs"]
+    assert min(lbfgs) < 0.9 * lbfgs[0]  # L-BFGS on its fixed subset
+    assert np.mean(result.loss[-5:]) < np.mean(result.loss[:5])
+    physics = np.array(result.physics_mse_k2_per_min2)
+    assert (physics > 0).all() if model.physics_informed else (physics == 0).all()
+    info = model.training_info
+    assert info["data"]["n_minutes"] == len(frame) and info["config"]["adam_iterations"] == 30
+    assert info["adam_seconds_per_iteration"] > 0
+
+
+def test_free_run_training_runs_and_differs_from_teacher_forcing(frame, weather):
+    teacher, teacher_result = fit("PhyLSTM_WF", frame, config=TrainingConfig(**TINY))
+    free, free_result = fit("PhyLSTM_WF", frame, config=TrainingConfig(**TINY, training_mode="free_run"))
+    assert free_result.loss != teacher_result.loss
+    assert np.all(np.isfinite(free_result.loss))
+    history = frame["basin_temp_noisy_c"].to_numpy()[:60]
+    fans = frame[["fan1_kw", "fan2_kw"]].to_numpy()[60:120]
+    start = frame.attrs["metadata"]["start_index"] + 60
+    assert not np.allclose(teacher.rollout(fans, weather, start, 60, history),
+                           free.rollout(fans, weather, start, 60, history))
+    with pytest.raises(ValueError, match="free_run.*PhyLSTM_WF"):
+        fit("PhyLSTM_WOF", frame, config=TrainingConfig(**TINY, training_mode="free_run"))
+
+
+def test_zero_budgets_leave_the_initial_model(frame):
+    model, result = fit("PhyNN", frame, config=TrainingConfig(**(TINY | dict(adam_iterations=0,
+                                                                           lbfgs_max_evaluations=0))))
+    reference, _ = fit("PhyNN", frame, config=TrainingConfig(**(TINY | dict(adam_iterations=0,
+                                                                           lbfgs_max_evaluations=0))))
+    assert result.loss == []
+    assert all(torch.equal(a, b) for a, b in zip(model.parameters(), reference.parameters()))
+
+
+@pytest.mark.parametrize("field, value", [("adam_iterations", -1), ("learning_rate", float("nan")),
+                                          ("segment_minutes", 0), ("training_mode", "scheduled"),
+                                          ("torch_threads", 0), ("batch_windows", 1.5)])
+def test_config_errors_name_the_field(field, value):
+    with pytest.raises(ValueError, match=f"TrainingConfig.{field}"):
+        TrainingConfig(**{field: value})
+
+
+def test_too_short_data_is_an_error(frame):
+    with pytest.raises(ValueError, match="fewer than one window"):
+        fit("LSTM", frame.iloc[:50], config=TrainingConfig(**TINY))
+
+
+def test_precomputed_teacher_forcing_residual_equals_the_generic_one(frame):
+    from surrogates.training import WindowData, window_loss
+
+    model, _ = fit("PhyLSTM_WF", frame, config=TrainingConfig(**TINY))
+    data = WindowData(frame, "weather", model.preset)
+    windows = data.gather(np.array([0, 400, 1000]), 80)
+    params = torch.as_tensor(get_preset("paper").as_vector())
+    config = TrainingConfig(**TINY, l2_lambda=0.0)
+    with torch.no_grad():
+        _, _, physics_mse = window_loss(model, windows, 60, False, config, params)
+        predicted, prev = model.unroll(windows["features"], windows["measured_c"], 60)
+        direct = physics_residual_k_per_min(predicted, prev, windows["physics_inputs"][:, 60:], params)
+    assert physics_mse == pytest.approx(float(torch.mean(direct ** 2)), rel=1e-4)
