@@ -177,9 +177,10 @@ def _predict(args: argparse.Namespace) -> int:
 
 
 def _evaluate_surrogate(args: argparse.Namespace) -> int:
-    from agents.surrogate_evaluation import evaluate_surrogate, summary_table
+    from agents.surrogate_evaluation import evaluate_surrogate, random_days, summary_table
 
-    days = [day.strip() for day in args.days.split(",") if day.strip()]
+    days = (random_days(args.random_days, args.seed) if args.random_days
+            else [day.strip() for day in args.days.split(",") if day.strip()])
     sequences = [name.strip() for name in args.sequences.split(",") if name.strip()]
     frame = evaluate_surrogate(days=days, sequences=sequences, length_days=args.length_days,
                                model_path=args.model, seed=args.seed, out_dir=args.out)
@@ -229,6 +230,7 @@ def add_surrogate_commands(commands) -> None:
 
     compare = commands.add_parser("evaluate-surrogate", help="truth vs surrogate env under the same actions")
     compare.add_argument("--days", default="2017-08-01,2017-10-15", help="comma-separated start days")
+    compare.add_argument("--random-days", type=int, default=0, help="instead of --days: N random days of 2017 (seeded)")
     compare.add_argument("--length-days", type=float, default=5.0, help="length of each run [days]")
     compare.add_argument("--sequences", default="paper,rich,random,thermostat",
                          help="open-loop paper, rich, random, a baseline name or an agent directory")

@@ -447,16 +447,28 @@ def _fan_power_bounds_kw(params_dir: Path, env_id: str,
         env.close()
 
 
+def _latest_run(root: Path) -> Path:
+    """The run under ``root/logs/<algo>/`` whose final model was written last."""
+    models = [model for model in root.glob("logs/*/*_*/*.zip")
+              if model.stem == model.parent.name.rpartition("_")[0]]
+    if not models:
+        raise FileNotFoundError(f"agent path {str(root)!r}: no finished run under {root / 'logs'}")
+    return max(models, key=lambda model: model.stat().st_mtime_ns).parent
+
+
 def load_agent(path: str | os.PathLike[str], name: str | None = None) -> AgentController:
     """Load a trained agent as a controller in kW.
 
     Args:
-        path: a run directory ``.../logs/<algo>/<EnvId>_<N>`` (its final model ``<EnvId>.zip``), or
-            a model ``.zip`` inside one (``best_model.zip``, a checkpoint). Runs of ``coolingtower
+        path: a run directory ``.../logs/<algo>/<EnvId>_<N>`` (its final model ``<EnvId>.zip``), a
+            model ``.zip`` inside one (``best_model.zip``, a checkpoint), or an output root holding
+            ``logs/`` (``train-agent --out``), which means its most recently written run. Runs of ``coolingtower
             train-agent`` and of ``rl_zoo3 train`` both work.
         name: the controller's label; None = ``<algo>-<run>`` (plus the model's stem if not final).
     """
     path = Path(path)
+    if (path / "logs").is_dir():
+        path = _latest_run(path)
     run_dir = path.parent if path.suffix == ".zip" else path
     if not run_dir.is_dir():
         raise FileNotFoundError(f"agent path {str(path)!r}: no such run directory")

@@ -34,7 +34,7 @@ from agents.kpi import EpisodeLog, kpis
 from coolingtower_env.datagen import SCHEDULES
 from coolingtower_env.files import atomic_write
 
-__all__ = ["HORIZONS_H", "OPEN_LOOP_SEQUENCES", "compare_runs", "evaluate_surrogate", "summary_table"]
+__all__ = ["HORIZONS_H", "OPEN_LOOP_SEQUENCES", "compare_runs", "evaluate_surrogate", "random_days", "summary_table"]
 
 OPEN_LOOP_SEQUENCES = ("paper", "rich", "random")
 HORIZONS_H = {"1h": 1.0, "24h": 24.0}
@@ -170,10 +170,19 @@ def _save_overlay(truth: EpisodeLog, surrogate: EpisodeLog, task: Any, path: Pat
 
 
 def summary_table(frame: pd.DataFrame) -> str:
-    """Mean over days per sequence of the headline numbers of :func:`evaluate_surrogate`, as Markdown."""
-    columns = ["mae_basin_temp_k_1h", "mae_basin_temp_k_24h", "mae_basin_temp_k_run", "mae_soc_run", "mae_roc_run",
-               "rel_diff_reward_sum", "rel_diff_cost_eur"]
-    means = frame.groupby("sequence", sort=False)[columns].mean()
-    lines = ["| sequence | " + " | ".join(columns) + " |", "|---|" + "---:|" * len(columns)]
-    lines += [f"| {name} | " + " | ".join(f"{value:.4f}" for value in row) + " |" for name, row in means.iterrows()]
+    """Per sequence, over the start days: mean MAEs, mean and max |relative cost difference|, as Markdown."""
+    frame = frame.assign(abs_rel_cost=frame["rel_diff_cost_eur"].abs(), abs_rel_reward=frame["rel_diff_reward_sum"].abs())
+    stats = frame.groupby("sequence", sort=False).agg(
+        mae_basin_temp_k_1h=("mae_basin_temp_k_1h", "mean"), mae_basin_temp_k_24h=("mae_basin_temp_k_24h", "mean"),
+        mae_basin_temp_k_run=("mae_basin_temp_k_run", "mean"), mae_soc_run=("mae_soc_run", "mean"),
+        mae_roc_run=("mae_roc_run", "mean"), mean_abs_rel_cost=("abs_rel_cost", "mean"),
+        max_abs_rel_cost=("abs_rel_cost", "max"), mean_abs_rel_reward=("abs_rel_reward", "mean"))
+    lines = ["| sequence | " + " | ".join(stats.columns) + " |", "|---|" + "---:|" * len(stats.columns)]
+    lines += [f"| {name} | " + " | ".join(f"{value:.4f}" for value in row) + " |" for name, row in stats.iterrows()]
     return "\n".join(lines)
+
+
+def random_days(count: int, seed: int = 0, year: int = 2017) -> list[str]:
+    """``count`` distinct days of ``year`` drawn uniformly (seeded), sorted, as ISO dates."""
+    days = np.random.default_rng(seed).choice(364, size=count, replace=False)
+    return sorted(str(np.datetime64(f"{year}-01-01") + int(day)) for day in days)

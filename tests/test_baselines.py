@@ -175,3 +175,16 @@ def test_evaluate_baselines_writes_outputs(tmp_path):
     assert not list(tmp_path.glob(".*.tmp"))
     # In March the thermostat beats constant-mid on the reward (the band bites at night).
     assert results["thermostat"]["reward_sum"] > results["constant-mid"]["reward_sum"]
+
+
+@pytest.mark.parametrize("env_id", ["CoolingTower-v0", "CoolingTowerSurrogate-v0"])
+def test_every_controller_runs_on_truth_and_surrogate(env_id):
+    env = gym.make(env_id)
+    for name in baseline_names():
+        kwargs = {"horizon_h": 2.0, "max_iterations": 3, "first_iterations": 5} if name == "mpc" else {}
+        log = run_controller(env, make_baseline(name, env, **kwargs), start="2017-10-11", days=0.5, name=name)
+        assert len(log) == 48, name
+        assert np.all(np.isfinite(log.column("basin_temp_c"))), name
+        fans = np.concatenate([log.column("fan1_kw"), log.column("fan2_kw")])
+        assert np.all((fans >= 0.0) & (fans <= 250.0)), name
+    env.close()

@@ -91,6 +91,8 @@ def test_runs_are_numbered_like_rl_zoo(tmp_path):
     assert not (tmp_path / "logs" / "ppo" / f"{ENV_ID}_2" / ENV_ID / "vecnormalize.pkl").exists()
     controller = rl.load_agent(tmp_path / "logs" / "ppo" / f"{ENV_ID}_2")
     assert controller.vec_normalize is None
+    # the output root means its latest run (the README's main job passes --out's directory)
+    assert rl.load_agent(tmp_path).name == controller.name == f"ppo-{ENV_ID}_2"
 
 
 def test_saved_agent_evaluates_like_a_baseline(ppo_run, truth_env):
