@@ -33,7 +33,7 @@ def episode_figure(time: np.ndarray, basin_temp_c: np.ndarray, fan1_kw: np.ndarr
     ax_price.set_ylabel("price [EUR/MWh]")
     ax_price.set_xlabel("time (local standard time)")
     if title:
-        ax_temp.set_title(title)
+        ax_temp.set_title(title, fontsize=10)  # long agent names must fit
     for axis in (ax_temp, ax_fan, ax_price):
         axis.grid(alpha=0.3)
     figure.autofmt_xdate()
