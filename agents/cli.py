@@ -45,12 +45,16 @@ def _evaluate(args: argparse.Namespace) -> int:
         env_kwargs["weather"] = args.weather
     if args.price is not None:
         env_kwargs["price"] = _price_argument(args.price)
+    env_ids = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
+    if args.env not in env_ids:
+        raise ValueError(f"--env must be one of {sorted(env_ids)}, got {args.env!r}")
     results = evaluate_baselines(names, env_kwargs=env_kwargs, start=args.start, days=args.days,
-                                 out_dir=args.out, controllers=_load_agents(args.agent))
-    print(f"{args.days:g} days from {args.start}, preset {args.preset}, reward {args.reward}")
+                                 out_dir=args.out, controllers=_load_agents(args.agent), env_id=env_ids[args.env])
+    print(f"{args.days:g} days from {args.start} on the {args.env} env, preset {args.preset}, reward {args.reward}")
     print(kpi_table(results))
     if args.out:
-        print(f"wrote KPIs, per-step CSVs and figures to {Path(args.out).resolve()}")
+        print(f"wrote KPIs (total: kpis.csv, per day: kpis_per_day.csv), per-step CSVs and figures to "
+              f"{Path(args.out).resolve()}")
     return 0
 
 
@@ -275,6 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--reward", default="cost", choices=["cost", "fan_energy", "demand_response"])
     evaluate.add_argument("--price", default=None, help="constant EUR/MWh or a price CSV (default: time-of-use)")
     evaluate.add_argument("--weather", default=None)
+    evaluate.add_argument("--env", default="truth", help="truth (default) or surrogate")
     evaluate.add_argument("--agent", action="append", metavar="DIR", default=None,
                           help="also evaluate a trained agent (run dir or .zip, of train-agent or rl_zoo3); repeatable")
     evaluate.set_defaults(handler=_evaluate)

@@ -29,7 +29,7 @@ from agents.baselines import REFERENCE_BASELINE, BASELINES, Controller, control_
 from agents.kpi import EpisodeLog, kpi_table, kpis
 from coolingtower_env.files import atomic_write, atomic_write_text
 
-__all__ = ["EVALUATION_DAYS", "evaluate_baselines", "evaluate_on_days", "run_controller", "save_comparison_figure",
+__all__ = ["EVALUATION_DAYS", "evaluate_baselines", "evaluate_on_days", "kpis_per_day", "run_controller", "save_comparison_figure",
            "save_episode_figure", "steps_per_day"]
 
 EVALUATION_DAYS = (
@@ -100,6 +100,14 @@ def run_controller(env: Any, controller: Controller, *, start: Any, days: float 
     return log
 
 
+def kpis_per_day(log: EpisodeLog) -> list[dict[str, Any]]:
+    """The KPIs of each calendar day of a run (a step counts for the day it starts in)."""
+    frame = log.to_dataframe()
+    step_start = frame["time"].to_numpy() - np.timedelta64(1, "m")  # a step ending at midnight is the day before's
+    days = step_start.astype("datetime64[D]")
+    return [{"day": str(day), **kpis(frame[days == day])} for day in np.unique(days)]
+
+
 def evaluate_on_days(env: Any, controller: Controller, days: Iterable[Any] = EVALUATION_DAYS, *,
                      name: str = "") -> tuple[list[dict[str, float]], EpisodeLog]:
     """Run ``controller`` for one day from each midnight of ``days``, each from the env's start state.
@@ -151,11 +159,15 @@ def _with_start(log: EpisodeLog) -> tuple[np.ndarray, np.ndarray, np.ndarray, np
 
 
 def save_episode_figure(log: EpisodeLog, preset: Any, path: str | os.PathLike, title: str = "") -> Path:
-    """T_b with the band, both fans and the price of a run as a PNG (atomic write)."""
+    """T_b with the band, both fans, the price and SoC/RoC of a run as a PNG (atomic write)."""
     from coolingtower_env.plotting import episode_figure
 
     time, temp, fan1, fan2, price = _with_start(log)
-    figure = episode_figure(time, temp, fan1, fan2, price, preset, title=title)
+    soc, roc = log.column("state_of_charge"), log.column("rate_of_charge")
+    if len(time) > len(soc):  # the start state is prepended: no step values there
+        soc, roc = np.concatenate([[np.nan], soc]), np.concatenate([[np.nan], roc])
+    figure = episode_figure(time, temp, fan1, fan2, price, preset, title=title, state_of_charge=soc,
+                            rate_of_charge=roc)
     path = Path(path)
     _save_figure(figure, path)
     return path
@@ -259,6 +271,8 @@ def _write_outputs(out_dir: Path, logs: Mapping[str, EpisodeLog], results: Mappi
     _write_text(out_dir / "kpis.md", f"# Baseline KPIs: {days:g} day(s) from {start}\n\n"
                                      f"{kpi_table(results, reference=reference)}\n")
     period = f"{days:g} day(s) from {np.datetime_as_string(next(iter(logs.values())).start_time, unit='m')}"
+    per_day = pd.DataFrame([{"controller": name, **day} for name, log in logs.items() for day in kpis_per_day(log)])
+    _write_csv(out_dir / "kpis_per_day.csv", per_day)
     for name, log in logs.items():
         _write_csv(out_dir / f"steps_{name}.csv", log.to_dataframe())
         result = results[name]

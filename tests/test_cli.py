@@ -106,3 +106,17 @@ def test_train_surrogate_predict_and_evaluate_surrogate(tmp_path, capsys):
 def test_train_surrogate_refuses_bad_input(tmp_path, capsys):
     assert main(["train-surrogate", "--simulate", "--months", "-1", "--out", str(tmp_path / "x")]) == 2
     assert "months" in capsys.readouterr().err
+
+
+def test_evaluate_on_the_surrogate_writes_kpis_per_day(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["evaluate", "--env", "surrogate", "--baseline", "thermostat", "--start", "2017-10-11", "--days", "2",
+                 "--out", str(out)]) == 0
+    assert "on the surrogate env" in capsys.readouterr().out
+    per_day = pd.read_csv(out / "kpis_per_day.csv")
+    assert per_day["day"].tolist() == ["2017-10-11", "2017-10-12"] * 2
+    assert (per_day["steps"] == 96).all()
+    totals = pd.read_csv(out / "kpis.csv").set_index("controller")
+    by_controller = per_day.groupby("controller")["cost_eur"].sum()
+    assert by_controller["thermostat"] == pytest.approx(totals.loc["thermostat", "cost_eur"])
+    assert main(["evaluate", "--env", "nope", "--days", "1"]) == 2
