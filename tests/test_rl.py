@@ -106,6 +106,9 @@ def test_saved_agent_evaluates_like_a_baseline(ppo_run, truth_env):
     assert np.ptp(fans) > 0.0, "the policy should react to its observations"
     per_day, _ = evaluate_on_days(truth_env, controller, EVALUATION_DAYS[:2], name=controller.name)
     assert [day["steps"] for day in per_day] == [96, 96]
+    # the same agent runs unchanged on the surrogate env
+    surrogate_log = run_controller(gym.make("CoolingTowerSurrogate-v0"), controller, start="2017-07-11", days=1.0)
+    assert len(surrogate_log) == 96 and np.all(np.isfinite(surrogate_log.column("basin_temp_c")))
 
 
 def test_controller_applies_the_saved_normalisation(ppo_run, truth_env):
