@@ -163,3 +163,19 @@ def test_surrogate_env_class_is_a_truth_env(model_path):
     env = gym.make(SURROGATE, model_path=model_path)
     assert isinstance(env.unwrapped, CoolingTowerSurrogateEnv)
     assert isinstance(env.unwrapped, coolingtower_env.CoolingTowerEnv)
+
+
+def test_env_steps_are_the_models_free_run_prediction(model_path):
+    """The env's T_b after each step is the model's rollout from the documented steady history
+    (to the last bit or so: the two compiled loops may round one operation differently)."""
+    env = gym.make(SURROGATE, model_path=model_path)
+    _, info = env.reset(options={"start": "2017-05-02 06:00"})
+    start, temp0 = info["start_minute"], info["basin_temp_c"]
+    actions = _random_actions(8, (2,), seed=5)
+    temps = [env.step(action)[4]["basin_temp_c"] for action in actions]
+    model = env.unwrapped.model
+    fans = np.repeat(actions.astype(np.float64), 15, axis=0)
+    mid = np.full((60, 2), 125.0)
+    predicted = model.rollout(fans, env.unwrapped.task.weather, start, len(fans), np.full(60, temp0),
+                              history_fan_power_kw=mid)
+    np.testing.assert_allclose(temps, predicted[14::15], rtol=1e-13, atol=0.0)
