@@ -78,8 +78,9 @@ def test_step_bookkeeping_follows_the_basin_balance(model_path):
     assert info["air_flow_kg_s"] > task.preset.natural_air_flow_kg_s
 
 
-def test_deterministic_and_vector_equals_single_envs_bit_for_bit(model_path):
-    n_envs, n_steps = 3, 110  # past the 96-step episode end: autoreset included
+@pytest.mark.parametrize("n_envs", [3, 64])  # 64: the threaded build of the kernels (PARALLEL_MIN_TOWERS)
+def test_deterministic_and_vector_equals_single_envs_bit_for_bit(model_path, n_envs):
+    n_steps = 110  # past the 96-step episode end: autoreset included
     actions = _random_actions(n_steps, (n_envs, 2))
     vector = gym.make_vec(SURROGATE, num_envs=n_envs, vectorization_mode="vector_entry_point", model_path=model_path)
     obs_v, _ = vector.reset(seed=10)
@@ -87,7 +88,7 @@ def test_deterministic_and_vector_equals_single_envs_bit_for_bit(model_path):
     for action in actions:
         obs_v, reward_v, _, truncated_v, _ = vector.step(action)
         trajectory_v.append(np.concatenate([obs_v, reward_v[:, None]], axis=1))
-    for i in range(n_envs):
+    for i in sorted({0, 1, n_envs - 1}):
         runs = []
         for _ in range(2):  # twice: the same seed gives the same bits
             env = gym.make(SURROGATE, model_path=model_path)
