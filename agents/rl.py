@@ -367,6 +367,7 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
             if normalize:
                 atomic_write({params_dir / "vecnormalize.pkl": vec_env.save})
         finally:
+            model.logger.close()  # its CSV and TensorBoard files stay open otherwise
             vec_env.close()
             for callback in callbacks:
                 if isinstance(callback, EvalCallback):

@@ -37,6 +37,7 @@ def test_spaces_and_observation_names():
 def test_gymnasium_and_sb3_checkers_pass_with_only_the_documented_warning(env_id):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        warnings.simplefilter("ignore", ResourceWarning)  # files other tests left to the garbage collector
         gym_check_env(gym.make(env_id).unwrapped, skip_render_check=False)
         sb3_check_env(gym.make(env_id).unwrapped)
     messages = [str(w.message) for w in caught]

@@ -44,6 +44,7 @@ def _random_actions(n_steps: int, shape: tuple[int, ...], seed: int = 0) -> np.n
 def test_checkers_pass_with_only_the_documented_warning(model_path):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        warnings.simplefilter("ignore", ResourceWarning)  # files other tests left to the garbage collector
         gym_check_env(gym.make(SURROGATE, model_path=model_path).unwrapped, skip_render_check=False)
         sb3_check_env(gym.make(SURROGATE, model_path=model_path).unwrapped)
     messages = {str(warning.message) for warning in caught}
