@@ -195,6 +195,17 @@ def _evaluate_surrogate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _study(args: argparse.Namespace) -> int:
+    from surrogates.study import run_study
+
+    results = run_study(args.out, quick=args.quick, workers=args.workers, seed=args.seed)
+    means = results.groupby(["model", "horizon_min"])["mae_k"].mean().unstack()
+    print(f"mean free-run MAE [K] per model and horizon [min] ({len(results)} rows):")
+    print(means.round(4).to_string())
+    print(f"wrote {Path(args.out) / 'results.csv'}")
+    return 0
+
+
 def add_surrogate_commands(commands) -> None:
     """The ``train-surrogate``, ``predict`` and ``evaluate-surrogate`` subcommands."""
     train = commands.add_parser("train-surrogate", help="train an identified model (default PhyLSTM_WF) on truth data")
@@ -285,6 +296,12 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.set_defaults(handler=_evaluate)
     add_train_agent_command(commands)
     add_surrogate_commands(commands)
+    study = commands.add_parser("study", help="the paper's walk-forward study of all models (resumable, parallel)")
+    study.add_argument("--out", default="runs/study", help="output directory (a finished job is not recomputed)")
+    study.add_argument("--quick", action="store_true", help="tiny grid and budgets: minutes, for tests")
+    study.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    study.add_argument("--seed", type=int, default=0, help="data seed")
+    study.set_defaults(handler=_study)
     return parser
 
 

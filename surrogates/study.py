@@ -1,0 +1,278 @@
+"""Walk-forward study of the identified models (paper §V-C, Lahariya et al. 2022).
+
+One year of minute data (paper schedule, noise sigma 0.05 K, weather year 2017) is simulated
+once. For a training period of p months (30 days each) fold f trains on rows
+[30 f days, 30 f + 30 p days) and validates in free run on the next 5 days (7200 minutes),
+starting at the row right after the training window with the 60 rows before it as history;
+errors are against the noise-free truth. Folds are identical for every model, so the models
+are compared on the same windows.
+
+Every job (model, period, fold) writes ``<out_dir>/jobs/<model>_<p>m_fold<f>.json``
+atomically; a job whose JSON exists is not recomputed, so an interrupted study resumes.
+:func:`run_study` then writes the tidy ``<out_dir>/results.csv``.
+
+Budgets:
+
+- full (:data:`FULL_CONFIG`): Adam 1000 iterations x lr 1e-3 on 128 windows (the paper's
+  Adam budget), then L-BFGS up to 500 loss evaluations on a fixed subset of 1024 windows
+  (the paper allows 5000). Measured on one core: the LSTM models take ~0.06-0.1 s per Adam
+  iteration and ~0.8-1.0 s per L-BFGS evaluation, so ~9 min per recurrent job; 5000
+  evaluations would be ~75 min per job, ~50 h for the study on 2 cores. With 500, the 80
+  recurrent jobs (the NNs take seconds) make the 140-job study ~6-7 h on 2 workers. GreyBox
+  always runs its own least-squares fit (seconds).
+- quick (:data:`QUICK_CONFIG`): periods (1,), 2 folds, 20 Adam iterations and 10 L-BFGS
+  evaluations on 32 windows, 65 simulated days: a smoke test of the pipeline (~1 min).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import json
+import math
+import multiprocessing
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import torch
+from tqdm.auto import tqdm
+
+from coolingtower_env.datagen import generate_dataset, load_dataset, save_dataset
+from coolingtower_env.files import atomic_write, atomic_write_text
+from surrogates.greybox import GreyBox
+from surrogates.metrics import HORIZONS_MIN, evaluate_on_frame
+from surrogates.training import TrainingConfig, fit
+from surrogates.workflows import MODEL_NAMES
+
+__all__ = ["FULL_CONFIG", "MODELS", "QUICK_CONFIG", "StudyJob", "fold_rows", "job_path", "run_job", "run_study",
+           "study_days", "study_jobs"]
+
+MINUTES_PER_DAY = 1440
+MONTH_DAYS = 30
+SHIFT_DAYS = 30
+"""Shift of the training window from one fold to the next [days]."""
+VALIDATION_MINUTES = 7200
+"""Free-run validation horizon after each training window [min] (5 days)."""
+HISTORY_MINUTES = 60
+"""Measured rows before the validation start given to the model as history [min]."""
+INPUT_SET = "weather"
+FREE_RUN_MODEL = "phylstm_wf_free_run"
+MODELS = ("nn", "lstm", "phynn", "phylstm_wof", "phylstm_wf", "greybox", FREE_RUN_MODEL)
+"""Study model names: the keys of :data:`surrogates.workflows.MODEL_NAMES` plus PhyLSTM_WF trained in free run."""
+PERIODS_MONTHS = (1, 3, 5, 7)
+N_FOLDS = 5
+YEAR_DAYS = 365
+DATA_START = "2017-01-01"
+NOISE_STD_K = 0.05
+
+FULL_CONFIG = TrainingConfig(adam_iterations=1000, lbfgs_max_evaluations=500, batch_windows=128,
+                             lbfgs_windows=1024, progress=False)
+QUICK_CONFIG = TrainingConfig(adam_iterations=20, lbfgs_max_evaluations=10, batch_windows=32, lbfgs_windows=32,
+                              progress=False)
+QUICK_PERIODS_MONTHS = (1,)
+QUICK_N_FOLDS = 2
+
+RESULT_COLUMNS = ("model", "period_months", "fold", "horizon_min", "mae_k", "soc_mae", "training_s")
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return value
+
+
+def fold_rows(period_months: int, fold: int) -> tuple[int, int]:
+    """Training rows [start, stop) of ``fold`` for a ``period_months`` period; validation starts at stop."""
+    _check_int("period_months", period_months, 1)
+    _check_int("fold", fold, 0)
+    start = fold * SHIFT_DAYS * MINUTES_PER_DAY
+    return start, start + period_months * MONTH_DAYS * MINUTES_PER_DAY
+
+
+def study_days(periods_months: Iterable[int] = PERIODS_MONTHS, n_folds: int = N_FOLDS) -> int:
+    """Days of data the grid needs: the last fold of the longest period plus its validation."""
+    periods = tuple(periods_months)
+    if not periods:
+        raise ValueError("periods_months must not be empty")
+    _check_int("n_folds", n_folds, 1)
+    stop = max(fold_rows(period, n_folds - 1)[1] for period in periods)
+    return math.ceil((stop + VALIDATION_MINUTES) / MINUTES_PER_DAY)
+
+
+@dataclasses.dataclass(frozen=True)
+class StudyJob:
+    """One training + validation: ``model`` (a name in :data:`MODELS`) on ``fold`` of ``period_months``."""
+
+    model: str
+    period_months: int
+    fold: int
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise ValueError(f"StudyJob.model must be one of {MODELS}, got {self.model!r}")
+        fold_rows(self.period_months, self.fold)  # validates period_months and fold
+
+    @property
+    def name(self) -> str:
+        """File stem of the job's result JSON."""
+        return f"{self.model}_{self.period_months}m_fold{self.fold}"
+
+    @property
+    def train_rows(self) -> tuple[int, int]:
+        """Training rows [start, stop) of the study frame."""
+        return fold_rows(self.period_months, self.fold)
+
+    @property
+    def validation_rows(self) -> tuple[int, int]:
+        """Free-run validation rows [start, stop): the 7200 minutes right after training."""
+        stop = self.train_rows[1]
+        return stop, stop + VALIDATION_MINUTES
+
+
+def study_jobs(periods_months: Iterable[int] = PERIODS_MONTHS, n_folds: int = N_FOLDS,
+               models: Iterable[str] = MODELS) -> list[StudyJob]:
+    """The job grid, period-major then fold then model (every model sees the same folds)."""
+    periods, names = tuple(periods_months), tuple(models)
+    if not periods:
+        raise ValueError("periods_months must not be empty")
+    if not names:
+        raise ValueError("models must not be empty")
+    _check_int("n_folds", n_folds, 1)
+    return [StudyJob(model, period, fold) for period in periods for fold in range(n_folds) for model in names]
+
+
+def job_path(out_dir: str | Path, job: StudyJob) -> Path:
+    """``<out_dir>/jobs/<model>_<period>m_fold<f>.json``."""
+    return Path(out_dir) / "jobs" / f"{job.name}.json"
+
+
+def _finite_or_none(value: float) -> float | None:
+    # NaN (e.g. seconds per Adam iteration of GreyBox) is not valid strict JSON
+    return float(value) if math.isfinite(value) else None
+
+
+def run_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig, out_dir: str | Path) -> dict[str, Any]:
+    """Train ``job.model`` on its training rows of ``frame`` and free-run it on the validation rows.
+
+    Returns the result dict (MAE [K] per horizon in :data:`HORIZONS_MIN`, SoC MAE [-], training
+    and prediction wall seconds, seconds per Adam iteration, loss history) and writes it to
+    :func:`job_path`. If that file exists it is returned as is, not recomputed; a file from a
+    different ``config`` is a ValueError (results of two budgets must not mix).
+    """
+    path = job_path(out_dir, job)
+    study_config = dataclasses.asdict(config)
+    if path.is_file():
+        stored = json.loads(path.read_text(encoding="utf-8"))
+        if stored.get("study_config") != study_config:
+            raise ValueError(f"{path}: stored with study_config {stored.get('study_config')}, "
+                             f"not the current config {study_config}; use another out_dir")
+        return stored
+    start, stop = job.train_rows
+    if len(frame) < stop + VALIDATION_MINUTES:
+        raise ValueError(f"frame has {len(frame)} rows, fewer than job {job.name} needs "
+                         f"({stop + VALIDATION_MINUTES}: training up to row {stop} + {VALIDATION_MINUTES} validation)")
+    metadata = frame.attrs["metadata"]
+    train = frame.iloc[start:stop].reset_index(drop=True)
+    # the weather/time index of row 0 moves with the window
+    train.attrs["metadata"] = {**metadata, "start_index": int(metadata.get("start_index", 0)) + start}
+
+    began = time.perf_counter()
+    if job.model == "greybox":
+        model, history = GreyBox(metadata["preset"]).fit(train), None
+    else:
+        kind = MODEL_NAMES["phylstm_wf" if job.model == FREE_RUN_MODEL else job.model]
+        model_config = dataclasses.replace(config, training_mode="free_run") if job.model == FREE_RUN_MODEL else config
+        model, history = fit(kind, train, input_set=INPUT_SET, config=model_config)
+    training_s = time.perf_counter() - began
+
+    began = time.perf_counter()
+    evaluation = evaluate_on_frame(model, frame, [stop], VALIDATION_MINUTES, horizons_min=HORIZONS_MIN)
+    prediction_s = time.perf_counter() - began
+
+    result: dict[str, Any] = {
+        **dataclasses.asdict(job), "train_rows": [start, stop], "validation_rows": list(job.validation_rows),
+        "mae_k": {str(h): mae for h, mae in evaluation.mae_k.items()}, "soc_mae": evaluation.soc_mae,
+        "training_s": training_s, "prediction_s": prediction_s,
+        "adam_seconds_per_iteration": None if history is None else _finite_or_none(history.adam_seconds_per_iteration),
+        "training": None if history is None else {
+            key: _finite_or_none(value) if isinstance(value, float) else value
+            for key, value in history.summary().items()},
+        # the full curve, for the loss-vs-iteration figure
+        "loss_history": None if history is None else {"phase": history.phase,
+                                                      "loss": [_finite_or_none(v) for v in history.loss]},
+        "greybox": None if history is not None else model.fit_report,
+        "study_config": study_config,
+    }
+    atomic_write_text(path, json.dumps(result, indent=1, default=str))
+    return result
+
+
+# Worker state: the study frame, read once per process instead of pickled with every job.
+_FRAME: pd.DataFrame | None = None
+
+
+def _init_worker(data_path: str) -> None:
+    global _FRAME
+    torch.set_num_threads(1)
+    _FRAME = load_dataset(data_path)
+
+
+def _run_in_worker(job: StudyJob, config: TrainingConfig, out_dir: str) -> dict[str, Any]:
+    if _FRAME is None:
+        raise RuntimeError("study worker has no data: _init_worker did not run")
+    return run_job(job, _FRAME, config, out_dir)
+
+
+def _study_data(path: Path, days: int, seed: int) -> None:
+    """Simulate and save the study data, or check that the file present matches (seed, length)."""
+    if path.is_file():
+        metadata = load_dataset(path).attrs["metadata"]
+        if (metadata.get("seed") != seed or metadata.get("schedule") != "paper"
+                or metadata.get("n_minutes", 0) < days * MINUTES_PER_DAY):
+            raise ValueError(f"{path}: existing data (seed {metadata.get('seed')}, schedule "
+                             f"{metadata.get('schedule')}, {metadata.get('n_minutes')} minutes) do not match "
+                             f"seed={seed}, schedule 'paper', {days} days; use another out_dir")
+        return
+    frame = generate_dataset(schedule="paper", days=days, seed=seed, start=DATA_START, noise_std_k=NOISE_STD_K)
+    save_dataset(frame, path)
+
+
+def _result_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
+    return [{"model": result["model"], "period_months": result["period_months"], "fold": result["fold"],
+             "horizon_min": int(horizon), "mae_k": mae, "soc_mae": result["soc_mae"],
+             "training_s": result["training_s"]} for horizon, mae in result["mae_k"].items()]
+
+
+def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, seed: int = 0) -> pd.DataFrame:
+    """Run the walk-forward grid into ``out_dir`` (resumable) and return the tidy results.
+
+    Writes ``data.parquet`` (once; reused), ``jobs/*.json`` and ``results.csv`` with
+    :data:`RESULT_COLUMNS` (one row per model, period, fold and horizon). ``quick`` runs the
+    smoke-test grid and budget; ``workers`` local processes run the jobs (torch 1 thread each).
+    """
+    _check_int("workers", workers, 1)
+    _check_int("seed", seed, 0)
+    out = Path(out_dir)
+    periods, n_folds = (QUICK_PERIODS_MONTHS, QUICK_N_FOLDS) if quick else (PERIODS_MONTHS, N_FOLDS)
+    config = QUICK_CONFIG if quick else FULL_CONFIG
+    jobs = study_jobs(periods, n_folds)
+    # the full grid (335 days) fits in the year; never simulate less than that the jobs need
+    days = study_days(periods, n_folds) if quick else max(YEAR_DAYS, study_days(periods, n_folds))
+    data_path = out / "data.parquet"
+    _study_data(data_path, days, seed)
+
+    results: list[dict[str, Any]] = []
+    # spawn: a forked child would inherit the parent's torch/OpenMP thread state
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
+                                                initargs=(str(data_path),)) as pool:
+        futures = [pool.submit(_run_in_worker, job, config, str(out)) for job in jobs]
+        for future in tqdm(concurrent.futures.as_completed(futures), total=len(futures), desc="study", unit="job"):
+            results.append(future.result())
+    table = pd.DataFrame([row for result in results for row in _result_rows(result)], columns=list(RESULT_COLUMNS))
+    table = table.sort_values(["model", "period_months", "fold", "horizon_min"], ignore_index=True)
+    atomic_write({out / "results.csv": lambda temp: table.to_csv(temp, index=False)})
+    return table

@@ -1,0 +1,140 @@
+"""Walk-forward study (surrogates.study): job grid, fold windows, quick end-to-end run, resume."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from coolingtower_env.datagen import load_dataset
+from surrogates.study import MODELS, QUICK_CONFIG, StudyJob, job_path, run_job, run_study, study_days, study_jobs
+
+DAY = 1440
+
+
+def test_job_grid_has_every_model_on_identical_folds():
+    jobs = study_jobs()
+    assert len(jobs) == 4 * 5 * 7 == len(set(jobs))
+    assert {job.model for job in jobs} == set(MODELS) and len(MODELS) == 7
+    assert "phylstm_wf_free_run" in MODELS and "greybox" in MODELS
+    for period in (1, 3, 5, 7):
+        for fold in range(5):
+            same = [job for job in jobs if (job.period_months, job.fold) == (period, fold)]
+            assert sorted(job.model for job in same) == sorted(MODELS)
+            assert len({(job.train_rows, job.validation_rows) for job in same}) == 1
+    assert len({job.name for job in jobs}) == len(jobs)
+
+
+@pytest.mark.parametrize("period", [1, 3, 5, 7])
+def test_fold_windows_shift_by_30_days_and_validate_after_training(period):
+    windows = [StudyJob("nn", period, fold) for fold in range(5)]
+    for fold, job in enumerate(windows):
+        start, stop = job.train_rows
+        assert start == 30 * fold * DAY
+        assert stop - start == 30 * period * DAY
+        # validation: the 5 days right after training, never inside it
+        assert job.validation_rows == (stop, stop + 5 * DAY)
+    shifts = {b.train_rows[0] - a.train_rows[0] for a, b in zip(windows, windows[1:])}
+    assert shifts == {30 * DAY}
+    assert windows[-1].validation_rows[1] <= 365 * DAY  # the full grid fits in one year
+
+
+def test_study_days_and_invalid_arguments_name_the_field():
+    assert study_days() == 30 * 4 + 30 * 7 + 5 == 335
+    assert study_days((1,), 2) == 65
+    with pytest.raises(ValueError, match="StudyJob.model"):
+        StudyJob("transformer", 1, 0)
+    with pytest.raises(ValueError, match="period_months"):
+        StudyJob("nn", 0, 0)
+    with pytest.raises(ValueError, match="fold"):
+        StudyJob("nn", 1, -1)
+    with pytest.raises(ValueError, match="n_folds"):
+        study_jobs(n_folds=0)
+    with pytest.raises(ValueError, match="workers"):
+        run_study("unused", quick=True, workers=0)
+
+
+def _mtimes(out: Path) -> dict[str, int]:
+    return {path.name: path.stat().st_mtime_ns for path in sorted((out / "jobs").glob("*.json"))}
+
+
+@pytest.fixture(scope="module")
+def quick_study(tmp_path_factory) -> tuple[Path, pd.DataFrame]:
+    out = tmp_path_factory.mktemp("study")
+    return out, run_study(out, quick=True, workers=2, seed=0)
+
+
+def test_quick_study_writes_tidy_finite_results(quick_study):
+    out, table = quick_study
+    written = pd.read_csv(out / "results.csv")
+    assert list(written.columns) == ["model", "period_months", "fold", "horizon_min", "mae_k", "soc_mae", "training_s"]
+    assert len(written) == len(MODELS) * 1 * 2 * 3
+    assert set(written["model"]) == set(MODELS)
+    assert set(written["horizon_min"]) == {60, 1440, 7200}
+    assert set(written["fold"]) == {0, 1} and set(written["period_months"]) == {1}
+    assert written.groupby(["model", "fold"]).size().eq(3).all()
+    for column in ("mae_k", "soc_mae", "training_s"):
+        assert written[column].map(math.isfinite).all(), column
+        assert (written[column] >= 0).all(), column
+    pd.testing.assert_frame_equal(written, table, check_dtype=False)
+    assert len(_mtimes(out)) == 14
+    frame = load_dataset(out / "data.parquet")
+    assert len(frame) == 65 * DAY and frame.attrs["metadata"]["schedule"] == "paper"
+    assert frame.attrs["metadata"]["noise_std_k"] == 0.05
+
+
+def test_job_json_records_timings_and_losses(quick_study):
+    out, _ = quick_study
+    result = run_job(StudyJob("phylstm_wf_free_run", 1, 1), pd.DataFrame(), QUICK_CONFIG, out)  # read back
+    assert result["train_rows"] == [30 * DAY, 60 * DAY] and result["validation_rows"] == [60 * DAY, 65 * DAY]
+    assert result["adam_seconds_per_iteration"] > 0
+    assert result["training"]["adam_iterations"] == QUICK_CONFIG.adam_iterations
+    assert result["loss_history"]["phase"].count("adam") == QUICK_CONFIG.adam_iterations
+    grey = run_job(StudyJob("greybox", 1, 0), pd.DataFrame(), QUICK_CONFIG, out)
+    assert grey["adam_seconds_per_iteration"] is None and grey["greybox"]["parameters"]
+
+
+def test_second_run_recomputes_nothing(quick_study):
+    out, table = quick_study
+    before, data_before = _mtimes(out), (out / "data.parquet").stat().st_mtime_ns
+    again = run_study(out, quick=True, workers=2, seed=0)
+    assert _mtimes(out) == before
+    assert (out / "data.parquet").stat().st_mtime_ns == data_before
+    pd.testing.assert_frame_equal(again, table)
+
+
+def test_interrupted_run_recomputes_only_the_missing_job(quick_study):
+    out, _ = quick_study
+    before = _mtimes(out)
+    missing = job_path(out, StudyJob("lstm", 1, 1))
+    missing.unlink()
+    table = run_study(out, quick=True, workers=2, seed=0)
+    after = _mtimes(out)
+    assert after.keys() == before.keys()
+    changed = {name for name in after if after[name] != before[name]}
+    assert changed == {missing.name}
+    assert len(table) == len(MODELS) * 2 * 3
+
+
+def test_mismatched_config_or_short_frame_is_a_clear_error(quick_study, tmp_path):
+    out, _ = quick_study
+    other = dataclasses.replace(QUICK_CONFIG, adam_iterations=21)
+    with pytest.raises(ValueError, match="study_config"):
+        run_job(StudyJob("nn", 1, 0), pd.DataFrame(), other, out)
+    frame = load_dataset(out / "data.parquet")
+    with pytest.raises(ValueError, match="frame has"):
+        run_job(StudyJob("nn", 1, 1), frame.iloc[: 62 * DAY], QUICK_CONFIG, tmp_path)
+    with pytest.raises(ValueError, match="seed"):
+        run_study(out, quick=True, seed=1)
+
+
+def test_study_command_runs_quick(tmp_path, capsys):
+    from agents.cli import main
+
+    assert main(["study", "--quick", "--out", str(tmp_path / "study")]) == 0
+    printed = capsys.readouterr().out
+    assert "mean free-run MAE" in printed and "phylstm_wf" in printed
+    assert (tmp_path / "study" / "results.csv").is_file()
