@@ -197,12 +197,14 @@ def _evaluate_surrogate(args: argparse.Namespace) -> int:
 
 def _study(args: argparse.Namespace) -> int:
     from surrogates.study import run_study
+    from surrogates.study_report import write_report
 
     results = run_study(args.out, quick=args.quick, workers=args.workers, seed=args.seed)
+    report = write_report(args.out)
     means = results.groupby(["model", "horizon_min"])["mae_k"].mean().unstack()
     print(f"mean free-run MAE [K] per model and horizon [min] ({len(results)} rows):")
     print(means.round(4).to_string())
-    print(f"wrote {Path(args.out) / 'results.csv'}")
+    print(f"wrote {Path(args.out) / 'results.csv'}, {report} and its figures")
     return 0
 
 

@@ -138,3 +138,7 @@ def test_study_command_runs_quick(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "mean free-run MAE" in printed and "phylstm_wf" in printed
     assert (tmp_path / "study" / "results.csv").is_file()
+    report = (tmp_path / "study" / "report.md").read_text()
+    assert "## Mean MAE [K], 1-month training" in report and "| phylstm_wf |" in report
+    for name in ("mae_box_plots", "mae_24h_vs_training_period", "training_loss"):
+        assert (tmp_path / "study" / "figures" / f"{name}.png").read_bytes()[:4] == b"\x89PNG", name
