@@ -31,7 +31,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     from agents.baselines import baseline_names
-    from agents.evaluation import evaluate_baselines
+    from agents.evaluation import ENV_IDS, evaluate_baselines
     from agents.kpi import kpi_table
 
     names = [name.strip() for name in args.baseline.split(",") if name.strip()]
@@ -45,11 +45,10 @@ def _evaluate(args: argparse.Namespace) -> int:
         env_kwargs["weather"] = args.weather
     if args.price is not None:
         env_kwargs["price"] = _price_argument(args.price)
-    env_ids = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
-    if args.env not in env_ids:
-        raise ValueError(f"--env must be one of {sorted(env_ids)}, got {args.env!r}")
+    if args.env not in ENV_IDS:
+        raise ValueError(f"--env must be one of {sorted(ENV_IDS)}, got {args.env!r}")
     results = evaluate_baselines(names, env_kwargs=env_kwargs, start=args.start, days=args.days,
-                                 out_dir=args.out, controllers=_load_agents(args.agent), env_id=env_ids[args.env])
+                                 out_dir=args.out, controllers=_load_agents(args.agent), env_id=ENV_IDS[args.env])
     print(f"{args.days:g} days from {args.start} on the {args.env} env, preset {args.preset}, reward {args.reward}")
     print(kpi_table(results))
     if args.out:

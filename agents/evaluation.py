@@ -29,8 +29,11 @@ from agents.baselines import REFERENCE_BASELINE, BASELINES, Controller, control_
 from agents.kpi import EpisodeLog, kpi_table, kpis
 from coolingtower_env.files import atomic_write, atomic_write_text
 
-__all__ = ["EVALUATION_DAYS", "evaluate_baselines", "evaluate_on_days", "kpis_per_day", "run_controller", "save_comparison_figure",
+__all__ = ["ENV_IDS", "EVALUATION_DAYS", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "save_comparison_figure",
            "save_episode_figure", "steps_per_day"]
+
+ENV_IDS: dict[str, str] = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
+"""``--env`` choice -> Gymnasium id (both take the same kwargs)."""
 
 EVALUATION_DAYS = (
     "2017-01-09", "2017-01-27", "2017-02-15", "2017-03-05", "2017-03-23", "2017-04-11", "2017-04-29",
@@ -126,6 +129,19 @@ def evaluate_on_days(env: Any, controller: Controller, days: Iterable[Any] = EVA
         raise ValueError("days must name at least one day")
     combined.start_time, combined.start_basin_temp_c = None, math.nan
     return per_day, combined
+
+
+def evaluate_controllers_on_days(env: Any, controllers: Mapping[str, Controller],
+                                 days: Iterable[Any] = EVALUATION_DAYS) -> Any:
+    """:func:`evaluate_on_days` for each named controller: a DataFrame, one row per controller and day."""
+    import pandas as pd
+
+    days = list(days)
+    rows = []
+    for name, controller in controllers.items():
+        per_day, _ = evaluate_on_days(env, controller, days, name=name)
+        rows += [{"controller": name, **day} for day in per_day]
+    return pd.DataFrame(rows)
 
 
 # -- files --------------------------------------------------------------------------------------

@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 import numpy as np
 
-__all__ = ["EpisodeLog", "KPI_UNITS", "RECORD_FIELDS", "kpi_table", "kpis", "ratios_to_reference"]
+__all__ = ["EpisodeLog", "KPI_UNITS", "RECORD_FIELDS", "kpi_table", "kpis", "markdown_table", "ratios_to_reference"]
 
 RECORD_FIELDS = (
     "time", "basin_temp_c", "fan1_kw", "fan2_kw", "price_eur_per_mwh", "reward", "fan_energy_kwh",
@@ -172,6 +172,14 @@ def kpis(records: EpisodeLog | Iterable[Mapping[str, Any]] | Any) -> dict[str, f
         "steps": float(len(temp)),
         "compute_time_s": float(compute_time_s),
     }
+
+
+def markdown_table(frame: Any, label: str, number_format: Callable[[float], str]) -> str:
+    """A DataFrame as a Markdown table: its index as the first column (headed ``label``), numbers right-aligned."""
+    lines = [f"| {label} | " + " | ".join(str(column) for column in frame.columns) + " |",
+             "|---|" + "---:|" * len(frame.columns)]
+    lines += [f"| {name} | " + " | ".join(number_format(value) for value in row) + " |" for name, row in frame.iterrows()]
+    return "\n".join(lines)
 
 
 def _ratio(value: float, reference: float) -> float:

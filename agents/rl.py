@@ -70,15 +70,13 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 
-from agents.evaluation import EVALUATION_DAYS
+from agents.evaluation import ENV_IDS, EVALUATION_DAYS
 from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.sb3 import SB3VecEnv  # importing coolingtower_env registers its env ids
 
 __all__ = ["ALGOS", "DEFAULT_EVAL_DAYS", "DEFAULT_HYPERPARAMS", "ENV_IDS", "TRUTH_ENV_ID", "AgentController",
            "load_agent", "train_agent", "zoo_hyperparams"]
 
-ENV_IDS: dict[str, str] = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
-"""``--env`` choice -> Gymnasium id (both take the same kwargs)."""
 TRUTH_ENV_ID = ENV_IDS["truth"]
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3}

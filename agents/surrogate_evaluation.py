@@ -30,7 +30,8 @@ import pandas as pd
 
 import coolingtower_env  # noqa: F401  (registers the env ids)
 from agents.baselines import BASELINES, Controller, control_spec, make_baseline, to_env_action
-from agents.kpi import EpisodeLog, kpis
+from agents.evaluation import ENV_IDS
+from agents.kpi import EpisodeLog, kpis, markdown_table
 from coolingtower_env.datagen import SCHEDULES
 from coolingtower_env.files import atomic_write
 
@@ -107,8 +108,8 @@ def evaluate_surrogate(*, days: Iterable[str], sequences: Sequence[str] = OPEN_L
     if not days:
         raise ValueError("days must name at least one start day")
     kwargs = dict(env_kwargs or {}, episode_days=length_days)
-    truth = gym.make("CoolingTower-v0", **kwargs)
-    surrogate = gym.make("CoolingTowerSurrogate-v0", model_path=model_path, **kwargs)
+    truth = gym.make(ENV_IDS["truth"], **kwargs)
+    surrogate = gym.make(ENV_IDS["surrogate"], model_path=model_path, **kwargs)
     task = truth.unwrapped.task
     n_steps = task.episode_steps
     steps_per_hour = round(3600.0 / task.control_interval_s)
@@ -177,9 +178,7 @@ def summary_table(frame: pd.DataFrame) -> str:
         mae_basin_temp_k_run=("mae_basin_temp_k_run", "mean"), mae_soc_run=("mae_soc_run", "mean"),
         mae_roc_run=("mae_roc_run", "mean"), mean_abs_rel_cost=("abs_rel_cost", "mean"),
         max_abs_rel_cost=("abs_rel_cost", "max"), mean_abs_rel_reward=("abs_rel_reward", "mean"))
-    lines = ["| sequence | " + " | ".join(stats.columns) + " |", "|---|" + "---:|" * len(stats.columns)]
-    lines += [f"| {name} | " + " | ".join(f"{value:.4f}" for value in row) + " |" for name, row in stats.iterrows()]
-    return "\n".join(lines)
+    return markdown_table(stats, "sequence", lambda value: f"{value:.4f}")
 
 
 def random_days(count: int, seed: int = 0, year: int = 2017) -> list[str]:

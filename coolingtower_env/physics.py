@@ -216,6 +216,14 @@ def simulate_batch(basin_temp0_c: np.ndarray, fan_w: np.ndarray, air_table: np.n
 
 
 @_jit
+def band_terms(basin_temp_c: float, reference_temp_c: float, band_low_c: float, band_high_c: float
+               ) -> tuple[float, float]:
+    """((T_b - reference)+, distance of T_b outside [low, high]) [K]: the integrands of the reward."""
+    return (max(basin_temp_c - reference_temp_c, 0.0),
+            max(band_low_c - basin_temp_c, 0.0) + max(basin_temp_c - band_high_c, 0.0))
+
+
+@_jit
 def advance_control_step(basin_temp_c: float, fan1_w: float, fan2_w: float, air_table: np.ndarray,
                          pressure_pa: np.ndarray, start_minute: int, n_steps: int, dt_s: float,
                          process_heat_w: float, method: int, params: np.ndarray, reference_temp_c: float,
@@ -235,8 +243,7 @@ def advance_control_step(basin_temp_c: float, fan1_w: float, fan2_w: float, air_
     flow_sum = 0.0
     excess_ks = 0.0
     violation_ks = 0.0
-    excess_prev = max(temp - reference_temp_c, 0.0)
-    violation_prev = max(band_low_c - temp, 0.0) + max(temp - band_high_c, 0.0)
+    excess_prev, violation_prev = band_terms(temp, reference_temp_c, band_low_c, band_high_c)
     flow = 0.0
     minute = start
     for k in range(n_steps):
@@ -246,8 +253,7 @@ def advance_control_step(basin_temp_c: float, fan1_w: float, fan2_w: float, air_
                                   dt_s, method, params)
         heat_sum += heat
         flow_sum += flow
-        excess = max(temp - reference_temp_c, 0.0)
-        violation = max(band_low_c - temp, 0.0) + max(temp - band_high_c, 0.0)
+        excess, violation = band_terms(temp, reference_temp_c, band_low_c, band_high_c)
         excess_ks += 0.5 * (excess_prev + excess) * dt_s
         violation_ks += 0.5 * (violation_prev + violation) * dt_s
         excess_prev = excess

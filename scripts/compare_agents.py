@@ -24,26 +24,16 @@ import torch
 
 import coolingtower_env  # noqa: F401  (registers the env ids)
 from agents.baselines import ConstantPower, make_baseline
-from agents.evaluation import EVALUATION_DAYS, evaluate_on_days
+from agents.evaluation import EVALUATION_DAYS, evaluate_controllers_on_days
+from agents.kpi import markdown_table
 from agents.rl import load_agent, train_agent
 from coolingtower_env.files import atomic_write, atomic_write_text
 
 TOTALS = ["reward_sum", "cost_eur", "violation_kh", "fan_energy_mwh", "process_energy_mwh"]
 
 
-def _evaluate(env, controllers: dict) -> pd.DataFrame:
-    rows = []
-    for name, controller in controllers.items():
-        per_day, _ = evaluate_on_days(env, controller, EVALUATION_DAYS, name=name)
-        rows += [{"controller": name, **day} for day in per_day]
-    return pd.DataFrame(rows)
-
-
-def _markdown(frame: pd.DataFrame) -> str:
-    lines = ["| controller | " + " | ".join(frame.columns) + " |", "|---|" + "---:|" * len(frame.columns)]
-    lines += [f"| {name} | " + " | ".join(f"{value:,.3f}" if abs(value) < 10 else f"{value:,.0f}" for value in row)
-              + " |" for name, row in frame.iterrows()]
-    return "\n".join(lines)
+def _number(value: float) -> str:
+    return f"{value:,.3f}" if abs(value) < 10 else f"{value:,.0f}"
 
 
 def main() -> None:
@@ -72,13 +62,13 @@ def main() -> None:
     env = gym.make("CoolingTower-v0")
     controllers.update({f"constant-{fraction:.1f}": ConstantPower(env, fraction) for fraction in (0.1, 0.2, 0.3, 0.5)})
     controllers.update({name: make_baseline(name, env) for name in ("thermostat", "wet-bulb-approach")})
-    frame = _evaluate(env, controllers)
+    frame = evaluate_controllers_on_days(env, controllers)
     mpc_csv = Path(args.mpc_csv)
     if mpc_csv.is_file():
         mpc = pd.read_csv(mpc_csv)
         frame = pd.concat([frame, mpc[mpc["controller"] == "mpc"][frame.columns]], ignore_index=True)
     else:
-        frame = pd.concat([frame, _evaluate(env, {"mpc": make_baseline("mpc", env)})], ignore_index=True)
+        frame = pd.concat([frame, evaluate_controllers_on_days(env, {"mpc": make_baseline("mpc", env)})], ignore_index=True)
 
     totals = frame.groupby("controller", sort=False)[TOTALS].sum()
     reference = totals.loc["constant-0.5", "reward_sum"]
@@ -117,7 +107,7 @@ def main() -> None:
              f"--out {args.out}`", "",
              "Totals over the evaluation days; `saving_vs_mid` = reward sum minus that of constant-0.5 "
              "(constant-mid) [EUR]. MPC rows come from scripts/task_check.py on the same days.", "",
-             _markdown(totals), "", *checks, "",
+             markdown_table(totals, "controller", _number), "", *checks, "",
              "Training wall time (PPO, " + f"{args.timesteps:,} steps, 8 envs, 1 thread): "
              + ", ".join(f"{name} {seconds:.0f} s" for name, seconds in wall.items()), ""]
     atomic_write({out / "comparison.csv": lambda temp: frame.to_csv(temp, index=False)})

@@ -12,27 +12,19 @@ policy and the thermostat by >= 5 % in cost at no more K·h outside the band. Wr
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import pandas as pd
 import torch
 
 import coolingtower_env  # noqa: F401  (registers the env ids)
 from agents.baselines import ConstantPower, make_baseline
-from agents.evaluation import EVALUATION_DAYS, evaluate_on_days
+from agents.evaluation import EVALUATION_DAYS, evaluate_controllers_on_days
+from agents.kpi import markdown_table
 from coolingtower_env.files import atomic_write, atomic_write_text
 
 TOTALS = ["cost_eur", "reward_sum", "violation_kh", "fan_energy_mwh", "process_energy_mwh", "compute_time_s"]
-
-
-def _markdown(totals: pd.DataFrame) -> str:
-    rows = ["| controller | " + " | ".join(totals.columns) + " |", "|---|" + "---:|" * len(totals.columns)]
-    rows += [f"| {name} | " + " | ".join(f"{value:,.2f}" for value in values) + " |"
-             for name, values in totals.iterrows()]
-    return "\n".join(rows)
 
 
 def main() -> None:
@@ -46,13 +38,9 @@ def main() -> None:
 
     controllers = {f"constant-{fraction:.1f}": ConstantPower(env, fraction) for fraction in np.arange(0, 1.01, 0.1)}
     controllers.update({name: make_baseline(name, env) for name in ("thermostat", "wet-bulb-approach", "mpc")})
-    rows = []
-    for name, controller in controllers.items():
-        began = time.perf_counter()
-        per_day, _ = evaluate_on_days(env, controller, days, name=name)
-        rows += [{"controller": name, **day} for day in per_day]
-        print(f"{name:18s} {time.perf_counter() - began:7.1f} s")
-    frame = pd.DataFrame(rows)
+    frame = evaluate_controllers_on_days(env, controllers, days)
+    for name, seconds in frame.groupby("controller", sort=False)["compute_time_s"].sum().items():
+        print(f"{name:18s} {seconds:7.1f} s")
     totals = frame.groupby("controller", sort=False)[TOTALS].sum()
 
     constants = totals[totals.index.str.startswith("constant-")]
@@ -60,7 +48,7 @@ def main() -> None:
     mpc = totals.loc["mpc"]
     lines = [f"# Task check: {len(days)} evaluation days, CoolingTower-v0 defaults", "",
              f"Command: `python scripts/task_check.py --out {args.out}`", "",
-             _markdown(totals), "",
+             markdown_table(totals, "controller", lambda value: f"{value:,.2f}"), "",
              f"Best constant policy (highest total reward): **{best_constant}**.", ""]
     verdicts = []
     for rival in (best_constant, "thermostat"):

@@ -60,7 +60,7 @@ HISTORY_MINUTES = 60
 """Measured rows before the validation start given to the model as history [min]."""
 INPUT_SET = "weather"
 FREE_RUN_MODEL = "phylstm_wf_free_run"
-MODELS = ("nn", "lstm", "phynn", "phylstm_wof", "phylstm_wf", "greybox", FREE_RUN_MODEL)
+MODELS = (*MODEL_NAMES, FREE_RUN_MODEL)
 """Study model names: the keys of :data:`surrogates.workflows.MODEL_NAMES` plus PhyLSTM_WF trained in free run."""
 PERIODS_MONTHS = (1, 3, 5, 7)
 N_FOLDS = 5

@@ -108,14 +108,12 @@ def _advance_batch(state: np.ndarray, basin_temp_c: np.ndarray, features: np.nda
         flow_sum = 0.0
         excess_ks = 0.0
         violation_ks = 0.0
-        excess_prev = max(prev - reference_temp_c, 0.0)
-        violation_prev = max(band_low_c - prev, 0.0) + max(prev - band_high_c, 0.0)
+        excess_prev, violation_prev = physics.band_terms(prev, reference_temp_c, band_low_c, band_high_c)
         for k in range(n_minutes):
             flow_sum += physics.dry_air_flow_kg_s(fans, air_table[(minute[b] + k) % n_weather, 0], params)
             last_prev = prev
             prev = lstm_minute(features[b, k], prev, state[b], gates, weights, feedback, sigmoid, scales)
-            excess = max(prev - reference_temp_c, 0.0)
-            violation = max(band_low_c - prev, 0.0) + max(prev - band_high_c, 0.0)
+            excess, violation = physics.band_terms(prev, reference_temp_c, band_low_c, band_high_c)
             excess_ks += 30.0 * (excess_prev + excess)
             violation_ks += 30.0 * (violation_prev + violation)
             excess_prev = excess
@@ -214,19 +212,17 @@ class CoolingTowerSurrogateEnv(CoolingTowerEnv):
         super().__init__(render_mode=render_mode, **task_kwargs)
         self.model = load_env_model(model_path, self.task, input_set)
         self.plant = SurrogatePlant(self.model, self.task, 1)
-        self._last_fan_kw = np.zeros(2)
 
     def _start_plant(self, minute: int, basin_temp_c: float) -> None:
         self.plant.start(np.array([0]), np.array([minute]), np.array([basin_temp_c]))
 
     def _advance_plant(self, fan_kw: np.ndarray) -> tuple[float, ...]:
-        self._last_fan_kw = fan_kw
         results = self.plant.advance(np.array([self._basin_temp_c]), fan_kw[None, :], np.array([self._minute]))
         return tuple(float(value[0]) for value in results)
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
-        info["outside_training_range"] = bool(self.plant.outside_training_range(self._last_fan_kw[None, :])[0])
+        info["outside_training_range"] = bool(self.plant.outside_training_range(info["fan_power_kw"][None, :])[0])
         return obs, reward, terminated, truncated, info
 
 
@@ -243,18 +239,16 @@ class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
         super().__init__(num_envs=num_envs, **task_kwargs)
         self.model = load_env_model(model_path, self.task, input_set)
         self.plant = SurrogatePlant(self.model, self.task, self.num_envs)
-        self._last_fan_kw = np.zeros((self.num_envs, 2))
 
     def _start_plants(self, index: np.ndarray, minute: np.ndarray, basin_temp_c: np.ndarray) -> None:
         self.plant.start(index, minute, basin_temp_c)
 
     def _advance_plants(self, fan_kw: np.ndarray) -> tuple[np.ndarray, ...]:
-        self._last_fan_kw = fan_kw
         return self.plant.advance(self._basin_temp_c, fan_kw, self._minute)
 
     def step(self, actions):
         observations, rewards, terminations, truncations, infos = super().step(actions)
-        flags = self.plant.outside_training_range(self._last_fan_kw)
+        flags = self.plant.outside_training_range(infos["fan_power_kw"])
         infos["outside_training_range"] = flags
         if "final_info" in infos:
             infos["final_info"]["outside_training_range"] = flags.copy()
