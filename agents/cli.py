@@ -198,7 +198,7 @@ def _study(args: argparse.Namespace) -> int:
     from surrogates.study import run_study
     from surrogates.study_report import write_report
 
-    results = run_study(args.out, quick=args.quick, workers=args.workers, seed=args.seed)
+    results = run_study(args.out, quick=args.quick, workers=args.workers, seed=args.seed, ray_address=args.ray)
     report = write_report(args.out)
     means = results.groupby(["model", "horizon_min"])["mae_k"].mean().unstack()
     print(f"mean free-run MAE [K] per model and horizon [min] ({len(results)} rows):")
@@ -300,7 +300,10 @@ def build_parser() -> argparse.ArgumentParser:
     study = commands.add_parser("study", help="the paper's walk-forward study of all models (resumable, parallel)")
     study.add_argument("--out", default="runs/study", help="output directory (a finished job is not recomputed)")
     study.add_argument("--quick", action="store_true", help="tiny grid and budgets: minutes, for tests")
-    study.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    study.add_argument("--workers", type=int, default=2, help="parallel processes (default 2; CPUs of --ray local)")
+    study.add_argument("--ray", metavar="ADDRESS", default=None,
+                       help="run the jobs as Ray tasks: 'local' starts a local Ray, else a cluster address "
+                            "('auto', 'ray://host:10001'); needs the ray extra")
     study.add_argument("--seed", type=int, default=0, help="data seed")
     study.set_defaults(handler=_study)
     return parser

@@ -7,21 +7,29 @@ starting at the row right after the training window with the 60 rows before it a
 errors are against the noise-free truth. Folds are identical for every model, so the models
 are compared on the same windows.
 
-Every job (model, period, fold) writes ``<out_dir>/jobs/<model>_<p>m_fold<f>.json``
-atomically; a job whose JSON exists is not recomputed, so an interrupted study resumes.
+The result of every job (model, period, fold) is written to
+``<out_dir>/jobs/<model>_<p>m_fold<f>.json`` (atomically, by the parent process) as soon as the
+job ends; a job whose JSON exists is not recomputed, so an interrupted study resumes.
 :func:`run_study` then writes the tidy ``<out_dir>/results.csv``.
 
-Budgets:
+Budgets (the paper: Adam 1000 x lr 1e-3, then L-BFGS up to 5000 evaluations), chosen so that
+the 140-job grid runs in 78 min on 2 cores (measured: docs/study/report.md):
 
-- full (:data:`FULL_CONFIG`): Adam 1000 iterations x lr 1e-3 on 128 windows (the paper's
-  Adam budget), then L-BFGS up to 500 loss evaluations on a fixed subset of 1024 windows
-  (the paper allows 5000). Measured on one core: the LSTM models take ~0.06-0.1 s per Adam
-  iteration and ~0.8-1.0 s per L-BFGS evaluation, so ~9 min per recurrent job; 5000
-  evaluations would be ~75 min per job, ~50 h for the study on 2 cores. With 500, the 80
-  recurrent jobs (the NNs take seconds) make the 140-job study ~6-7 h on 2 workers. GreyBox
-  always runs its own least-squares fit (seconds).
+- full (:data:`FULL_CONFIG`): Adam up to 1000 iterations on 128 windows with the plateau rule of
+  :class:`~surrogates.training.TrainingConfig` (blocks of 50 iterations, stop after 4 blocks
+  without a 0.5 % better mean loss), then L-BFGS up to 60 loss evaluations on a fixed subset of
+  1024 windows. Measured on one core: the LSTM models take ~0.08-0.1 s per Adam iteration and
+  ~0.7-0.9 s per L-BFGS evaluation; the paper's 5000 evaluations would be ~75 min per job,
+  ~50 h for the study. On one fold (PhyLSTM_WF, 1 month) 100 evaluations after Adam cut the
+  5-day MAE from 0.17 K to 0.10 K, so L-BFGS gets what the 2-hour budget leaves.
+  Free-run PhyLSTM_WF (:data:`FREE_RUN_ADAM_ITERATIONS` Adam iterations, no plateau rule: its
+  horizon curriculum raises the loss by design) costs more per iteration.
+  GreyBox always runs its own least-squares fit (seconds).
 - quick (:data:`QUICK_CONFIG`): periods (1,), 2 folds, 20 Adam iterations and 10 L-BFGS
   evaluations on 32 windows, 65 simulated days: a smoke test of the pipeline (~1 min).
+
+Jobs run in local processes (``workers``) or, with ``ray_address``, as Ray tasks (the optional
+``ray`` extra); either way the parent writes the job files, so Ray workers need no shared disk.
 """
 
 from __future__ import annotations
@@ -43,12 +51,12 @@ from tqdm.auto import tqdm
 from coolingtower_env.datagen import generate_dataset, load_dataset, save_dataset
 from coolingtower_env.files import atomic_write, atomic_write_text
 from surrogates.greybox import GreyBox
-from surrogates.metrics import HORIZONS_MIN, evaluate_on_frame
+from surrogates.metrics import HORIZONS_MIN, evaluate_on_frame, soc_mae
 from surrogates.training import TrainingConfig, fit
 from surrogates.workflows import MODEL_NAMES
 
-__all__ = ["FULL_CONFIG", "MODELS", "QUICK_CONFIG", "StudyJob", "fold_rows", "job_path", "run_job", "run_study",
-           "study_days", "study_jobs"]
+__all__ = ["FREE_RUN_ADAM_ITERATIONS", "FULL_CONFIG", "MODELS", "QUICK_CONFIG", "StudyJob", "compute_job", "fold_rows",
+           "job_path", "run_job", "run_study", "study_days", "study_jobs"]
 
 MINUTES_PER_DAY = 1440
 MONTH_DAYS = 30
@@ -68,14 +76,20 @@ YEAR_DAYS = 365
 DATA_START = "2017-01-01"
 NOISE_STD_K = 0.05
 
-FULL_CONFIG = TrainingConfig(adam_iterations=1000, lbfgs_max_evaluations=500, batch_windows=128,
+FULL_CONFIG = TrainingConfig(adam_iterations=1000, adam_plateau_window=50, adam_plateau_patience=4,
+                             adam_plateau_min_improvement=0.005, lbfgs_max_evaluations=60, batch_windows=128,
                              lbfgs_windows=1024, progress=False)
-QUICK_CONFIG = TrainingConfig(adam_iterations=20, lbfgs_max_evaluations=10, batch_windows=32, lbfgs_windows=32,
-                              progress=False)
+FREE_RUN_ADAM_ITERATIONS = 500
+"""Adam budget of the free-run PhyLSTM_WF in the full study (its curriculum spans it)."""
+QUICK_CONFIG = TrainingConfig(adam_iterations=20, adam_plateau_window=5, adam_plateau_patience=1,
+                              lbfgs_max_evaluations=10, batch_windows=32, lbfgs_windows=32, progress=False)
+TRAJECTORY_MODELS = ("phylstm_wf", FREE_RUN_MODEL)
+"""Models whose free-run validation trajectory is stored (for the SoC-RoC flexibility region)."""
 QUICK_PERIODS_MONTHS = (1,)
 QUICK_N_FOLDS = 2
 
-RESULT_COLUMNS = ("model", "period_months", "fold", "horizon_min", "mae_k", "soc_mae", "training_s")
+RESULT_COLUMNS = ("model", "period_months", "fold", "horizon_min", "mae_k", "soc_mae", "training_s",
+                  "adam_iterations")
 
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
@@ -154,22 +168,21 @@ def _finite_or_none(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
 
-def run_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig, out_dir: str | Path) -> dict[str, Any]:
+def _model_config(job: StudyJob, config: TrainingConfig) -> TrainingConfig:
+    """The training config of ``job``: ``config``, in free-run mode for the free-run model."""
+    if job.model != FREE_RUN_MODEL:
+        return config
+    adam = min(config.adam_iterations, FREE_RUN_ADAM_ITERATIONS)
+    return dataclasses.replace(config, training_mode="free_run", adam_iterations=adam, adam_plateau_window=0)
+
+
+def compute_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig) -> dict[str, Any]:
     """Train ``job.model`` on its training rows of ``frame`` and free-run it on the validation rows.
 
-    Returns the result dict (MAE [K] per horizon in :data:`HORIZONS_MIN`, SoC MAE [-], training
-    and prediction wall seconds, seconds per Adam iteration, loss history) and writes it to
-    :func:`job_path`. If that file exists it is returned as is, not recomputed; a file from a
-    different ``config`` is a ValueError (results of two budgets must not mix).
+    Returns the result dict (MAE [K] and SoC MAE [-] per horizon in :data:`HORIZONS_MIN`,
+    training and prediction wall seconds, seconds per Adam iteration, loss history, and for
+    :data:`TRAJECTORY_MODELS` the predicted T_b [°C] of the 7200 validation minutes). Writes nothing.
     """
-    path = job_path(out_dir, job)
-    study_config = dataclasses.asdict(config)
-    if path.is_file():
-        stored = json.loads(path.read_text(encoding="utf-8"))
-        if stored.get("study_config") != study_config:
-            raise ValueError(f"{path}: stored with study_config {stored.get('study_config')}, "
-                             f"not the current config {study_config}; use another out_dir")
-        return stored
     start, stop = job.train_rows
     if len(frame) < stop + VALIDATION_MINUTES:
         raise ValueError(f"frame has {len(frame)} rows, fewer than job {job.name} needs "
@@ -184,18 +197,20 @@ def run_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig, out_dir:
         model, history = GreyBox(metadata["preset"]).fit(train), None
     else:
         kind = MODEL_NAMES["phylstm_wf" if job.model == FREE_RUN_MODEL else job.model]
-        model_config = dataclasses.replace(config, training_mode="free_run") if job.model == FREE_RUN_MODEL else config
-        model, history = fit(kind, train, input_set=INPUT_SET, config=model_config)
+        model, history = fit(kind, train, input_set=INPUT_SET, config=_model_config(job, config))
     training_s = time.perf_counter() - began
 
     began = time.perf_counter()
     evaluation = evaluate_on_frame(model, frame, [stop], VALIDATION_MINUTES, horizons_min=HORIZONS_MIN)
     prediction_s = time.perf_counter() - began
+    predicted, truth = evaluation.predicted_c, evaluation.truth_c
 
-    result: dict[str, Any] = {
+    return {
         **dataclasses.asdict(job), "train_rows": [start, stop], "validation_rows": list(job.validation_rows),
-        "mae_k": {str(h): mae for h, mae in evaluation.mae_k.items()}, "soc_mae": evaluation.soc_mae,
+        "mae_k": {str(h): mae for h, mae in evaluation.mae_k.items()},
+        "soc_mae": {str(h): soc_mae(predicted[:, :h], truth[:, :h], model.preset) for h in evaluation.mae_k},
         "training_s": training_s, "prediction_s": prediction_s,
+        "prediction_ms_per_minute": 1000.0 * prediction_s / VALIDATION_MINUTES,
         "adam_seconds_per_iteration": None if history is None else _finite_or_none(history.adam_seconds_per_iteration),
         "training": None if history is None else {
             key: _finite_or_none(value) if isinstance(value, float) else value
@@ -204,9 +219,37 @@ def run_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig, out_dir:
         "loss_history": None if history is None else {"phase": history.phase,
                                                       "loss": [_finite_or_none(v) for v in history.loss]},
         "greybox": None if history is not None else model.fit_report,
-        "study_config": study_config,
+        "predicted_c": [round(float(v), 5) for v in predicted[0]] if job.model in TRAJECTORY_MODELS else None,
+        "study_config": dataclasses.asdict(config),
     }
+
+
+def _stored_result(path: Path, config: TrainingConfig) -> dict[str, Any] | None:
+    """The result in ``path`` if it exists; a file from another ``config`` is a ValueError."""
+    if not path.is_file():
+        return None
+    stored = json.loads(path.read_text(encoding="utf-8"))
+    if stored.get("study_config") != dataclasses.asdict(config):
+        raise ValueError(f"{path}: stored with study_config {stored.get('study_config')}, "
+                         f"not the current config {dataclasses.asdict(config)}; use another out_dir")
+    return stored
+
+
+def _write_result(path: Path, result: dict[str, Any]) -> None:
     atomic_write_text(path, json.dumps(result, indent=1, default=str))
+
+
+def run_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig, out_dir: str | Path) -> dict[str, Any]:
+    """:func:`compute_job`, stored in :func:`job_path`; a stored result is returned, not recomputed.
+
+    A file from a different ``config`` is a ValueError (results of two budgets must not mix).
+    """
+    path = job_path(out_dir, job)
+    stored = _stored_result(path, config)
+    if stored is not None:
+        return stored
+    result = compute_job(job, frame, config)
+    _write_result(path, result)
     return result
 
 
@@ -220,10 +263,15 @@ def _init_worker(data_path: str) -> None:
     _FRAME = load_dataset(data_path)
 
 
-def _run_in_worker(job: StudyJob, config: TrainingConfig, out_dir: str) -> dict[str, Any]:
+def _run_in_worker(job: StudyJob, config: TrainingConfig) -> dict[str, Any]:
     if _FRAME is None:
         raise RuntimeError("study worker has no data: _init_worker did not run")
-    return run_job(job, _FRAME, config, out_dir)
+    return compute_job(job, _FRAME, config)
+
+
+def _run_on_ray_worker(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig) -> dict[str, Any]:
+    torch.set_num_threads(1)
+    return compute_job(job, frame, config)
 
 
 def _study_data(path: Path, days: int, seed: int) -> None:
@@ -241,20 +289,61 @@ def _study_data(path: Path, days: int, seed: int) -> None:
 
 
 def _result_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
+    adam = None if result["training"] is None else result["training"]["adam_iterations"]
     return [{"model": result["model"], "period_months": result["period_months"], "fold": result["fold"],
-             "horizon_min": int(horizon), "mae_k": mae, "soc_mae": result["soc_mae"],
-             "training_s": result["training_s"]} for horizon, mae in result["mae_k"].items()]
+             "horizon_min": int(horizon), "mae_k": mae, "soc_mae": result["soc_mae"][horizon],
+             "training_s": result["training_s"], "adam_iterations": adam}
+            for horizon, mae in result["mae_k"].items()]
 
 
-def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, seed: int = 0) -> pd.DataFrame:
+def _local_results(jobs: list[StudyJob], config: TrainingConfig, data_path: Path, workers: int
+                   ) -> Iterable[tuple[StudyJob, dict[str, Any]]]:
+    # spawn: a forked child would inherit the parent's torch/OpenMP thread state
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
+                                                initargs=(str(data_path),)) as pool:
+        futures = {pool.submit(_run_in_worker, job, config): job for job in jobs}
+        for future in concurrent.futures.as_completed(futures):
+            yield futures[future], future.result()
+
+
+def _ray_results(jobs: list[StudyJob], config: TrainingConfig, data_path: Path, address: str, workers: int
+                 ) -> Iterable[tuple[StudyJob, dict[str, Any]]]:
+    try:
+        import ray
+    except ImportError as error:
+        raise ImportError("ray_address needs Ray: pip install 'coolingtower[ray]'") from error
+    if address == "local":
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    else:
+        ray.init(address=address, log_to_driver=False)
+    try:
+        frame = ray.put(load_dataset(data_path))
+        task = ray.remote(num_cpus=1)(_run_on_ray_worker)
+        pending = {task.remote(job, frame, config): job for job in jobs}
+        while pending:
+            (ready,), _ = ray.wait(list(pending), num_returns=1)
+            yield pending.pop(ready), ray.get(ready)
+    finally:
+        ray.shutdown()
+
+
+def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, seed: int = 0,
+              ray_address: str | None = None) -> pd.DataFrame:
     """Run the walk-forward grid into ``out_dir`` (resumable) and return the tidy results.
 
-    Writes ``data.parquet`` (once; reused), ``jobs/*.json`` and ``results.csv`` with
-    :data:`RESULT_COLUMNS` (one row per model, period, fold and horizon). ``quick`` runs the
+    Writes ``data.parquet`` (once; reused), ``jobs/*.json``, ``results.csv`` with
+    :data:`RESULT_COLUMNS` (one row per model, period, fold and horizon) and, when it computed
+    jobs, ``run_info.json`` (wall seconds of those jobs, executor, workers). ``quick`` runs the
     smoke-test grid and budget; ``workers`` local processes run the jobs (torch 1 thread each).
+    ``ray_address`` runs them as Ray tasks instead: ``"local"`` starts a local Ray with
+    ``workers`` CPUs, anything else is passed to ``ray.init(address=...)`` (``"auto"``,
+    ``"ray://host:10001"``); the cluster's workers must have ``coolingtower`` installed.
     """
     _check_int("workers", workers, 1)
     _check_int("seed", seed, 0)
+    if ray_address is not None and (not isinstance(ray_address, str) or not ray_address):
+        raise ValueError(f"ray_address must be a non-empty str or None, got {ray_address!r}")
     out = Path(out_dir)
     periods, n_folds = (QUICK_PERIODS_MONTHS, QUICK_N_FOLDS) if quick else (PERIODS_MONTHS, N_FOLDS)
     config = QUICK_CONFIG if quick else FULL_CONFIG
@@ -264,15 +353,23 @@ def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, see
     data_path = out / "data.parquet"
     _study_data(data_path, days, seed)
 
-    results: list[dict[str, Any]] = []
-    # spawn: a forked child would inherit the parent's torch/OpenMP thread state
-    context = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
-                                                initargs=(str(data_path),)) as pool:
-        futures = [pool.submit(_run_in_worker, job, config, str(out)) for job in jobs]
-        for future in tqdm(concurrent.futures.as_completed(futures), total=len(futures), desc="study", unit="job"):
-            results.append(future.result())
-    table = pd.DataFrame([row for result in results for row in _result_rows(result)], columns=list(RESULT_COLUMNS))
+    results = {job: _stored_result(job_path(out, job), config) for job in jobs}
+    todo = [job for job, result in results.items() if result is None]
+    computed = (_ray_results(todo, config, data_path, ray_address, workers) if ray_address is not None
+                else _local_results(todo, config, data_path, workers)) if todo else iter(())
+    started = time.perf_counter()
+    with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="study", unit="job") as bar:
+        for job, result in computed:
+            _write_result(job_path(out, job), result)
+            results[job] = result
+            bar.update(1)
+    if todo:
+        run_info = {"wall_s": time.perf_counter() - started, "jobs_computed": len(todo), "jobs": len(jobs),
+                    "workers": workers, "executor": "ray" if ray_address is not None else "local process",
+                    "note": "measured by run_study over the jobs it computed"}
+        atomic_write_text(out / "run_info.json", json.dumps(run_info, indent=1))
+    table = pd.DataFrame([row for result in results.values() for row in _result_rows(result)],
+                         columns=list(RESULT_COLUMNS))
     table = table.sort_values(["model", "period_months", "fold", "horizon_min"], ignore_index=True)
     atomic_write({out / "results.csv": lambda temp: table.to_csv(temp, index=False)})
     return table

@@ -62,6 +62,14 @@ class TrainingConfig:
     windows costs ~0.75 s on one core here, so a 15-minute budget allows ~1000 evaluations, not
     5000. ``torch.optim.LBFGS`` checks ``max_eval`` between iterations, so its last line search
     may add a few evaluations.
+
+    Early stopping of Adam (off when ``adam_plateau_window`` is 0, the paper's fixed budget):
+    the mean loss of each block of ``adam_plateau_window`` iterations is compared with the best
+    block so far; after ``adam_plateau_patience`` blocks in a row without a relative improvement
+    of ``adam_plateau_min_improvement``, Adam stops and L-BFGS starts. It judges the training
+    loss (no data are held out), so it saves time where the loss has flattened and changes
+    nothing where it is still falling. Free-run training grows its horizon over the Adam budget
+    (its loss rises by design), so the plateau rule is refused there.
     """
 
     adam_iterations: int = 1000
@@ -77,24 +85,31 @@ class TrainingConfig:
     segment_minutes: int = 60
     training_mode: str = "teacher_forcing"
     curriculum_start_minutes: int = 5
+    adam_plateau_window: int = 0
+    adam_plateau_patience: int = 4
+    adam_plateau_min_improvement: float = 0.005
     seed: int = 0
     torch_threads: int | None = 1
     progress: bool = True
 
     def __post_init__(self) -> None:
         counts = {"adam_iterations": 0, "lbfgs_max_evaluations": 0, "lbfgs_history_size": 1, "batch_windows": 1,
-                  "lbfgs_windows": 1, "segment_minutes": 1, "curriculum_start_minutes": 1, "seed": 0}
+                  "lbfgs_windows": 1, "segment_minutes": 1, "curriculum_start_minutes": 1, "adam_plateau_window": 0,
+                  "adam_plateau_patience": 1, "seed": 0}
         for name, low in counts.items():
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
                 raise ValueError(f"TrainingConfig.{name} must be an int >= {low}, got {value!r}")
         for name in ("learning_rate", "lbfgs_tolerance_grad", "lbfgs_tolerance_change", "l2_lambda",
-                     "physics_weight"):
+                     "physics_weight", "adam_plateau_min_improvement"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"TrainingConfig.{name} must be a finite number >= 0, got {value!r}")
         if self.training_mode not in TRAINING_MODES:
             raise ValueError(f"TrainingConfig.training_mode must be one of {TRAINING_MODES}, got {self.training_mode!r}")
+        if self.training_mode == "free_run" and self.adam_plateau_window:
+            raise ValueError("TrainingConfig.adam_plateau_window must be 0 with training_mode 'free_run' (its "
+                             f"horizon curriculum raises the loss by design), got {self.adam_plateau_window}")
         if self.torch_threads is not None and (not isinstance(self.torch_threads, int) or self.torch_threads < 1):
             raise ValueError(f"TrainingConfig.torch_threads must be None or an int >= 1, got {self.torch_threads!r}")
 
@@ -222,6 +237,26 @@ def _free_run_horizon(iteration: int, config: TrainingConfig) -> int:
     return int(round(first * (last / first) ** fraction))
 
 
+class _Plateau:
+    """The early-stopping rule of :class:`TrainingConfig` (``adam_plateau_*``) over the Adam losses."""
+
+    def __init__(self, config: TrainingConfig) -> None:
+        self.window, self.patience = config.adam_plateau_window, config.adam_plateau_patience
+        self.min_improvement = config.adam_plateau_min_improvement
+        self.best, self.stale = math.inf, 0
+
+    def reached(self, losses: list[float]) -> bool:
+        """True when ``losses`` (all so far) end a block that makes ``patience`` stale blocks in a row."""
+        if not self.window or len(losses) % self.window:
+            return False
+        block_mean = float(np.mean(losses[-self.window:]))
+        if math.isinf(self.best) or block_mean < self.best * (1.0 - self.min_improvement):
+            self.best, self.stale = block_mean, 0
+        else:
+            self.stale += 1
+        return self.stale >= self.patience
+
+
 def _preset_of(frame: pd.DataFrame, preset: str | TowerPreset | None) -> str | TowerPreset:
     if preset is not None:
         return preset
@@ -260,6 +295,7 @@ def train_model(model: SurrogateModel, frame: pd.DataFrame, config: TrainingConf
 
     model.train()
     adam = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    plateau = _Plateau(config)
     started = time.perf_counter()
     for iteration in range(config.adam_iterations):
         segment = _free_run_horizon(iteration, config) if free_run else config.segment_minutes
@@ -270,6 +306,9 @@ def train_model(model: SurrogateModel, frame: pd.DataFrame, config: TrainingConf
         loss.backward()
         adam.step()
         record("adam", loss, data_mse, physics_mse)
+        if plateau.reached(result.loss):
+            bar.total -= config.adam_iterations - iteration - 1
+            break
     result.adam_seconds = time.perf_counter() - started
 
     if config.lbfgs_max_evaluations:

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import shutil
 from pathlib import Path
 
 import pandas as pd
@@ -70,7 +72,8 @@ def quick_study(tmp_path_factory) -> tuple[Path, pd.DataFrame]:
 def test_quick_study_writes_tidy_finite_results(quick_study):
     out, table = quick_study
     written = pd.read_csv(out / "results.csv")
-    assert list(written.columns) == ["model", "period_months", "fold", "horizon_min", "mae_k", "soc_mae", "training_s"]
+    assert list(written.columns) == ["model", "period_months", "fold", "horizon_min", "mae_k", "soc_mae", "training_s",
+                                     "adam_iterations"]
     assert len(written) == len(MODELS) * 1 * 2 * 3
     assert set(written["model"]) == set(MODELS)
     assert set(written["horizon_min"]) == {60, 1440, 7200}
@@ -95,6 +98,17 @@ def test_job_json_records_timings_and_losses(quick_study):
     assert result["loss_history"]["phase"].count("adam") == QUICK_CONFIG.adam_iterations
     grey = run_job(StudyJob("greybox", 1, 0), pd.DataFrame(), QUICK_CONFIG, out)
     assert grey["adam_seconds_per_iteration"] is None and grey["greybox"]["parameters"]
+    assert grey["predicted_c"] is None and len(result["predicted_c"]) == 5 * DAY
+    # SoC = 0.6 (T_b - 9 °C) is linear, so its MAE is 0.6 x the T_b MAE at every horizon
+    for horizon in ("60", "1440", "7200"):
+        assert result["soc_mae"][horizon] == pytest.approx(0.6 * result["mae_k"][horizon], rel=1e-9)
+    # the stored trajectory is the one the MAEs were computed from
+    truth = load_dataset(out / "data.parquet")["basin_temp_c"].to_numpy()[60 * DAY:65 * DAY]
+    assert abs(float(abs(truth - result["predicted_c"]).mean()) - result["mae_k"]["7200"]) < 1e-5
+    # the plateau rule stopped Adam early somewhere in the quick grid (blocks of 5, patience 1)
+    teacher_forced = [run_job(StudyJob(model, 1, fold), pd.DataFrame(), QUICK_CONFIG, out)["training"]["adam_iterations"]
+                      for model in ("nn", "phynn", "lstm", "phylstm_wof", "phylstm_wf") for fold in (0, 1)]
+    assert min(teacher_forced) < QUICK_CONFIG.adam_iterations and max(teacher_forced) <= QUICK_CONFIG.adam_iterations
 
 
 def test_second_run_recomputes_nothing(quick_study):
@@ -131,14 +145,38 @@ def test_mismatched_config_or_short_frame_is_a_clear_error(quick_study, tmp_path
         run_study(out, quick=True, seed=1)
 
 
-def test_study_command_runs_quick(tmp_path, capsys):
+def test_ray_runs_the_same_jobs_as_local_processes(quick_study, tmp_path):
+    out, table = quick_study
+    copy = tmp_path / "study"
+    shutil.copytree(out, copy)
+    redo = [StudyJob("phylstm_wf", 1, 0), StudyJob("nn", 1, 1)]
+    for job in redo:
+        job_path(copy, job).unlink()
+    again = run_study(copy, quick=True, workers=2, seed=0, ray_address="local")
+    info = json.loads((copy / "run_info.json").read_text())
+    assert info["executor"] == "ray" and info["jobs_computed"] == 2 and info["wall_s"] > 0
+    # same seeds and one torch thread: the Ray tasks train the same models bit for bit
+    for job in redo:
+        assert json.loads(job_path(copy, job).read_text())["mae_k"] == json.loads(job_path(out, job).read_text())["mae_k"]
+    pd.testing.assert_frame_equal(again.drop(columns="training_s"), table.drop(columns="training_s"))
+    with pytest.raises(ValueError, match="ray_address"):
+        run_study(copy, quick=True, ray_address="")
+
+
+def test_study_command_writes_the_report_with_every_figure(quick_study, capsys):
     from agents.cli import main
 
-    assert main(["study", "--quick", "--out", str(tmp_path / "study")]) == 0
+    out, _ = quick_study
+    assert main(["study", "--quick", "--out", str(out)]) == 0  # resumes: every job is stored
     printed = capsys.readouterr().out
     assert "mean free-run MAE" in printed and "phylstm_wf" in printed
-    assert (tmp_path / "study" / "results.csv").is_file()
-    report = (tmp_path / "study" / "report.md").read_text()
+    report = (out / "report.md").read_text()
     assert "## Mean MAE [K], 1-month training" in report and "| phylstm_wf |" in report
-    for name in ("mae_box_plots", "mae_24h_vs_training_period", "training_loss"):
-        assert (tmp_path / "study" / "figures" / f"{name}.png").read_bytes()[:4] == b"\x89PNG", name
+    assert "## The paper's claims and our numbers" in report and "## Wilcoxon signed-rank tests" in report
+    claims = report.split("## The paper's claims")[1].split("\n## ")[0]
+    rows = [line for line in claims.splitlines() if line.startswith("| ") and not line.startswith("| claim")]
+    assert len(rows) >= 15
+    assert all(row.rsplit("|", 2)[1].strip() in ("yes", "**no**", "n/a") for row in rows), rows
+    for name in ("mae_box_plots", "mae_24h_vs_training_period", "training_loss", "soc_mae", "flexibility_region"):
+        assert (out / "figures" / f"{name}.png").read_bytes()[:4] == b"\x89PNG", name
+        assert f"figures/{name}.png" in report, name

@@ -100,10 +100,25 @@ def test_zero_budgets_leave_the_initial_model(frame):
 
 @pytest.mark.parametrize("field, value", [("adam_iterations", -1), ("learning_rate", float("nan")),
                                           ("segment_minutes", 0), ("training_mode", "scheduled"),
-                                          ("torch_threads", 0), ("batch_windows", 1.5)])
+                                          ("torch_threads", 0), ("batch_windows", 1.5),
+                                          ("adam_plateau_window", -1), ("adam_plateau_patience", 0),
+                                          ("adam_plateau_min_improvement", -0.1)])
 def test_config_errors_name_the_field(field, value):
     with pytest.raises(ValueError, match=f"TrainingConfig.{field}"):
         TrainingConfig(**{field: value})
+
+
+def test_plateau_rule_stops_adam_on_a_flat_loss_and_is_refused_in_free_run(frame):
+    budget = TINY | dict(adam_iterations=40, lbfgs_max_evaluations=0)
+    # a 100 % improvement per block is never met: Adam stops after 1 + patience blocks
+    _, stopped = fit("NN", frame, config=TrainingConfig(**budget, adam_plateau_window=5, adam_plateau_patience=2,
+                                                          adam_plateau_min_improvement=1.0))
+    assert stopped.phase.count("adam") == 15
+    _, full = fit("NN", frame, config=TrainingConfig(**budget))
+    assert full.phase.count("adam") == 40
+    assert full.loss[:15] == stopped.loss  # the same run up to the stop
+    with pytest.raises(ValueError, match="adam_plateau_window must be 0 with training_mode 'free_run'"):
+        TrainingConfig(training_mode="free_run", adam_plateau_window=50)
 
 
 def test_too_short_data_is_an_error(frame):
