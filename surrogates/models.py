@@ -170,6 +170,16 @@ def _finite(name: str, value: Any) -> np.ndarray:
     return array
 
 
+def _fan_powers_kw(name: str, value: Any, minutes: int) -> np.ndarray:
+    """``value`` as a finite, non-negative (minutes, 2) or (batch, minutes, 2) array of fan powers [kW]."""
+    fans = _finite(name, value)
+    if fans.ndim not in (2, 3) or fans.shape[-2:] != (minutes, 2):
+        raise ValueError(f"{name} must have shape ({minutes}, 2) or (batch, {minutes}, 2) [kW], got {fans.shape}")
+    if np.any(fans < 0):
+        raise ValueError(f"{name} must be >= 0 [kW]")
+    return fans
+
+
 def rollout_inputs(fan_power_kw: Any, weather: Weather, start: Any, horizon: int, history: Any,
                    history_fan_power_kw: Any = None, process_heat_w: Any = None,
                    history_minutes: int | None = None) -> RolloutInputs:
@@ -188,12 +198,7 @@ def rollout_inputs(fan_power_kw: Any, weather: Weather, start: Any, horizon: int
         raise TypeError(f"start must be an int or a 1-D int array of weather minute indices, got {start!r}")
     if np.any(starts < 0) or np.any(starts >= len(weather)):
         raise ValueError(f"start must lie in [0, {len(weather)}) minutes of the weather, got {start!r}")
-    fans = _finite("fan_power_kw", fan_power_kw)
-    if fans.ndim not in (2, 3) or fans.shape[-2:] != (horizon, 2):
-        raise ValueError(f"fan_power_kw must have shape ({horizon}, 2) or (batch, {horizon}, 2) [kW], "
-                         f"got {fans.shape}")
-    if np.any(fans < 0):
-        raise ValueError("fan_power_kw must be >= 0 [kW]")
+    fans = _fan_powers_kw("fan_power_kw", fan_power_kw, horizon)
     hist = _finite("history", history)
     if hist.ndim not in (1, 2) or hist.shape[-1] < 1:
         raise ValueError(f"history must have shape (K,) or (batch, K) [°C], got {hist.shape}")
@@ -203,12 +208,7 @@ def rollout_inputs(fan_power_kw: Any, weather: Weather, start: Any, horizon: int
     if history_fan_power_kw is None:
         hist_fans = np.repeat(fans[..., :1, :], k, axis=-2)  # the first predicted minute's fans, held
     else:
-        hist_fans = _finite("history_fan_power_kw", history_fan_power_kw)
-        if hist_fans.ndim not in (2, 3) or hist_fans.shape[-2:] != (k, 2):
-            raise ValueError(f"history_fan_power_kw must have shape ({k}, 2) or (batch, {k}, 2) [kW], "
-                             f"got {hist_fans.shape}")
-        if np.any(hist_fans < 0):
-            raise ValueError("history_fan_power_kw must be >= 0 [kW]")
+        hist_fans = _fan_powers_kw("history_fan_power_kw", history_fan_power_kw, k)
     heat = None if process_heat_w is None else _finite("process_heat_w", process_heat_w)
     if heat is not None and heat.ndim > 2:
         raise ValueError(f"process_heat_w must be a scalar, (horizon,) or (batch, horizon) [W], got {heat.shape}")
