@@ -350,7 +350,7 @@ def _claims(study: _Study, wilcoxon: pd.DataFrame, regions: dict[int, tuple[np.n
             "; ".join(f"{HORIZON_LABELS[h]}: truth {a:.2f}, PhyLSTM_WF {b:.2f}" for h, (a, b) in areas.items())
             + " (hull areas, RoC x SoC)",
             all(abs(b / a - 1.0) < 0.25 for a, b in areas.values() if a > 0)
-            and all(a1 <= a2 for (a1, _), (a2, _) in zip(areas.values(), list(areas.values())[1:])))
+            and all(np.all(np.diff(column) >= 0) for column in np.array(list(areas.values())).T))
     return pd.DataFrame(rows)
 
 
