@@ -196,7 +196,7 @@ def _evaluate_surrogate(args: argparse.Namespace) -> int:
 
 def _study(args: argparse.Namespace) -> int:
     from surrogates.study import run_study
-    from surrogates.study_report import write_report
+    from surrogates.study.report import write_report
 
     results = run_study(args.out, quick=args.quick, workers=args.workers, seed=args.seed, ray_address=args.ray)
     report = write_report(args.out)

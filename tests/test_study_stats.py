@@ -1,4 +1,4 @@
-"""Statistics behind the study's claims (surrogates.study_stats) on inputs with known answers."""
+"""Statistics behind the study's claims (surrogates.study.stats) on inputs with known answers."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from surrogates.study_stats import (
+from surrogates.study.stats import (
     convergence_iteration,
     convergence_table,
     flexibility_points,

@@ -1,4 +1,4 @@
-"""Figures and a Markdown summary of a walk-forward study directory (:mod:`surrogates.study`).
+"""Figures and a Markdown summary of a walk-forward study directory (:mod:`surrogates.study.grid`).
 
     write_report("runs/study")   # -> runs/study/report.md and runs/study/figures/*.png
 
@@ -27,8 +27,8 @@ from coolingtower_env.datagen import load_dataset
 from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.presets import get_preset
 from surrogates.metrics import HORIZONS_MIN
-from surrogates.study import FREE_RUN_ADAM_ITERATIONS, MODELS, TRAJECTORY_MODELS
-from surrogates.study_stats import (
+from surrogates.study.grid import FREE_RUN_ADAM_ITERATIONS, MODELS, TRAJECTORY_MODELS
+from surrogates.study.stats import (
     CONVERGENCE_FRACTION,
     FLAT_FALL_DECADES,
     SMOOTHING_ITERATIONS,

@@ -1,8 +1,8 @@
-"""Statistics of a walk-forward study (:mod:`surrogates.study`) behind the paper's claims.
+"""Statistics of a walk-forward study (:mod:`surrogates.study.grid`) behind the paper's claims.
 
 All functions are pure: they take the tidy ``results.csv`` frame and/or the job dicts of
 ``jobs/*.json`` (and the study data frame where the truth is needed) and return numbers or
-frames; :mod:`surrogates.study_report` turns them into figures, tables and the claims table.
+frames; :mod:`surrogates.study.report` turns them into figures, tables and the claims table.
 
 Units: MAE in K, SoC and RoC dimensionless (paper Eqs. 6-7), RoC from the minute trajectory
 as k dT_b/dt with dT_b/dt in K/h.
