@@ -1,19 +1,29 @@
-"""Benchmarks of the truth tower, each next to a reference measured in the same run.
+"""Benchmarks of the truth tower and of surrogate training, each next to a reference measured in the same run.
 
-    python scripts/bench.py            # full run (about a minute)
-    python scripts/bench.py --quick    # fewer repetitions
+    python scripts/bench.py                  # full run (about two minutes)
+    python scripts/bench.py --quick          # fewer repetitions
+    python scripts/bench.py --only training  # just the training section
 
 Prints steps per second of CoolingTower-v0 (15-min control, 60 s RK4 physics) in a single
 env and in the native vector env (1024 and 4096 envs), of CoolingTowerSurrogate-v0 (single, 1024)
 next to the truth, the time to simulate a year of minutes,
 the time to generate and write a year's dataset, and CartPole-v1 (single and its 64-env vector env) as the reference, with ratios and the
 targets of the truth-env issue. Numba compilation is excluded (everything is warmed up first).
+
+Training section: one L-BFGS loss-and-gradient evaluation on 1024 windows of 60 warm-up + 60
+predicted minutes and one Adam iteration on 128 windows, for every model and training mode, next
+to a plain torch loop of the same two sigmoid LSTM layers of 16 units (forward and backward over
+1024 windows x 120 minutes, time-major, ``unbind`` per minute). The cases run interleaved, one
+repetition of each in turn, and the best repetition counts, so a busy machine slows all alike.
+Adam is also timed with the reference engine (``unroll_engine="autograd"``). One torch thread.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import math
 import platform
 import tempfile
 import time
@@ -21,6 +31,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 import coolingtower_env  # noqa: F401  (registers the ids)
 from coolingtower_env import load_weather, simulate
@@ -98,13 +109,128 @@ def dataset_year_seconds(repeats: int) -> float:
     return min(timings)
 
 
+TRAINING_CASES = (("NN", "teacher_forcing"), ("PhyNN", "teacher_forcing"), ("LSTM", "teacher_forcing"),
+                  ("PhyLSTM_WOF", "teacher_forcing"), ("PhyLSTM_WF", "teacher_forcing"), ("PhyLSTM_WF", "free_run"))
+PLAIN_LOOP_BATCH, PLAIN_LOOP_MINUTES, HIDDEN_UNITS = 1024, 120, 16
+
+
+def plain_lstm_loop(n_features: int):
+    """The reference: two sigmoid LSTM layers of 16 units in plain torch, forward and backward."""
+    generator = torch.Generator().manual_seed(0)
+    weights = [torch.nn.Parameter(0.1 * torch.randn(n_features + HIDDEN_UNITS, 4 * HIDDEN_UNITS, generator=generator)),
+               torch.nn.Parameter(0.1 * torch.randn(2 * HIDDEN_UNITS, 4 * HIDDEN_UNITS, generator=generator))]
+    inputs = torch.randn(PLAIN_LOOP_MINUTES, PLAIN_LOOP_BATCH, n_features, generator=generator)
+
+    def cell(x, hidden, cell_state, weight):
+        i, f, g, o = torch.sigmoid(torch.cat([x, hidden], dim=1) @ weight).chunk(4, dim=1)
+        cell_state = f * cell_state + i * g
+        return o * torch.sigmoid(cell_state), cell_state
+
+    def run() -> None:
+        h1 = c1 = h2 = c2 = torch.zeros(PLAIN_LOOP_BATCH, HIDDEN_UNITS)
+        outputs = []
+        for x in inputs.unbind(0):
+            h1, c1 = cell(x, h1, c1, weights[0])
+            h2, c2 = cell(h1, h2, c2, weights[1])
+            outputs.append(h2.sum(dim=1))
+        torch.stack(outputs).pow(2).mean().backward()
+
+    return run
+
+
+def training_timings(repeats: int) -> dict[str, float]:
+    """Milliseconds per L-BFGS evaluation (1024 windows) and Adam iteration (128 windows) per model and mode."""
+    from surrogates.features import frame_features
+    from surrogates.models import HISTORY_MINUTES, Normalization, make_model
+    from surrogates.training import TrainingConfig, WindowData, _physics_params, _window_starts, window_loss
+
+    torch.set_num_threads(1)
+    frame = generate_dataset(schedule="paper", days=30, seed=0)
+    features = frame_features(frame, "weather")
+    normalization = Normalization.fit(features, frame["basin_temp_noisy_c"].to_numpy())
+    runs = {"plain_loop_ms": plain_lstm_loop(features.shape[1])}
+    for kind, mode in TRAINING_CASES:
+        model = make_model(kind, "weather", normalization, "paper", seed=0)
+        model.train()
+        lead = HISTORY_MINUTES if model.recurrent else 1
+        data = WindowData(frame, "weather", model.preset)
+        params = _physics_params(model.preset)
+        rng = np.random.default_rng(0)
+        lbfgs_windows = data.gather(_window_starts(rng, data.n_minutes, lead + 60, 1024, False), lead + 60)
+        adam_windows = data.gather(_window_starts(rng, data.n_minutes, lead + 60, 128, True), lead + 60)
+        free_run = mode == "free_run"
+        optimizer = torch.optim.Adam(model.parameters(), lr=1e-9)  # timing only: keep the weights
+
+        def evaluation(windows=lbfgs_windows, model=model, params=params, free_run=free_run, lead=lead,
+                       config=TrainingConfig()):
+            model.zero_grad(set_to_none=True)
+            window_loss(model, windows, lead, free_run, config, params)[0].backward()
+
+        def adam_iteration(windows=adam_windows, model=model, params=params, free_run=free_run, lead=lead,
+                           optimizer=optimizer, config=TrainingConfig()):
+            optimizer.zero_grad(set_to_none=True)
+            window_loss(model, windows, lead, free_run, config, params)[0].backward()
+            optimizer.step()
+
+        name = f"{kind}_{mode}"
+        runs[f"{name}_lbfgs_eval_ms"] = evaluation
+        runs[f"{name}_adam_iteration_ms"] = adam_iteration
+        if model.recurrent:
+            runs[f"{name}_adam_iteration_autograd_ms"] = functools.partial(
+                adam_iteration, config=TrainingConfig(unroll_engine="autograd"))
+    best = {name: math.inf for name in runs}
+    for repeat in range(repeats + 1):  # the first round warms up (numba compilation, allocator)
+        for name, run in runs.items():
+            start = time.perf_counter()
+            run()
+            if repeat:
+                best[name] = min(best[name], 1000.0 * (time.perf_counter() - start))
+    return best
+
+
+def print_training(timings: dict[str, float]) -> bool:
+    """The training table; returns whether every recurrent model's L-BFGS evaluation is <= the plain loop."""
+    plain = timings["plain_loop_ms"]
+    print(f"\nsurrogate training, 1 torch thread: plain torch loop (2 x 16 sigmoid LSTM, 1024 windows x 120 min, "
+          f"forward + backward) {plain:.1f} ms")
+    print(f"{'model, mode':34s} {'L-BFGS eval [ms]':>17s} {'vs plain loop':>14s} {'Adam iter [ms]':>15s} "
+          f"{'Adam, autograd':>15s}")
+    met = True
+    for kind, mode in TRAINING_CASES:
+        name = f"{kind}_{mode}"
+        evaluation, adam = timings[f"{name}_lbfgs_eval_ms"], timings[f"{name}_adam_iteration_ms"]
+        reference = timings.get(f"{name}_adam_iteration_autograd_ms")
+        recurrent = reference is not None
+        met = met and (not recurrent or evaluation <= plain)
+        print(f"{kind + ', ' + mode:34s} {evaluation:17.1f} {evaluation / plain:13.2f}x {adam:15.1f} "
+              f"{reference if recurrent else float('nan'):15.1f}")
+    print("target: every recurrent model's L-BFGS evaluation <= the plain loop (ratio <= 1.00): "
+          f"{'met' if met else 'NOT met'}")
+    return met
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer steps and repetitions")
     parser.add_argument("--json", help="also write the results to this JSON file")
     parser.add_argument("--surrogate-model", default=None,
                         help="checkpoint for CoolingTowerSurrogate-v0 (default: the bundled PhyLSTM_WF)")
+    parser.add_argument("--only", choices=("envs", "training"), default=None, help="run one section only")
     args = parser.parse_args()
+    torch.set_num_threads(1)
+    results: dict[str, float] = {}
+    if args.only != "training":
+        results.update(env_rates(args))
+    if args.only != "envs":
+        timings = training_timings(3 if args.quick else 7)
+        print_training(timings)
+        results.update(timings)
+    if args.json:
+        atomic_write_text(args.json, json.dumps(results, indent=2))
+
+
+def env_rates(args: argparse.Namespace) -> dict[str, float]:
+    """The env section: measures, prints the table and returns the rates."""
     surrogate = {"model_path": args.surrogate_model}
     repeats = 2 if args.quick else 5
     steps = 5_000 if args.quick else 20_000
@@ -154,8 +280,7 @@ def main() -> None:
     met = {key: (results[key] <= target if key in LOWER_IS_BETTER else results[key] >= target)
            for key, target in TARGETS.items()}
     print("targets met: " + ", ".join(f"{key}={'yes' if ok else 'NO'}" for key, ok in met.items()))
-    if args.json:
-        atomic_write_text(args.json, json.dumps(results, indent=2))
+    return results
 
 
 if __name__ == "__main__":

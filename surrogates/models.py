@@ -42,6 +42,7 @@ from torch import nn
 from coolingtower_env.presets import PRESETS, TowerPreset, get_preset
 from coolingtower_env.weather import Weather
 from surrogates.features import INPUT_SETS, check_input_set, weather_features
+from surrogates.lstm_autograd import TwoLayerUnroll, UnrollSpec
 from surrogates.lstm_kernel import kernel_scales, kernel_weights, rollout_batch
 
 HISTORY_MINUTES = 60
@@ -50,6 +51,8 @@ HIDDEN_UNITS = 16
 TORCH_ROLLOUT_MIN_BATCH = 16
 """From this many rollouts on, batched torch steps beat the compiled per-row kernel (measured here)."""
 ACTIVATIONS = ("sigmoid", "tanh")
+UNROLL_ENGINES = ("fused", "fused_torch", "autograd")
+"""Ways :meth:`RecurrentSurrogate.unroll` computes the training forward and its gradient."""
 LSTMState = tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]
 """(h1, c1, h2, c2), each (batch, hidden_units)."""
 
@@ -507,8 +510,8 @@ class RecurrentSurrogate(SurrogateModel):
         projected = self._project(self.normalize_features(features_k))
         return self._step_projected(state, projected, prev_basin_temp_c if self.feedback else None)
 
-    def unroll(self, features: torch.Tensor, measured_c: torch.Tensor, warmup: int, free_run: bool = False
-               ) -> tuple[torch.Tensor, torch.Tensor]:
+    def unroll(self, features: torch.Tensor, measured_c: torch.Tensor, warmup: int, free_run: bool = False,
+               engine: str = "fused") -> tuple[torch.Tensor, torch.Tensor]:
         """Run windows from a zero state; the training forward and the reference for :meth:`step`.
 
         Args:
@@ -519,6 +522,11 @@ class RecurrentSurrogate(SurrogateModel):
             warmup: leading minutes whose outputs are discarded (the history of :meth:`rollout`).
             free_run: PhyLSTM_WF feeds back its own predictions after the first predicted minute
                 (which gets the last measured T_b, as in :meth:`rollout`); False: teacher forcing.
+            engine: "fused" (what training uses): the minute loop as one autograd node with a
+                hand-written backward (:mod:`surrogates.lstm_autograd`), its recursion compiled on
+                CPU; "fused_torch": the same in torch ops, as on other devices; "autograd": the
+                reference, each minute's :meth:`_step_projected` recorded by autograd. All three
+                agree to float32 rounding.
 
         Returns:
             (predicted T_b (B, T - warmup) [°C], previous T_b (B, T - warmup) [°C]): the value each
@@ -527,20 +535,47 @@ class RecurrentSurrogate(SurrogateModel):
         """
         if isinstance(warmup, bool) or not isinstance(warmup, int) or not 1 <= warmup < features.shape[1]:
             raise ValueError(f"warmup must be an int in [1, {features.shape[1]}) minutes, got {warmup!r}")
-        batch, n_minutes = features.shape[:2]
-        projected = self._project(self.normalize_features(features))
-        measured_prev = torch.cat([measured_c[:, :1], measured_c[:, :-1]], dim=1)
+        if engine not in UNROLL_ENGINES:
+            raise ValueError(f"engine must be one of {UNROLL_ENGINES}, got {engine!r}")
+        free_run = free_run and self.feedback
+        if engine != "autograd":
+            return self._unroll_fused(features, measured_c, warmup, free_run, compiled_backward=engine == "fused")
+        batch = features.shape[0]
+        # time-major: a per-minute slice of a batch-first tensor would make each minute's backward
+        # write a zero gradient of the whole tensor (a cost quadratic in T)
+        projected = self._project(self.normalize_features(features.transpose(0, 1)))
+        measured_t = measured_c.t()
+        measured_prev = torch.cat([measured_t[:1], measured_t[:-1]])
         state = self.initial_state(batch)
         temps, prevs = [], []
-        temp = measured_c[:, 0]
-        for k in range(n_minutes):
-            fed = temp if (free_run and k > warmup) else measured_prev[:, k]
+        temp = measured_t[0]
+        for k, (projected_k, measured_prev_k) in enumerate(zip(projected.unbind(0), measured_prev.unbind(0))):
+            fed = temp if (free_run and k > warmup) else measured_prev_k
             previous_output = temp
-            temp, state = self._step_projected(state, projected[:, k], fed if self.feedback else None)
+            temp, state = self._step_projected(state, projected_k, fed if self.feedback else None)
             if k >= warmup:
                 temps.append(temp)
                 prevs.append(fed if self.feedback else previous_output)
         return torch.stack(temps, dim=1), torch.stack(prevs, dim=1)
+
+    def _unroll_fused(self, features: torch.Tensor, measured_c: torch.Tensor, warmup: int, free_run: bool,
+                      compiled_backward: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        norm = self.normalization
+        normalized = self.normalize_features(features.transpose(0, 1)).contiguous()
+        measured_t = measured_c.t().detach()
+        measured_prev = torch.cat([measured_t[:1], measured_t[:-1]]).contiguous()
+        spec = UnrollSpec(sigmoid=self.activation == "sigmoid", feedback=self.feedback, free_run=free_run,
+                          warmup=warmup, temp_mean_c=norm.basin_temp_mean_c, temp_std_k=norm.basin_temp_std_k,
+                          increment_std_k=norm.increment_std_k, compiled_backward=compiled_backward)
+        temps = TwoLayerUnroll.apply(normalized, self.weight_in1, self.bias1, self.weight_rec1, self.weight2,
+                                     self.bias2, self.head.weight[0], self.head.bias, measured_prev, spec)
+        if not self.feedback:
+            prev = temps[warmup - 1:-1]
+        elif free_run:
+            prev = torch.cat([measured_prev[warmup:warmup + 1], temps[warmup:-1]])
+        else:
+            prev = measured_prev[warmup:]
+        return temps[warmup:].t(), prev.t()
 
     def _rollout_normalized(self, features: np.ndarray, history_c: np.ndarray) -> np.ndarray:
         if features.shape[0] >= TORCH_ROLLOUT_MIN_BATCH:

@@ -41,6 +41,7 @@ from surrogates import torch_physics
 from surrogates.features import frame_features, frame_physics_inputs
 from surrogates.models import (
     Normalization,
+    UNROLL_ENGINES,
     RecurrentSurrogate,
     SurrogateModel,
     make_model,
@@ -56,7 +57,10 @@ class TrainingConfig:
     """Budgets and hyper-parameters; the defaults are the paper's (Adam 1000 x 1e-3, L-BFGS <= 5000 evals).
 
     Window sizes are in minutes; ``torch_threads`` None leaves torch's setting alone (1 is much
-    faster here for these small nets). The L-BFGS subset must be large: with 128 windows
+    faster here for these small nets). ``device``: where the model and the windows live while
+    training (the trained model is returned on CPU); ``unroll_engine``: how the recurrent models'
+    loss gradient is computed (:data:`surrogates.models.UNROLL_ENGINES`; "fused" is the fast one,
+    "autograd" the reference it is tested against). The L-BFGS subset must be large: with 128 windows
     (7,680 predicted minutes of 302,400) PhyLSTM_WF reached a loss 40x lower on its subset than
     on unseen windows; 1024 windows generalise. One PhyLSTM_WF L-BFGS evaluation on 1024
     windows costs ~0.75 s on one core here, so a 15-minute budget allows ~1000 evaluations, not
@@ -90,6 +94,8 @@ class TrainingConfig:
     adam_plateau_min_improvement: float = 0.005
     seed: int = 0
     torch_threads: int | None = 1
+    device: str = "cpu"
+    unroll_engine: str = "fused"
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -112,6 +118,13 @@ class TrainingConfig:
                              f"horizon curriculum raises the loss by design), got {self.adam_plateau_window}")
         if self.torch_threads is not None and (not isinstance(self.torch_threads, int) or self.torch_threads < 1):
             raise ValueError(f"TrainingConfig.torch_threads must be None or an int >= 1, got {self.torch_threads!r}")
+        try:
+            torch.device(self.device)
+        except (RuntimeError, TypeError) as error:
+            raise ValueError(f"TrainingConfig.device must be a torch device such as 'cpu' or 'cuda', "
+                             f"got {self.device!r}") from error
+        if self.unroll_engine not in UNROLL_ENGINES:
+            raise ValueError(f"TrainingConfig.unroll_engine must be one of {UNROLL_ENGINES}, got {self.unroll_engine!r}")
 
 
 @dataclasses.dataclass
@@ -147,6 +160,24 @@ class TrainingResult:
                 "seconds": self.adam_seconds + self.lbfgs_seconds}
 
 
+def air_inputs(physics_inputs: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+    """(..., 4) float64 (dry-air flow [kg/s], inlet enthalpy [J/kg_da], pressure [Pa], Q_p [W]) of each minute.
+
+    ``physics_inputs[..., :]``: the minute's fans, weather and Q_p in the order of
+    :data:`surrogates.features.PHYSICS_COLUMNS`. The air side does not depend on T_b, so the
+    training data compute it once.
+    """
+    fan1, fan2, dry_bulb, hum_ratio, pressure, heat = physics_inputs.double().unbind(-1)
+    flow, enthalpy = torch_physics.air_side(fan1, fan2, dry_bulb, hum_ratio, pressure, params)
+    return torch.stack([flow, enthalpy, pressure, heat], dim=-1)
+
+
+def _increment_at_air_k(prev_basin_temp_c: torch.Tensor, air: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+    prev = prev_basin_temp_c.double()
+    flow, enthalpy, pressure, heat = air.unbind(-1)
+    return torch_physics.rk4_step_at_air(prev, flow, enthalpy, pressure, heat, MINUTE_S, params) - prev
+
+
 def truth_increment_k(prev_basin_temp_c: torch.Tensor, physics_inputs: torch.Tensor,
                       params: torch.Tensor) -> torch.Tensor:
     """The truth's one-minute change of T_b [K] from ``prev_basin_temp_c``: one 60 s RK4 step - T_prev.
@@ -155,9 +186,13 @@ def truth_increment_k(prev_basin_temp_c: torch.Tensor, physics_inputs: torch.Ten
     :data:`surrogates.features.PHYSICS_COLUMNS`. Float64 (the heat balance is a difference of
     ~33 MW terms).
     """
-    prev = prev_basin_temp_c.double()
-    fan1, fan2, dry_bulb, hum_ratio, pressure, heat = physics_inputs.double().unbind(-1)
-    return torch_physics.rk4_step(prev, fan1, fan2, dry_bulb, hum_ratio, pressure, heat, MINUTE_S, params) - prev
+    return _increment_at_air_k(prev_basin_temp_c, air_inputs(physics_inputs, params), params)
+
+
+def _residual_at_air(basin_temp_c: torch.Tensor, prev_basin_temp_c: torch.Tensor, air: torch.Tensor,
+                     params: torch.Tensor) -> torch.Tensor:
+    increment = basin_temp_c.double() - prev_basin_temp_c.double()
+    return (increment - _increment_at_air_k(prev_basin_temp_c, air, params)).to(basin_temp_c.dtype)
 
 
 def physics_residual_k_per_min(basin_temp_c: torch.Tensor, prev_basin_temp_c: torch.Tensor,
@@ -169,8 +204,7 @@ def physics_residual_k_per_min(basin_temp_c: torch.Tensor, prev_basin_temp_c: to
     same RK4 step, so the residual of the true trajectory is zero to rounding; a point value
     H(T_prev) would leave an O(1 min²) discretisation residual.
     """
-    increment = basin_temp_c.double() - prev_basin_temp_c.double()
-    return (increment - truth_increment_k(prev_basin_temp_c, physics_inputs, params)).to(basin_temp_c.dtype)
+    return _residual_at_air(basin_temp_c, prev_basin_temp_c, air_inputs(physics_inputs, params), params)
 
 
 def _physics_params(preset: TowerPreset) -> torch.Tensor:
@@ -180,23 +214,28 @@ def _physics_params(preset: TowerPreset) -> torch.Tensor:
 class WindowData:
     """A training frame as tensors, and windows (B, lead + segment minutes) gathered from it."""
 
-    def __init__(self, frame: pd.DataFrame, input_set: str, preset: TowerPreset) -> None:
+    def __init__(self, frame: pd.DataFrame, input_set: str, preset: TowerPreset,
+                 device: torch.device | str = "cpu") -> None:
         self.n_minutes = len(frame)
         self.features = torch.as_tensor(frame_features(frame, input_set), dtype=torch.float32)
         self.measured_c = torch.as_tensor(frame["basin_temp_noisy_c"].to_numpy(dtype=np.float64, copy=True),
                                           dtype=torch.float32)
         self.physics_inputs = torch.as_tensor(frame_physics_inputs(frame), dtype=torch.float64)
+        params = _physics_params(preset)
+        self.air_inputs = air_inputs(self.physics_inputs, params)
         measured_prev = torch.cat([self.measured_c[:1], self.measured_c[:-1]])
         # Teacher-forced PhyLSTM_WF gets the measured previous T_b, so its residual's physics
         # part depends on data only: computed once here instead of 4 H calls per loss evaluation.
-        self.measured_truth_increment_k = truth_increment_k(measured_prev, self.physics_inputs,
-                                                            _physics_params(preset)).float()
+        self.measured_truth_increment_k = _increment_at_air_k(measured_prev, self.air_inputs, params).float()
+        for name in ("features", "measured_c", "physics_inputs", "air_inputs", "measured_truth_increment_k"):
+            setattr(self, name, getattr(self, name).to(device))
 
     def gather(self, starts: np.ndarray, length: int) -> dict[str, torch.Tensor]:
         """Windows of ``length`` minutes starting at rows ``starts``."""
-        index = torch.as_tensor(starts[:, None] + np.arange(length))
+        index = torch.as_tensor(starts[:, None] + np.arange(length), device=self.features.device)
         return {"features": self.features[index], "measured_c": self.measured_c[index],
-                "physics_inputs": self.physics_inputs[index], "measured_truth_increment_k": self.measured_truth_increment_k[index]}
+                "physics_inputs": self.physics_inputs[index], "air_inputs": self.air_inputs[index],
+                "measured_truth_increment_k": self.measured_truth_increment_k[index]}
 
 
 def window_loss(model: SurrogateModel, windows: dict[str, torch.Tensor], lead: int, free_run: bool,
@@ -204,7 +243,8 @@ def window_loss(model: SurrogateModel, windows: dict[str, torch.Tensor], lead: i
     """(total loss, data MSE [K²], physics MSE [(K/min)²]) over the segment after ``lead`` minutes."""
     measured = windows["measured_c"]
     if isinstance(model, RecurrentSurrogate):
-        predicted, prev = model.unroll(windows["features"], measured, lead, free_run=free_run)
+        predicted, prev = model.unroll(windows["features"], measured, lead, free_run=free_run,
+                                       engine=config.unroll_engine)
     else:
         outputs = model(windows["features"])
         predicted, prev = outputs[:, lead:], outputs[:, lead - 1:-1]
@@ -215,7 +255,7 @@ def window_loss(model: SurrogateModel, windows: dict[str, torch.Tensor], lead: i
         if model.feedback and not free_run:
             residual = (predicted - prev) - windows["measured_truth_increment_k"][:, lead:]
         else:
-            residual = physics_residual_k_per_min(predicted, prev, windows["physics_inputs"][:, lead:], params)
+            residual = _residual_at_air(predicted, prev, windows["air_inputs"][:, lead:], params)
         physics_mse = torch.mean(residual ** 2)
         loss = loss + config.physics_weight * physics_mse
     if config.l2_lambda > 0:
@@ -278,8 +318,10 @@ def train_model(model: SurrogateModel, frame: pd.DataFrame, config: TrainingConf
         torch.set_num_threads(config.torch_threads)
     free_run = config.training_mode == "free_run"
     lead = model.history_minutes if isinstance(model, RecurrentSurrogate) else 1
-    data = WindowData(frame, model.input_set, model.preset)
-    params = _physics_params(model.preset)
+    device = torch.device(config.device)
+    model.to(device)
+    data = WindowData(frame, model.input_set, model.preset, device)
+    params = _physics_params(model.preset).to(device)
     rng = np.random.default_rng(config.seed)
     result = TrainingResult([], [], [], [])
     bar = tqdm(total=config.adam_iterations + config.lbfgs_max_evaluations, disable=not config.progress,
@@ -331,6 +373,7 @@ def train_model(model: SurrogateModel, frame: pd.DataFrame, config: TrainingConf
         lbfgs.step(closure)
         result.lbfgs_seconds = time.perf_counter() - started
     bar.close()
+    model.to("cpu")  # rollouts, the env and checkpoints work on CPU tensors
     model.eval()
     return result
 
