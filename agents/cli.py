@@ -48,7 +48,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.env not in ENV_IDS:
         raise ValueError(f"--env must be one of {sorted(ENV_IDS)}, got {args.env!r}")
     results = evaluate_baselines(names, env_kwargs=env_kwargs, start=args.start, days=args.days,
-                                 out_dir=args.out, controllers=_load_agents(args.agent), env_id=ENV_IDS[args.env])
+                                 out_dir=args.out, controllers=_load_agents(args.agent, args.trust_pickle),
+                                 env_id=ENV_IDS[args.env])
     print(f"{args.days:g} days from {args.start} on the {args.env} env, preset {args.preset}, reward {args.reward}")
     print(kpi_table(results))
     if args.out:
@@ -57,7 +58,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_agents(paths: Sequence[str] | None) -> dict[str, object]:
+def _load_agents(paths: Sequence[str] | None, trust_pickle: bool) -> dict[str, object]:
     """--agent: trained agents as controllers by name (torch on one thread: fastest for small policies)."""
     if not paths:
         return {}
@@ -66,7 +67,7 @@ def _load_agents(paths: Sequence[str] | None) -> dict[str, object]:
     from agents.rl import load_agent
 
     torch.set_num_threads(1)
-    agents = [load_agent(path) for path in paths]
+    agents = [load_agent(path, trust_pickle=trust_pickle) for path in paths]
     return {agent.name: agent for agent in agents}
 
 
@@ -186,7 +187,7 @@ def _evaluate_surrogate(args: argparse.Namespace) -> int:
             else [day.strip() for day in args.days.split(",") if day.strip()])
     sequences = [name.strip() for name in args.sequences.split(",") if name.strip()]
     frame = evaluate_surrogate(days=days, sequences=sequences, length_days=args.length_days,
-                               model_path=args.model, seed=args.seed, out_dir=args.out)
+                               model_path=args.model, seed=args.seed, out_dir=args.out, trust_pickle=args.trust_pickle)
     print(f"truth vs surrogate, {len(days)} start day(s) x {args.length_days:g} days; means over days:")
     print(summary_table(frame))
     if args.out:
@@ -253,7 +254,14 @@ def add_surrogate_commands(commands) -> None:
     compare.add_argument("--model", default=None, help="surrogate checkpoint (default: the bundled PhyLSTM_WF)")
     compare.add_argument("--seed", type=int, default=0)
     compare.add_argument("--out", default=None, help="directory for metrics.csv and overlay PNGs")
+    _add_trust_pickle(compare)
     compare.set_defaults(handler=_evaluate_surrogate)
+
+
+def _add_trust_pickle(command) -> None:
+    command.add_argument("--trust-pickle", action="store_true",
+                         help="load agents whose files only unpickling reads (rl_zoo3 runs), which runs any code "
+                              "they hold: only for runs from people you trust (default: refused)")
 
 
 def _price_argument(value: str):
@@ -294,6 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--env", default="truth", help="truth (default) or surrogate")
     evaluate.add_argument("--agent", action="append", metavar="DIR", default=None,
                           help="also evaluate a trained agent (run dir or .zip, of train-agent or rl_zoo3); repeatable")
+    _add_trust_pickle(evaluate)
     evaluate.set_defaults(handler=_evaluate)
     add_train_agent_command(commands)
     add_surrogate_commands(commands)

@@ -8,17 +8,20 @@ rl-zoo3 layout::
     OUT/logs/<algo>/<EnvId>_<N>/              N = 1, 2, ... per run, as rl-zoo3 counts
         <EnvId>.zip                           final model
         best_model.zip, evaluations.npz       EvalCallback on the truth (fixed evaluation days)
-        best_model_vecnormalize.pkl           the normalisation statistics of the best model
-        rl_model_<n>_steps.zip (+ rl_model_vecnormalize_<n>_steps.pkl)   checkpoints
+        best_model_vecnormalize.pkl, .json    the normalisation statistics of the best model
+        rl_model_<n>_steps.zip (+ rl_model_vecnormalize_<n>_steps.pkl, .json)   checkpoints
         progress.csv, events.out.tfevents.*   SB3 logger (CSV, TensorBoard)
         monitor.csv                           training episodes (VecMonitor)
         <EnvId>/config.yml, args.yml, command.txt   the run as rl-zoo3 describes it
-        <EnvId>/vecnormalize.pkl              final normalisation statistics (if normalised)
+        <EnvId>/vecnormalize.pkl, .json       final normalisation statistics (if normalised): SB3's
+                                              pickle for rl-zoo3's tools, and a plain JSON sidecar
         <EnvId>/agent.json                    the fan-power bounds [kW] the [-1, 1] actions map to
 
 :func:`load_agent` turns such a run (or one that ``rl_zoo3 train`` wrote with
 :mod:`agents.hyperparams`) back into an :class:`~agents.baselines.Controller` in kW, so agents run
-through :func:`~agents.evaluation.run_controller` exactly like the baselines.
+through :func:`~agents.evaluation.run_controller` exactly like the baselines. It runs no code from
+the run's files (:mod:`agents.run_files`): a run without the JSON sidecars, such as an rl-zoo3
+one, needs ``trust_pickle=True``.
 
 Default hyper-parameters (:data:`DEFAULT_HYPERPARAMS`, shared with rl-zoo3 via :func:`zoo_hyperparams`)
 ---------------------------------------------------------------------------------------------------
@@ -71,6 +74,7 @@ from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 
 from agents.evaluation import ENV_IDS, EVALUATION_DAYS
+from agents.run_files import TRUST_HINT, load_model, load_normalization, normalization_writers, sidecar_path
 from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.sb3 import SB3VecEnv  # importing coolingtower_env registers its env ids
 
@@ -231,15 +235,27 @@ class _CycleStarts(gym.Wrapper):
 
 
 class _SaveVecNormalize(BaseCallback):
-    """Called on a new best evaluation: saves the training env's VecNormalize statistics to ``path``."""
+    """Called on a new best evaluation: saves the training env's VecNormalize statistics to ``path`` (+ sidecar)."""
 
     def __init__(self, path: Path) -> None:
         super().__init__()
         self.path = path
 
     def _on_step(self) -> bool:
-        atomic_write({self.path: self.model.get_vec_normalize_env().save})
+        atomic_write(normalization_writers(self.model.get_vec_normalize_env(), self.path))
         return True
+
+
+class _CheckpointCallback(CheckpointCallback):
+    """SB3's checkpoints, with the VecNormalize statistics saved as pickle and JSON sidecar."""
+
+    def _on_step(self) -> bool:
+        vec_normalize = self.model.get_vec_normalize_env()
+        if self.n_calls % self.save_freq == 0 and vec_normalize is not None:
+            # SB3's own name for the statistics of this checkpoint (save_vecnormalize=True would write only the pickle)
+            path = Path(self._checkpoint_path("vecnormalize_", extension="pkl"))
+            atomic_write(normalization_writers(vec_normalize, path))
+        return super()._on_step()
 
 
 def _check_hyperparams(algorithm: type[BaseAlgorithm], config: Mapping[str, Any]) -> None:
@@ -344,8 +360,8 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
 
         callbacks: list[BaseCallback] = []
         if checkpoint_freq:  # SB3 counts callback calls, one per vector step of n_envs env steps
-            callbacks.append(CheckpointCallback(save_freq=max(checkpoint_freq // n_envs, 1), save_path=str(run_dir),
-                                                name_prefix="rl_model", save_vecnormalize=normalize))
+            callbacks.append(_CheckpointCallback(save_freq=max(checkpoint_freq // n_envs, 1), save_path=str(run_dir),
+                                                 name_prefix="rl_model"))
         if eval_freq:
             def make_eval_env() -> gym.Env:
                 truth = RescaleAction(gym.make(TRUTH_ENV_ID, **eval_kwargs), _UNIT_LOW, _UNIT_HIGH)
@@ -363,7 +379,7 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
             model.learn(timesteps, callback=callbacks, progress_bar=progress_bar)
             atomic_write({run_dir / f"{env_id}.zip": model.save})
             if normalize:
-                atomic_write({params_dir / "vecnormalize.pkl": vec_env.save})
+                atomic_write(normalization_writers(vec_env, params_dir / "vecnormalize.pkl"))
         finally:
             model.logger.close()  # its CSV and TensorBoard files stay open otherwise
             vec_env.close()
@@ -423,13 +439,13 @@ class AgentController:
 
 
 def _vecnormalize_path(model_path: Path, params_dir: Path) -> Path:
-    """The statistics saved with ``model_path``: the checkpoint's or best model's own, else the final."""
+    """The statistics (pickle or sidecar) saved with ``model_path``: its own (checkpoint, best model), else final."""
     checkpoint = re.fullmatch(r"rl_model_(\d+)_steps", model_path.stem)
     if checkpoint:
         own = model_path.with_name(f"rl_model_vecnormalize_{checkpoint.group(1)}_steps.pkl")
     else:
         own = model_path.with_name(f"{model_path.stem}_vecnormalize.pkl")
-    return own if own.is_file() else params_dir / "vecnormalize.pkl"
+    return own if own.is_file() or sidecar_path(own).is_file() else params_dir / "vecnormalize.pkl"
 
 
 def _fan_power_bounds_kw(params_dir: Path, env_id: str,
@@ -455,8 +471,46 @@ def _latest_run(root: Path) -> Path:
     return max(models, key=lambda model: model.stat().st_mtime_ns).parent
 
 
-def load_agent(path: str | os.PathLike[str], name: str | None = None) -> AgentController:
-    """Load a trained agent as a controller in kW.
+def _policy_env(env_id: str, config: Mapping[str, Any], config_path: Path) -> gym.Env:
+    """The run's env as its policy saw it: the config's ``env_kwargs``, actions rescaled as its ``env_wrapper`` says."""
+    wrappers = config.get("env_wrapper") or []
+    if wrappers not in ([], [_RESCALE_WRAPPER]):
+        raise ValueError(f"{config_path}: env_wrapper {wrappers!r}; safe loading rebuilds only {_RESCALE_WRAPPER!r} "
+                         f"(train-agent's and the shipped rl-zoo3 configs'), so the model's spaces are unknown; "
+                         f"{TRUST_HINT}")
+    env = gym.make(env_id, **(config.get("env_kwargs") or {}))
+    return RescaleAction(env, _UNIT_LOW, _UNIT_HIGH) if wrappers else env
+
+
+def _load_model_and_statistics(model_path: Path, stats_path: Path | None, algo: str, env_id: str,
+                               config: Mapping[str, Any], config_path: Path
+                               ) -> tuple[BaseAlgorithm, VecNormalize | None]:
+    """The model and (if ``stats_path``) its VecNormalize, unpickling nothing (:mod:`agents.run_files`)."""
+    env = _policy_env(env_id, config, config_path)
+    model = load_model(model_path, ALGOS[algo], observation_space=env.observation_space,
+                       action_space=env.action_space,
+                       constructor_kwargs=_model_kwargs(config, env.action_space.shape[0]))
+    if stats_path is None:
+        env.close()
+        return model, None
+    return model, load_normalization(stats_path, DummyVecEnv([lambda: env]))
+
+
+def _unpickle_model_and_statistics(model_path: Path, stats_path: Path | None,
+                                   algo: str) -> tuple[BaseAlgorithm, VecNormalize | None]:
+    """The model and (if ``stats_path``) its VecNormalize as SB3 and rl-zoo3 load them: runs code in the files."""
+    model = ALGOS[algo].load(model_path, device="cpu")
+    if stats_path is None:
+        return model, None
+    with open(stats_path, "rb") as handle:  # SB3's own format (VecNormalize.load needs a live env)
+        vec_normalize = pickle.load(handle)  # noqa: S301 (the caller trusts the run)
+    if not isinstance(vec_normalize, VecNormalize):
+        raise TypeError(f"{stats_path}: holds a {type(vec_normalize).__name__}, not a VecNormalize")
+    return model, vec_normalize
+
+
+def load_agent(path: str | os.PathLike[str], name: str | None = None, *, trust_pickle: bool = False) -> AgentController:
+    """Load a trained agent as a controller in kW, running no code from its files unless ``trust_pickle``.
 
     Args:
         path: a run directory ``.../logs/<algo>/<EnvId>_<N>`` (its final model ``<EnvId>.zip``), a
@@ -464,6 +518,9 @@ def load_agent(path: str | os.PathLike[str], name: str | None = None) -> AgentCo
             ``logs/`` (``train-agent --out``), which means its most recently written run. Runs of ``coolingtower
             train-agent`` and of ``rl_zoo3 train`` both work.
         name: the controller's label; None = ``<algo>-<run>`` (plus the model's stem if not final).
+        trust_pickle: load the zip and ``vecnormalize.pkl`` as SB3 does, unpickling them, which runs any
+            code they hold: only for runs from people you trust. Needed for runs without the JSON
+            sidecars (``rl_zoo3 train``'s); without it such a run is a ValueError that says so.
     """
     path = Path(path)
     if (path / "logs").is_dir():
@@ -482,14 +539,18 @@ def load_agent(path: str | os.PathLike[str], name: str | None = None) -> AgentCo
     model_path = path if path.suffix == ".zip" else run_dir / f"{env_id}.zip"
     if not model_path.is_file():
         raise FileNotFoundError(f"agent path {str(path)!r}: no model {model_path}")
-    model = ALGOS[algo].load(model_path, device="cpu")
-    vec_normalize = None
+    stats_path = None
     if config.get("normalize"):
         stats_path = _vecnormalize_path(model_path, params_dir)
-        if not stats_path.is_file():  # the policy would see raw observations and act on nonsense
-            raise FileNotFoundError(f"agent path {str(path)!r}: the run was normalised but {stats_path} is missing")
-        with open(stats_path, "rb") as handle:  # SB3's own format (VecNormalize.load needs a live env)
-            vec_normalize = pickle.load(handle)
+        if not (stats_path.is_file() or sidecar_path(stats_path).is_file()):  # raw observations: nonsense actions
+            raise FileNotFoundError(f"agent path {str(path)!r}: the run was normalised but {stats_path} and "
+                                    f"{sidecar_path(stats_path).name} are missing")
+    if trust_pickle:
+        model, vec_normalize = _unpickle_model_and_statistics(model_path, stats_path, algo)
+    else:
+        model, vec_normalize = _load_model_and_statistics(model_path, stats_path, algo, env_id, config,
+                                                          params_dir / "config.yml")
+    if vec_normalize is not None:
         vec_normalize.training, vec_normalize.norm_reward = False, False
     low_kw, high_kw = _fan_power_bounds_kw(params_dir, env_id, config)
     if name is None:

@@ -52,12 +52,12 @@ def _open_loop_actions(sequence: str, n_steps: int, control_minutes: int, p_max_
     return minutes[::control_minutes]
 
 
-def _controller_for(sequence: str, env: Any) -> Controller:
+def _controller_for(sequence: str, env: Any, trust_pickle: bool) -> Controller:
     if sequence in BASELINES:
         return make_baseline(sequence, env)
     from agents.rl import load_agent  # only when an agent is asked for (SB3 import)
 
-    return load_agent(sequence)
+    return load_agent(sequence, trust_pickle=trust_pickle)
 
 
 def _run(env: Any, start: str, actions_kw: np.ndarray | None, controller: Controller | None, n_steps: int,
@@ -101,9 +101,12 @@ def compare_runs(truth: EpisodeLog, surrogate: EpisodeLog, steps_per_hour: int) 
 
 def evaluate_surrogate(*, days: Iterable[str], sequences: Sequence[str] = OPEN_LOOP_SEQUENCES + ("thermostat",),
                        length_days: float = 5.0, model_path: str | os.PathLike[str] | None = None, seed: int = 0,
-                       env_kwargs: dict[str, Any] | None = None, out_dir: str | os.PathLike[str] | None = None
-                       ) -> pd.DataFrame:
-    """Run truth and surrogate side by side for every start day and sequence; one row per run."""
+                       env_kwargs: dict[str, Any] | None = None, out_dir: str | os.PathLike[str] | None = None,
+                       trust_pickle: bool = False) -> pd.DataFrame:
+    """Run truth and surrogate side by side for every start day and sequence; one row per run.
+
+    ``trust_pickle``: agent sequences may be runs that only unpickling loads (:func:`agents.rl.load_agent`).
+    """
     days = list(days)
     if not days:
         raise ValueError("days must name at least one start day")
@@ -124,7 +127,8 @@ def evaluate_surrogate(*, days: Iterable[str], sequences: Sequence[str] = OPEN_L
                                              seed + index)
                 truth_log, applied = _run(truth, day, actions, None, n_steps, "truth")
             else:
-                truth_log, applied = _run(truth, day, None, _controller_for(sequence, truth), n_steps, "truth")
+                controller = _controller_for(sequence, truth, trust_pickle)
+                truth_log, applied = _run(truth, day, None, controller, n_steps, "truth")
             surrogate_log, _ = _run(surrogate, day, applied, None, n_steps, "surrogate")
             rows.append({"sequence": Path(sequence).name if sequence not in BASELINES else sequence, "day": day,
                          **compare_runs(truth_log, surrogate_log, steps_per_hour)})

@@ -1,14 +1,21 @@
-"""SB3 agents: train-agent CLI, the rl-zoo3 layout, reloading as a controller, determinism, rl_zoo3 itself."""
+"""SB3 agents: train-agent CLI, the rl-zoo3 layout, reloading as a controller, determinism, rl_zoo3 itself,
+and loading that runs no code from the run's files."""
 
 from __future__ import annotations
 
+import base64
+import io
+import json
+import pickle
 import re
 import shutil
 import subprocess
 import sys
 import warnings
+import zipfile
 from pathlib import Path
 
+import cloudpickle
 import gymnasium as gym
 import numba
 import numpy as np
@@ -18,6 +25,7 @@ import yaml
 from tqdm import TqdmExperimentalWarning
 
 import agents.rl as rl
+from agents.run_files import sidecar_path
 from agents.baselines import control_spec
 from agents.cli import main
 from agents.evaluation import EVALUATION_DAYS, evaluate_on_days, run_controller
@@ -61,11 +69,12 @@ def truth_env():
 
 def test_ppo_run_has_the_rl_zoo_layout(ppo_run):
     params = ppo_run / ENV_ID
-    for name in (f"{ENV_ID}.zip", "best_model.zip", "best_model_vecnormalize.pkl", "evaluations.npz",
-                 "progress.csv", "monitor.csv", "rl_model_96_steps.zip", "rl_model_vecnormalize_96_steps.pkl"):
+    for name in (f"{ENV_ID}.zip", "best_model.zip", "best_model_vecnormalize.pkl", "best_model_vecnormalize.json",
+                 "evaluations.npz", "progress.csv", "monitor.csv", "rl_model_96_steps.zip",
+                 "rl_model_vecnormalize_96_steps.pkl", "rl_model_vecnormalize_96_steps.json"):
         assert (ppo_run / name).is_file(), name
     assert list(ppo_run.glob("events.out.tfevents.*")), "no TensorBoard log"
-    for name in ("config.yml", "args.yml", "command.txt", "vecnormalize.pkl", "agent.json"):
+    for name in ("config.yml", "args.yml", "command.txt", "vecnormalize.pkl", "vecnormalize.json", "agent.json"):
         assert (params / name).is_file(), name
     config = yaml.safe_load((params / "config.yml").read_text())
     assert config["n_steps"] == 96 and config["n_envs"] == 2 and config["n_timesteps"] == 192
@@ -156,6 +165,12 @@ def test_off_policy_algorithms_train_and_reload(tmp_path, truth_env, algo, extra
     assert config["learning_starts"] == 32 and config["n_envs"] == 2
     controller = rl.load_agent(run_dir)
     assert type(controller.model).__name__ == algo.upper()
+    # the safe loader rebuilt the pickled action noise, train_freq and replay-buffer class (TD3) as SB3 made them
+    unpickled = rl.load_agent(run_dir, trust_pickle=True).model
+    noise = getattr(unpickled.action_noise, "base_noise", unpickled.action_noise)  # learn() vectorises it per env
+    assert repr(controller.model.action_noise) == repr(noise)
+    assert controller.model.train_freq == unpickled.train_freq
+    assert controller.model.replay_buffer_class is unpickled.replay_buffer_class
     log = run_controller(truth_env, controller, start="2017-10-11", days=0.25)
     fans = np.column_stack([log.column("fan1_kw"), log.column("fan2_kw")])
     assert np.all((fans >= 0.0) & (fans <= 250.0))
@@ -206,7 +221,7 @@ def test_load_agent_rejects_what_is_not_a_run(tmp_path):
 def test_load_agent_refuses_a_normalised_run_without_its_statistics(ppo_run, tmp_path):
     copy = tmp_path / ppo_run.name
     shutil.copytree(ppo_run, copy, ignore=shutil.ignore_patterns("*vecnormalize*"))
-    with pytest.raises(FileNotFoundError, match="normalised but .*vecnormalize.pkl is missing"):
+    with pytest.raises(FileNotFoundError, match="normalised but .*vecnormalize.pkl and vecnormalize.json are missing"):
         rl.load_agent(copy)
     with pytest.raises(FileNotFoundError, match="no model"):
         rl.load_agent(copy / "nope.zip")
@@ -233,8 +248,12 @@ def test_rl_zoo3_trains_with_the_shipped_config_and_the_run_loads(tmp_path, trut
     assert result.returncode == 0, result.stderr[-3000:]
     run_dir = tmp_path / "logs" / "ppo" / f"{ENV_ID}_1"
     assert (run_dir / f"{ENV_ID}.zip").is_file() and (run_dir / ENV_ID / "vecnormalize.pkl").is_file()
-    controller = rl.load_agent(run_dir)  # no agent.json: the kW bounds come from the env its config builds
-    assert controller.vec_normalize is not None
+    assert not sidecar_path(run_dir / ENV_ID / "vecnormalize.pkl").exists()
+    with pytest.raises(ValueError, match=re.escape("no plain statistics vecnormalize.json") + ".*trust_pickle=True"):
+        rl.load_agent(run_dir)
+    # no agent.json: the kW bounds come from the env its config builds
+    controller = rl.load_agent(run_dir, trust_pickle=True)
+    assert controller.vec_normalize is not None and not controller.vec_normalize.training
     np.testing.assert_array_equal(controller.high_kw, [250.0, 250.0])
     log = run_controller(truth_env, controller, start="2017-01-09", days=0.25)
     fans = np.column_stack([log.column("fan1_kw"), log.column("fan2_kw")])
@@ -266,3 +285,180 @@ def test_training_threads_are_set_for_torch_and_numba_and_restored():
     with rl._compute_threads(1):
         assert (torch.get_num_threads(), numba.get_num_threads()) == (1, 1)
     assert (torch.get_num_threads(), numba.get_num_threads()) == before
+
+
+# -- loading runs no code from the run's files ------------------------------------------------
+class _Touch:
+    """Unpickles as ``Path.touch(marker)``: stands for any code a malicious file could run."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        return Path.touch, (self.marker,)
+
+
+def _serialized(marker: Path) -> dict:
+    """A ``data`` field as SB3 writes a pickled object, holding a :class:`_Touch`."""
+    return {":type:": "<class 'object'>", ":serialized:": base64.b64encode(cloudpickle.dumps(_Touch(marker))).decode()}
+
+
+def _rewrite_zip(path: Path, **entries: bytes) -> None:
+    with zipfile.ZipFile(path) as archive:
+        contents = {name: archive.read(name) for name in archive.namelist()}
+    contents.update(entries)
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, data in contents.items():
+            archive.writestr(name, data)
+
+
+def _zip_data(path: Path) -> dict:
+    with zipfile.ZipFile(path) as archive:
+        return json.loads(archive.read("data"))
+
+
+def _fans(controller, env, days) -> np.ndarray:
+    logs = [run_controller(env, controller, start=day, days=1.0) for day in days]
+    return np.concatenate([np.column_stack([log.column("fan1_kw"), log.column("fan2_kw")]) for log in logs])
+
+
+@pytest.fixture
+def run_copy(ppo_run, tmp_path):
+    """A copy of the PPO run to tamper with."""
+    copy = tmp_path / ppo_run.name
+    shutil.copytree(ppo_run, copy)
+    return copy
+
+
+def test_sidecars_hold_exactly_the_pickled_statistics(ppo_run):
+    pickles = sorted(ppo_run.rglob("*vecnormalize*.pkl"))
+    assert len(pickles) == 4  # final, best model, checkpoints at 96 and 192 steps
+    for path in pickles:
+        with open(path, "rb") as handle:
+            pickled = pickle.load(handle)
+        stats = json.loads(sidecar_path(path).read_text())
+        for key in ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon"):
+            assert stats[key] == getattr(pickled, key), (path.name, key)
+        for key in ("obs_rms", "ret_rms"):
+            rms = getattr(pickled, key)
+            assert np.array_equal(np.asarray(stats[key]["mean"]), rms.mean), (path.name, key)
+            assert np.array_equal(np.asarray(stats[key]["var"]), rms.var), (path.name, key)
+            assert stats[key]["count"] == rms.count, (path.name, key)
+
+
+@pytest.mark.parametrize("model", [None, "best_model.zip", "rl_model_96_steps.zip"])
+def test_safe_loading_unpickles_nothing_and_acts_as_the_pickle_loader(ppo_run, truth_env, monkeypatch, model):
+    path = ppo_run if model is None else ppo_run / model
+    unpickled = rl.load_agent(path, trust_pickle=True)
+    rl.load_agent(path)  # loads what numba caches with pickle, so that the guarded load below meets only ours
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("load_agent unpickled something")
+
+    for module, name in ((pickle, "load"), (pickle, "loads"), (cloudpickle, "loads")):
+        monkeypatch.setattr(module, name, refuse)
+    safe = rl.load_agent(path)
+    monkeypatch.undo()
+    assert safe.name == unpickled.name
+    assert safe.model.observation_space == unpickled.model.observation_space
+    assert safe.model.action_space == unpickled.model.action_space
+    weights, expected = safe.model.policy.state_dict(), unpickled.model.policy.state_dict()
+    assert weights.keys() == expected.keys() and all(torch.equal(weights[key], expected[key]) for key in weights)
+    for key in ("obs_rms", "ret_rms"):
+        rms, expected_rms = getattr(safe.vec_normalize, key), getattr(unpickled.vec_normalize, key)
+        assert np.array_equal(rms.mean, expected_rms.mean) and np.array_equal(rms.var, expected_rms.var)
+        assert rms.count == expected_rms.count
+    for key in ("norm_obs", "norm_reward", "training", "clip_obs", "clip_reward", "gamma", "epsilon"):
+        assert getattr(safe.vec_normalize, key) == getattr(unpickled.vec_normalize, key), key
+    days = EVALUATION_DAYS[:2]
+    np.testing.assert_array_equal(_fans(safe, truth_env, days), _fans(unpickled, truth_env, days))
+
+
+def test_a_malicious_vecnormalize_pickle_never_runs(run_copy, tmp_path):
+    marker = tmp_path / "ran"
+    stats = run_copy / ENV_ID / "vecnormalize.pkl"
+    stats.write_bytes(pickle.dumps(_Touch(marker)))
+    assert rl.load_agent(run_copy).vec_normalize.obs_rms.count > 0  # read from the sidecar; the pickle is ignored
+    sidecar_path(stats).unlink()  # now as an rl-zoo3 run: only the pickle holds the statistics
+    with pytest.raises(ValueError, match=re.escape(f"{stats}: no plain statistics") + ".*--trust-pickle"):
+        rl.load_agent(run_copy)
+    assert not marker.exists()
+    with pytest.raises(TypeError, match="holds a NoneType, not a VecNormalize"):
+        rl.load_agent(run_copy, trust_pickle=True)
+    assert marker.exists(), "the opt-in unpickles, so the payload of this test is live"
+
+
+@pytest.mark.parametrize("field", ["policy_class", "observation_space", "action_space", "clip_range", "_last_obs"])
+def test_a_malicious_serialized_field_of_the_zip_never_runs(run_copy, tmp_path, truth_env, field):
+    marker = tmp_path / "ran"
+    model = run_copy / f"{ENV_ID}.zip"
+    data = _zip_data(model)
+    assert ":serialized:" in data[field]
+    data[field] = _serialized(marker)
+    _rewrite_zip(model, data=json.dumps(data).encode())
+    controller = rl.load_agent(run_copy)  # rebuilt from the run's config: the pickled value is never read
+    obs, info = truth_env.reset(options={"start": "2017-07-11"})
+    assert controller.act(obs, info).shape == (2,)
+    assert not marker.exists()
+
+
+def test_a_serialized_field_that_cannot_be_rebuilt_is_refused(run_copy, tmp_path):
+    marker = tmp_path / "ran"
+    model = run_copy / "best_model.zip"
+    _rewrite_zip(model, data=json.dumps({**_zip_data(model), "surprise": _serialized(marker)}).encode())
+    with pytest.raises(ValueError, match=re.escape(f"{model}: field 'surprise'") + ".*--trust-pickle"):
+        rl.load_agent(model)
+    assert not marker.exists()
+    rl.load_agent(model, trust_pickle=True)
+    assert marker.exists(), "the opt-in unpickles, so the payload of this test is live"
+
+
+def test_a_truncated_model_zip_is_a_value_error(run_copy):
+    model = run_copy / "best_model.zip"
+    model.write_bytes(model.read_bytes()[:1000])
+    with pytest.raises(ValueError, match=re.escape(f"{model}: not an SB3 model zip with a 'data' entry")):
+        rl.load_agent(model)
+
+
+@pytest.mark.parametrize("entry", ["policy.pth", "pytorch_variables.pth"])
+def test_a_pth_entry_holding_more_than_tensors_is_refused(run_copy, tmp_path, entry):
+    marker = tmp_path / "ran"
+    buffer = io.BytesIO()
+    torch.save({"weight": _Touch(marker)}, buffer)
+    model = run_copy / "rl_model_96_steps.zip"
+    _rewrite_zip(model, **{entry: buffer.getvalue()})
+    with pytest.raises(ValueError, match=re.escape(f"{model}: a .pth entry holds more than tensors")):
+        rl.load_agent(model)
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda stats: stats["obs_rms"].update(mean=stats["obs_rms"]["mean"][:-1]), "field 'obs_rms.mean' must be finite"),
+    (lambda stats: stats["ret_rms"].update(var=-1.0), "field 'ret_rms.var' must be finite and >= 0"),
+    (lambda stats: stats["ret_rms"].update(count=0), "field 'ret_rms.count' must be a number in (0, inf], got 0"),
+    (lambda stats: stats.update(gamma="0.98"), "field 'gamma' must be a number in (0, 1], got '0.98'"),
+    (lambda stats: stats.update(norm_obs=1), "field 'norm_obs' must be true or false, got 1"),
+    (lambda stats: stats.update(format_version=2), "unknown format_version 2"),
+    (lambda stats: stats.update(format="sb3"), "not a coolingtower-vecnormalize file"),
+])
+def test_a_bad_sidecar_is_a_value_error_naming_the_file_and_field(run_copy, edit, message):
+    sidecar = run_copy / ENV_ID / "vecnormalize.json"
+    stats = json.loads(sidecar.read_text())
+    edit(stats)
+    sidecar.write_text(json.dumps(stats))
+    with pytest.raises(ValueError, match=re.escape(f"{sidecar}: {message}")):
+        rl.load_agent(run_copy)
+
+
+def test_the_cli_refuses_a_run_without_sidecars_unless_trusted(run_copy, capsys):
+    for sidecar in run_copy.rglob("*vecnormalize*.json"):
+        sidecar.unlink()
+    evaluate = ["evaluate", "--baseline", "thermostat", "--agent", str(run_copy), "--start", "2017-07-11",
+                "--days", "0.25"]
+    compare = ["evaluate-surrogate", "--sequences", str(run_copy), "--days", "2017-07-11", "--length-days", "0.25"]
+    for argv in (evaluate, compare):
+        assert main(argv) == 2
+        error = capsys.readouterr().err
+        assert "no plain statistics vecnormalize.json" in error and "--trust-pickle" in error, error
+        assert main([*argv, "--trust-pickle"]) == 0
+        assert run_copy.name in capsys.readouterr().out
