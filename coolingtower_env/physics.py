@@ -141,6 +141,45 @@ def physics_step(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j_kg: f
 
 
 @_jit
+def rk4_step_and_slope(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j_kg: float, pressure_pa: float,
+                       process_heat_w: float, dt_s: float, params: np.ndarray) -> tuple[float, float]:
+    """(T_b after one RK4 step [°C], its derivative dT_new/dT_b), "saturated_hot_water" mode only.
+
+    The value is :func:`physics_step`'s (the same arithmetic). Q_t(T) = m_a (h_sat(T + range) - h_in),
+    so dQ_t/dT = m_a h_sat'(T + range), and stage s starts at T + c_s (Q_p - q_{s-1}) / C, so
+    its dT_s/dT = 1 - c_s dq_{s-1}/dT. For the physics residual of training, whose gradient
+    w.r.t. the model's T_b runs through this step.
+    """
+    inv_mass = 1.0 / params[P_THERMAL_MASS]
+    half = 0.5 * dt_s
+    stage_start = (0.0, half, half, dt_s)  # stage s starts at T + stage_start[s] (Q_p - q_{s-1}) / C
+    heat_w, d_heat = 0.0, 0.0
+    weighted_heat_w, d_weighted_heat = 0.0, 0.0  # q1 + 2 q2 + 2 q3 + q4, summed in physics_step's order
+    for stage in range(4):
+        stage_temp = basin_temp_c + stage_start[stage] * (process_heat_w - heat_w) * inv_mass if stage else basin_temp_c
+        d_stage_temp = 1.0 - stage_start[stage] * inv_mass * d_heat if stage else 1.0
+        leaving, leaving_slope = psy.sat_air_enthalpy_and_slope_scalar(stage_temp + params[P_RANGE], pressure_pa)
+        heat_w = air_flow_kg_s * (leaving - air_enthalpy_j_kg)  # heat_rejection_w, saturated mode
+        d_heat = air_flow_kg_s * leaving_slope * d_stage_temp
+        weight = 1.0 if stage in (0, 3) else 2.0
+        weighted_heat_w = weighted_heat_w + weight * heat_w if stage else heat_w
+        d_weighted_heat += weight * d_heat
+    mean_heat_w = weighted_heat_w / 6.0
+    slope = 1.0 - dt_s * inv_mass * d_weighted_heat / 6.0
+    return basin_temp_c + dt_s * (process_heat_w - mean_heat_w) * inv_mass, slope
+
+
+@_jit
+def rk4_step_and_slope_array(basin_temp_c: np.ndarray, air_flow_kg_s: np.ndarray, air_enthalpy_j_kg: np.ndarray,
+                             pressure_pa: np.ndarray, process_heat_w: np.ndarray, dt_s: float, params: np.ndarray,
+                             out_temp_c: np.ndarray, out_slope: np.ndarray) -> None:
+    """:func:`rk4_step_and_slope` over 1-D arrays (one thread: training runs one process per core)."""
+    for i in range(basin_temp_c.shape[0]):
+        out_temp_c[i], out_slope[i] = rk4_step_and_slope(basin_temp_c[i], air_flow_kg_s[i], air_enthalpy_j_kg[i],
+                                                         pressure_pa[i], process_heat_w[i], dt_s, params)
+
+
+@_jit
 def basin_temp_rate_k_s(basin_temp_c: float, fan1_w: float, fan2_w: float, dry_bulb_c: float,
                         hum_ratio: float, pressure_pa: float, process_heat_w: float,
                         params: np.ndarray) -> float:

@@ -107,6 +107,31 @@ def sat_air_enthalpy_scalar(temp_c: float, pressure_pa: float) -> float:
 
 
 @_jit
+def sat_air_enthalpy_and_slope_scalar(temp_c: float, pressure_pa: float) -> tuple[float, float]:
+    """(:func:`sat_air_enthalpy_scalar` [J/kg_da], its derivative d h_sat / dT [J/kg_da/K]).
+
+    The value is the same arithmetic; the slope reuses p_ws (d p_ws/dT = p_ws d ln p_ws/dT, the
+    Hyland-Wexler polynomial's own derivative), and W's slope is zero where its floor holds.
+    """
+    vapor = sat_vapor_pressure_pa_scalar(temp_c)
+    hum_ratio = hum_ratio_from_vapor_pressure_scalar(vapor, pressure_pa)
+    hum_slope = 0.0
+    if hum_ratio > MIN_HUM_RATIO:
+        t = temp_c + ZERO_CELSIUS_K
+        t2 = t * t
+        if temp_c <= TRIPLE_POINT_WATER_C:
+            d_ln_pws = (5.6745359e03 / t2 - 9.677843e-03 + 2 * 6.2215701e-07 * t + 3 * 2.0747825e-09 * t2
+                        - 4 * 9.484024e-13 * (t2 * t) + 4.1635019 / t)
+        else:
+            d_ln_pws = (5.8002206e03 / t2 - 4.8640239e-02 + 2 * 4.1764768e-05 * t - 3 * 1.4452093e-08 * t2
+                        + 6.5459673 / t)
+        dry = pressure_pa - vapor
+        hum_slope = MOLAR_MASS_RATIO_WATER_AIR * pressure_pa / (dry * dry) * vapor * d_ln_pws
+    slope = (1.006 + 1.86 * hum_ratio + (2501.0 + 1.86 * temp_c) * hum_slope) * 1000.0
+    return moist_air_enthalpy_scalar(temp_c, hum_ratio), slope
+
+
+@_jit
 def moist_air_density_scalar(temp_c: float, hum_ratio: float, pressure_pa: float) -> float:
     """Moist-air density [kg moist air / m³]."""
     w = max(hum_ratio, MIN_HUM_RATIO)

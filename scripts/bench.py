@@ -13,8 +13,12 @@ targets of the truth-env issue. Numba compilation is excluded (everything is war
 Training section: one L-BFGS loss-and-gradient evaluation on 1024 windows of 60 warm-up + 60
 predicted minutes and one Adam iteration on 128 windows, for every model and training mode, next
 to a plain torch loop of the same two sigmoid LSTM layers of 16 units (forward and backward over
-1024 windows x 120 minutes, time-major, ``unbind`` per minute). The cases run interleaved, one
-repetition of each in turn, and the best repetition counts, so a busy machine slows all alike.
+1024 windows x 120 minutes, time-major, ``unbind`` per minute). The cases run interleaved, a
+warm-up and a timed repetition of each in turn (each case is timed in its own steady state:
+right after another case, the plain loop's many small tensors page-faulted for up to 50 % more
+time, measured), and the best timed repetition counts. Times are the CPU time of the one
+thread that does all the work (torch, MKL and the numba kernels run in it), which is the wall
+time on an idle machine and is less disturbed than wall time when other jobs share the cores.
 Adam is also timed with the reference engine (``unroll_engine="autograd"``). One torch thread.
 """
 
@@ -31,9 +35,9 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import torch
 
-import coolingtower_env  # noqa: F401  (registers the ids)
+import coolingtower_env  # noqa: F401  (registers the ids; sets OMP_WAIT_POLICY before torch loads libgomp)
+import torch  # noqa: E402  (after coolingtower_env: spinning OpenMP threads slowed torch 10x here)
 from coolingtower_env import load_weather, simulate
 from coolingtower_env.datagen import generate_dataset, save_dataset
 from coolingtower_env.files import atomic_write_text
@@ -179,12 +183,12 @@ def training_timings(repeats: int) -> dict[str, float]:
             runs[f"{name}_adam_iteration_autograd_ms"] = functools.partial(
                 adam_iteration, config=TrainingConfig(unroll_engine="autograd"))
     best = {name: math.inf for name in runs}
-    for repeat in range(repeats + 1):  # the first round warms up (numba compilation, allocator)
+    for _ in range(repeats):
         for name, run in runs.items():
-            start = time.perf_counter()
+            run()  # warm: numba compilation, and the allocator's state for this case's tensor sizes
+            start = time.thread_time()
             run()
-            if repeat:
-                best[name] = min(best[name], 1000.0 * (time.perf_counter() - start))
+            best[name] = min(best[name], 1000.0 * (time.thread_time() - start))
     return best
 
 

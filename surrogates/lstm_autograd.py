@@ -24,6 +24,7 @@ T_b_k = fed_k + s out_k (PhyLSTM_WF, fed_k its z-scored previous T_b input) or m
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 
 import torch
@@ -39,7 +40,7 @@ class UnrollSpec:
     input and increment output; free_run: feed back predictions after minute ``warmup``;
     temp_mean_c, temp_std_k: the T_b z-score; increment_std_k: PhyLSTM_WF's output scale [K];
     compiled_backward: the cell chain rule by the compiled CPU kernel (else torch ops, as on
-    other devices).
+    other devices); for_backward: a backward will follow (else the buffers go back at once).
     """
 
     sigmoid: bool
@@ -50,6 +51,7 @@ class UnrollSpec:
     temp_std_k: float
     increment_std_k: float
     compiled_backward: bool = True
+    for_backward: bool = True
 
     @property
     def head_scale(self) -> float:
@@ -63,8 +65,12 @@ def _act_grad(y: torch.Tensor, sigmoid: bool) -> torch.Tensor:
 
 
 def _forward_cell(gates: torch.Tensor, cell_prev: torch.Tensor, cell_out: torch.Tensor, act_cell_out: torch.Tensor,
-                  hidden_out: torch.Tensor, units: int, sigmoid: bool) -> None:
-    """Activate the pre-activations in ``gates`` (B, 4U) in place; write cell, act(cell) and hidden state."""
+                  units: int, sigmoid: bool) -> torch.Tensor:
+    """Activate the pre-activations in ``gates`` (B, 4U) in place, write cell and act(cell); return h (B, U).
+
+    h is returned contiguous: the callers copy it into their strided input rows, which is ~15x
+    cheaper (measured) than letting the multiplication write there.
+    """
     if sigmoid:
         gates.sigmoid_()
     else:
@@ -74,7 +80,7 @@ def _forward_cell(gates: torch.Tensor, cell_prev: torch.Tensor, cell_out: torch.
     i, f, g, o = gates.split(units, dim=1)
     torch.addcmul(f * cell_prev, i, g, out=cell_out)
     (torch.sigmoid if sigmoid else torch.tanh)(cell_out, out=act_cell_out)
-    torch.mul(o, act_cell_out, out=hidden_out)
+    return o * act_cell_out
 
 
 def _cell_backward_torch(grad_z: torch.Tensor, gates: torch.Tensor, act_cell: torch.Tensor, cell_prev: torch.Tensor,
@@ -95,109 +101,186 @@ def _cell_backward_torch(grad_z: torch.Tensor, gates: torch.Tensor, act_cell: to
     torch.mul(dc, f, out=dc_next)
 
 
+class _Buffers:
+    """The time-major buffers of one unroll, which the forward fills and its backward reads.
+
+    ``inputs1`` (T, B, F1 + U) holds layer 1's input rows [x_k, 1, (fed_k), h1_{k-1}] and
+    ``inputs2`` (T + 1, B, 2U + 1) layer 2's [h1_k, 1, h2_{k-1}], so that each layer's gates are
+    one product with its stacked weights [W_x; b; (w_fb); W_rec] and its weight gradient one
+    product over all minutes. Row 0's h1_{-1}/h2_{-1} and the ones columns are set once (the
+    loop never writes them). ``generation`` counts checkouts, so a backward can tell that its
+    buffers were taken by a later forward (see :data:`_POOL`).
+    """
+
+    def __init__(self, n_minutes: int, batch: int, n_inputs1: int, units: int, like: torch.Tensor) -> None:
+        new = like.new_empty
+        self.gates1, self.gates2 = new(n_minutes, batch, 4 * units), new(n_minutes, batch, 4 * units)
+        self.cells1, self.cells2 = like.new_zeros(n_minutes + 1, batch, units), like.new_zeros(n_minutes + 1, batch, units)
+        self.act1, self.act2 = new(n_minutes, batch, units), new(n_minutes, batch, units)
+        self.inputs1 = like.new_zeros(n_minutes, batch, n_inputs1 + units)
+        self.inputs2 = like.new_zeros(n_minutes + 1, batch, 2 * units + 1)
+        self.inputs2[:, :, units] = 1.0
+        self.key: tuple = ()
+        self.generation = 0
+
+
+_POOL: collections.OrderedDict[tuple, _Buffers] = collections.OrderedDict()
+"""Buffers of finished unrolls, by shape, dtype and device, for the next unroll of that shape.
+
+Training evaluates the same window shape over and over; fresh 30 MB buffers cost page faults and
+zeroing on every evaluation (~15,000 faults per 1024-window evaluation, measured). A forward
+takes its buffers out of the pool and its backward (or, without a graph, the forward itself)
+puts them back. At most :data:`POOL_SHAPES` shapes are kept (the free-run curriculum changes
+the window length every iteration).
+"""
+POOL_SHAPES = 4
+
+
+def _checkout(n_minutes: int, batch: int, n_inputs1: int, units: int, like: torch.Tensor) -> _Buffers:
+    key = (n_minutes, batch, n_inputs1, units, like.dtype, like.device)
+    buffers = _POOL.pop(key, None) or _Buffers(n_minutes, batch, n_inputs1, units, like)
+    buffers.key = key
+    buffers.generation += 1
+    return buffers
+
+
+def _release(buffers: _Buffers) -> None:
+    key = buffers.key
+    _POOL[key] = buffers
+    _POOL.move_to_end(key)
+    while len(_POOL) > POOL_SHAPES:
+        _POOL.popitem(last=False)
+
+
 class _Layer:
-    """One layer's saved forward buffers and its dz buffer, as tensors and (compiled path) numpy views."""
+    """One layer's saved forward buffers and its dz of the current minute, as tensors and numpy views."""
 
     def __init__(self, gates: torch.Tensor, act_cell: torch.Tensor, cells: torch.Tensor, compiled: bool) -> None:
         self.gates, self.act_cell, self.cells = gates, act_cell, cells
-        self.grad_z = torch.empty_like(gates)
-        self.batch, self.units = act_cell.shape[1:]
-        self.dc_next = act_cell.new_zeros(self.batch, self.units)
+        batch, units = act_cell.shape[1:]
+        self.grad_z = gates.new_empty(batch, 4 * units)
+        self.dc_next = act_cell.new_zeros(batch, units)
         self.compiled = compiled
         if compiled:
-            self.arrays = tuple(t.numpy() for t in (gates, act_cell, cells, self.grad_z))
-            self.dc_next_array = self.dc_next.numpy()
+            self.arrays = tuple(t.numpy() for t in (gates, act_cell, cells, self.grad_z, self.dc_next))
 
     def backward_step(self, k: int, dh: torch.Tensor, sigmoid: bool) -> torch.Tensor:
-        """dz of minute k (from dh, and dc of minute k + 1 kept in ``dc_next``); returns it."""
+        """dz (B, 4U) of minute k from dh and dc of minute k + 1 (kept in ``dc_next``), valid until the next call."""
         if self.compiled:
-            gates, act_cell, cells, grad_z = self.arrays
-            cell_backward(grad_z[k], gates[k], act_cell[k], cells[k], dh.numpy(), self.dc_next_array, sigmoid)
+            gates, act_cell, cells, grad_z, dc_next = self.arrays
+            cell_backward(grad_z, gates[k], act_cell[k], cells[k], dh.numpy(), dc_next, sigmoid)
         else:
-            _cell_backward_torch(self.grad_z[k], self.gates[k], self.act_cell[k], self.cells[k], dh, self.dc_next,
-                                 sigmoid)
-        return self.grad_z[k]
+            _cell_backward_torch(self.grad_z, self.gates[k], self.act_cell[k], self.cells[k], dh, self.dc_next, sigmoid)
+        return self.grad_z
 
 
 class TwoLayerUnroll(torch.autograd.Function):
     """Two stacked LSTM layers and a linear head over a window, as one autograd node.
 
-    forward(x (T, B, F) z-scored features, W_in1 (F [+1], 4U), b1 (4U,), W_rec1 (U, 4U),
-    W2 (2U, 4U), b2 (4U,), w_head (U,), b_head (1,), measured_prev (T, B), spec) -> T_b (T, B) [°C]
-    of every minute. With feedback the last row of W_in1 weighs the previous T_b, and
-    ``measured_prev`` (the measured T_b before each minute) is that input under teacher forcing
-    and during the warm-up.
+    forward(features (B, T, F) in physical units, their z-score mean and std (F,),
+    weight1 (F1 + U, 4U) = [W_x; b1; (w_fb); W_rec1], weight2 (2U + 1, 4U) = [W2_in; b2; W2_rec],
+    w_head (U,), b_head (1,), measured_prev (T, B), spec) -> T_b (T - warmup + 1, B) [°C] of the
+    minutes from ``warmup - 1`` on (the earlier ones are never used); F1 = F + 1, plus 1 with
+    feedback, where w_fb weighs PhyLSTM_WF's z-scored previous T_b. ``measured_prev`` (the
+    measured T_b before each minute) is that input under teacher forcing and during the warm-up.
     """
 
     @staticmethod
-    def forward(ctx, features: torch.Tensor, weight_in1: torch.Tensor, bias1: torch.Tensor,  # noqa: D102
-                weight_rec1: torch.Tensor, weight2: torch.Tensor, bias2: torch.Tensor, head_weight: torch.Tensor,
-                head_bias: torch.Tensor, measured_prev: torch.Tensor, spec: UnrollSpec) -> torch.Tensor:
-        n_minutes, batch, n_features = features.shape
-        units = weight_rec1.shape[0]
-        new = features.new_empty
-        # gates hold the pre-activations, then (in place) the activations
-        gates1, gates2 = new(n_minutes, batch, 4 * units), new(n_minutes, batch, 4 * units)
-        # index k + 1 holds minute k; index 0 is the zero start state
-        cells1, cells2, hidden1, hidden2 = (new(n_minutes + 1, batch, units) for _ in range(4))
-        for start_state in (cells1, cells2, hidden1, hidden2):
-            start_state[0].zero_()
-        act1, act2 = new(n_minutes, batch, units), new(n_minutes, batch, units)
-        temps, fed = new(n_minutes, batch), new(n_minutes, batch)
-        weight_x, weight_fb = weight_in1[:n_features], weight_in1[n_features:]
-        weight2_in, weight2_rec = weight2[:units], weight2[units:]
-        # the input projection of every minute at once, into the gate buffer
-        torch.addmm(bias1, features.reshape(-1, n_features), weight_x, out=gates1.view(-1, 4 * units))
+    def forward(ctx, features: torch.Tensor, feature_mean: torch.Tensor, feature_std: torch.Tensor,  # noqa: D102
+                weight1: torch.Tensor, weight2: torch.Tensor, head_weight: torch.Tensor, head_bias: torch.Tensor,
+                measured_prev: torch.Tensor, spec: UnrollSpec) -> torch.Tensor:
+        batch, n_minutes, n_features = features.shape
+        units = weight2.shape[0] // 2
+        n_inputs1 = weight1.shape[0] - units
+        buffers = _checkout(n_minutes, batch, n_inputs1, units, features)
+        # gates hold the pre-activations, then (in place) the activations; cells row k + 1 is minute k
+        gates1, gates2, cells1, cells2 = buffers.gates1, buffers.gates2, buffers.cells1, buffers.cells2
+        inputs1, inputs2 = buffers.inputs1, buffers.inputs2
+        # z-scored straight into the input rows: ~4x cheaper than normalising, transposing and copying
+        torch.sub(features.transpose(0, 1), feature_mean, out=inputs1[:, :, :n_features]).div_(feature_std)
+        inputs1[:, :, n_features] = 1.0
+        steps_feed_back = spec.feedback and spec.free_run
+        fed_column = inputs1[:, :, n_features + 1]
+        if spec.feedback:  # the measured T_b is the fed-back input up to the first predicted minute (all of it in TF)
+            known = n_minutes if not spec.free_run else spec.warmup + 1
+            torch.sub(measured_prev[:known], spec.temp_mean_c, out=fed_column[:known]).div_(spec.temp_std_k)
+        first = spec.warmup - 1  # the first minute whose T_b is used (as the previous one of the first prediction)
+        temps = features.new_empty(n_minutes, batch)
         for k in range(n_minutes):
-            gates1[k].addmm_(hidden1[k], weight_rec1)
-            if spec.feedback:
-                fed[k] = temps[k - 1] if (spec.free_run and k > spec.warmup) else measured_prev[k]
-                gates1[k].addr_((fed[k] - spec.temp_mean_c) / spec.temp_std_k, weight_fb[0])
-            _forward_cell(gates1[k], cells1[k], cells1[k + 1], act1[k], hidden1[k + 1], units, spec.sigmoid)
-            torch.addmm(bias2, hidden1[k + 1], weight2_in, out=gates2[k])
-            gates2[k].addmm_(hidden2[k], weight2_rec)
-            _forward_cell(gates2[k], cells2[k], cells2[k + 1], act2[k], hidden2[k + 1], units, spec.sigmoid)
-            out = torch.addmv(head_bias, hidden2[k + 1], head_weight)
-            if spec.feedback:
-                torch.add(fed[k], out, alpha=spec.head_scale, out=temps[k])
-            else:
-                torch.add(out * spec.head_scale, spec.temp_mean_c, out=temps[k])
+            torch.mm(inputs1[k], weight1, out=gates1[k])
+            hidden1 = _forward_cell(gates1[k], cells1[k], cells1[k + 1], buffers.act1[k], units, spec.sigmoid)
+            inputs2[k, :, :units] = hidden1
+            if k + 1 < n_minutes:
+                inputs1[k + 1, :, n_inputs1:] = hidden1
+            torch.mm(inputs2[k], weight2, out=gates2[k])
+            inputs2[k + 1, :, units + 1:] = _forward_cell(gates2[k], cells2[k], cells2[k + 1], buffers.act2[k], units,
+                                                          spec.sigmoid)
+            if steps_feed_back and k >= first:
+                out = torch.addmv(head_bias, inputs2[k + 1, :, units + 1:], head_weight)
+                fed = temps[k - 1] if k > spec.warmup else measured_prev[k]
+                torch.add(fed, out, alpha=spec.head_scale, out=temps[k])
+                if k + 1 < n_minutes and k + 1 > spec.warmup:  # this prediction is the next minute's input
+                    torch.sub(temps[k], spec.temp_mean_c, out=fed_column[k + 1]).div_(spec.temp_std_k)
+        if not steps_feed_back:  # the head of every used minute at once
+            out = torch.addmv(head_bias, inputs2[first + 1:, :, units + 1:].reshape(-1, units), head_weight)
+            base = measured_prev[first:] if spec.feedback else spec.temp_mean_c
+            torch.add(base, out.view(-1, batch), alpha=spec.head_scale, out=temps[first:])
         ctx.spec = spec
-        ctx.save_for_backward(features, weight_in1, weight_rec1, weight2, head_weight, gates1, gates2, cells1, cells2,
-                              act1, act2, hidden1, hidden2, fed)
-        return temps
+        if spec.for_backward:
+            ctx.buffers, ctx.generation = buffers, buffers.generation
+            ctx.save_for_backward(feature_std, weight1, weight2, head_weight)
+        else:
+            _release(buffers)
+        return temps[first:]
 
     @staticmethod
-    def backward(ctx, grad_temps: torch.Tensor):  # noqa: D102
+    def backward(ctx, grad_used_temps: torch.Tensor):  # noqa: D102
         spec: UnrollSpec = ctx.spec
-        (features, weight_in1, weight_rec1, weight2, head_weight, gates1, gates2, cells1, cells2, act1, act2, hidden1,
-         hidden2, fed) = ctx.saved_tensors
-        n_minutes, batch, n_features = features.shape
-        units = weight_rec1.shape[0]
-        compiled = spec.compiled_backward and grad_temps.device.type == "cpu"
-        layer1, layer2 = _Layer(gates1, act1, cells1, compiled), _Layer(gates2, act2, cells2, compiled)
-        weight2_t, weight_rec1_t, weight_fb = weight2.t(), weight_rec1.t(), weight_in1[n_features:].reshape(-1)
-        grad_out = grad_temps * spec.head_scale  # d loss / d out_k
-        dh1_next = dh2_next = grad_temps.new_zeros(batch, units)
+        feature_std, weight1, weight2, head_weight = ctx.saved_tensors
+        buffers: _Buffers = ctx.buffers
+        if buffers.generation != ctx.generation:
+            raise RuntimeError("TwoLayerUnroll: this graph's buffers were reused by a later unroll (a graph kept with "
+                               "retain_graph=True across another forward); backpropagate before the next unroll")
+        first = spec.warmup - 1
+        n_minutes, batch = first + grad_used_temps.shape[0], grad_used_temps.shape[1]
+        units = weight2.shape[0] // 2
+        n_inputs1 = weight1.shape[0] - units
+        n_features = n_inputs1 - (2 if spec.feedback else 1)
+        compiled = spec.compiled_backward and grad_used_temps.device.type == "cpu"
+        layer1 = _Layer(buffers.gates1, buffers.act1, buffers.cells1, compiled)
+        layer2 = _Layer(buffers.gates2, buffers.act2, buffers.cells2, compiled)
+        inputs1, inputs2 = buffers.inputs1, buffers.inputs2
+        weight2_t, weight_rec1_t = weight2.t(), weight1[n_inputs1:].t()
+        weight_fb = weight1[n_features + 1] if spec.feedback else None
+        grad_out = grad_used_temps * spec.head_scale  # d loss / d out_k of the used minutes, k >= first
+        # the weight gradients are summed minute by minute while each dz is in cache
+        grad_weight1, grad_weight2 = torch.zeros_like(weight1), torch.zeros_like(weight2)
+        grad_head = torch.zeros_like(head_weight)
+        grad_features = None
+        if ctx.needs_input_grad[0]:
+            grad_features = grad_out.new_empty(n_minutes, batch, n_features)
+        dh1_next = dh2_next = grad_out.new_zeros(batch, units)
         for k in range(n_minutes - 1, -1, -1):
-            dz2 = layer2.backward_step(k, torch.addr(dh2_next, grad_out[k], head_weight), spec.sigmoid)
+            dh2 = dh2_next
+            if k >= first:
+                grad_head.addmv_(inputs2[k + 1, :, units + 1:].t(), grad_out[k - first])
+                dh2 = torch.addr(dh2_next, grad_out[k - first], head_weight)
+            dz2 = layer2.backward_step(k, dh2, spec.sigmoid)
+            grad_weight2.addmm_(inputs2[k].t(), dz2)
             # one product gives layer 2's input gradient (dh1) and its recurrent one (dh2 of minute k - 1)
-            dh1, dh2_next = (dz2 @ weight2_t).split(units, dim=1)
-            dz1 = layer1.backward_step(k, dh1 + dh1_next, spec.sigmoid)
-            dh1_next = dz1 @ weight_rec1_t
+            dh_inputs2 = dz2 @ weight2_t
+            dz1 = layer1.backward_step(k, dh_inputs2[:, :units] + dh1_next, spec.sigmoid)
+            grad_weight1.addmm_(inputs1[k].t(), dz1)
+            dh1_next, dh2_next = dz1 @ weight_rec1_t, dh_inputs2[:, units + 1:]
+            if grad_features is not None:
+                torch.mm(dz1, weight1[:n_features].t(), out=grad_features[k])
             if spec.feedback and spec.free_run and k > spec.warmup:
-                # T_b_{k-1} was minute k's fed-back input: T_b_k = fed_k + s out_k and z1_k's feedback term
-                grad_fed = grad_out[k] / spec.head_scale + (dz1 @ weight_fb) / spec.temp_std_k
-                grad_out[k - 1].add_(grad_fed, alpha=spec.head_scale)
-        flat_z1, flat_z2 = layer1.grad_z.view(-1, 4 * units), layer2.grad_z.view(-1, 4 * units)
-        grad_weight_in1 = features.reshape(-1, n_features).t() @ flat_z1
-        if spec.feedback:
-            fed_z = (fed.reshape(1, -1) - spec.temp_mean_c) / spec.temp_std_k
-            grad_weight_in1 = torch.cat([grad_weight_in1, fed_z @ flat_z1])
-        grad_weight_rec1 = hidden1[:-1].reshape(-1, units).t() @ flat_z1
-        grad_weight2 = torch.cat([hidden1[1:].reshape(-1, units).t() @ flat_z2,
-                                  hidden2[:-1].reshape(-1, units).t() @ flat_z2])
-        grad_features = layer1.grad_z @ weight_in1[:n_features].t() if ctx.needs_input_grad[0] else None
-        grad_head_weight = grad_out.reshape(-1) @ hidden2[1:].reshape(-1, units)
-        return (grad_features, grad_weight_in1, flat_z1.sum(0), grad_weight_rec1, grad_weight2, flat_z2.sum(0),
-                grad_head_weight, grad_out.sum().reshape(1), None, None)
+                # T_b_{k-1} was minute k's fed-back input: T_b_k = T_b_{k-1} + s out_k, and z1_k's feedback term
+                grad_out[k - 1 - first].add_(grad_out[k - first]).addmv_(dz1, weight_fb,
+                                                                        alpha=spec.head_scale / spec.temp_std_k)
+        if grad_features is not None:
+            grad_features = grad_features.transpose(0, 1) / feature_std
+        grads = (grad_features, None, None, grad_weight1, grad_weight2, grad_head, grad_out.sum().reshape(1), None,
+                 None)
+        _release(buffers)
+        return grads

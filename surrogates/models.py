@@ -561,21 +561,28 @@ class RecurrentSurrogate(SurrogateModel):
     def _unroll_fused(self, features: torch.Tensor, measured_c: torch.Tensor, warmup: int, free_run: bool,
                       compiled_backward: bool) -> tuple[torch.Tensor, torch.Tensor]:
         norm = self.normalization
-        normalized = self.normalize_features(features.transpose(0, 1)).contiguous()
         measured_t = measured_c.t().detach()
         measured_prev = torch.cat([measured_t[:1], measured_t[:-1]]).contiguous()
         spec = UnrollSpec(sigmoid=self.activation == "sigmoid", feedback=self.feedback, free_run=free_run,
                           warmup=warmup, temp_mean_c=norm.basin_temp_mean_c, temp_std_k=norm.basin_temp_std_k,
-                          increment_std_k=norm.increment_std_k, compiled_backward=compiled_backward)
-        temps = TwoLayerUnroll.apply(normalized, self.weight_in1, self.bias1, self.weight_rec1, self.weight2,
-                                     self.bias2, self.head.weight[0], self.head.bias, measured_prev, spec)
+                          increment_std_k=norm.increment_std_k, compiled_backward=compiled_backward,
+                          for_backward=torch.is_grad_enabled() and (features.requires_grad or any(
+                              p.requires_grad for p in self.parameters())))
+        n_features = self.n_features
+        # stacked as the unroll's input rows [x, 1, (fed), h1_prev] and [h1, 1, h2_prev]
+        weight1 = torch.cat([self.weight_in1[:n_features], self.bias1[None], self.weight_in1[n_features:],
+                             self.weight_rec1])
+        weight2 = torch.cat([self.weight2[:self.hidden_units], self.bias2[None], self.weight2[self.hidden_units:]])
+        # T_b of the minutes from warmup - 1 on (the last warm-up minute is the first prediction's previous one)
+        temps = TwoLayerUnroll.apply(features, self.feature_mean, self.feature_std, weight1, weight2,
+                                     self.head.weight[0], self.head.bias, measured_prev, spec)
         if not self.feedback:
-            prev = temps[warmup - 1:-1]
+            prev = temps[:-1]
         elif free_run:
-            prev = torch.cat([measured_prev[warmup:warmup + 1], temps[warmup:-1]])
+            prev = torch.cat([measured_prev[warmup:warmup + 1], temps[1:-1]])
         else:
             prev = measured_prev[warmup:]
-        return temps[warmup:].t(), prev.t()
+        return temps[1:].t(), prev.t()
 
     def _rollout_normalized(self, features: np.ndarray, history_c: np.ndarray) -> np.ndarray:
         if features.shape[0] >= TORCH_ROLLOUT_MIN_BATCH:

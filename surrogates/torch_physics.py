@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from coolingtower_env import physics
 from coolingtower_env.presets import (
     AIRFLOW_FAN_LAW,
     HEAT_SATURATED_HOT_WATER,
@@ -80,11 +81,14 @@ CBRT_GRAD_EPS_W = 1e-3
 """|P| [W] below which :func:`cbrt`'s derivative is held at its value at 1 mW (it is infinite at 0)."""
 
 
-def _ln_sat_vapor_pressure(temp_c: torch.Tensor, with_slope: bool = False
-                           ) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """(ln p_ws [ln Pa], d ln p_ws / dT [1/K] or None) in float64, Hyland-Wexler over ice at or below
-    0.01 °C, over liquid above; the derivative is the polynomial's own (for the analytic RK4 slope).
+def sat_vapor_pressure_pa(temp_c: torch.Tensor) -> torch.Tensor:
+    """Saturation vapour pressure [Pa]: Hyland-Wexler over ice at or below 0.01 °C, over liquid above.
+
+    Evaluated in float64 and returned in the input's dtype: ln p_ws is a sum of terms up to ~40
+    that cancel to ~8, which in float32 costs ~1e-5 relative, and the chord slopes and enthalpy
+    differences downstream amplify that tenfold.
     """
+    dtype = temp_c.dtype
     temp_c = temp_c.to(torch.float64)
     t = temp_c + ZERO_CELSIUS_K
     t2 = t * t
@@ -95,22 +99,7 @@ def _ln_sat_vapor_pressure(temp_c: torch.Tensor, with_slope: bool = False
     b = _LIQUID_LN_PWS
     ln_liquid = b[0] / t + b[1] + b[2] * t + b[3] * t2 + b[4] * t3 + b[5] * ln_t
     # both logarithms are finite for t > 0, so the unselected one cannot poison the gradient
-    ice = temp_c <= TRIPLE_POINT_WATER_C
-    if not with_slope:
-        return torch.where(ice, ln_ice, ln_liquid), None
-    slope_ice = -a[0] / t2 + a[2] + 2.0 * a[3] * t + 3.0 * a[4] * t2 + 4.0 * a[5] * t3 + a[6] / t
-    slope_liquid = -b[0] / t2 + b[2] + 2.0 * b[3] * t + 3.0 * b[4] * t2 + b[5] / t
-    return torch.where(ice, ln_ice, ln_liquid), torch.where(ice, slope_ice, slope_liquid)
-
-
-def sat_vapor_pressure_pa(temp_c: torch.Tensor) -> torch.Tensor:
-    """Saturation vapour pressure [Pa]: Hyland-Wexler over ice at or below 0.01 °C, over liquid above.
-
-    Evaluated in float64 and returned in the input's dtype: ln p_ws is a sum of terms up to ~40
-    that cancel to ~8, which in float32 costs ~1e-5 relative, and the chord slopes and enthalpy
-    differences downstream amplify that tenfold.
-    """
-    return torch.exp(_ln_sat_vapor_pressure(temp_c)[0]).to(temp_c.dtype)
+    return torch.exp(torch.where(temp_c <= TRIPLE_POINT_WATER_C, ln_ice, ln_liquid)).to(dtype)
 
 
 def hum_ratio_from_vapor_pressure(vapor_pressure_pa: torch.Tensor, pressure_pa: torch.Tensor) -> torch.Tensor:
@@ -133,20 +122,6 @@ def moist_air_enthalpy(temp_c: torch.Tensor, hum_ratio: torch.Tensor) -> torch.T
 def sat_air_enthalpy(temp_c: torch.Tensor, pressure_pa: torch.Tensor) -> torch.Tensor:
     """Enthalpy of saturated air [J/kg_da] at temperature [°C] and pressure [Pa]."""
     return moist_air_enthalpy(temp_c, sat_hum_ratio(temp_c, pressure_pa))
-
-
-def _sat_air_enthalpy_and_slope(temp_c: torch.Tensor, pressure_pa: torch.Tensor
-                                ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(h_sat [J/kg_da], d h_sat / dT [J/kg_da/K]) in float64; the value equals :func:`sat_air_enthalpy`."""
-    ln_pws, dln_pws = _ln_sat_vapor_pressure(temp_c, with_slope=True)
-    vapor = torch.exp(ln_pws)
-    hum_ratio = hum_ratio_from_vapor_pressure(vapor, pressure_pa)
-    # dW/dT of W = r p_ws / (p - p_ws), zero where the floor holds
-    hum_slope = MOLAR_MASS_RATIO_WATER_AIR * pressure_pa / (pressure_pa - vapor) ** 2 * (vapor * dln_pws)
-    hum_slope = torch.where(hum_ratio > MIN_HUM_RATIO, hum_slope, torch.zeros_like(hum_slope))
-    slope = (_DRY_AIR_CP_KJ_KG_K + _VAPOUR_CP_KJ_KG_K * hum_ratio
-             + (_VAPORISATION_KJ_KG + _VAPOUR_CP_KJ_KG_K * temp_c) * hum_slope) * 1000.0
-    return moist_air_enthalpy(temp_c, hum_ratio), slope
 
 
 def moist_air_density(temp_c: torch.Tensor, hum_ratio: torch.Tensor, pressure_pa: torch.Tensor) -> torch.Tensor:
@@ -302,15 +277,35 @@ def rk4_step_at_air(basin_temp_c: torch.Tensor, flow: torch.Tensor, enthalpy: to
                     process_heat_w: torch.Tensor, dt_s: float, params: torch.Tensor) -> torch.Tensor:
     """The RK4 step of physics.physics_step for a given dry-air flow [kg/s] and inlet enthalpy [J/kg_da].
 
-    In "saturated_hot_water" mode with only T_b needing a gradient (the physics residual of
-    training), the step and its derivative dT_new/dT_b are computed together (:class:`_Rk4StepSaturated`)
-    instead of recording ~150 ops for autograd; otherwise autograd differentiates the stages.
+    On CPU in "saturated_hot_water" mode with only T_b needing a gradient (the physics residual
+    of training), the numba kernel :func:`coolingtower_env.physics.rk4_step_and_slope` gives the
+    step and dT_new/dT_b in one pass (:class:`_CompiledRk4Step`), instead of ~150 float64 ops
+    recorded for autograd; otherwise autograd differentiates the torch stages.
     """
     others_need_grad = any(t.requires_grad for t in (flow, enthalpy, pressure_pa, process_heat_w, params))
-    if (int(params[P_HEAT_MODE]) == HEAT_SATURATED_HOT_WATER and basin_temp_c.requires_grad
-            and not others_need_grad and torch.is_grad_enabled()):
-        return _Rk4StepSaturated.apply(basin_temp_c, flow, enthalpy, pressure_pa, process_heat_w, dt_s, params)
+    if (basin_temp_c.requires_grad and torch.is_grad_enabled() and not others_need_grad
+            and basin_temp_c.device.type == "cpu" and basin_temp_c.dtype == torch.float64
+            and int(params[P_HEAT_MODE]) == HEAT_SATURATED_HOT_WATER):
+        return _CompiledRk4Step.apply(basin_temp_c, flow, enthalpy, pressure_pa, process_heat_w, dt_s, params)
     return _rk4_stages(basin_temp_c, flow, enthalpy, pressure_pa, process_heat_w, dt_s, params)
+
+
+class _CompiledRk4Step(torch.autograd.Function):
+    """:func:`_rk4_stages` by the truth's numba kernel, with the gradient w.r.t. T_b only."""
+
+    @staticmethod
+    def forward(ctx, basin_temp_c, flow, enthalpy, pressure_pa, process_heat_w, dt_s, params):  # noqa: D102
+        arrays = [torch.broadcast_to(t, basin_temp_c.shape).contiguous().reshape(-1).numpy()
+                  for t in (basin_temp_c.detach(), flow, enthalpy, pressure_pa, process_heat_w)]
+        temp, slope = np.empty_like(arrays[0]), np.empty_like(arrays[0])
+        physics.rk4_step_and_slope_array(*arrays, float(dt_s), params.numpy(), temp, slope)
+        ctx.save_for_backward(torch.from_numpy(slope).view(basin_temp_c.shape))
+        return torch.from_numpy(temp).view(basin_temp_c.shape)
+
+    @staticmethod
+    def backward(ctx, grad):  # noqa: D102
+        (slope,) = ctx.saved_tensors
+        return grad * slope, None, None, None, None, None, None
 
 
 def _rk4_stages(basin_temp_c: torch.Tensor, flow: torch.Tensor, enthalpy: torch.Tensor, pressure_pa: torch.Tensor,
@@ -328,40 +323,6 @@ def _rk4_stages(basin_temp_c: torch.Tensor, flow: torch.Tensor, enthalpy: torch.
     q4 = heat(basin_temp_c + dt_s * (process_heat_w - q3) * inv_mass)
     mean_heat_w = (q1 + 2.0 * q2 + 2.0 * q3 + q4) / 6.0
     return basin_temp_c + dt_s * (process_heat_w - mean_heat_w) * inv_mass
-
-
-class _Rk4StepSaturated(torch.autograd.Function):
-    """:func:`_rk4_stages` in "saturated_hot_water" mode with dT_new/dT_b by the chain rule through the stages.
-
-    Q_t(T) = m_a (h_sat(T + range) - h_in), so dQ_t/dT = m_a h_sat'(T + range); stage s starts at
-    T_s = T + c_s (Q_p - q_{s-1}) / C, so dT_s/dT = 1 - c_s dq_{s-1}/dT. The value is the same
-    arithmetic as :func:`_rk4_stages`; only T_b gets a gradient.
-    """
-
-    @staticmethod
-    def forward(ctx, basin_temp_c, flow, enthalpy, pressure_pa, process_heat_w, dt_s, params):  # noqa: D102
-        inv_mass = 1.0 / params[P_THERMAL_MASS]
-        half = 0.5 * dt_s
-
-        def heat_and_slope(temp_c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-            leaving, slope = _sat_air_enthalpy_and_slope(temp_c + params[P_RANGE], pressure_pa)
-            return flow * (leaving - enthalpy), flow * slope
-
-        q1, dq1 = heat_and_slope(basin_temp_c)
-        q2, dq2 = heat_and_slope(basin_temp_c + half * (process_heat_w - q1) * inv_mass)
-        dq2 = dq2 * (1.0 - half * inv_mass * dq1)
-        q3, dq3 = heat_and_slope(basin_temp_c + half * (process_heat_w - q2) * inv_mass)
-        dq3 = dq3 * (1.0 - half * inv_mass * dq2)
-        q4, dq4 = heat_and_slope(basin_temp_c + dt_s * (process_heat_w - q3) * inv_mass)
-        dq4 = dq4 * (1.0 - dt_s * inv_mass * dq3)
-        mean_heat_w = (q1 + 2.0 * q2 + 2.0 * q3 + q4) / 6.0
-        ctx.save_for_backward(1.0 - dt_s * inv_mass * (dq1 + 2.0 * dq2 + 2.0 * dq3 + dq4) / 6.0)
-        return basin_temp_c + dt_s * (process_heat_w - mean_heat_w) * inv_mass
-
-    @staticmethod
-    def backward(ctx, grad):  # noqa: D102
-        (slope,) = ctx.saved_tensors
-        return grad * slope, None, None, None, None, None, None
 
 
 def _at_step(value: torch.Tensor, k: int) -> torch.Tensor:

@@ -134,8 +134,9 @@ def test_a_short_seeded_training_run_keeps_its_losses(kind, mode, frame):
     assert len(set(histories[1])) == 13  # the weights moved at every step
 
 
-def test_the_saturated_rk4_slope_equals_autograd_through_the_stages():
-    """rk4_step_at_air's analytic dT_new/dT_b (saturated_hot_water) equals autograd of the same stages."""
+def test_the_compiled_rk4_step_and_slope_equal_autograd_through_the_torch_stages():
+    """The numba step (the truth's arithmetic) and its analytic dT_new/dT_b (saturated_hot_water) equal
+    the torch stages and autograd through them."""
     preset = get_preset("paper")
     assert preset.heat_rejection == "saturated_hot_water"
     params = _physics_params(preset)
@@ -152,11 +153,11 @@ def test_the_saturated_rk4_slope_equals_autograd_through_the_stages():
     fast, stages = basin.clone().requires_grad_(), basin.clone().requires_grad_()
     value = torch_physics.rk4_step_at_air(fast, flow, enthalpy, pressure, heat, 60.0, params)
     reference = torch_physics._rk4_stages(stages, flow, enthalpy, pressure, heat, 60.0, params)
-    assert value.grad_fn is not None and "Rk4StepSaturated" in type(value.grad_fn).__name__
-    assert torch.equal(value, reference)
+    assert value.grad_fn is not None and "CompiledRk4Step" in type(value.grad_fn).__name__
+    torch.testing.assert_close(value, reference, rtol=0, atol=1e-12)  # K, float64 rounding
     value.sum().backward()
     reference.sum().backward()
-    torch.testing.assert_close(fast.grad, stages.grad, rtol=1e-12, atol=0)
+    torch.testing.assert_close(fast.grad, stages.grad, rtol=1e-10, atol=0)
 
 
 def test_training_config_rejects_an_unknown_device_or_engine():
