@@ -60,6 +60,7 @@ import numba
 import numpy as np
 import torch
 import yaml
+from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import RescaleAction
 from gymnasium.wrappers.vector import RescaleAction as VectorRescaleAction
 from stable_baselines3 import PPO, SAC, TD3
@@ -317,8 +318,9 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
     with _compute_threads(threads):
         set_random_seed(seed)
         # training env: the native vector env (made first: bad env kwargs then leave no run dir behind),
-        # actions in [-1, 1], episode statistics, normalisation
-        native = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **train_kwargs)
+        # in SB3's SAME_STEP autoreset, actions in [-1, 1], episode statistics, normalisation
+        native = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point",
+                              autoreset_mode=AutoresetMode.SAME_STEP, **train_kwargs)
         run_dir = _new_run_dir(Path(out) / "logs", algo, env_id)
         params_dir = run_dir / env_id
         vec_env: VecEnv = VecMonitor(SB3VecEnv(VectorRescaleAction(native, _UNIT_LOW, _UNIT_HIGH)),

@@ -14,6 +14,7 @@ from gymnasium.vector.utils import batch_space
 from gymnasium.vector.vector_env import AutoresetMode
 
 from coolingtower_env import physics
+from coolingtower_env.autoreset import add_infos, parse_autoreset_mode, reset_mask_index
 from coolingtower_env.task import TowerTask
 
 
@@ -156,17 +157,44 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` cooling towers stepped together (numba ``prange`` over the sub-envs).
 
     Sub-env i seeded with ``seed + i`` reproduces ``CoolingTowerEnv`` seeded with ``seed + i``
-    bit for bit. Autoreset mode SAME_STEP: a sub-env that truncates is reset within the same
-    ``step``; its last observation is in ``infos["final_obs"]`` (object array, mask
-    ``infos["_final_obs"]``) and that step's info in ``infos["final_info"]``. The other ``infos``
-    entries are arrays over sub-envs holding the step's values for every sub-env.
+    bit for bit in every autoreset mode, and the whole env reproduces Gymnasium's
+    ``SyncVectorEnv`` of single envs (``gym.make_vec(..., vectorization_mode="sync",
+    vector_kwargs={"autoreset_mode": mode})``): observations, rewards, flags and ``infos``.
+
+    ``autoreset_mode`` (an :class:`~gymnasium.vector.AutoresetMode` or its value, also in
+    ``metadata["autoreset_mode"]``):
+
+    - ``NEXT_STEP`` (default): the step after a sub-env's episode ended resets it; that step
+      ignores its action and gives reward 0, ``terminated`` and ``truncated`` False and the reset's
+      observation and infos. The default because it is Gymnasium's (SyncVectorEnv and
+      AsyncVectorEnv default to it) and Gymnasium's observation wrappers (``TransformObservation``,
+      ``NormalizeObservation``, ...) refuse SAME_STEP.
+    - ``SAME_STEP``: a sub-env whose episode ends is reset within the same ``step``; its last
+      observation is in ``infos["final_obs"]`` (object array) and that step's infos in
+      ``infos["final_info"]`` (masks ``_final_obs``, ``_final_info``), its top-level entries are
+      the reset's. SB3 works this way: :class:`coolingtower_env.sb3.SB3VecEnv` requires it.
+    - ``DISABLED``: no automatic reset; reset finished sub-envs with
+      ``reset(options={"reset_mask": mask})`` before the next step (else ``ResetNeeded``).
+
+    ``infos`` are laid out as SyncVectorEnv's: one array over sub-envs per key and a bool mask
+    ``infos["_<key>"]`` of the sub-envs that have it (the others hold zero). ``time`` is a
+    datetime64 array (NaT where masked) where SyncVectorEnv has an object array of the same
+    datetime64 values. Actions of sub-envs being reset are ignored but still checked.
+
+    Args:
+        num_envs: number of sub-envs (towers).
+        autoreset_mode: NEXT_STEP (default), SAME_STEP or DISABLED, as above.
+        **task_kwargs: as CoolingTower-v0 (:class:`coolingtower_env.task.TowerTask`).
     """
 
-    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, **task_kwargs: Any) -> None:
+    def __init__(self, num_envs: int = 1, *, autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+                 **task_kwargs: Any) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
+        self.autoreset_mode = parse_autoreset_mode(autoreset_mode)
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         task_kwargs.pop("render_mode", None)  # the native vector env does not render
         self.num_envs = int(num_envs)
         self.task = TowerTask(**task_kwargs)
@@ -183,9 +211,14 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         self._basin_temp_c = np.zeros(self.num_envs)
         self._steps = np.zeros(self.num_envs, dtype=np.int64)
         self._out = np.empty((self.num_envs, 6))
+        # a reset of some sub-envs (options["reset_mask"]) returns the others' last observations
+        self._observations = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
+        # episodes that ended in the last step: NEXT_STEP resets them in the next, DISABLED waits for reset()
+        self._ended = np.zeros(self.num_envs, dtype=bool)
 
-    def _reset_envs(self, index: np.ndarray, options: dict | None) -> tuple[np.ndarray, np.ndarray]:
-        """Reset sub-envs ``index``; returns their (T_b, dT_b/dt) and stores the start state."""
+    def _reset_envs(self, index: np.ndarray, options: dict | None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Reset sub-envs ``index`` and store their start state; returns their observations and
+        reset infos (arrays over ``index``, the single env's reset info per sub-env)."""
         starts = [self.task.resolve_start(options, self._rngs[i]) for i in index]
         minute = np.array([start[0] for start in starts], dtype=np.int64)
         mid_w = np.full((len(index), 2), 500.0 * self.task.preset.fan_power_max_kw)
@@ -200,7 +233,8 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
                          for j in range(len(index))])
         self._minute[index], self._basin_temp_c[index], self._steps[index] = minute, temp, 0
         self._start_plants(index, minute, temp)
-        return temp, rate
+        infos = {"basin_temp_c": temp, "time": self.task.time_at(minute), "start_minute": minute}
+        return self.task.observe(minute, temp, rate), infos
 
     def _start_plants(self, index: np.ndarray, minute: np.ndarray, basin_temp_c: np.ndarray) -> None:
         """Hook for plants with internal state (the surrogate's model); the truth has none."""
@@ -216,6 +250,10 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
             task.preset.basin_temp_max_c, out)
         return tuple(out[:, j].copy() for j in range(6))
 
+    def _plant_infos(self, fan_kw: np.ndarray) -> dict[str, np.ndarray]:
+        """Hook for a plant's own step infos (arrays over sub-envs, given the applied fans [kW]); the truth has none."""
+        return {}
+
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         if seed is None or isinstance(seed, (int, np.integer)):
             super().reset(seed=None if seed is None else int(seed))
@@ -224,16 +262,24 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds, got {len(seeds)}")
+        options = dict(options or {})
+        reset_mask = options.pop("reset_mask", None)
+        index = np.arange(self.num_envs) if reset_mask is None else reset_mask_index(reset_mask, self.num_envs)
         # like SyncVectorEnv: sub-env i gets seed + i; an unseeded sub-env keeps its generator
-        self._rngs = [self._rngs[i] if s is None else gym.utils.seeding.np_random(int(s))[0]
-                      for i, s in enumerate(seeds)]
-        index = np.arange(self.num_envs)
-        temp, rate = self._reset_envs(index, options)
-        infos = {"basin_temp_c": temp, "time": self.task.time_at(self._minute),
-                 "start_minute": self._minute.copy()}
-        return self.task.observe(self._minute, temp, rate), infos
+        for i in index:
+            if seeds[i] is not None:
+                self._rngs[i] = gym.utils.seeding.np_random(int(seeds[i]))[0]
+        observations, reset_infos = self._reset_envs(index, options)
+        self._observations[index] = observations
+        self._ended[index] = False
+        return self._observations.copy(), add_infos({}, reset_infos, index, self.num_envs)
 
     def step(self, actions):
+        if self.autoreset_mode is AutoresetMode.DISABLED and self._ended.any():
+            ended = np.flatnonzero(self._ended)
+            raise gym.error.ResetNeeded(
+                f"{len(ended)} sub-env(s) ended (first {ended[:5].tolist()}) and autoreset_mode is DISABLED: "
+                "reset them with reset(options={'reset_mask': mask}) before the next step")
         task = self.task
         fan_kw, clipped = task.fan_power_kw(actions, self.num_envs)
         temp, heat, flow, excess_ks, violation_ks, rate = self._advance_plants(fan_kw)
@@ -241,24 +287,47 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         self._minute += task.control_minutes
         self._basin_temp_c[:] = temp
         self._steps += 1
-        infos = {key: np.broadcast_to(value, (self.num_envs, *np.shape(value)[1:])).copy()
-                 if np.ndim(value) else np.full(self.num_envs, value)
-                 for key, value in result.info.items()}
-        infos["time"] = task.time_at(self._minute)
+        step_infos = {key: np.broadcast_to(value, (self.num_envs, *np.shape(value)[1:])).copy()
+                      if np.ndim(value) else np.full(self.num_envs, value)
+                      for key, value in result.info.items()}
+        step_infos["time"] = task.time_at(self._minute)
+        step_infos.update(self._plant_infos(fan_kw))
         observations = task.observe(self._minute, temp, rate)
-        rewards = np.asarray(result.reward, dtype=np.float64)
-        truncations = self._steps >= task.episode_steps
+        rewards = np.array(result.reward, dtype=np.float64)
         terminations = np.zeros(self.num_envs, dtype=bool)
-        done = np.flatnonzero(truncations)
-        if len(done):
-            final_obs = np.full(self.num_envs, None, dtype=object)
-            for i in done:
-                final_obs[i] = observations[i].copy()
-            mask = np.zeros(self.num_envs, dtype=bool)
-            mask[done] = True
-            infos["final_info"] = {**{key: value.copy() for key, value in infos.items()},
-                                   **{f"_{key}": mask.copy() for key in infos}}
-            infos["final_obs"], infos["_final_obs"], infos["_final_info"] = final_obs, mask, mask.copy()
-            new_temp, new_rate = self._reset_envs(done, None)
-            observations[done] = task.observe(self._minute[done], new_temp, new_rate)
+        truncations = self._steps >= task.episode_steps
+        infos = self._autoreset(observations, rewards, terminations, truncations, step_infos)
+        self._observations[:] = observations
         return observations, rewards, terminations, truncations, infos
+
+    def _autoreset(self, observations: np.ndarray, rewards: np.ndarray, terminations: np.ndarray,
+                   truncations: np.ndarray, step_infos: dict[str, np.ndarray]) -> dict[str, Any]:
+        """Apply the autoreset mode to a step's results (the arrays in place); returns the step's infos."""
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP:
+            restart = self._ended
+            rewards[restart], terminations[restart], truncations[restart] = 0.0, False, False
+        elif self.autoreset_mode is AutoresetMode.SAME_STEP:
+            restart = terminations | truncations
+        else:
+            restart = np.zeros(self.num_envs, dtype=bool)
+        index = np.flatnonzero(restart)
+        same_step = self.autoreset_mode is AutoresetMode.SAME_STEP
+        infos = self._final_infos(observations, step_infos, index) if same_step and len(index) else {}
+        add_infos(infos, step_infos, np.flatnonzero(~restart), self.num_envs)
+        if len(index):
+            observations[index], reset_infos = self._reset_envs(index, None)
+            add_infos(infos, reset_infos, index, self.num_envs)
+        self._ended = terminations | truncations
+        return infos
+
+    def _final_infos(self, observations: np.ndarray, step_infos: dict[str, np.ndarray],
+                     index: np.ndarray) -> dict[str, Any]:
+        """SAME_STEP's record of the sub-envs ``index`` whose episodes end in this step, before their
+        reset: ``final_obs`` (an object array of observations) and ``final_info``, with masks."""
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for i in index:
+            final_obs[i] = observations[i].copy()
+        mask = np.zeros(self.num_envs, dtype=bool)
+        mask[index] = True
+        return {"final_obs": final_obs, "_final_obs": mask,
+                "final_info": add_infos({}, step_infos, index, self.num_envs), "_final_info": mask.copy()}

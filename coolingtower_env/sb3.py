@@ -1,7 +1,9 @@
 """Stable-Baselines3 ``VecEnv`` adapter for native Gymnasium vector envs (SAME_STEP autoreset).
 
-SB3 expects ``done = terminated or truncated``, the last observation of a finished
-episode in ``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]``.
+SB3 resets a finished sub-env within the step (Gymnasium's SAME_STEP mode) and expects
+``done = terminated or truncated``, the last observation of a finished episode in
+``infos[i]["terminal_observation"]`` and ``infos[i]["TimeLimit.truncated"]``; the other entries
+of a finished sub-env's info are its last step's (Gymnasium's ``infos["final_info"]``).
 Copying every info array into thousands of per-env dicts each step would cost more than
 the physics, so only the keys named in ``info_keys`` are copied. Wrap the adapter in
 SB3's ``VecMonitor`` for episode statistics.
@@ -22,15 +24,17 @@ class SB3VecEnv(VecEnv):
     """Present a Gymnasium ``VectorEnv`` (autoreset SAME_STEP) as an SB3 ``VecEnv``.
 
     Args:
-        vector_env: e.g. ``gym.make_vec("CoolingTower-v0", num_envs=64, vectorization_mode="vector_entry_point")``
-            or a :class:`coolingtower_env.CoolingTowerVectorEnv` directly.
+        vector_env: a vector env in SAME_STEP mode, e.g. ``gym.make_vec("CoolingTower-v0", num_envs=64,
+            vectorization_mode="vector_entry_point", autoreset_mode=AutoresetMode.SAME_STEP)``
+            (the native envs default to Gymnasium's NEXT_STEP).
         info_keys: names of ``infos`` entries copied into each per-env info dict.
     """
 
     def __init__(self, vector_env: gym.vector.VectorEnv, info_keys: Sequence[str] = ()) -> None:
         mode = vector_env.metadata.get("autoreset_mode")
         if mode != AutoresetMode.SAME_STEP:
-            raise ValueError(f"vector_env must autoreset in SAME_STEP mode, got {mode!r}")
+            raise ValueError(f"vector_env must autoreset in SAME_STEP mode (make it with "
+                             f"autoreset_mode=AutoresetMode.SAME_STEP), got autoreset_mode {mode!r}")
         self.vector_env = vector_env
         self.info_keys = tuple(info_keys)
         super().__init__(vector_env.num_envs, vector_env.single_observation_space,
@@ -55,14 +59,16 @@ class SB3VecEnv(VecEnv):
     def step_wait(self):
         observations, rewards, terminations, truncations, infos = self.vector_env.step(self._actions)
         dones = terminations | truncations
-        env_infos = [self._env_info(infos, i) for i in range(self.num_envs)]
+        final_info = infos.get("final_info", {})
+        env_infos = [self._env_info(final_info if done else infos, i) for i, done in enumerate(dones.tolist())]
         for i in np.flatnonzero(dones):
             env_infos[i]["terminal_observation"] = infos["final_obs"][i]
             env_infos[i]["TimeLimit.truncated"] = bool(truncations[i] and not terminations[i])
         return observations, rewards.astype(np.float32), dones, env_infos
 
     def _env_info(self, infos: dict[str, Any], i: int) -> dict[str, Any]:
-        return {key: infos[key][i] for key in self.info_keys if key in infos}
+        """The ``info_keys`` entries sub-env ``i`` has (mask ``infos["_<key>"]``) in Gymnasium's vector infos."""
+        return {key: infos[key][i] for key in self.info_keys if key in infos and infos[f"_{key}"][i]}
 
     def close(self) -> None:
         self.vector_env.close()

@@ -230,13 +230,20 @@ class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
     """``num_envs`` surrogate towers advanced by one compiled call per control step.
 
     Sub-env i seeded with ``seed + i`` reproduces :class:`CoolingTowerSurrogateEnv` seeded with
-    ``seed + i`` bit for bit (same kernel per tower). Autoreset SAME_STEP, infos as the truth's
-    vector env plus ``outside_training_range``.
+    ``seed + i`` bit for bit (same kernel per tower). Autoreset modes (default NEXT_STEP,
+    Gymnasium's, so that its vector wrappers apply; SAME_STEP for SB3) and infos are the truth's
+    vector env's (:class:`~coolingtower_env.cooling_tower.CoolingTowerVectorEnv`), plus
+    ``outside_training_range``.
+
+    Args:
+        num_envs: number of towers.
+        model_path, input_set: as :class:`CoolingTowerSurrogateEnv`.
+        **kwargs: ``autoreset_mode`` and the task's kwargs, as the truth's vector env.
     """
 
     def __init__(self, num_envs: int = 1, model_path: str | os.PathLike[str] | None = None,
-                 input_set: str = "weather", **task_kwargs: Any) -> None:
-        super().__init__(num_envs=num_envs, **task_kwargs)
+                 input_set: str = "weather", **kwargs: Any) -> None:
+        super().__init__(num_envs=num_envs, **kwargs)
         self.model = load_env_model(model_path, self.task, input_set)
         self.plant = SurrogatePlant(self.model, self.task, self.num_envs)
 
@@ -246,11 +253,5 @@ class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
     def _advance_plants(self, fan_kw: np.ndarray) -> tuple[np.ndarray, ...]:
         return self.plant.advance(self._basin_temp_c, fan_kw, self._minute)
 
-    def step(self, actions):
-        observations, rewards, terminations, truncations, infos = super().step(actions)
-        flags = self.plant.outside_training_range(infos["fan_power_kw"])
-        infos["outside_training_range"] = flags
-        if "final_info" in infos:
-            infos["final_info"]["outside_training_range"] = flags.copy()
-            infos["final_info"]["_outside_training_range"] = infos["_final_obs"].copy()
-        return observations, rewards, terminations, truncations, infos
+    def _plant_infos(self, fan_kw: np.ndarray) -> dict[str, np.ndarray]:
+        return {"outside_training_range": self.plant.outside_training_range(fan_kw)}
