@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
+from gymnasium.vector import AutoresetMode
 from stable_baselines3 import PPO
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
@@ -83,7 +84,8 @@ def test_step_bookkeeping_follows_the_basin_balance(model_path):
 def test_deterministic_and_vector_equals_single_envs_bit_for_bit(model_path, n_envs):
     n_steps = 110  # past the 96-step episode end: autoreset included
     actions = _random_actions(n_steps, (n_envs, 2))
-    vector = gym.make_vec(SURROGATE, num_envs=n_envs, vectorization_mode="vector_entry_point", model_path=model_path)
+    vector = gym.make_vec(SURROGATE, num_envs=n_envs, vectorization_mode="vector_entry_point", model_path=model_path,
+                          autoreset_mode=AutoresetMode.SAME_STEP)  # the single envs below reset within the step
     obs_v, _ = vector.reset(seed=10)
     trajectory_v = [obs_v]
     for action in actions:
@@ -154,7 +156,8 @@ def test_bundled_model_tracks_the_truth_over_a_day():
 
 @pytest.mark.parametrize("env_id", [TRUTH, SURROGATE])
 def test_code_written_for_the_truth_runs_unchanged_on_the_surrogate(env_id):
-    vec_env = SB3VecEnv(gym.make_vec(env_id, num_envs=4, vectorization_mode="vector_entry_point"))
+    vec_env = SB3VecEnv(gym.make_vec(env_id, num_envs=4, vectorization_mode="vector_entry_point",
+                                     autoreset_mode=AutoresetMode.SAME_STEP))
     model = PPO("MlpPolicy", vec_env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
     model.learn(256)
     action, _ = model.predict(vec_env.reset(), deterministic=True)

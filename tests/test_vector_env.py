@@ -1,10 +1,12 @@
-"""The native vector env: bit-equal to single envs, SAME_STEP autoreset, and the SB3 adapter."""
+"""The native vector env: bit-equal to single envs, SAME_STEP autoreset, and the SB3 adapter
+(the other autoreset modes: test_vector_autoreset.py)."""
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import VecMonitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 import coolingtower_env  # noqa: F401
 from coolingtower_env import CoolingTowerVectorEnv
@@ -14,7 +16,9 @@ N_ENVS = 6
 
 
 def make_vec(env_id="CoolingTower-v0", num_envs=N_ENVS, **kwargs):
-    return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
+    """The native vector env in SAME_STEP autoreset (this file's tests rely on it; SB3 needs it)."""
+    return gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point",
+                        autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
 
 
 @pytest.mark.parametrize("env_id, kwargs", [("CoolingTower-v0", {}), ("CoolingTowerDiscrete-v0", {}),
@@ -36,8 +40,10 @@ def test_vector_env_reproduces_single_envs_bit_for_bit(env_id, kwargs):
         for i, env in enumerate(singles):
             obs, reward, terminated, truncated, info = env.step(actions[i])
             assert reward == rew_vec[i] and terminated == term_vec[i] and truncated == trunc_vec[i]
-            assert info["basin_temp_c"] == info_vec["basin_temp_c"][i]
-            assert info["action_clipped"] == info_vec["action_clipped"][i]
+            # as in SyncVectorEnv, a sub-env reset within the step has that step's infos in final_info
+            step_info = info_vec["final_info"] if truncated else info_vec
+            assert info["basin_temp_c"] == step_info["basin_temp_c"][i]
+            assert info["action_clipped"] == step_info["action_clipped"][i]
             if truncated:
                 n_resets += 1
                 assert np.array_equal(info_vec["final_obs"][i], obs)
@@ -50,7 +56,7 @@ def test_vector_env_reproduces_single_envs_bit_for_bit(env_id, kwargs):
 
 def test_vector_env_metadata_spaces_and_errors():
     vector = make_vec()
-    assert vector.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    assert vector.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     assert vector.observation_space.shape == (N_ENVS, 12)
     assert vector.action_space.shape == (N_ENVS, 2)
     vector.reset(seed=0)
@@ -102,3 +108,36 @@ def test_ppo_learns_a_few_steps_on_the_adapter():
     model.learn(total_timesteps=256)
     action, _ = model.predict(sb3_env.reset(), deterministic=True)
     assert action.shape == (4, 2)
+
+
+def test_sb3_adapter_refuses_a_vector_env_in_another_autoreset_mode():
+    with pytest.raises(ValueError, match="SAME_STEP.*got autoreset_mode <AutoresetMode.NEXT_STEP"):
+        SB3VecEnv(gym.make_vec("CoolingTower-v0", num_envs=2, vectorization_mode="vector_entry_point"))
+
+
+def test_sb3_adapter_equals_sb3s_own_dummy_vec_env_of_single_envs():
+    """SB3 sees through the adapter exactly what its DummyVecEnv of single envs shows it (SAME_STEP
+    autoreset, terminal observations, the last step's info of a finished sub-env), bit for bit."""
+    info_keys = ("cost_eur", "basin_temp_c", "start_minute")
+    adapter = SB3VecEnv(make_vec(episode_days=0.25), info_keys=info_keys)
+    reference = DummyVecEnv([lambda: gym.make("CoolingTower-v0", episode_days=0.25) for _ in range(N_ENVS)])
+    for env in (adapter, reference):
+        env.seed(21)
+    np.testing.assert_array_equal(adapter.reset(), reference.reset())
+    actions = np.random.default_rng(2).uniform(-10.0, 260.0, (50, N_ENVS, 2)).astype(np.float32)
+    n_done = 0
+    for action in actions:
+        obs, rewards, dones, infos = adapter.step(action)
+        obs_ref, rewards_ref, dones_ref, infos_ref = reference.step(action)
+        np.testing.assert_array_equal(obs, obs_ref)
+        assert rewards.tobytes() == rewards_ref.tobytes() and np.array_equal(dones, dones_ref)
+        for info, info_ref, done in zip(infos, infos_ref, dones):
+            # DummyVecEnv sets TimeLimit.truncated on every step, the adapter where SB3 reads it (done)
+            keys = (*info_keys, "TimeLimit.truncated") if done else info_keys
+            expected = {key: info_ref[key] for key in keys if key in info_ref}
+            assert {key: value for key, value in info.items() if key != "terminal_observation"} == expected
+            if "terminal_observation" in info_ref:
+                np.testing.assert_array_equal(info["terminal_observation"], info_ref["terminal_observation"])
+            assert ("terminal_observation" in info) == ("terminal_observation" in info_ref)
+        n_done += int(dones.sum())
+    assert n_done == 2 * N_ENVS
