@@ -146,7 +146,8 @@ def _train_surrogate(args: argparse.Namespace) -> int:
 
     torch.set_num_threads(args.threads)
     given = {name: getattr(args, name) for name in TRAINING_OPTIONS if getattr(args, name) is not None}
-    config = TrainingConfig(**given, seed=args.seed, torch_threads=args.threads, progress=args.progress)
+    config = TrainingConfig(**given, seed=args.seed, torch_threads=args.threads, device=args.device,
+                            progress=args.progress)
     summary = train_surrogate(args.model, out_dir=args.out, data=args.data, simulate=args.simulate,
                               schedule=args.schedule, months=args.months, start=args.start, data_seed=args.data_seed,
                               input_set=args.inputs, preset=args.preset, validate_days=args.validate_days,
@@ -195,11 +196,22 @@ def _evaluate_surrogate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _int_list(option: str, text: str) -> list[int]:
+    """``"1,3"`` -> [1, 3]; ValueError names the option."""
+    try:
+        return [int(part) for part in text.split(",")]
+    except ValueError:
+        raise ValueError(f"{option} must be comma-separated integers, got {text!r}") from None
+
+
 def _study(args: argparse.Namespace) -> int:
     from surrogates.study import run_study
     from surrogates.study.report import write_report
 
-    results = run_study(args.out, quick=args.quick, workers=args.workers, seed=args.seed, ray_address=args.ray)
+    results = run_study(args.out, quick=args.quick, workers=args.workers, seed=args.seed, ray_address=args.ray,
+                        lbfgs_max_evaluations=args.lbfgs_evaluations,
+                        periods_months=None if args.periods is None else _int_list("--periods", args.periods),
+                        models=None if args.models is None else args.models.split(","))
     report = write_report(args.out)
     means = results.groupby(["model", "horizon_min"])["mae_k"].mean().unstack()
     print(f"mean free-run MAE [K] per model and horizon [min] ({len(results)} rows):")
@@ -232,6 +244,8 @@ def add_surrogate_commands(commands) -> None:
                            help="see surrogates.training.TrainingConfig (default: the paper's budget)")
     train.add_argument("--seed", type=int, default=0, help="weight init and window sampling")
     train.add_argument("--threads", type=int, default=1, help="torch threads (default 1, fastest here)")
+    train.add_argument("--device", default="cpu",
+                       help="torch device to train on, e.g. cuda (default cpu; the model is saved from CPU)")
     train.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     train.add_argument("--out", required=True, help="output directory")
     train.set_defaults(handler=_train_surrogate)
@@ -314,6 +328,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="run the jobs as Ray tasks: 'local' starts a local Ray, else a cluster address "
                             "('auto', 'ray://host:10001'); needs the ray extra")
     study.add_argument("--seed", type=int, default=0, help="data seed")
+    study.add_argument("--lbfgs-evaluations", type=int, default=None,
+                       help="L-BFGS budget instead of the study's (the budget check; use another --out)")
+    study.add_argument("--periods", default=None, help="training periods [months] to run, e.g. 7 (default: all)")
+    study.add_argument("--models", default=None, help="comma-separated study models to run (default: all)")
     study.set_defaults(handler=_study)
     return parser
 

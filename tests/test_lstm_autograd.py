@@ -172,3 +172,19 @@ def test_unroll_rejects_an_unknown_engine():
     features, measured = _random_windows(torch.Generator().manual_seed(0), batch=2, minutes=10)
     with pytest.raises(ValueError, match="engine must be one of"):
         model.unroll(features, measured, 5, engine="jit")
+
+
+def test_train_surrogate_takes_a_device(tmp_path, capsys):
+    """--device reaches TrainingConfig (recorded in the summary); a bad one is refused with the field named."""
+    import json
+
+    from agents.cli import main
+
+    out = tmp_path / "wf"
+    tiny = ["--simulate", "--months", "0.03", "--validate-days", "0.2", "--adam-iterations", "3",
+            "--lbfgs-evaluations", "2", "--no-progress"]
+    assert main(["train-surrogate", *tiny, "--device", "cpu", "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["config"]["device"] == "cpu"
+    assert main(["train-surrogate", *tiny, "--device", "gpu0", "--out", str(tmp_path / "bad")]) == 2
+    assert "TrainingConfig.device" in capsys.readouterr().err
+    assert not (tmp_path / "bad" / "model.safetensors").exists()

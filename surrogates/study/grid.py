@@ -77,7 +77,7 @@ DATA_START = "2017-01-01"
 NOISE_STD_K = 0.05
 
 FULL_CONFIG = TrainingConfig(adam_iterations=1000, adam_plateau_window=50, adam_plateau_patience=4,
-                             adam_plateau_min_improvement=0.005, lbfgs_max_evaluations=60, batch_windows=128,
+                             adam_plateau_min_improvement=0.005, lbfgs_max_evaluations=1000, batch_windows=128,
                              lbfgs_windows=1024, progress=False)
 FREE_RUN_ADAM_ITERATIONS = 500
 """Adam budget of the free-run PhyLSTM_WF in the full study (its curriculum spans it)."""
@@ -329,7 +329,8 @@ def _ray_results(jobs: list[StudyJob], config: TrainingConfig, data_path: Path, 
 
 
 def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, seed: int = 0,
-              ray_address: str | None = None) -> pd.DataFrame:
+              ray_address: str | None = None, lbfgs_max_evaluations: int | None = None,
+              periods_months: Iterable[int] | None = None, models: Iterable[str] | None = None) -> pd.DataFrame:
     """Run the walk-forward grid into ``out_dir`` (resumable) and return the tidy results.
 
     Writes ``data.parquet`` (once; reused), ``jobs/*.json``, ``results.csv`` with
@@ -339,17 +340,29 @@ def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, see
     ``ray_address`` runs them as Ray tasks instead: ``"local"`` starts a local Ray with
     ``workers`` CPUs, anything else is passed to ``ray.init(address=...)`` (``"auto"``,
     ``"ray://host:10001"``); the cluster's workers must have ``coolingtower`` installed.
+
+    The budget check of the report reruns part of the grid at another L-BFGS budget:
+    ``lbfgs_max_evaluations`` replaces the config's, and ``periods_months`` / ``models`` (default
+    the whole grid of the mode) pick the jobs; use another ``out_dir`` for it.
     """
     _check_int("workers", workers, 1)
     _check_int("seed", seed, 0)
+    if lbfgs_max_evaluations is not None:
+        _check_int("lbfgs_max_evaluations", lbfgs_max_evaluations, 0)
+    unknown = sorted(set(models or ()) - set(MODELS))
+    if unknown:
+        raise ValueError(f"models must be among {list(MODELS)}, got {unknown}")
     if ray_address is not None and (not isinstance(ray_address, str) or not ray_address):
         raise ValueError(f"ray_address must be a non-empty str or None, got {ray_address!r}")
     out = Path(out_dir)
     periods, n_folds = (QUICK_PERIODS_MONTHS, QUICK_N_FOLDS) if quick else (PERIODS_MONTHS, N_FOLDS)
     config = QUICK_CONFIG if quick else FULL_CONFIG
-    jobs = study_jobs(periods, n_folds)
-    # the full grid (335 days) fits in the year; never simulate less than that the jobs need
+    if lbfgs_max_evaluations is not None:
+        config = dataclasses.replace(config, lbfgs_max_evaluations=lbfgs_max_evaluations)
+    # the data cover the whole grid of the mode, so a subset's folds are the grid's folds
     days = study_days(periods, n_folds) if quick else max(YEAR_DAYS, study_days(periods, n_folds))
+    jobs = study_jobs(periods if periods_months is None else periods_months, n_folds,
+                      MODELS if models is None else models)
     data_path = out / "data.parquet"
     _study_data(data_path, days, seed)
 
