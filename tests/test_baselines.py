@@ -20,6 +20,7 @@ from agents.baselines import (
 )
 from agents.evaluation import evaluate_baselines, run_controller
 from agents.kpi import EpisodeLog, kpi_table, kpis, ratios_to_reference
+from helpers import assert_acted_in_range, run_recorded
 
 
 @pytest.fixture(scope="module")
@@ -104,12 +105,16 @@ def test_bad_inputs_name_what_is_wrong(env):
 
 
 def test_discrete_env_gets_nearest_level_indices():
+    """A controller's kW go to the nearest of the paper's levels; over a day the env applies
+    exactly the level nearest to what the thermostat asked for (150 kW high, 25 kW low -> off)."""
     env = gym.make("CoolingTowerDiscrete-v0")
     spec = control_spec(env)
     assert spec.discrete_levels_kw == (0.0, 100.0, 150.0, 200.0, 250.0)
     assert to_env_action(spec, np.array([140.0, 260.0])).tolist() == [2, 4]
-    log = run_controller(env, make_baseline("thermostat", env), start="2017-03-06", days=1)
-    assert set(np.unique(log.column("fan1_kw"))) <= set(spec.discrete_levels_kw)
+    log, actions = run_recorded(env, make_baseline("thermostat", env), start="2017-03-06", days=1)
+    assert set(np.unique(actions)) == {25.0, 150.0}  # the thermostat switched both ways this March day
+    assert_acted_in_range(env, log, actions, "thermostat")
+    assert set(np.unique(log.column("fan1_kw"))) == {0.0, 150.0}
     env.close()
 
 
@@ -182,9 +187,8 @@ def test_every_controller_runs_on_truth_and_surrogate(env_id):
     env = gym.make(env_id)
     for name in baseline_names():
         kwargs = {"horizon_h": 2.0, "max_iterations": 3, "first_iterations": 5} if name == "mpc" else {}
-        log = run_controller(env, make_baseline(name, env, **kwargs), start="2017-10-11", days=0.5, name=name)
+        log, actions = run_recorded(env, make_baseline(name, env, **kwargs), start="2017-10-11", days=0.5, name=name)
         assert len(log) == 48, name
         assert np.all(np.isfinite(log.column("basin_temp_c"))), name
-        fans = np.concatenate([log.column("fan1_kw"), log.column("fan2_kw")])
-        assert np.all((fans >= 0.0) & (fans <= 250.0)), name
+        assert_acted_in_range(env, log, actions, name)
     env.close()

@@ -11,6 +11,7 @@ from agents.baselines import ConstantPower, Controller, make_baseline
 from agents.evaluation import run_controller
 from agents.kpi import kpis
 from agents.mpc import ModelPredictiveControl
+from helpers import assert_acted_in_range, run_recorded
 
 
 @pytest.fixture(scope="module")
@@ -56,21 +57,27 @@ def test_plan_improves_on_its_start(env):
 
 
 def test_a_day_of_mpc_beats_the_thermostat_and_the_best_constant_power(env):
+    """The MPC's total cost (minus its reward: energy cost plus band penalty) is at least 5 % below
+    the thermostat's and the best constant power's, with no more time outside the band.
+    (Measured on this day: 11 % below the thermostat, 14 % below the best constant.)"""
     mpc = ModelPredictiveControl(env, horizon_h=4.0, max_iterations=10, first_iterations=30)
     assert isinstance(mpc, Controller)
     result = kpis(run_controller(env, mpc, start="2017-03-06", days=1))
     thermostat = kpis(run_controller(env, make_baseline("thermostat", env), start="2017-03-06", days=1))
     best_constant = max(kpis(run_controller(env, ConstantPower(env, fraction), start="2017-03-06", days=1))["reward_sum"]
                         for fraction in (0.3, 0.4, 0.5))
-    assert result["reward_sum"] > 1.05 * thermostat["reward_sum"]  # rewards are negative costs
-    assert result["reward_sum"] > 1.05 * best_constant
+    mpc_cost, thermostat_cost, best_constant_cost = -result["reward_sum"], -thermostat["reward_sum"], -best_constant
+    assert 0.0 < mpc_cost < 0.95 * thermostat_cost
+    assert mpc_cost < 0.95 * best_constant_cost
     assert result["violation_kh"] <= thermostat["violation_kh"] + 1e-3
 
 
 def test_runs_on_the_discrete_env():
+    """On CoolingTowerDiscrete-v0 the MPC still plans in kW inside [0, P_max]; the env applies the nearest level."""
     env = gym.make("CoolingTowerDiscrete-v0")
     mpc = ModelPredictiveControl(env, horizon_h=2.0, max_iterations=3, first_iterations=5)
-    log = run_controller(env, mpc, start="2017-07-01", days=0.25)
+    log, actions = run_recorded(env, mpc, start="2017-07-01", days=0.25)
+    assert_acted_in_range(env, log, actions, "mpc")
     assert set(np.unique(log.column("fan1_kw"))) <= {0.0, 100.0, 150.0, 200.0, 250.0}
 
 

@@ -18,9 +18,9 @@ import yaml
 from tqdm import TqdmExperimentalWarning
 
 import agents.rl as rl
-from agents.baselines import control_spec
 from agents.cli import main
 from agents.evaluation import EVALUATION_DAYS, evaluate_on_days, run_controller
+from helpers import assert_acted_in_range, run_recorded
 
 ENV_ID = "CoolingTower-v0"
 # tiny budgets: one PPO rollout of 2 envs x 96 steps, an evaluation and a checkpoint along the way
@@ -99,11 +99,10 @@ def test_saved_agent_evaluates_like_a_baseline(ppo_run, truth_env):
     controller = rl.load_agent(ppo_run)
     assert controller.name == f"ppo-{ENV_ID}_1"
     assert controller.vec_normalize is not None and not controller.vec_normalize.training
-    log = run_controller(truth_env, controller, start="2017-07-11", days=1.0, name=controller.name)
-    fans = np.column_stack([log.column("fan1_kw"), log.column("fan2_kw")])
-    p_max = control_spec(truth_env).fan_power_max_kw
-    assert fans.shape == (96, 2) and np.all((fans >= 0.0) & (fans <= p_max))
-    assert np.ptp(fans) > 0.0, "the policy should react to its observations"
+    log, actions = run_recorded(truth_env, controller, start="2017-07-11", days=1.0, name=controller.name)
+    assert len(log) == 96
+    assert_acted_in_range(truth_env, log, actions, controller.name)
+    assert np.ptp(actions) > 0.0, "the policy should react to its observations"
     per_day, _ = evaluate_on_days(truth_env, controller, EVALUATION_DAYS[:2], name=controller.name)
     assert [day["steps"] for day in per_day] == [96, 96]
     # the same agent runs unchanged on the surrogate env
@@ -156,9 +155,8 @@ def test_off_policy_algorithms_train_and_reload(tmp_path, truth_env, algo, extra
     assert config["learning_starts"] == 32 and config["n_envs"] == 2
     controller = rl.load_agent(run_dir)
     assert type(controller.model).__name__ == algo.upper()
-    log = run_controller(truth_env, controller, start="2017-10-11", days=0.25)
-    fans = np.column_stack([log.column("fan1_kw"), log.column("fan2_kw")])
-    assert np.all((fans >= 0.0) & (fans <= 250.0))
+    log, actions = run_recorded(truth_env, controller, start="2017-10-11", days=0.25)
+    assert_acted_in_range(truth_env, log, actions, algo)
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -236,9 +234,8 @@ def test_rl_zoo3_trains_with_the_shipped_config_and_the_run_loads(tmp_path, trut
     controller = rl.load_agent(run_dir)  # no agent.json: the kW bounds come from the env its config builds
     assert controller.vec_normalize is not None
     np.testing.assert_array_equal(controller.high_kw, [250.0, 250.0])
-    log = run_controller(truth_env, controller, start="2017-01-09", days=0.25)
-    fans = np.column_stack([log.column("fan1_kw"), log.column("fan2_kw")])
-    assert np.all((fans >= 0.0) & (fans <= 250.0))
+    log, actions = run_recorded(truth_env, controller, start="2017-01-09", days=0.25)
+    assert_acted_in_range(truth_env, log, actions, "rl_zoo3")
 
 
 def test_zoo_hyperparams_are_the_train_agent_defaults():

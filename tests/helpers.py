@@ -1,0 +1,96 @@
+"""Checks shared by several test files (not a test module: pytest collects only ``test_*.py``).
+
+- :func:`run_recorded` / :func:`assert_acted_in_range`: a controller's *own* fan powers, taken
+  before the env sees them. The env clips out-of-range actions (and logs the clipped power), so
+  a range check on the logged ``fan1_kw`` / ``fan2_kw`` could never fail.
+- :func:`checker_warnings`: the warnings of Gymnasium's and SB3's env checkers, per checker.
+- :func:`actor_parameters` / :func:`assert_ppo_trained`: that a short PPO run really trained.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+from agents.baselines import Controller, control_spec
+from agents.evaluation import run_controller
+from agents.kpi import EpisodeLog
+
+ACTION_SPACE_ADVICE = "symmetric and normalized"
+"""The one warning both checkers give (README): the action is in kW, not [-1, 1]."""
+
+
+class _Recorder:
+    """A controller that passes ``act`` through and keeps every fan-power vector [kW] it returned."""
+
+    def __init__(self, controller: Controller) -> None:
+        self.controller = controller
+        self.actions: list[np.ndarray] = []
+
+    def reset(self) -> None:
+        self.controller.reset()
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        action = np.asarray(self.controller.act(obs, info), dtype=np.float64)
+        self.actions.append(action.copy())
+        return action
+
+
+def run_recorded(env: Any, controller: Controller, **kwargs: Any) -> tuple[EpisodeLog, np.ndarray]:
+    """:func:`~agents.evaluation.run_controller` plus the controller's own actions, shape (steps, n_fans) [kW]."""
+    recorder = _Recorder(controller)
+    log = run_controller(env, recorder, **kwargs)
+    return log, np.array(recorder.actions)
+
+
+def assert_acted_in_range(env: Any, log: EpisodeLog, actions: np.ndarray, name: str = "") -> None:
+    """The controller asked for fan powers inside [0, P_max], and the env applied exactly those.
+
+    On a Box env the logged powers are the asked ones in float32 (so nothing was clipped); on a
+    MultiDiscrete env they are the level nearest to each asked power.
+    """
+    spec = control_spec(env)
+    assert actions.shape == (len(log), spec.n_fans), name
+    assert np.all((actions >= 0.0) & (actions <= spec.fan_power_max_kw)), (name, actions.min(), actions.max())
+    applied = np.column_stack([log.column("fan1_kw"), log.column("fan2_kw")])
+    if spec.discrete_levels_kw is None:
+        expected = actions.astype(np.float32)
+    else:
+        levels = np.asarray(spec.discrete_levels_kw)
+        expected = levels[np.abs(actions[..., None] - levels).argmin(axis=-1)]
+    np.testing.assert_array_equal(applied, expected, err_msg=name)
+
+
+def checker_warnings(make_env) -> dict[str, list[str]]:
+    """The warning messages of each env checker on a fresh ``make_env()`` (unwrapped), by checker."""
+    messages = {}
+    for checker, run in (("gymnasium", lambda env: gym_check_env(env, skip_render_check=False)),
+                         ("sb3", sb3_check_env)):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            warnings.simplefilter("ignore", ResourceWarning)  # files other tests left to the garbage collector
+            run(make_env().unwrapped)
+        messages[checker] = [str(warning.message) for warning in caught]
+    return messages
+
+
+def actor_parameters(model: Any) -> dict[str, torch.Tensor]:
+    """A copy of the policy (actor) parameters of an SB3 PPO model: its policy net, action head, log-std."""
+    return {name: value.detach().clone() for name, value in model.policy.named_parameters()
+            if name.startswith(("mlp_extractor.policy_net", "action_net", "log_std"))}
+
+
+def assert_ppo_trained(model: Any, initial_actor: dict[str, torch.Tensor], timesteps: int) -> None:
+    """``model.learn(timesteps)`` ran: it took the steps, its last rollout holds finite negative costs
+    (the "cost" reward), and gradient steps moved the actor away from its initial parameters."""
+    assert model.num_timesteps == timesteps
+    rewards = model.rollout_buffer.rewards
+    assert np.all(np.isfinite(rewards)) and np.all(rewards < 0.0), (rewards.min(), rewards.max())
+    after = actor_parameters(model)
+    assert set(after) == set(initial_actor) and after
+    assert any(not torch.equal(after[name], initial_actor[name]) for name in after), "PPO never updated its policy"
