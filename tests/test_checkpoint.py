@@ -62,15 +62,17 @@ def saved(tmp_path, frame):
 
 @pytest.mark.parametrize("kind", list(KINDS) + ["GreyBox"])
 def test_round_trip_every_kind(kind, frame, weather, tmp_path):
+    """save -> load gives the same model (class, metadata, bit-equal predictions), with or without
+    naming the kind the file holds."""
     model = _model(kind, frame)
     path = surrogates.save(model, tmp_path / f"{kind}.safetensors")
-    loaded = surrogates.load(path)
+    assert type(surrogates.load(path)) is type(model)
+    loaded = surrogates.load(path, kind=kind)
     assert type(loaded) is type(model)
     np.testing.assert_array_equal(_predict(loaded, frame, weather), _predict(model, frame, weather))
     if kind != "GreyBox":
         assert loaded.normalization == model.normalization and loaded.preset is model.preset
         assert loaded.training_info == model.training_info and loaded.input_set == "weather"
-    assert surrogates.load(path, kind=kind) is not None
 
 
 def test_metadata_describes_the_model(saved):

@@ -6,11 +6,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pandas as pd
 import pytest
 
+from agents.baselines import make_baseline
 from agents.cli import main
 from coolingtower_env.datagen import load_dataset
+from helpers import run_recorded
 
 
 def test_simulate_writes_a_dataset_with_metadata(tmp_path, capsys):
@@ -97,10 +101,19 @@ def test_train_surrogate_predict_and_evaluate_surrogate(tmp_path, capsys):
     assert main(["evaluate-surrogate", "--model", str(out / "model.safetensors"), "--days", "2017-03-01",
                  "--length-days", "0.25", "--sequences", "random,thermostat", "--out", str(tmp_path / "cmp")]) == 0
     assert "| random |" in capsys.readouterr().out
-    metrics = pd.read_csv(tmp_path / "cmp" / "metrics.csv")
-    assert metrics["sequence"].tolist() == ["random", "thermostat"]
-    assert (metrics["mae_basin_temp_k_run"] >= 0).all()
+    metrics = pd.read_csv(tmp_path / "cmp" / "metrics.csv").set_index("sequence")
+    assert metrics.index.tolist() == ["random", "thermostat"]
     assert (tmp_path / "cmp" / "overlay_random.png").is_file()
+    # the thermostat row, recomputed: the thermostat on the truth, its actions replayed on the surrogate
+    truth = gym.make("CoolingTower-v0")
+    truth_log, actions = run_recorded(truth, make_baseline("thermostat", truth), start="2017-03-01", days=0.25)
+    surrogate = gym.make("CoolingTowerSurrogate-v0", model_path=out / "model.safetensors")
+    surrogate.reset(options={"start": "2017-03-01"})
+    predicted = [surrogate.step(action.astype(np.float32))[4]["basin_temp_c"] for action in actions]
+    error = np.abs(truth_log.column("basin_temp_c") - np.array(predicted))
+    assert error.mean() > 0.0  # 5 Adam iterations do not make a perfect model
+    assert metrics.loc["thermostat", "mae_basin_temp_k_run"] == pytest.approx(error.mean(), rel=1e-9)
+    assert metrics.loc["thermostat", "mae_basin_temp_k_1h"] == pytest.approx(error[:4].mean(), rel=1e-9)
 
 
 def test_train_surrogate_refuses_bad_input(tmp_path, capsys):

@@ -1,20 +1,14 @@
 """CoolingTower-v0 and CoolingTowerDiscrete-v0: spaces, starts, steps, rewards, checkers, rendering."""
 
-import warnings
-
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import coolingtower_env  # noqa: F401  (registers the ids)
 from coolingtower_env import PRESETS, physics
 from coolingtower_env.rewards import CostReward, DemandResponseReward, FanEnergyReward
 from coolingtower_env.task import OBSERVATION_NAMES
-
-# The one warning both checkers give, documented in the README: the action is in kW, not [-1, 1].
-ACTION_SPACE_ADVICE = "symmetric and normalized"
+from helpers import ACTION_SPACE_ADVICE, checker_warnings
 
 
 def make(**kwargs):
@@ -35,16 +29,14 @@ def test_spaces_and_observation_names():
 
 @pytest.mark.parametrize("env_id", ["CoolingTower-v0", "CoolingTowerDiscrete-v0"])
 def test_gymnasium_and_sb3_checkers_pass_with_only_the_documented_warning(env_id):
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        warnings.simplefilter("ignore", ResourceWarning)  # files other tests left to the garbage collector
-        gym_check_env(gym.make(env_id).unwrapped, skip_render_check=False)
-        sb3_check_env(gym.make(env_id).unwrapped)
-    messages = [str(w.message) for w in caught]
-    unexpected = [m for m in messages if ACTION_SPACE_ADVICE not in m]
-    assert unexpected == []
-    if env_id == "CoolingTower-v0":
-        assert any(ACTION_SPACE_ADVICE in m for m in messages)
+    """README: each checker gives exactly one warning on the kW Box, the normalised-action advice
+    (none on the MultiDiscrete env)."""
+    messages = checker_warnings(lambda: gym.make(env_id))
+    for checker, caught in messages.items():
+        if env_id == "CoolingTower-v0":
+            assert len(caught) == 1 and ACTION_SPACE_ADVICE in caught[0], (checker, caught)
+        else:
+            assert caught == [], checker
 
 
 def test_reset_starts_at_a_midnight_in_steady_state():
@@ -184,14 +176,26 @@ def test_reward_variants_return_their_terms():
 
 
 def test_violation_is_penalised_in_winter_with_fans_at_full_power():
+    """Each step's K·h outside the band and its process energy are trapezoid integrals over the
+    minute states, recomputed here from ``simulate``'s minute trajectory; the penalty is 500 EUR/K·h."""
     env = make()
-    env.reset(options={"start": "2017-01-08", "basin_temp_c": 9.5})
+    _, info = env.reset(options={"start": "2017-01-08", "basin_temp_c": 9.5})
     infos = [env.step(np.array([250.0, 250.0]))[4] for _ in range(8)]
     violation = sum(i["violation_kh"] for i in infos)
     assert violation > 0
     assert sum(i["violation_penalty_eur"] for i in infos) == pytest.approx(500.0 * violation)
-    # the integral is the trapezoid of the distance below 9 °C
-    assert all(i["violation_kh"] <= max(0.0, 9.0 - i["basin_temp_c"]) * 0.25 + 1e-9 for i in infos[-3:])
+    minutes = coolingtower_env.simulate(np.full((8 * 15, 2), 250.0), env.unwrapped.task.weather, basin_temp0_c=9.5,
+                                        start=info["start_minute"])
+    temps = np.r_[9.5, minutes].reshape(-1)
+    below = np.maximum(9.0 - temps, 0.0) + np.maximum(temps - 36.0, 0.0)
+    above_floor = np.maximum(temps - 9.0, 0.0)
+    for k, step_info in enumerate(infos):
+        window = slice(15 * k, 15 * k + 16)  # the step's start and its 15 minute ends
+        trapezoid_kh = np.sum(0.5 * (below[window][1:] + below[window][:-1])) * 60.0 / 3600.0
+        assert step_info["violation_kh"] == pytest.approx(trapezoid_kh, rel=1e-9, abs=1e-12), k
+        excess_kh = np.sum(0.5 * (above_floor[window][1:] + above_floor[window][:-1])) * 60.0 / 3600.0
+        assert step_info["process_energy_kwh"] == pytest.approx(0.0042 * 33e3 * excess_kh, rel=1e-9, abs=1e-12), k
+    assert any(i["violation_kh"] > 0 for i in infos[:3]) and any(i["process_energy_kwh"] > 0 for i in infos[:3])
 
 
 def test_price_sources_and_forecasts():

@@ -1,6 +1,7 @@
 """The truth tower: conservation, integrator accuracy, steady state, monotonicity, presets."""
 
 import numpy as np
+import psychrolib
 import pytest
 from scipy.integrate import solve_ivp
 
@@ -8,6 +9,7 @@ from coolingtower_env import PRESETS, physics, psychrometrics as psy, simulate
 from coolingtower_env.presets import TowerPreset
 
 JULY = 181 * 1440
+psychrolib.SetUnitSystem(psychrolib.SI)
 
 
 def stepped_fans(rng, n_minutes, p_max_kw, hold_minutes=180):
@@ -17,7 +19,11 @@ def stepped_fans(rng, n_minutes, p_max_kw, hold_minutes=180):
 
 @pytest.mark.parametrize("preset", ["paper", "package"])
 @pytest.mark.parametrize("method", ["rk4", "euler"])
-def test_energy_balance_closes(weather, rng, preset, method):
+def test_energy_bookkeeping_closes(weather, rng, preset, method):
+    """Bookkeeping: the reported step-mean Q_t, times dt, accounts for the stored heat C dT_b,
+    step by step and over two days. physics_step returns its own stage weighting of Q_t, so
+    this holds by construction; it guards units, dt and sums, not the physics (the next test
+    checks the reported Q_t against an independent integral)."""
     tower = PRESETS[preset]
     fans = stepped_fans(rng, 2 * 1440, tower.fan_power_max_kw)
     temp0 = 34.0
@@ -31,6 +37,40 @@ def test_energy_balance_closes(weather, rng, preset, method):
     steps = np.diff(np.r_[temp0, traj.basin_temp_c]) * tower.thermal_mass_j_k
     np.testing.assert_allclose(steps, (tower.process_heat_w - traj.heat_rejection_w) * 60.0,
                                rtol=1e-9, atol=1e-9 * np.abs(steps).max())
+
+
+def _air(weather, minute, fan_kw, params):
+    """(dry-air flow [kg/s], inlet enthalpy [J/kg_da]) of one weather minute and fan setting."""
+    factor, enthalpy = physics.inlet_air(weather.dry_bulb_c[minute], weather.hum_ratio[minute],
+                                         weather.pressure_pa[minute], params)
+    flow = physics.dry_air_flow_kg_s(physics.fan_term(fan_kw[0] * 1e3, fan_kw[1] * 1e3, params), factor, params)
+    return flow, enthalpy
+
+
+@pytest.mark.parametrize("preset", ["paper", "package"])
+def test_step_heat_is_the_integral_of_q_t_along_the_step(weather, rng, preset):
+    """Energy balance against an independent integral: each RK4 step's reported Q_t x 60 s equals
+    the integral of Q_t(T_b(t)) over that minute along the exact solution from the step's start
+    (scipy's DOP853 with the heat as a second state), within 1e-5 Q_p dt (RK4's own error is ~5e-7)."""
+    tower = PRESETS[preset]
+    params = tower.as_vector()
+    fans = stepped_fans(rng, 240, tower.fan_power_max_kw, hold_minutes=60)
+    traj = simulate(fans, weather, preset=preset, basin_temp0_c=34.0, start=JULY, return_details=True)
+    step_starts = np.r_[34.0, traj.basin_temp_c[:-1]]
+    pressure = weather.pressure_pa
+    integrals = np.empty(len(fans))
+    for k, temp in enumerate(step_starts):
+        flow, enthalpy = _air(weather, JULY + k, fans[k], params)
+
+        def rates(_, y, flow=flow, enthalpy=enthalpy, k=k):
+            heat = physics.heat_rejection_w(y[0], flow, enthalpy, pressure[JULY + k], tower.process_heat_w, params)
+            return [(tower.process_heat_w - heat) / tower.thermal_mass_j_k, heat]
+
+        solution = solve_ivp(rates, (0.0, 60.0), [temp, 0.0], method="DOP853", rtol=1e-11, atol=1e-9)
+        integrals[k] = solution.y[1, -1]
+    assert np.ptp(step_starts) > 0.5  # the basin moves: Q_t changes within and between steps
+    np.testing.assert_allclose(traj.heat_rejection_w * 60.0, integrals, rtol=0.0,
+                               atol=1e-5 * tower.process_heat_w * 60.0)
 
 
 @pytest.mark.parametrize("preset", ["paper", "package"])
@@ -105,12 +145,36 @@ def test_paper_tower_magnitudes(weather):
     factor, _ = physics.inlet_air(weather.dry_bulb_c[m], weather.hum_ratio[m], weather.pressure_pa[m], params)
     one_fan = physics.dry_air_flow_kg_s(physics.fan_term(150e3, 0.0, params), factor, params)
     assert 400.0 < one_fan < 430.0  # SPEC: ~415 kg/s of air per fan at 150 kW
-    # fans off: free convection only
+    # fans off: free convection only, the constant floor of the README (see the next test)
     off = physics.dry_air_flow_kg_s(physics.fan_term(0.0, 0.0, params), factor, params)
-    assert off == tower.natural_air_flow_kg_s
+    assert off == pytest.approx(_readme_free_convection_kg_s(), rel=1e-12)
     # fans off, the tower sits in the low-to-high 30s
     temps = simulate(np.zeros((30 * 1440, 2)), weather, start=JULY)
     assert 29.0 < temps.min() and temps.max() < 40.0
+
+
+def _readme_free_convection_kg_s() -> float:
+    """The README's free convection worked out by hand: 0.5 x the dry-air flow of one paper fan at
+    110 kW, at 20 °C, 50 % RH, 101,325 Pa. Fan law (SPEC §2): V = (2 eta_fan eta_motor A_fr² P / (K rho))^(1/3),
+    K = 6.5 + K_el + 2 (A_fr / A_fan)², A_fan = pi d_fan² / 4; dry air m_a = rho V / (1 + W).
+    rho and W from psychrolib, the test oracle."""
+    pressure, temp = 101_325.0, 20.0
+    hum_ratio = psychrolib.GetHumRatioFromRelHum(temp, 0.5, pressure)
+    density = psychrolib.GetMoistAirDensity(temp, hum_ratio, pressure)
+    loss = 6.5 + 1.0 + 2.0 * (132.0 / (np.pi * 6.2**2 / 4.0)) ** 2
+    volume_flow = (2.0 * 0.55 * 0.95 * 132.0**2 * 110e3 / (loss * density)) ** (1.0 / 3.0)
+    return 0.5 * density * volume_flow / (1.0 + hum_ratio)
+
+
+def test_free_convection_is_the_readmes_constant_floor(weather):
+    """README: fans off leave 0.5 x one fan's flow at 110 kW under 20 °C / 50 % RH / 101,325 Pa, 197 kg/s,
+    evaluated once and not re-evaluated with the weather."""
+    expected = _readme_free_convection_kg_s()
+    assert expected == pytest.approx(197.0, abs=0.5)
+    params = PRESETS["paper"].as_vector()
+    for minute in (0, JULY + 720, len(weather) - 1):  # a January night, a July noon, New Year's Eve
+        flow, _ = _air(weather, minute, (0.0, 0.0), params)
+        assert flow == pytest.approx(expected, rel=1e-12), minute
 
 
 def test_fan_law_matches_its_closed_form(weather):
@@ -147,11 +211,22 @@ def test_package_design_point_and_effectiveness():
         assert 0.0 <= heat / ideal <= 1.0
 
 
-def test_euler_converges_to_rk4(weather, rng):
+@pytest.mark.parametrize("method, order", [("euler", 1), ("rk4", 4)])
+def test_integrators_converge_at_their_order(weather, rng, method, order):
+    """Halving dt divides the error after a day by 2^order (Euler 1st, classic RK4 4th order), the
+    error taken against RK4 at dt = 3.75 s; fans and weather are held per minute throughout."""
     fans = stepped_fans(rng, 1440, 250.0)
-    rk4 = simulate(fans, weather, basin_temp0_c=30.0, start=JULY)
-    euler = simulate(fans, weather, basin_temp0_c=30.0, start=JULY, method="euler")
-    assert 1e-4 < np.max(np.abs(euler - rk4)) < 0.5
+
+    def at_minute_ends(dt_s, integrator):
+        per_minute = round(60.0 / dt_s)
+        temps = simulate(np.repeat(fans, per_minute, axis=0), weather, basin_temp0_c=30.0, start=JULY,
+                         dt_s=dt_s, method=integrator)
+        return temps[per_minute - 1::per_minute]
+
+    reference = at_minute_ends(3.75, "rk4")
+    errors = [np.max(np.abs(at_minute_ends(dt_s, method) - reference)) for dt_s in (60.0, 30.0, 15.0)]
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    np.testing.assert_allclose(ratios, 2.0**order, rtol=0.15)
 
 
 def test_batched_simulation_equals_single_runs_bit_for_bit(weather, rng):

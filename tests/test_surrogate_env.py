@@ -2,14 +2,10 @@
 
 from __future__ import annotations
 
-import warnings
-
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3 import PPO
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import coolingtower_env  # noqa: F401  (registers the env ids)
 from coolingtower_env.datagen import generate_dataset
@@ -17,6 +13,7 @@ from coolingtower_env.sb3 import SB3VecEnv
 from surrogates import GreyBox, Normalization, make_model, save
 from surrogates.features import frame_features
 from surrogates.surrogate_env import CoolingTowerSurrogateEnv, bundled_checkpoint_path
+from helpers import ACTION_SPACE_ADVICE, actor_parameters, assert_ppo_trained, checker_warnings
 
 TRUTH, SURROGATE = "CoolingTower-v0", "CoolingTowerSurrogate-v0"
 
@@ -42,13 +39,9 @@ def _random_actions(n_steps: int, shape: tuple[int, ...], seed: int = 0) -> np.n
 
 
 def test_checkers_pass_with_only_the_documented_warning(model_path):
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        warnings.simplefilter("ignore", ResourceWarning)  # files other tests left to the garbage collector
-        gym_check_env(gym.make(SURROGATE, model_path=model_path).unwrapped, skip_render_check=False)
-        sb3_check_env(gym.make(SURROGATE, model_path=model_path).unwrapped)
-    messages = {str(warning.message) for warning in caught}
-    assert all("symmetric and normalized" in message or "normalized" in message for message in messages), messages
+    """README: each checker gives exactly one warning, the normalised-action advice, as on the truth."""
+    for checker, caught in checker_warnings(lambda: gym.make(SURROGATE, model_path=model_path)).items():
+        assert len(caught) == 1 and ACTION_SPACE_ADVICE in caught[0], (checker, caught)
 
 
 def test_same_spaces_names_and_start_observation_as_the_truth(model_path):
@@ -156,7 +149,9 @@ def test_bundled_model_tracks_the_truth_over_a_day():
 def test_code_written_for_the_truth_runs_unchanged_on_the_surrogate(env_id):
     vec_env = SB3VecEnv(gym.make_vec(env_id, num_envs=4, vectorization_mode="vector_entry_point"))
     model = PPO("MlpPolicy", vec_env, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    initial_actor = actor_parameters(model)
     model.learn(256)
+    assert_ppo_trained(model, initial_actor, 256)
     action, _ = model.predict(vec_env.reset(), deterministic=True)
     assert action.shape == (4, 2)
 

@@ -9,6 +9,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 import coolingtower_env  # noqa: F401
 from coolingtower_env import CoolingTowerVectorEnv
 from coolingtower_env.sb3 import SB3VecEnv
+from helpers import actor_parameters, assert_ppo_trained
 
 N_ENVS = 6
 
@@ -99,6 +100,10 @@ def test_sb3_adapter_steps_resets_and_reports_terminal_observations():
 def test_ppo_learns_a_few_steps_on_the_adapter():
     sb3_env = VecMonitor(SB3VecEnv(make_vec(num_envs=4, episode_days=0.25)))
     model = PPO("MlpPolicy", sb3_env, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    initial_actor = actor_parameters(model)
     model.learn(total_timesteps=256)
+    assert_ppo_trained(model, initial_actor, 256)
+    # 64 steps per sub-env: two whole 24-step episodes each, seen by VecMonitor through the adapter's dones
+    assert [episode["l"] for episode in model.ep_info_buffer] == [24] * 8
     action, _ = model.predict(sb3_env.reset(), deterministic=True)
     assert action.shape == (4, 2)

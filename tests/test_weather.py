@@ -94,8 +94,11 @@ def test_default_year_end_wraps_continuously(weather: Weather, tmy3_file: pd.Dat
         # After Dec 31 23:00 the ramp heads to Jan 1 00:00, one minute past the end.
         expected = values[last_hour] + (values[0] - values[last_hour]) * np.arange(60) / 60
         np.testing.assert_allclose(values[last_hour:], expected, rtol=1e-12, atol=1e-9)
-    step = np.abs(np.diff(np.r_[weather.dry_bulb_c, weather.dry_bulb_c[0]]))
-    assert step[-1] <= step.max()
+    # the step from Dec 31 23:59 back to Jan 1 00:00 is one minute of the file's last hourly ramp
+    # (23:00 -> 24:00 of Dec 31), not a jump
+    ramp = (float(last_row["Dry-bulb (C)"]) - float(tmy3_file.iloc[-2]["Dry-bulb (C)"])) / 60
+    assert abs(ramp) > 0  # the last hour changes, so a held or jumping year end would show
+    assert weather.dry_bulb_c[0] - weather.dry_bulb_c[-1] == pytest.approx(ramp, rel=1e-9)
 
 
 def test_default_psychrometrics_match_psychrolib(weather: Weather) -> None:
