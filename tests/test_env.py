@@ -1,5 +1,9 @@
 """CoolingTower-v0 and CoolingTowerDiscrete-v0: spaces, starts, steps, rewards, checkers, rendering."""
 
+import os
+import subprocess
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -208,6 +212,92 @@ def test_price_sources_and_forecasts():
     obs, _ = env.reset(options={"start": "2017-07-03 20:00"})
     assert obs[9:].tolist() == [180.0, 60.0, 60.0]
     assert env.observation_space.contains(obs)
+
+
+def test_the_price_paid_is_the_one_observed_at_the_step_start():
+    """README: a step is charged the price its first observation shows, also across a tariff boundary.
+    Monday 3 July 2017, time-of-use: 110 EUR/MWh 07-17 h, 180 EUR/MWh 17-21 h; the 16:50-17:05 step
+    pays 110, the next (17:05-17:20) 180; the same in the vector env."""
+    action = np.array([200.0, 100.0], dtype=np.float32)
+    env = make()
+    obs, _ = env.reset(options={"start": "2017-07-03 16:50"})
+    vector = gym.make_vec("CoolingTower-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    vector_obs, _ = vector.reset(options={"start": "2017-07-03 16:50"})
+    for paid in (110.0, 180.0):
+        assert obs[9] == paid and np.all(vector_obs[:, 9] == paid)
+        obs, reward, _, _, info = env.step(action)
+        assert info["price_eur_per_mwh"] == paid
+        energy_kwh = info["fan_energy_kwh"] + info["process_energy_kwh"]
+        assert info["cost_eur"] == pytest.approx(paid * energy_kwh / 1000.0, rel=1e-12)
+        assert info["violation_kh"] == 0.0 and reward == pytest.approx(-info["cost_eur"], rel=1e-12)
+        vector_obs, _, _, _, infos = vector.step(np.stack([action, action]))
+        assert np.all(infos["price_eur_per_mwh"] == paid)
+    assert obs[9] == 180.0 and info["time"] == np.datetime64("2017-07-03T17:20")
+
+
+class _RunawayPlant(coolingtower_env.CoolingTowerEnv):
+    """The truth env with a plant that leaves the observation Box (a diverging surrogate, say):
+    every step ends at ``temp_c`` [°C] changing at ``rate_k_s`` [K/s]."""
+
+    def __init__(self, temp_c: float, rate_k_s: float, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.temp_c, self.rate_k_s = temp_c, rate_k_s
+
+    def _advance_plant(self, fan_kw):
+        _, heat, flow, excess_ks, violation_ks, _ = super()._advance_plant(fan_kw)
+        return self.temp_c, heat, flow, excess_ks, violation_ks, self.rate_k_s
+
+
+@pytest.mark.parametrize("temp_c, rate_k_s, clipped_temp_c, clipped_roc", [
+    (200.0, 2.0, 150.0, 1000.0),  # 2 K/s = 7200 K/h, RoC 0.6 x 7200 = 4320
+    (-150.0, -2.0, -100.0, -1000.0),
+])
+def test_observation_is_clipped_into_the_box_and_info_keeps_the_raw_values(temp_c, rate_k_s, clipped_temp_c,
+                                                                           clipped_roc):
+    """README: T_b in [-100, 150] °C, SoC = 0.6 (T_b - 9) and RoC in [-1000, 1000] are clipped into the
+    Box; info keeps the unclipped T_b and dT_b/dt."""
+    env = _RunawayPlant(temp_c, rate_k_s)
+    env.reset(options={"start": "2017-07-01"})
+    obs, _, _, _, info = env.step(np.array([100.0, 100.0], dtype=np.float32))
+    assert env.observation_space.contains(obs)
+    names = env.observation_names
+    assert obs[names.index("basin_temp_c")] == clipped_temp_c
+    assert obs[names.index("state_of_charge")] == np.float32(0.6 * (clipped_temp_c - 9.0))
+    assert obs[names.index("rate_of_charge")] == clipped_roc
+    assert info["basin_temp_c"] == temp_c and info["basin_temp_rate_k_per_h"] == pytest.approx(3600.0 * rate_k_s)
+
+
+def test_max_episode_steps_adds_a_shorter_time_limit():
+    """README: no TimeLimit is registered (the env truncates itself after its day of 96 steps);
+    ``gym.make(..., max_episode_steps=N)`` adds one that truncates after N steps, episode after episode."""
+    def wrappers(env):
+        chain = [type(env)]
+        while hasattr(env, "env"):
+            env = env.env
+            chain.append(type(env))
+        return chain
+
+    assert gym.spec("CoolingTower-v0").max_episode_steps is None
+    assert gym.wrappers.TimeLimit not in wrappers(make())
+    short = make(max_episode_steps=10)
+    assert gym.wrappers.TimeLimit in wrappers(short)
+    for seed in (0, 1):
+        short.reset(seed=seed)
+        flags = [short.step(np.array([100.0, 100.0]))[3] for _ in range(10)]
+        assert flags == [False] * 9 + [True]
+
+
+@pytest.mark.parametrize("user_setting, expected", [(None, "PASSIVE"), ("ACTIVE", "ACTIVE")])
+def test_import_sets_omp_wait_policy_passive_unless_the_user_set_it(user_setting, expected):
+    """README: importing coolingtower_env sets OMP_WAIT_POLICY=PASSIVE, and keeps the user's own value."""
+    environment = {key: value for key, value in os.environ.items() if key != "OMP_WAIT_POLICY"}
+    if user_setting is not None:
+        environment["OMP_WAIT_POLICY"] = user_setting
+    code = "import os, coolingtower_env; print(os.environ.get('OMP_WAIT_POLICY'))"
+    result = subprocess.run([sys.executable, "-c", code], env=environment, capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert result.stdout.strip() == expected
 
 
 def test_same_seed_same_trajectory_bit_for_bit():
