@@ -70,12 +70,14 @@ def load_env_model(model_path: str | os.PathLike[str] | None, task: TowerTask,
     if not isinstance(model, RecurrentSurrogate):
         raise ValueError(f"{path}: a surrogate env needs a recurrent model (PhyLSTM_WF, PhyLSTM_WOF or LSTM), "
                          f"got {type(model).__name__}")
+    # a preset of the same name with another fan range would otherwise be refused as
+    # "preset 'paper' ... other constants", which does not say what differs
+    if model.preset.name == task.preset.name and model.preset.fan_power_max_kw != task.preset.fan_power_max_kw:
+        raise ValueError(f"{path}: the model's action range is 0-{model.preset.fan_power_max_kw:g} kW per fan, "
+                         f"the env's is 0-{task.preset.fan_power_max_kw:g} kW")
     if model.preset != task.preset:
         raise ValueError(f"{path}: the model was trained on preset {model.preset.name!r}, the env uses "
                          f"preset {task.preset.name!r} with other constants; train a model for this preset")
-    if model.preset.fan_power_max_kw != float(task.fan_high_kw):
-        raise ValueError(f"{path}: the model's action range is 0-{model.preset.fan_power_max_kw:g} kW per fan, "
-                         f"the env's is 0-{task.fan_high_kw:g} kW")
     if model.input_set != input_set:
         raise ValueError(f"{path}: the model uses input set {model.input_set!r}, the env is configured for "
                          f"input_set={input_set!r}")

@@ -8,6 +8,7 @@ import pytest
 from stable_baselines3 import PPO
 
 import coolingtower_env  # noqa: F401  (registers the env ids)
+from coolingtower_env import PRESETS
 from coolingtower_env.datagen import generate_dataset
 from coolingtower_env.sb3 import SB3VecEnv
 from surrogates import GreyBox, Normalization, make_model, save
@@ -110,6 +111,9 @@ def test_mismatched_checkpoints_are_refused(tmp_path):
                    tmp_path / "greybox.safetensors")
     with pytest.raises(ValueError, match="recurrent model"):
         gym.make(SURROGATE, model_path=greybox)
+    wider_fans = _untrained(tmp_path, "wider_fans", preset=PRESETS["paper"].replace(fan_power_max_kw=300.0))
+    with pytest.raises(ValueError, match="action range is 0-300 kW per fan, the env's is 0-250 kW"):
+        gym.make(SURROGATE, model_path=wider_fans)
     with pytest.raises(FileNotFoundError):
         gym.make(SURROGATE, model_path=tmp_path / "missing.safetensors")
 
