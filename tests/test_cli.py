@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import surrogates
 from agents.baselines import make_baseline
 from agents.cli import main
 from coolingtower_env.datagen import load_dataset
@@ -114,6 +116,40 @@ def test_train_surrogate_predict_and_evaluate_surrogate(tmp_path, capsys):
     assert error.mean() > 0.0  # 5 Adam iterations do not make a perfect model
     assert metrics.loc["thermostat", "mae_basin_temp_k_run"] == pytest.approx(error.mean(), rel=1e-9)
     assert metrics.loc["thermostat", "mae_basin_temp_k_1h"] == pytest.approx(error[:4].mean(), rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def dataset_file(tmp_path_factory):
+    """A day of paper-schedule data written by ``coolingtower simulate`` (seed 5: not train-surrogate's default)."""
+    path = tmp_path_factory.mktemp("data") / "paper_seed5.parquet"
+    assert main(["simulate", "--schedule", "paper", "--days", "1", "--seed", "5", "--out", str(path)]) == 0
+    return path
+
+
+@pytest.mark.parametrize("model, kind", [("nn", "NN"), ("lstm", "LSTM"), ("phynn", "PhyNN"),
+                                         ("phylstm_wof", "PhyLSTM_WOF"), ("greybox", "GreyBox")])
+def test_train_surrogate_from_a_data_file_for_every_other_model(dataset_file, tmp_path, capsys, model, kind):
+    """``train-surrogate --data FILE --model KIND``: trains that kind on the file's first rows and
+    validates on the file's own continuation (its rows after training) and on the other schedule."""
+    out = tmp_path / model
+    assert main(["train-surrogate", "--model", model, "--data", str(dataset_file), "--months", "0.025",
+                 "--validate-days", "0.25", "--adam-iterations", "3", "--lbfgs-evaluations", "2",
+                 "--batch-windows", "16", "--lbfgs-windows", "16", "--no-progress", "--out", str(out)]) == 0
+    assert f"trained {kind} on 1,080 minutes" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["model"] == kind
+    assert (summary["data"]["seed"], summary["data"]["schedule"], summary["data"]["train_minutes"]) == (5, "paper", 1080)
+    assert set(summary["validation"]) == {"paper", "rich"}
+    validation = pd.read_csv(out / "validation_paper.csv")
+    frame = load_dataset(dataset_file)
+    np.testing.assert_allclose(validation["basin_temp_truth_c"], frame["basin_temp_c"].to_numpy()[1080:1440],
+                               rtol=1e-12)
+    assert type(surrogates.load(out / "model.safetensors", kind=kind)).__name__ == kind
+    if kind == "GreyBox":
+        assert not (out / "loss.csv").exists()
+    else:
+        losses = pd.read_csv(out / "loss.csv")
+        assert (losses["phase"] == "adam").sum() == 3 and "lbfgs" in set(losses["phase"])
 
 
 def test_train_surrogate_refuses_bad_input(tmp_path, capsys):
