@@ -6,6 +6,8 @@ import dataclasses
 import json
 import math
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -145,22 +147,63 @@ def test_mismatched_config_or_short_frame_is_a_clear_error(quick_study, tmp_path
         run_study(out, quick=True, seed=1)
 
 
-def test_ray_runs_the_same_jobs_as_local_processes(quick_study, tmp_path):
-    out, table = quick_study
+def _copy_without(study: Path, tmp_path: Path, jobs: list[StudyJob]) -> Path:
+    """A copy of the study directory with the result files of ``jobs`` deleted."""
     copy = tmp_path / "study"
-    shutil.copytree(out, copy)
-    redo = [StudyJob("phylstm_wf", 1, 0), StudyJob("nn", 1, 1)]
-    for job in redo:
+    shutil.copytree(study, copy)
+    for job in jobs:
         job_path(copy, job).unlink()
-    again = run_study(copy, quick=True, workers=2, seed=0, ray_address="local")
+    return copy
+
+
+def _assert_recomputed_like_the_original(copy: Path, study: Path, jobs: list[StudyJob]) -> None:
+    """The redone jobs have the original results (same seeds, one torch thread: the same models bit for
+    bit) and the copy's results.csv equals the original's (bar the training wall times)."""
+    for job in jobs:
+        assert json.loads(job_path(copy, job).read_text())["mae_k"] == json.loads(job_path(study, job).read_text())["mae_k"]
+    tables = [pd.read_csv(out / "results.csv").drop(columns="training_s") for out in (copy, study)]
+    pd.testing.assert_frame_equal(*tables)
+
+
+def test_study_command_runs_the_jobs_on_ray_like_local_processes(quick_study, tmp_path):
+    """``coolingtower study --ray local``: the missing jobs run as Ray tasks with the same results."""
+    from agents.cli import main
+
+    out, _ = quick_study
+    redo = [StudyJob("phylstm_wf", 1, 0), StudyJob("nn", 1, 1)]
+    copy = _copy_without(out, tmp_path, redo)
+    assert main(["study", "--quick", "--ray", "local", "--workers", "2", "--out", str(copy)]) == 0
     info = json.loads((copy / "run_info.json").read_text())
-    assert info["executor"] == "ray" and info["jobs_computed"] == 2 and info["wall_s"] > 0
-    # same seeds and one torch thread: the Ray tasks train the same models bit for bit
-    for job in redo:
-        assert json.loads(job_path(copy, job).read_text())["mae_k"] == json.loads(job_path(out, job).read_text())["mae_k"]
-    pd.testing.assert_frame_equal(again.drop(columns="training_s"), table.drop(columns="training_s"))
+    assert info["executor"] == "ray" and info["workers"] == 2 and info["jobs_computed"] == 2 and info["wall_s"] > 0
+    _assert_recomputed_like_the_original(copy, out, redo)
     with pytest.raises(ValueError, match="ray_address"):
         run_study(copy, quick=True, ray_address="")
+
+
+def test_reproduce_paper_script_redoes_a_damaged_job_file_and_keeps_the_others(quick_study, tmp_path):
+    """``python scripts/reproduce_paper.py --quick --workers 1 --out DIR`` (= ``coolingtower study``) over a
+    study with one job JSON cut short: a warning on stderr names the file, that job alone runs again in
+    the one local worker and replaces it, every other job file is kept, and the report is written."""
+    out, _ = quick_study
+    damaged_job = StudyJob("phynn", 1, 0)
+    copy = _copy_without(out, tmp_path, [])
+    damaged = job_path(copy, damaged_job)
+    damaged.write_bytes(damaged.read_bytes()[:500])
+    (copy / "report.md").unlink(missing_ok=True)  # written by the command tests, if they ran first
+    before = {path.name: path.read_bytes() for path in (copy / "jobs").glob("*.json") if path != damaged}
+    script = Path(__file__).parents[1] / "scripts" / "reproduce_paper.py"
+    result = subprocess.run([sys.executable, str(script), "--quick", "--workers", "1", "--out", str(copy)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert f"{damaged}: the stored job result is not valid JSON" in result.stderr
+    assert "the job runs again and replaces it" in result.stderr
+    after = {path.name: path.read_bytes() for path in (copy / "jobs").glob("*.json") if path != damaged}
+    assert after == before
+    info = json.loads((copy / "run_info.json").read_text())
+    assert (info["executor"], info["workers"], info["jobs_computed"]) == ("local process", 1, 1)
+    _assert_recomputed_like_the_original(copy, out, [damaged_job])
+    assert "mean free-run MAE" in result.stdout
+    assert "## The paper's claims and our numbers" in (copy / "report.md").read_text()
 
 
 def test_study_command_writes_the_report_with_every_figure(quick_study, capsys):

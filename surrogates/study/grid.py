@@ -9,7 +9,8 @@ are compared on the same windows.
 
 The result of every job (model, period, fold) is written to
 ``<out_dir>/jobs/<model>_<p>m_fold<f>.json`` (atomically, by the parent process) as soon as the
-job ends; a job whose JSON exists is not recomputed, so an interrupted study resumes.
+job ends; a job whose JSON exists is not recomputed, so an interrupted study resumes (a damaged
+JSON counts as missing, with a warning naming it).
 :func:`run_study` then writes the tidy ``<out_dir>/results.csv``.
 
 Budgets (the paper: Adam 1000 x lr 1e-3, then L-BFGS up to 5000 evaluations), chosen so that
@@ -40,6 +41,7 @@ import json
 import math
 import multiprocessing
 import time
+import warnings
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -225,10 +227,23 @@ def compute_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig) -> d
 
 
 def _stored_result(path: Path, config: TrainingConfig) -> dict[str, Any] | None:
-    """The result in ``path`` if it exists; a file from another ``config`` is a ValueError."""
+    """The result in ``path`` if it exists; a file from another ``config`` is a ValueError.
+
+    A file that does not hold a JSON object (damaged or cut short: the writes are atomic, but a
+    disk or a hand can still spoil one) counts as missing, with a warning naming it, so that the
+    job runs again and its new result replaces the file; the other jobs are kept.
+    """
     if not path.is_file():
         return None
-    stored = json.loads(path.read_text(encoding="utf-8"))
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+        problem = None if isinstance(stored, dict) else f"holds a JSON {type(stored).__name__}, not an object"
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        problem = f"is not valid JSON ({error})"
+    if problem is not None:
+        warnings.warn(f"{path}: the stored job result {problem}; the job runs again and replaces it",
+                      RuntimeWarning, stacklevel=2)
+        return None
     if stored.get("study_config") != dataclasses.asdict(config):
         raise ValueError(f"{path}: stored with study_config {stored.get('study_config')}, "
                          f"not the current config {dataclasses.asdict(config)}; use another out_dir")
