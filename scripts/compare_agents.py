@@ -1,6 +1,7 @@
 """Train PPO on the truth and on the surrogate, evaluate both on the truth next to the baselines.
 
     python scripts/compare_agents.py --timesteps 300000 --seeds 0 --out docs/agents/comparison
+    python scripts/compare_agents.py --timesteps 1536 --days 1 --out runs/compare_smoke   # a smoke test
 
 Both agents get the same budget, seed and hyper-parameters (agents.rl defaults); both are
 evaluated on the 20 fixed evaluation days (agents.evaluation.EVALUATION_DAYS, excluded from the
@@ -43,7 +44,9 @@ def main() -> None:
     parser.add_argument("--mpc-csv", default="docs/agents/task_check/task_check.csv")
     parser.add_argument("--out", default="docs/agents/comparison")
     parser.add_argument("--runs", default="runs/compare_agents", help="where the training runs go (not the report)")
+    parser.add_argument("--days", type=int, default=len(EVALUATION_DAYS), help="evaluate on the first N evaluation days")
     args = parser.parse_args()
+    days = EVALUATION_DAYS[:args.days]
     torch.set_num_threads(1)
     out = Path(args.out)
     seeds = [int(seed) for seed in args.seeds.split(",")]
@@ -62,13 +65,17 @@ def main() -> None:
     env = gym.make("CoolingTower-v0")
     controllers.update({f"constant-{fraction:.1f}": ConstantPower(env, fraction) for fraction in (0.1, 0.2, 0.3, 0.5)})
     controllers.update({name: make_baseline(name, env) for name in ("thermostat", "wet-bulb-approach")})
-    frame = evaluate_controllers_on_days(env, controllers)
+    frame = evaluate_controllers_on_days(env, controllers, days)
     mpc_csv = Path(args.mpc_csv)
     if mpc_csv.is_file():
         mpc = pd.read_csv(mpc_csv)
-        frame = pd.concat([frame, mpc[mpc["controller"] == "mpc"][frame.columns]], ignore_index=True)
+        mpc = mpc[(mpc["controller"] == "mpc") & mpc["day"].isin(days)]
+        if len(mpc) != len(days):
+            raise SystemExit(f"{mpc_csv} has MPC results for {len(mpc)} of the {len(days)} evaluation days")
+        frame = pd.concat([frame, mpc[frame.columns]], ignore_index=True)
     else:
-        frame = pd.concat([frame, evaluate_controllers_on_days(env, {"mpc": make_baseline("mpc", env)})], ignore_index=True)
+        frame = pd.concat([frame, evaluate_controllers_on_days(env, {"mpc": make_baseline("mpc", env)}, days)],
+                          ignore_index=True)
 
     totals = frame.groupby("controller", sort=False)[TOTALS].sum()
     reference = totals.loc["constant-0.5", "reward_sum"]
@@ -102,9 +109,9 @@ def main() -> None:
                   f"surrogate-trained {100 * over_best[surrogate_agents].mean() / over_best[truth_agents].mean():.1f} % "
                   f"of truth-trained, truth-trained {100 * over_best[truth_agents].mean() / over_best['mpc']:.1f} % "
                   f"of the MPC")
-    lines = [f"# PPO on the truth vs on the surrogate, evaluated on the truth ({len(EVALUATION_DAYS)} days)", "",
+    lines = [f"# PPO on the truth vs on the surrogate, evaluated on the truth ({len(days)} days)", "",
              f"Command: `python scripts/compare_agents.py --timesteps {args.timesteps} --seeds {args.seeds} "
-             f"--out {args.out}`", "",
+             f"--days {len(days)} --out {args.out}`", "",
              "Totals over the evaluation days; `saving_vs_mid` = reward sum minus that of constant-0.5 "
              "(constant-mid) [EUR]. MPC rows come from scripts/task_check.py on the same days.", "",
              markdown_table(totals, "controller", _number), "", *checks, "",
@@ -112,11 +119,11 @@ def main() -> None:
              + ", ".join(f"{name} {seconds:.0f} s" for name, seconds in wall.items()), ""]
     atomic_write({out / "comparison.csv": lambda temp: frame.to_csv(temp, index=False)})
     atomic_write_text(out / "report.md", "\n".join(lines))
-    _figure(totals, out / "comparison.png")
+    _figure(totals, out / "comparison.png", len(days))
     print("\n".join(lines))
 
 
-def _figure(totals: pd.DataFrame, path: Path) -> None:
+def _figure(totals: pd.DataFrame, path: Path, n_days: int) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -135,7 +142,7 @@ def _figure(totals: pd.DataFrame, path: Path) -> None:
     ax_violation.set_xscale("symlog", linthresh=1.0)
     for axis in (ax_cost, ax_violation):
         axis.grid(alpha=0.3, axis="x")
-    figure.suptitle("Controllers on the truth, 20 evaluation days")
+    figure.suptitle(f"Controllers on the truth, {n_days} evaluation days")
     figure.tight_layout()
     try:
         atomic_write({path: lambda temp: figure.savefig(temp, dpi=110, format="png")})

@@ -1,6 +1,7 @@
 """Does the default task reward flexibility?  MPC vs the best constant power and the rule baselines.
 
     python scripts/task_check.py --out docs/agents/task_check     # ~10 min on 2 cores
+    python scripts/task_check.py --quick --out runs/task_check      # a smoke test (seconds)
 
 Runs every controller on the 20 fixed evaluation days (agents.evaluation.EVALUATION_DAYS), each
 day from the env's steady start, on the default task (CoolingTower-v0: reward "cost", time-of-use
@@ -31,13 +32,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="docs/agents/task_check", help="output directory")
     parser.add_argument("--days", type=int, default=len(EVALUATION_DAYS), help="use the first N evaluation days")
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke test: the first day only and a 2-hour MPC with few iterations (a weak reference)")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    days = EVALUATION_DAYS[:args.days]
+    days = EVALUATION_DAYS[:1 if args.quick else args.days]
+    mpc_kwargs = {"horizon_h": 2.0, "max_iterations": 3, "first_iterations": 5} if args.quick else {}
     env = gym.make("CoolingTower-v0")
 
     controllers = {f"constant-{fraction:.1f}": ConstantPower(env, fraction) for fraction in np.arange(0, 1.01, 0.1)}
-    controllers.update({name: make_baseline(name, env) for name in ("thermostat", "wet-bulb-approach", "mpc")})
+    controllers.update({name: make_baseline(name, env) for name in ("thermostat", "wet-bulb-approach")})
+    controllers["mpc"] = make_baseline("mpc", env, **mpc_kwargs)
     frame = evaluate_controllers_on_days(env, controllers, days)
     for name, seconds in frame.groupby("controller", sort=False)["compute_time_s"].sum().items():
         print(f"{name:18s} {seconds:7.1f} s")
@@ -47,7 +52,7 @@ def main() -> None:
     best_constant = constants["reward_sum"].idxmax()
     mpc = totals.loc["mpc"]
     lines = [f"# Task check: {len(days)} evaluation days, CoolingTower-v0 defaults", "",
-             f"Command: `python scripts/task_check.py --out {args.out}`", "",
+             f"Command: `python scripts/task_check.py{' --quick' if args.quick else ''} --out {args.out}`", "",
              markdown_table(totals, "controller", lambda value: f"{value:,.2f}"), "",
              f"Best constant policy (highest total reward): **{best_constant}**.", ""]
     verdicts = []
