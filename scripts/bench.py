@@ -258,7 +258,7 @@ def main() -> None:
     if args.only != "training":
         results.update(env_rates(args))
     if args.only != "envs":
-        timings = training_timings(3 if args.quick else 7)
+        timings = training_timings(1 if args.quick else 7)
         print_training(timings)
         results.update(timings)
     if args.json:

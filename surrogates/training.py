@@ -63,8 +63,7 @@ class TrainingConfig:
     "autograd" the reference it is tested against). The L-BFGS subset must be large: with 128 windows
     (7,680 predicted minutes of 302,400) PhyLSTM_WF reached a loss 40x lower on its subset than
     on unseen windows; 1024 windows generalise. One PhyLSTM_WF L-BFGS evaluation on 1024
-    windows costs ~0.75 s on one core here, so a 15-minute budget allows ~1000 evaluations, not
-    5000. ``torch.optim.LBFGS`` checks ``max_eval`` between iterations, so its last line search
+    windows costs ~0.1 s of one core here with the fused engine (``scripts/bench.py``). ``torch.optim.LBFGS`` checks ``max_eval`` between iterations, so its last line search
     may add a few evaluations.
 
     Early stopping of Adam (off when ``adam_plateau_window`` is 0, the paper's fixed budget):

@@ -91,3 +91,17 @@ def test_ufuncs_broadcast_and_keep_shape():
     assert psy.sat_air_enthalpy(temp, 101_325.0).shape == (3, 4)
     assert psy.moist_air_density(temp, 0.01, np.full((1, 4), 101_325.0)).shape == (3, 4)
     assert psy.sat_vapor_pressure_pa(20.0) == pytest.approx(psychrolib.GetSatVapPres(20.0), rel=1e-12)
+
+
+def test_saturated_enthalpy_slope_equals_a_central_difference(states):
+    """sat_air_enthalpy_and_slope_scalar: the value is sat_air_enthalpy's, the slope its derivative
+    (central difference, both Hyland-Wexler branches)."""
+    temp, _, pressure = states
+    step_k = 1e-4
+    for t, p in zip(temp[:2000], pressure[:2000]):
+        value, slope = psy.sat_air_enthalpy_and_slope_scalar(t, p)
+        assert value == psy.sat_air_enthalpy_scalar(t, p)
+        if abs(t - psy.TRIPLE_POINT_WATER_C) > 2 * step_k:  # the branch switch is a kink
+            difference = (psy.sat_air_enthalpy_scalar(t + step_k, p)
+                          - psy.sat_air_enthalpy_scalar(t - step_k, p)) / (2 * step_k)
+            assert slope == pytest.approx(difference, rel=1e-6)

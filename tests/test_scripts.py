@@ -48,6 +48,14 @@ def test_bench_quick_measures_every_rate(tmp_path):
     assert results["surrogate_vector_1024_env_minutes_per_s"] == pytest.approx(
         15 * results["surrogate_vector_1024_env_steps_per_s"])
     assert "targets met:" in printed
+    training = {f"{kind}_{mode}_lbfgs_eval_ms" for kind, mode in (("NN", "teacher_forcing"), ("PhyNN", "teacher_forcing"),
+                                                                 ("LSTM", "teacher_forcing"),
+                                                                 ("PhyLSTM_WOF", "teacher_forcing"),
+                                                                 ("PhyLSTM_WF", "teacher_forcing"),
+                                                                 ("PhyLSTM_WF", "free_run"))}
+    assert training | {"plain_loop_ms"} <= set(results)
+    assert all(math.isfinite(results[key]) and results[key] > 0 for key in training | {"plain_loop_ms"}), results
+    assert "surrogate training" in printed and "vs plain loop" in printed
 
 
 def test_task_check_quick_compares_every_controller(tmp_path):

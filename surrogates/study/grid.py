@@ -13,16 +13,17 @@ job ends; a job whose JSON exists is not recomputed, so an interrupted study res
 JSON counts as missing, with a warning naming it).
 :func:`run_study` then writes the tidy ``<out_dir>/results.csv``.
 
-Budgets (the paper: Adam 1000 x lr 1e-3, then L-BFGS up to 5000 evaluations), chosen so that
-the 140-job grid runs in 78 min on 2 cores (measured: docs/study/report.md):
+Budgets (the paper: Adam 1000 x lr 1e-3, then L-BFGS up to 5000 evaluations):
 
 - full (:data:`FULL_CONFIG`): Adam up to 1000 iterations on 128 windows with the plateau rule of
   :class:`~surrogates.training.TrainingConfig` (blocks of 50 iterations, stop after 4 blocks
-  without a 0.5 % better mean loss), then L-BFGS up to 60 loss evaluations on a fixed subset of
-  1024 windows. Measured on one core: the LSTM models take ~0.08-0.1 s per Adam iteration and
-  ~0.7-0.9 s per L-BFGS evaluation; the paper's 5000 evaluations would be ~75 min per job,
-  ~50 h for the study. On one fold (PhyLSTM_WF, 1 month) 100 evaluations after Adam cut the
-  5-day MAE from 0.17 K to 0.10 K, so L-BFGS gets what the 2-hour budget leaves.
+  without a 0.5 % better mean loss), then L-BFGS up to 1000 loss evaluations on a fixed subset
+  of 1024 windows. With the fused training engine (:mod:`surrogates.lstm_autograd`) the LSTM
+  models take ~0.1 s of one core per L-BFGS evaluation and ~0.025 s per Adam iteration
+  (``scripts/bench.py``); the first run of this grid, at 60 evaluations and ~0.8 s each, showed
+  that most of PhyLSTM_WF's 24-h and 5-day error at that budget was the budget. The budget
+  check reruns the 7-month recurrent jobs at twice the evaluations (``run_study``'s
+  ``lbfgs_max_evaluations``, ``periods_months`` and ``models``; docs/study/README.md).
   Free-run PhyLSTM_WF (:data:`FREE_RUN_ADAM_ITERATIONS` Adam iterations, no plateau rule: its
   horizon curriculum raises the loss by design) costs more per iteration.
   GreyBox always runs its own least-squares fit (seconds).
