@@ -195,6 +195,31 @@ def _evaluate_surrogate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _closed_loop(args: argparse.Namespace) -> int:
+    from agents.closed_loop import (CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS, closed_loop_totals, run_closed_loop,
+                                    totals_table, write_report)
+    from agents.evaluation import EVALUATION_DAYS
+
+    days = ([day.strip() for day in args.days.split(",") if day.strip()] if args.days
+            else list(QUICK_DAYS if args.quick else EVALUATION_DAYS))
+    controllers = ([name.strip() for name in args.controllers.split(",") if name.strip()] if args.controllers
+                   else list(CONTROLLERS))
+    env_kwargs = {"weather": args.weather} if args.weather else {}
+    result = run_closed_loop(controllers=controllers, agents=_load_agents(args.agent, args.trust_pickle), days=days,
+                             model_path=args.model, env_kwargs=env_kwargs,
+                             mpc_kwargs=QUICK_MPC_KWARGS if args.quick else None)
+    summary = write_report(result, args.out, worst_count=args.worst)
+    print(f"closed loop, truth vs surrogate, {len(days)} day(s); totals:")
+    print(totals_table(closed_loop_totals(result.per_day)))
+    for kpi, agreement in summary["kendall_tau"].items():
+        tau = "undefined (one controller)" if agreement["tau"] is None else f"{agreement['tau']:.3f}"
+        print(f"Kendall tau of the rankings by {kpi}: {tau}")
+    print(f"wrote per_day.csv, totals.csv, summary.json, report.md and figures to {Path(args.out).resolve()} "
+          f"(compute {summary['compute_time_s']['truth']:.0f} s truth, {summary['compute_time_s']['surrogate']:.0f} s "
+          f"surrogate)")
+    return 0
+
+
 def _study(args: argparse.Namespace) -> int:
     from surrogates.study import run_study
     from surrogates.study.report import write_report
@@ -256,6 +281,24 @@ def add_surrogate_commands(commands) -> None:
     compare.add_argument("--out", default=None, help="directory for metrics.csv and overlay PNGs")
     _add_trust_pickle(compare)
     compare.set_defaults(handler=_evaluate_surrogate)
+
+    closed = commands.add_parser("closed-loop", help="controllers closed loop on the truth and the surrogate env: "
+                                                     "cost/reward/violation differences, rankings, worst days")
+    closed.add_argument("--out", required=True, help="directory for per_day.csv, totals.csv, summary.json, report.md, PNGs")
+    closed.add_argument("--quick", action="store_true",
+                        help="2 days (a winter and a summer one) and a cheap MPC (6 h horizon): about a minute")
+    closed.add_argument("--days", default=None,
+                        help="comma-separated start days (default: the 20 evaluation days; with --quick its 2)")
+    closed.add_argument("--controllers", default=None,
+                        help="comma-separated: constant-<fraction of P_max> or baseline names (default: constant-0.1,"
+                             "constant-0.2,constant-0.3,constant-0.5,thermostat,wet-bulb-approach,mpc)")
+    closed.add_argument("--agent", action="append", metavar="DIR", default=None,
+                        help="also run a trained agent (run dir or .zip); repeatable")
+    closed.add_argument("--model", default=None, help="surrogate checkpoint (default: the bundled PhyLSTM_WF)")
+    closed.add_argument("--weather", default=None, help="TMY3/EPW/CSV weather of both envs (default: Greensboro TMY3)")
+    closed.add_argument("--worst", type=int, default=4, help="overlay figures of the N worst controller-days (default 4)")
+    _add_trust_pickle(closed)
+    closed.set_defaults(handler=_closed_loop)
 
 
 def _add_trust_pickle(command) -> None:

@@ -29,7 +29,7 @@ from agents.baselines import REFERENCE_BASELINE, BASELINES, Controller, control_
 from agents.kpi import EpisodeLog, kpi_table, kpis
 from coolingtower_env.files import atomic_write, atomic_write_text
 
-__all__ = ["ENV_IDS", "EVALUATION_DAYS", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "save_comparison_figure",
+__all__ = ["ENV_IDS", "EVALUATION_DAYS", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
            "save_episode_figure", "steps_per_day"]
 
 ENV_IDS: dict[str, str] = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
@@ -111,22 +111,29 @@ def kpis_per_day(log: EpisodeLog) -> list[dict[str, Any]]:
     return [{"day": str(day), **kpis(frame[days == day])} for day in np.unique(days)]
 
 
+def run_on_days(env: Any, controller: Controller, days: Iterable[Any] = EVALUATION_DAYS, *,
+                name: str = "") -> list[EpisodeLog]:
+    """Run ``controller`` for one day from each midnight of ``days``; one log per day, in order.
+
+    Days are independent episodes: each starts at the env's start state for its first minute
+    (the steady state at mid fan power), and the controller is reset.
+    """
+    logs = [run_controller(env, controller, start=day, days=1.0, name=name) for day in days]
+    if not logs:
+        raise ValueError("days must name at least one day")
+    return logs
+
+
 def evaluate_on_days(env: Any, controller: Controller, days: Iterable[Any] = EVALUATION_DAYS, *,
                      name: str = "") -> tuple[list[dict[str, float]], EpisodeLog]:
-    """Run ``controller`` for one day from each midnight of ``days``, each from the env's start state.
-
-    Returns (the KPIs of each day, one log of all days' steps in order). Days are independent
-    episodes: each starts at the steady state of its first minute, the controller is reset.
-    """
+    """:func:`run_on_days`, summarised: (the KPIs of each day, one log of all days' steps in order)."""
+    days = list(days)
     per_day: list[dict[str, float]] = []
     combined = EpisodeLog(name=name, compute_time_s=0.0)
-    for day in days:
-        log = run_controller(env, controller, start=day, days=1.0, name=name)
+    for day, log in zip(days, run_on_days(env, controller, days, name=name)):
         per_day.append({"day": str(day), **kpis(log)})
         combined.records.extend(log.records)
         combined.compute_time_s += log.compute_time_s
-    if not per_day:
-        raise ValueError("days must name at least one day")
     combined.start_time, combined.start_basin_temp_c = None, math.nan
     return per_day, combined
 
@@ -190,8 +197,12 @@ def save_episode_figure(log: EpisodeLog, preset: Any, path: str | os.PathLike, t
 
 
 def save_comparison_figure(logs: Mapping[str, EpisodeLog], preset: Any, path: str | os.PathLike,
-                           title: str = "") -> Path:
-    """T_b of several runs on one axis with the band, and their total fan power below (PNG)."""
+                           title: str = "", zoom_basin_temp: bool = False) -> Path:
+    """T_b of several runs on one axis with the band, and their total fan power below (PNG).
+
+    ``zoom_basin_temp``: the T_b axis spans the runs' temperatures (+-0.5 K) instead of the whole
+    band, so that differences of a few tenths of a kelvin stay visible.
+    """
     from coolingtower_env import plotting  # noqa: F401  (selects the Agg backend)
     import matplotlib.pyplot as plt
 
@@ -205,8 +216,11 @@ def save_comparison_figure(logs: Mapping[str, EpisodeLog], preset: Any, path: st
         time, temp, fan1, fan2, _ = _with_start(log)
         (line,) = ax_temp.plot(time, temp, lw=1.1, label=name)
         ax_fan.step(time, fan1 + fan2, where="pre", lw=1.0, color=line.get_color(), label=name)
+    if zoom_basin_temp:
+        temps = np.concatenate([_with_start(log)[1] for log in logs.values()])
+        ax_temp.set_ylim(np.nanmin(temps) - 0.5, np.nanmax(temps) + 0.5)
     ax_temp.set_ylabel("T_b [°C]")
-    ax_temp.legend(loc="upper left", fontsize=8, ncol=3)
+    ax_temp.legend(loc="best", fontsize=8, ncol=3)
     ax_fan.set_ylabel("total fan power [kW]")
     ax_fan.set_ylim(-0.05 * 2 * preset.fan_power_max_kw, 1.08 * 2 * preset.fan_power_max_kw)
     ax_fan.set_xlabel("time (local standard time)")

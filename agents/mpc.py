@@ -44,7 +44,9 @@ class ModelPredictiveControl:
 
     Args:
         env: a CoolingTower env (truth or surrogate; the plan always uses the truth physics of
-            its task's preset, weather, price and reward).
+            its task's preset, weather, price and reward). Each plan starts from the env's state:
+            ``info["basin_temp_c"]`` (else the observation's T_b) at ``info["time"]``, so on the
+            surrogate env the MPC plans with the truth model from the surrogate's basin.
         horizon_h: planning horizon [h]; a whole number of control steps.
         block_steps: control steps per decision variable (default 4: hourly moves, re-planned
             every step; 1 = a power for every step, ~4x slower and measured 0.7 % better on a March day).

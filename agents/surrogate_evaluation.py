@@ -35,11 +35,13 @@ from agents.kpi import EpisodeLog, kpis, markdown_table
 from coolingtower_env.datagen import SCHEDULES
 from coolingtower_env.files import atomic_write
 
-__all__ = ["HORIZONS_H", "OPEN_LOOP_SEQUENCES", "compare_runs", "evaluate_surrogate", "random_days", "summary_table"]
+__all__ = ["COMPARED_KPIS", "HORIZONS_H", "OPEN_LOOP_SEQUENCES", "compare_runs", "evaluate_surrogate", "random_days", "summary_table"]
 
 OPEN_LOOP_SEQUENCES = ("paper", "rich", "random")
 HORIZONS_H = {"1h": 1.0, "24h": 24.0}
 """The MAE windows besides the whole run [h]."""
+COMPARED_KPIS = ("reward_sum", "cost_eur", "fan_energy_mwh", "process_energy_mwh", "violation_kh")
+"""The KPIs (:func:`agents.kpi.kpis` keys) that :func:`compare_runs` puts side by side."""
 
 
 def _open_loop_actions(sequence: str, n_steps: int, control_minutes: int, p_max_kw: float, preset: Any,
@@ -82,7 +84,11 @@ def _run(env: Any, start: str, actions_kw: np.ndarray | None, controller: Contro
 
 
 def compare_runs(truth: EpisodeLog, surrogate: EpisodeLog, steps_per_hour: int) -> dict[str, float]:
-    """MAE of T_b, SoC and RoC over the first hour, day and the whole run, and KPI differences."""
+    """MAE of T_b, SoC and RoC over the first hour, day and the whole run, and KPI differences.
+
+    Per KPI: ``truth_<kpi>``, ``surrogate_<kpi>``, ``diff_<kpi>`` (surrogate - truth, in the KPI's
+    unit) and ``rel_diff_<kpi>`` (diff / |truth|, NaN where the truth's value is 0).
+    """
     result: dict[str, float] = {}
     columns = {"basin_temp_k": "basin_temp_c", "soc": "state_of_charge", "roc": "rate_of_charge"}
     for label, hours in (*HORIZONS_H.items(), ("run", len(truth) / steps_per_hour)):
@@ -91,11 +97,12 @@ def compare_runs(truth: EpisodeLog, surrogate: EpisodeLog, steps_per_hour: int) 
             error = np.abs(truth.column(column)[:steps] - surrogate.column(column)[:steps])
             result[f"mae_{name}_{label}"] = float(error.mean())
     truth_kpis, surrogate_kpis = kpis(truth), kpis(surrogate)
-    for key in ("reward_sum", "cost_eur", "fan_energy_mwh", "process_energy_mwh", "violation_kh"):
+    for key in COMPARED_KPIS:
         result[f"truth_{key}"] = truth_kpis[key]
         result[f"surrogate_{key}"] = surrogate_kpis[key]
+        result[f"diff_{key}"] = surrogate_kpis[key] - truth_kpis[key]
         scale = abs(truth_kpis[key])
-        result[f"rel_diff_{key}"] = (surrogate_kpis[key] - truth_kpis[key]) / scale if scale > 0 else float("nan")
+        result[f"rel_diff_{key}"] = result[f"diff_{key}"] / scale if scale > 0 else float("nan")
     return result
 
 

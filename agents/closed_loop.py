@@ -1,0 +1,311 @@
+"""Closed-loop fidelity: every controller on the truth and on the surrogate env, same start each day.
+
+    coolingtower closed-loop --out runs/closed_loop                    # the 20 evaluation days, all controllers
+    coolingtower closed-loop --quick --out runs/closed_loop_quick       # 2 days and a cheap MPC (what tests run)
+    coolingtower closed-loop --model runs/wf/model.safetensors --agent runs/demo --out runs/closed_loop
+
+Open loop (:mod:`agents.surrogate_evaluation`) replays one action sequence on both envs; here each
+controller reacts to the env it runs on, which is how the surrogate is used: a controller tuned or
+trained on it should cost on the plant what it costs on the surrogate. For each controller and day
+both envs start from the same state (the shared start rule: the steady state of the day's first
+minute at mid fan power, hence the same first observation), the controller is reset and runs one
+day on each (:func:`agents.evaluation.run_on_days`).
+
+Controllers (:data:`CONTROLLERS`): constant 0.1, 0.2, 0.3 and 0.5 x P_max, thermostat,
+wet-bulb-approach and mpc, plus trained agents (the same loaded agent acts on both envs). The MPC
+plans with the truth physics and perfect forecasts from the T_b the env reports in ``info``: on the
+surrogate env it observes the surrogate's basin, so it is the truth-optimal response to the
+surrogate's state, not a replay of its truth plan.
+
+Files of :func:`write_report` in ``out_dir`` (each written atomically):
+
+- ``per_day.csv``: one row per controller and day: ``truth_<kpi>``, ``surrogate_<kpi>``,
+  ``diff_<kpi>`` (surrogate - truth) and ``rel_diff_<kpi>`` (diff / |truth|, NaN where the truth is
+  0) for the KPIs of :data:`agents.surrogate_evaluation.COMPARED_KPIS`, the MAEs of T_b [K], SoC
+  and RoC between the two runs, and each run's wall time ``<env>_compute_time_s`` [s];
+- ``totals.csv``: per controller the sums over the days of those columns (``rel_diff`` of the
+  sums), the largest daily |rel_diff_cost_eur|, and the controller's rank on each env by total
+  reward (highest = 1) and by total cost (lowest = 1);
+- ``summary.json``: Kendall tau (scipy.stats.kendalltau, with p-value) of the two rankings, the
+  worst controller-days, the configuration;
+- ``report.md`` with the tables, ``rel_cost_diff_per_day.png`` and ``worst_<k>.png``: T_b and fan
+  power on both envs for the k-th worst controller-day by |relative cost difference|.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+from scipy.stats import kendalltau
+
+import coolingtower_env  # noqa: F401  (registers the env ids)
+from agents.baselines import BASELINES, ConstantPower, Controller, make_baseline
+from agents.evaluation import ENV_IDS, EVALUATION_DAYS, run_on_days, save_comparison_figure
+from agents.kpi import EpisodeLog, markdown_table
+from agents.surrogate_evaluation import COMPARED_KPIS, compare_runs
+from coolingtower_env.files import atomic_write
+
+__all__ = ["CONTROLLERS", "ClosedLoopResult", "QUICK_DAYS", "QUICK_MPC_KWARGS", "RANKING_KPIS", "closed_loop_totals",
+           "make_controller", "ranking_agreement", "run_closed_loop", "totals_table", "write_report"]
+
+CONTROLLERS = ("constant-0.1", "constant-0.2", "constant-0.3", "constant-0.5", "thermostat", "wet-bulb-approach",
+               "mpc")
+"""The controllers of the report: ``constant-<fraction>`` is both fans at fraction x P_max."""
+QUICK_DAYS = ("2017-01-27", "2017-07-11")
+"""``--quick``: a winter and a summer evaluation day (January is where the bundled surrogate is worst)."""
+QUICK_MPC_KWARGS: dict[str, Any] = {"horizon_h": 6.0, "max_iterations": 5, "first_iterations": 20}
+"""``--quick``: an MPC with a 6 h horizon and few iterations (measured ~2-5 s per day and env; the default
+MPC takes ~35 s of CPU)."""
+RANKING_KPIS = {"reward_sum": False, "cost_eur": True}
+"""KPI -> whether a lower total ranks better (cost) or a higher one (reward)."""
+SIDES = ("truth", "surrogate")
+_CONSTANT_PREFIX = "constant-"
+
+
+def make_controller(name: str, env: Any, mpc_kwargs: Mapping[str, Any] | None = None) -> Controller:
+    """Controller ``name`` for ``env``: ``constant-<fraction of P_max>`` or a baseline name.
+
+    ``mpc_kwargs`` go to the MPC's constructor (e.g. :data:`QUICK_MPC_KWARGS`).
+    """
+    if name in BASELINES:
+        return make_baseline(name, env, **(dict(mpc_kwargs or {}) if name == "mpc" else {}))
+    if name.startswith(_CONSTANT_PREFIX):
+        try:
+            fraction = float(name[len(_CONSTANT_PREFIX):])
+        except ValueError:
+            fraction = math.nan
+        if 0.0 <= fraction <= 1.0:
+            return ConstantPower(env, fraction)
+    raise ValueError(f"unknown controller {name!r}: expected constant-<fraction in [0, 1]> (e.g. constant-0.2) "
+                     f"or a baseline ({', '.join(BASELINES)})")
+
+
+@dataclasses.dataclass
+class ClosedLoopResult:
+    """What :func:`run_closed_loop` measured.
+
+    Attributes:
+        per_day: one row per controller and day (columns in the module docstring).
+        logs: (controller, day) -> (truth log, surrogate log), the per-step records of both runs.
+        preset: the tower preset of both envs (band and P_max, for the figures).
+        config: what was run (days, controllers, model, env kwargs, MPC kwargs), JSON-ready.
+    """
+
+    per_day: pd.DataFrame
+    logs: dict[tuple[str, str], tuple[EpisodeLog, EpisodeLog]]
+    preset: Any
+    config: dict[str, Any]
+
+
+def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping[str, Controller] | None = None,
+                    days: Iterable[str] = EVALUATION_DAYS, model_path: str | os.PathLike[str] | None = None,
+                    env_kwargs: Mapping[str, Any] | None = None,
+                    mpc_kwargs: Mapping[str, Any] | None = None) -> ClosedLoopResult:
+    """Run every controller for one day from each of ``days`` on the truth and on the surrogate env.
+
+    Args:
+        controllers: names for :func:`make_controller`; each is built once per env.
+        agents: further controllers by name (e.g. :func:`agents.rl.load_agent`), the same object on both envs.
+        days: start days (midnights) of the one-day runs.
+        model_path: the surrogate's checkpoint; None = the bundled PhyLSTM_WF.
+        env_kwargs: keyword arguments of both envs (``weather``, ``price``, ...).
+        mpc_kwargs: constructor arguments of the MPC.
+    """
+    days = [str(day) for day in days]
+    if not days:
+        raise ValueError("days must name at least one start day")
+    agents = dict(agents or {})
+    names = list(controllers) + list(agents)
+    if not names:
+        raise ValueError("give at least one controller or agent")
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise ValueError(f"controller names must be unique, got {repeated} more than once")
+    kwargs = dict(env_kwargs or {})
+    envs = {"truth": gym.make(ENV_IDS["truth"], **kwargs),
+            "surrogate": gym.make(ENV_IDS["surrogate"], model_path=model_path, **kwargs)}
+    try:
+        task = envs["truth"].unwrapped.task
+        steps_per_hour = round(3600.0 / task.control_interval_s)
+        rows, logs = [], {}
+        for name in names:
+            runs = {side: run_on_days(env, agents[name] if name in agents else make_controller(name, env, mpc_kwargs),
+                                      days, name=name) for side, env in envs.items()}
+            for day, truth_log, surrogate_log in zip(days, runs["truth"], runs["surrogate"]):
+                logs[name, day] = (truth_log, surrogate_log)
+                rows.append({"controller": name, "day": day, **compare_runs(truth_log, surrogate_log, steps_per_hour),
+                             "truth_compute_time_s": truth_log.compute_time_s,
+                             "surrogate_compute_time_s": surrogate_log.compute_time_s})
+    finally:
+        for env in envs.values():
+            env.close()
+    config = {"days": days, "controllers": names, "model": str(model_path) if model_path else "bundled",
+              "env_kwargs": {key: str(value) for key, value in kwargs.items()}, "mpc_kwargs": dict(mpc_kwargs or {})}
+    return ClosedLoopResult(per_day=pd.DataFrame(rows), logs=logs, preset=task.preset, config=config)
+
+
+def _relative(diff: pd.Series, truth: pd.Series) -> pd.Series:
+    """diff / |truth|, NaN where the truth is 0."""
+    return diff / truth.abs().where(truth != 0)
+
+
+def closed_loop_totals(per_day: pd.DataFrame) -> pd.DataFrame:
+    """Per controller (index, in first-seen order): sums over the days, relative differences and ranks."""
+    summed = [f"{side}_{kpi}" for kpi in COMPARED_KPIS for side in (*SIDES, "diff")]
+    groups = per_day.groupby("controller", sort=False)
+    totals = groups[summed + [f"{side}_compute_time_s" for side in SIDES]].sum()
+    for kpi in COMPARED_KPIS:
+        totals[f"rel_diff_{kpi}"] = _relative(totals[f"diff_{kpi}"], totals[f"truth_{kpi}"])
+    totals["max_abs_daily_rel_diff_cost_eur"] = groups["rel_diff_cost_eur"].agg(lambda values: values.abs().max())
+    totals["mean_mae_basin_temp_k"] = groups["mae_basin_temp_k_run"].mean()
+    totals["days"] = groups.size()
+    for kpi, lower_is_better in RANKING_KPIS.items():
+        for side in SIDES:
+            totals[f"rank_{side}_{kpi}"] = totals[f"{side}_{kpi}"].rank(ascending=lower_is_better, method="min")
+    return totals
+
+
+def ranking_agreement(totals: pd.DataFrame, kpi: str) -> tuple[float, float]:
+    """(Kendall tau, its p-value) of the controllers' ranks by ``kpi`` on the truth vs on the surrogate."""
+    if kpi not in RANKING_KPIS:
+        raise ValueError(f"kpi must be one of {sorted(RANKING_KPIS)}, got {kpi!r}")
+    result = kendalltau(totals[f"rank_truth_{kpi}"], totals[f"rank_surrogate_{kpi}"])
+    return float(result.statistic), float(result.pvalue)
+
+
+def _worst_days(per_day: pd.DataFrame, count: int) -> pd.DataFrame:
+    """The ``count`` controller-days with the largest |relative cost difference|."""
+    order = per_day["rel_diff_cost_eur"].abs().sort_values(ascending=False, na_position="last").index
+    return per_day.loc[order[:count]]
+
+
+def _percent(value: float) -> str:
+    return "-" if not math.isfinite(value) else f"{100.0 * value:+.2f} %"
+
+
+def _number(value: float) -> str:
+    return "-" if not math.isfinite(value) else f"{value:,.2f}"
+
+
+def totals_table(totals: pd.DataFrame) -> str:
+    """The main columns of :func:`closed_loop_totals` as a Markdown table (costs in EUR, differences in %)."""
+    table = pd.DataFrame({
+        "truth cost [EUR]": totals["truth_cost_eur"].map(_number),
+        "surrogate cost [EUR]": totals["surrogate_cost_eur"].map(_number),
+        "cost diff [EUR]": totals["diff_cost_eur"].map(_number),
+        "cost diff": totals["rel_diff_cost_eur"].map(_percent),
+        "worst day's cost diff": totals["max_abs_daily_rel_diff_cost_eur"].map(lambda v: _percent(v)[1:]),
+        "truth reward": totals["truth_reward_sum"].map(_number),
+        "surrogate reward": totals["surrogate_reward_sum"].map(_number),
+        "reward diff": totals["rel_diff_reward_sum"].map(_percent),
+        "truth K·h": totals["truth_violation_kh"].map(_number),
+        "surrogate K·h": totals["surrogate_violation_kh"].map(_number),
+        "T_b MAE [K]": totals["mean_mae_basin_temp_k"].map(lambda v: f"{v:.3f}")})
+    return markdown_table(table, "controller", str)
+
+
+def _report_text(result: ClosedLoopResult, totals: pd.DataFrame, agreement: Mapping[str, tuple[float, float]],
+                 worst: pd.DataFrame, figures: Sequence[str]) -> str:
+    config = result.config
+    ranks = pd.DataFrame({f"{side} by {kpi}": totals[f"rank_{side}_{kpi}"].map(lambda v: f"{v:.0f}")
+                          for kpi in RANKING_KPIS for side in SIDES})
+    daily = result.per_day.pivot(index="day", columns="controller", values="rel_diff_cost_eur")
+    daily = daily[list(totals.index)].map(_percent)
+    seconds = totals[[f"{side}_compute_time_s" for side in SIDES]].map(lambda v: f"{v:.1f}")
+    seconds.columns = [f"{side} [s]" for side in SIDES]
+    env_kwargs = ", ".join(f"{key}={value}" for key, value in config["env_kwargs"].items()) or "defaults"
+    lines = [f"# Closed-loop fidelity: surrogate vs truth, {len(config['days'])} day(s)", "",
+             f"Surrogate checkpoint: {config['model']}; env arguments: {env_kwargs}; MPC arguments: "
+             f"{config['mpc_kwargs'] or 'defaults'}. Every controller runs one day from each start on both envs, "
+             "from the same state, reacting to the env it runs on. Differences are surrogate minus truth, "
+             "relative ones divided by |truth|.", "",
+             "## Totals over the days", "", totals_table(totals), "",
+             "## Ranking (1 = best: highest total reward, lowest total cost)", "",
+             markdown_table(ranks, "controller", str), ""]
+    lines += [f"- Kendall tau by {kpi}: " + (f"{tau:.3f} (p = {p_value:.3g})" if math.isfinite(tau) else
+                                             "undefined (one controller)") for kpi, (tau, p_value) in agreement.items()]
+    lines += ["", "## Relative cost difference per day", "", markdown_table(daily, "day", str), "",
+              "![relative cost difference per day](rel_cost_diff_per_day.png)", "",
+              "## Worst controller-days (by |relative cost difference|)", ""]
+    for rank, ((_, row), figure) in enumerate(zip(worst.iterrows(), figures), start=1):
+        lines += [f"{rank}. {row['controller']} on {row['day']}: cost {row['truth_cost_eur']:,.2f} EUR on the truth, "
+                  f"{row['surrogate_cost_eur']:,.2f} EUR on the surrogate ({_percent(row['rel_diff_cost_eur'])}); "
+                  f"T_b MAE {row['mae_basin_temp_k_run']:.3f} K", "", f"   ![{row['controller']} {row['day']}]({figure})",
+                  ""]
+    lines += ["## Compute time (controller + env, all days)", "", markdown_table(seconds, "controller", str), ""]
+    return "\n".join(lines)
+
+
+def _save_daily_figure(per_day: pd.DataFrame, path: Path) -> None:
+    from coolingtower_env import plotting  # noqa: F401  (selects the Agg backend)
+    import matplotlib.pyplot as plt
+
+    days = list(dict.fromkeys(per_day["day"]))
+    figure, axis = plt.subplots(figsize=(11, 4.5))
+    for name, rows in per_day.groupby("controller", sort=False):
+        axis.plot([days.index(day) for day in rows["day"]], 100.0 * rows["rel_diff_cost_eur"], marker="o", ms=4,
+                  lw=1.0, label=name)
+    for bound in (-2.0, 2.0):  # the issue's per-day target
+        axis.axhline(bound, color="grey", lw=0.8, ls="--")
+    axis.axhline(0.0, color="black", lw=0.6)
+    axis.set_xticks(range(len(days)), days, rotation=45, ha="right", fontsize=8)
+    axis.set_ylabel("cost difference, surrogate - truth [%]")
+    axis.set_title("Closed loop: relative cost difference per controller and day (dashed: ±2 %)")
+    axis.grid(alpha=0.3)
+    axis.legend(fontsize=8, ncol=4, loc="best")
+    figure.tight_layout()
+    try:
+        atomic_write({path: lambda temp: figure.savefig(temp, dpi=110, format="png")})
+    finally:
+        plt.close(figure)
+
+
+def _json_ready(value: Any) -> Any:
+    """NaN and inf as None (strict JSON), recursively."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {key: _json_ready(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_json_ready(item) for item in value]
+    return value
+
+
+def write_report(result: ClosedLoopResult, out_dir: str | os.PathLike[str], worst_count: int = 4) -> dict[str, Any]:
+    """Write the module docstring's files into ``out_dir``; returns the summary (as ``summary.json``)."""
+    if isinstance(worst_count, bool) or not isinstance(worst_count, int) or worst_count < 0:
+        raise ValueError(f"worst_count must be an int >= 0, got {worst_count!r}")
+    out = Path(out_dir)
+    totals = closed_loop_totals(result.per_day)
+    agreement = {kpi: ranking_agreement(totals, kpi) for kpi in RANKING_KPIS}
+    worst = _worst_days(result.per_day, worst_count)
+    figures = [f"worst_{rank}.png" for rank in range(1, len(worst) + 1)]
+    for figure, (_, row) in zip(figures, worst.iterrows()):
+        truth_log, surrogate_log = result.logs[row["controller"], row["day"]]
+        save_comparison_figure({"truth": truth_log, "surrogate": surrogate_log}, result.preset, out / figure,
+                               title=f"{row['controller']} on {row['day']}, closed loop: cost "
+                                     f"{row['truth_cost_eur']:,.0f} EUR on the truth, "
+                                     f"{row['surrogate_cost_eur']:,.0f} EUR on the surrogate "
+                                     f"({_percent(row['rel_diff_cost_eur'])})", zoom_basin_temp=True)
+    _save_daily_figure(result.per_day, out / "rel_cost_diff_per_day.png")
+    summary = _json_ready({
+        **result.config,
+        "kendall_tau": {kpi: {"tau": tau, "p_value": p_value} for kpi, (tau, p_value) in agreement.items()},
+        "worst": [{"controller": row["controller"], "day": row["day"], "rel_diff_cost_eur": row["rel_diff_cost_eur"],
+                   "figure": figure} for figure, (_, row) in zip(figures, worst.iterrows())],
+        "compute_time_s": {side: float(totals[f"{side}_compute_time_s"].sum()) for side in SIDES}})
+    report = _report_text(result, totals, agreement, worst, figures)
+    atomic_write({out / "per_day.csv": lambda temp: result.per_day.to_csv(temp, index=False),
+                  out / "totals.csv": lambda temp: totals.to_csv(temp, index_label="controller"),
+                  out / "summary.json": lambda temp: temp.write_text(json.dumps(summary, indent=2), encoding="utf-8"),
+                  out / "report.md": lambda temp: temp.write_text(report, encoding="utf-8")})
+    return summary
