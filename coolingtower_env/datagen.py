@@ -25,6 +25,11 @@ of the weather year the weather wraps around (periodic year) while ``time`` keep
 
 Files (``save_dataset``/``load_dataset``): Parquet with the metadata as JSON in the schema
 metadata under key ``b"coolingtower"``, or CSV with the metadata in ``<path>.meta.json``.
+``load_dataset`` is also the way in for measured data (``train-surrogate --data``), so it checks
+what training relies on: every column of :data:`COLUMNS` present, every value a finite number,
+``time`` a naive timestamp on whole minutes, one row per minute (no gap, no duplicate, never
+backwards). A violation is a ValueError naming the file, the column and the first bad row (for
+CSV the file line as well).
 """
 
 from __future__ import annotations
@@ -308,10 +313,84 @@ def _parse_metadata(text: bytes | str, where: str) -> dict:
     return metadata
 
 
-def load_dataset(path: str | os.PathLike[str]) -> pd.DataFrame:
-    """Read a file written by :func:`save_dataset`, restoring ``attrs["metadata"]``.
+class _RowLabels:
+    """How error messages name a data row: the CSV file line and data row, or the Parquet row (1-based)."""
 
-    A file without (or with corrupt) metadata, or missing columns, is a ValueError naming it.
+    def __init__(self, path: Path, csv: bool) -> None:
+        self.path, self.csv = path, csv
+
+    def error(self, column: str, index: int, problem: str) -> ValueError:
+        where = f"file line {index + 2} (data row {index + 1})" if self.csv else f"row {index + 1}"
+        return ValueError(f"{self.path}: column {column!r}, {where}: {problem}")
+
+
+def _checked_time(values: pd.Series, rows: _RowLabels) -> np.ndarray:
+    """The ``time`` column as datetime64[ns] [naive local time]; ValueError at the first unreadable value."""
+    if not pd.api.types.is_datetime64_dtype(values):
+        try:
+            parsed = pd.to_datetime(values, format="ISO8601", errors="coerce")
+        except ValueError as error:  # pandas refuses mixed UTC offsets
+            raise ValueError(f"{rows.path}: column 'time': {error} (give naive local standard time)") from error
+        if parsed.dt.tz is not None:
+            raise rows.error("time", 0, f"{values.iloc[0]!r} has a UTC offset; give naive local standard time")
+        bad = np.flatnonzero(parsed.isna().to_numpy())
+        if bad.size:
+            raise rows.error("time", int(bad[0]), f"{values.iloc[bad[0]]!r} is not an ISO 8601 time")
+        values = parsed
+    time = values.to_numpy().astype("datetime64[ns]")
+    bad = np.flatnonzero(np.isnat(time) | (time != time.astype("datetime64[m]")))
+    if bad.size:
+        raise rows.error("time", int(bad[0]), "missing" if np.isnat(time[bad[0]]) else
+                         f"{np.datetime_as_string(time[bad[0]])} is not on a whole minute")
+    return time
+
+
+def _check_minute_steps(time: np.ndarray, rows: _RowLabels) -> None:
+    """One row per minute: a step that is not +1 min is blamed on its later row."""
+    steps = np.diff(time)
+    bad = np.flatnonzero(steps != np.timedelta64(1, "m"))
+    if not bad.size:
+        return
+    later = int(bad[0]) + 1
+    step, here, before = steps[bad[0]], *np.datetime_as_string(time[[later, later - 1]], unit="m")
+    if step < np.timedelta64(0):
+        problem = f"time goes backwards: {here} is before the row before ({before})"
+    elif step == np.timedelta64(0):
+        problem = f"duplicated minute: {here} is also the time of the row before"
+    else:
+        problem = f"gap in time: {here} is {step // np.timedelta64(1, 'm')} min after the row before ({before}), expected 1"
+    raise rows.error("time", later, problem + "; rows must be consecutive minutes")
+
+
+def _check_rows(frame: pd.DataFrame, rows: _RowLabels) -> pd.DataFrame:
+    """The frame with ``time`` as datetime64[ns], after the checks of the module docstring."""
+    missing = [column for column in COLUMNS if column not in frame.columns]
+    if missing:
+        header = "the header (file line 1)" if rows.csv else "the file"
+        raise ValueError(f"{rows.path}: column(s) {missing} missing from {header}; found {list(frame.columns)}")
+    if frame.empty:
+        raise ValueError(f"{rows.path}: no data rows")
+    time = _checked_time(frame["time"], rows)
+    for column in COLUMNS[1:]:
+        raw = frame[column]
+        numeric = pd.api.types.is_numeric_dtype(raw) and not pd.api.types.is_bool_dtype(raw)
+        values = raw.to_numpy(dtype=np.float64) if numeric else pd.to_numeric(raw, errors="coerce").to_numpy(np.float64)
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            text = raw.iloc[bad[0]]
+            more = f" (and {bad.size - 1} more rows)" if bad.size > 1 else ""
+            problem = ("missing or NaN" if pd.isna(text) or text == "" else
+                       f"{float(text)} is not finite" if numeric else f"{text!r} is not a number")
+            raise rows.error(column, int(bad[0]), f"{problem}, expected a finite number ({COLUMN_UNITS[column]}){more}")
+    _check_minute_steps(time, rows)
+    return frame.assign(time=time)
+
+
+def load_dataset(path: str | os.PathLike[str]) -> pd.DataFrame:
+    """Read a file written by :func:`save_dataset` (or measured data in its schema), restoring ``attrs["metadata"]``.
+
+    A file without (or with corrupt) metadata is a ValueError naming it; the rows are checked as
+    the module docstring says (ValueError naming the column and the first bad row).
     """
     path = Path(path)
     suffix = _suffix(path)
@@ -334,14 +413,13 @@ def load_dataset(path: str | os.PathLike[str]) -> pd.DataFrame:
             raise ValueError(f"{path}: metadata sidecar {sidecar} not found; not written by save_dataset")
         metadata = _parse_metadata(sidecar.read_bytes(), str(sidecar))
         # pyarrow's CSV reader parses floats exactly (pandas' C parser before 3.0 could be
-        # off by one ulp), so the round trip is bit-exact; time is read as naive ns.
-        options = pacsv.ConvertOptions(column_types={"time": pa.timestamp("ns")})
+        # off by one ulp), so the round trip is bit-exact; time is read as text and parsed by
+        # _check_rows, which can then name an unreadable row (pyarrow's own error names none).
+        options = pacsv.ConvertOptions(column_types={"time": pa.string()})
         try:
             frame = pacsv.read_csv(path, convert_options=options).to_pandas()
         except pa.ArrowException as error:
             raise ValueError(f"{path}: not readable as CSV: {error}") from error
-    missing = [column for column in COLUMNS if column not in frame.columns]
-    if missing:
-        raise ValueError(f"{path}: dataset columns {missing} missing; found {list(frame.columns)}")
+    frame = _check_rows(frame, _RowLabels(path, csv=suffix == ".csv"))
     frame.attrs["metadata"] = metadata
     return frame

@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from coolingtower_env.datagen import SCHEDULES, generate_dataset, load_dataset
-from coolingtower_env.files import atomic_write, atomic_write_text
+from coolingtower_env.files import atomic_write
 from surrogates.checkpoint import load, save
 from surrogates.greybox import GreyBox
 from surrogates.metrics import HORIZONS_MIN, Evaluation, evaluate_on_frame
@@ -87,7 +87,8 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
 
     Writes ``model.safetensors``, ``loss.csv`` (one row per optimiser step; not for GreyBox),
     ``validation_<schedule>.csv`` (per-minute free run) and ``summary.json`` (data, config,
-    timings, validation MAE per horizon). Returns the summary.
+    timings, validation MAE per horizon), all in one atomic write at the end: a failed run
+    (bad data, an error in validation) writes nothing. Returns the summary.
     """
     if model_name not in MODEL_NAMES:
         raise ValueError(f"model must be one of {sorted(MODEL_NAMES)}, got {model_name!r}")
@@ -119,7 +120,10 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
         model, history = fit(kind, train_frame, input_set=input_set, config=config)
     training_s = time.perf_counter() - began
 
+    # Every file goes into one atomic_write at the end: a run that fails (in validation, on a full
+    # disk) leaves out_dir as it was, never a model without its summary or a loss.csv without a model.
     out = Path(out_dir)
+    writers: dict[Path, Any] = {}
     summary: dict[str, Any] = {"model": kind, "input_set": None if kind == "GreyBox" else input_set,
                                "data": train_frame.attrs["metadata"] | {"train_minutes": train_rows},
                                "config": None if kind == "GreyBox" else dataclasses.asdict(config),
@@ -129,7 +133,7 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
         summary["training"] = history.summary()
         losses = pd.DataFrame({"phase": history.phase, "loss": history.loss, "data_mse_k2": history.data_mse_k2,
                                "physics_mse_k2_per_min2": history.physics_mse_k2_per_min2})
-        atomic_write({out / "loss.csv": lambda temp: losses.to_csv(temp, index_label="step")})
+        writers[out / "loss.csv"] = lambda temp: losses.to_csv(temp, index_label="step")
     if validate_minutes >= 1:
         for name, window in _validation_frames(frame, train_rows, validate_minutes).items():
             evaluation = evaluate_on_frame(model, window, [HISTORY_MINUTES], validate_minutes,
@@ -138,9 +142,11 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
             rows = window.iloc[HISTORY_MINUTES:]
             table = pd.DataFrame({"time": rows["time"].to_numpy(), "basin_temp_truth_c": evaluation.truth_c[0],
                                   "basin_temp_predicted_c": evaluation.predicted_c[0]})
-            atomic_write({out / f"validation_{name}.csv": lambda temp, t=table: t.to_csv(temp, index=False)})
-    save(model, out / "model.safetensors")
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=str))
+            writers[out / f"validation_{name}.csv"] = lambda temp, t=table: t.to_csv(temp, index=False)
+    text = json.dumps(summary, indent=2, default=str)
+    writers[out / "model.safetensors"] = lambda temp: save(model, temp)
+    writers[out / "summary.json"] = lambda temp: temp.write_text(text, encoding="utf-8")
+    atomic_write(writers)
     return summary
 
 

@@ -284,7 +284,7 @@ def test_file_errors(dataset, tmp_path):
     bad_time = tmp_path / "bad_time.csv"
     dataset.iloc[:3].assign(time="yesterday").to_csv(bad_time, index=False)
     bad_time.with_name("bad_time.csv.meta.json").write_text("{}")
-    with pytest.raises(ValueError, match="bad_time.csv.*CSV"):
+    with pytest.raises(ValueError, match=r"bad_time.csv: column 'time', file line 2 \(data row 1\): 'yesterday' is not"):
         load_dataset(bad_time)
     garbage = tmp_path / "garbage.parquet"
     garbage.write_bytes(b"not parquet at all")
@@ -302,6 +302,73 @@ def test_corrupt_parquet_metadata(dataset, tmp_path):
     pq.write_table(table.replace_schema_metadata({**table.schema.metadata, b"coolingtower": b"\xff{"}), path)
     with pytest.raises(ValueError, match="data.parquet.*corrupt"):
         load_dataset(path)
+
+
+# -- rows of a dataset file (measured data come in this way) -----------------------------
+
+def _drop_row(frame, row):
+    return frame.drop(index=row).reset_index(drop=True)
+
+
+def _set(frame, row, column, value):
+    # text goes into a column of text (Parquet refuses mixed objects; CSV looks the same)
+    frame = frame.astype({column: str}) if isinstance(value, str) else frame.copy()
+    frame.loc[row, column] = value
+    return frame
+
+
+def _time_back(frame, row, to_row):
+    return _set(frame, row, "time", frame["time"].iloc[to_row])
+
+
+def _duplicate_row(frame, row):
+    return pd.concat([frame.iloc[:row + 1], frame.iloc[row:]], ignore_index=True)
+
+
+# (make the bad frame from 20 good rows starting 2017-03-01 06:00, error for CSV, error for Parquet)
+BAD_ROWS = {
+    "missing column": (lambda f: f.drop(columns="fan2_kw"),
+                       r"column\(s\) \['fan2_kw'\] missing from the header \(file line 1\)",
+                       r"column\(s\) \['fan2_kw'\] missing from the file"),
+    "gap in time": (lambda f: _drop_row(f, 7),
+                    r"column 'time', file line 9 \(data row 8\): gap in time: 2017-03-01T06:08 is 2 min after",
+                    r"column 'time', row 8: gap in time"),
+    "NaN": (lambda f: _set(f, 5, "dry_bulb_c", float("nan")),
+            r"column 'dry_bulb_c', file line 7 \(data row 6\): missing or NaN, expected a finite number \(°C\)",
+            r"column 'dry_bulb_c', row 6: missing or NaN"),
+    "infinite value": (lambda f: _set(f, 12, "basin_temp_noisy_c", float("inf")),
+                       r"column 'basin_temp_noisy_c', file line 14 \(data row 13\): inf is not finite",
+                       r"column 'basin_temp_noisy_c', row 13: inf is not finite"),
+    "text in a number column": (lambda f: _set(f, 3, "fan1_kw", "high"),
+                                r"column 'fan1_kw', file line 5 \(data row 4\): 'high' is not a number, expected a finite number \(kW\)",
+                                r"column 'fan1_kw', row 4: 'high' is not a number"),
+    "time going backwards": (lambda f: _time_back(f, 10, 3),
+                             r"column 'time', file line 12 \(data row 11\): time goes backwards: 2017-03-01T06:03 "
+                             r"is before the row before \(2017-03-01T06:09\)",
+                             r"column 'time', row 11: time goes backwards"),
+    "duplicated minute": (lambda f: _duplicate_row(f, 4),
+                          r"column 'time', file line 7 \(data row 6\): duplicated minute: 2017-03-01T06:04",
+                          r"column 'time', row 6: duplicated minute"),
+    "time off the minute": (lambda f: _set(f, 2, "time", pd.Timestamp("2017-03-01 06:02:30")),
+                            r"column 'time', file line 4 \(data row 3\): 2017-03-01T06:02:30.* not on a whole minute",
+                            r"column 'time', row 3: .* not on a whole minute"),
+}
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+@pytest.mark.parametrize("case", BAD_ROWS)
+def test_bad_rows_name_the_column_and_the_row(dataset, tmp_path, case, suffix):
+    make_bad, csv_error, parquet_error = BAD_ROWS[case]
+    path = save_dataset(make_bad(dataset.iloc[:20].copy()), tmp_path / f"bad{suffix}")
+    with pytest.raises(ValueError, match=f"bad\\{suffix}: " + (csv_error if suffix == ".csv" else parquet_error)):
+        load_dataset(path)
+
+
+def test_good_rows_load(dataset, tmp_path):
+    # the checks pass on data that only looks odd: negative temperatures, fans off, extra columns
+    frame = dataset.iloc[:20].assign(fan1_kw=0.0, dry_bulb_c=-12.5, site="A")
+    loaded = load_dataset(save_dataset(frame, tmp_path / "odd.csv"))
+    pd.testing.assert_frame_equal(loaded, frame, check_exact=True)
 
 
 # -- validation --------------------------------------------------------------------------
