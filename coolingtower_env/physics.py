@@ -141,6 +141,15 @@ def physics_step(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j_kg: f
 
 
 @_jit
+def _saturated_stage(stage_temp_c: float, d_stage_temp: float, air_flow_kg_s: float, air_enthalpy_j_kg: float,
+                     pressure_pa: float, params: np.ndarray) -> tuple[float, float]:
+    """(Q_t [W] at one RK4 stage, its derivative w.r.t. the step's start T_b [W/K]), saturated mode."""
+    leaving, leaving_slope = psy.sat_air_enthalpy_and_slope_scalar(stage_temp_c + params[P_RANGE], pressure_pa)
+    # the arithmetic of heat_rejection_w's saturated branch
+    return air_flow_kg_s * (leaving - air_enthalpy_j_kg), air_flow_kg_s * leaving_slope * d_stage_temp
+
+
+@_jit
 def rk4_step_and_slope(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j_kg: float, pressure_pa: float,
                        process_heat_w: float, dt_s: float, params: np.ndarray) -> tuple[float, float]:
     """(T_b after one RK4 step [°C], its derivative dT_new/dT_b), "saturated_hot_water" mode only.
@@ -152,20 +161,16 @@ def rk4_step_and_slope(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j
     """
     inv_mass = 1.0 / params[P_THERMAL_MASS]
     half = 0.5 * dt_s
-    stage_start = (0.0, half, half, dt_s)  # stage s starts at T + stage_start[s] (Q_p - q_{s-1}) / C
-    heat_w, d_heat = 0.0, 0.0
-    weighted_heat_w, d_weighted_heat = 0.0, 0.0  # q1 + 2 q2 + 2 q3 + q4, summed in physics_step's order
-    for stage in range(4):
-        stage_temp = basin_temp_c + stage_start[stage] * (process_heat_w - heat_w) * inv_mass if stage else basin_temp_c
-        d_stage_temp = 1.0 - stage_start[stage] * inv_mass * d_heat if stage else 1.0
-        leaving, leaving_slope = psy.sat_air_enthalpy_and_slope_scalar(stage_temp + params[P_RANGE], pressure_pa)
-        heat_w = air_flow_kg_s * (leaving - air_enthalpy_j_kg)  # heat_rejection_w, saturated mode
-        d_heat = air_flow_kg_s * leaving_slope * d_stage_temp
-        weight = 1.0 if stage in (0, 3) else 2.0
-        weighted_heat_w = weighted_heat_w + weight * heat_w if stage else heat_w
-        d_weighted_heat += weight * d_heat
-    mean_heat_w = weighted_heat_w / 6.0
-    slope = 1.0 - dt_s * inv_mass * d_weighted_heat / 6.0
+    flow, enthalpy, pressure = air_flow_kg_s, air_enthalpy_j_kg, pressure_pa
+    q1, dq1 = _saturated_stage(basin_temp_c, 1.0, flow, enthalpy, pressure, params)
+    q2, dq2 = _saturated_stage(basin_temp_c + half * (process_heat_w - q1) * inv_mass, 1.0 - half * inv_mass * dq1,
+                               flow, enthalpy, pressure, params)
+    q3, dq3 = _saturated_stage(basin_temp_c + half * (process_heat_w - q2) * inv_mass, 1.0 - half * inv_mass * dq2,
+                               flow, enthalpy, pressure, params)
+    q4, dq4 = _saturated_stage(basin_temp_c + dt_s * (process_heat_w - q3) * inv_mass, 1.0 - dt_s * inv_mass * dq3,
+                               flow, enthalpy, pressure, params)
+    mean_heat_w = (q1 + 2.0 * q2 + 2.0 * q3 + q4) / 6.0
+    slope = 1.0 - dt_s * inv_mass * (dq1 + 2.0 * dq2 + 2.0 * dq3 + dq4) / 6.0
     return basin_temp_c + dt_s * (process_heat_w - mean_heat_w) * inv_mass, slope
 
 
