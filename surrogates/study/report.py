@@ -160,28 +160,37 @@ def _soc_mae_plot(results: pd.DataFrame, path: Path, models: tuple[str, ...] = T
 
 
 def _flexibility_region(regions: dict[int, tuple[np.ndarray, np.ndarray]], path: Path, preset: str) -> None:
+    """SoC-RoC points and convex hulls per horizon; axes fitted to the points, the operating limits as lines."""
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle
 
     tower = get_preset(preset)
     soc_max = tower.flexibility_factor * (tower.basin_temp_max_c - tower.basin_temp_min_c)
+    everything = np.concatenate([points for pair in regions.values() for points in pair])
+    low, high = everything.min(axis=0), everything.max(axis=0)
+    margin = 0.08 * np.maximum(high - low, 1e-6)
     figure, axes = plt.subplots(1, len(regions), figsize=(4.6 * len(regions), 4.6), sharex=True, sharey=True)
     for axis, (horizon, (truth, predicted)) in zip(np.atleast_1d(axes), regions.items()):
-        axis.add_patch(Rectangle((-ROC_LIMIT, 0.0), 2 * ROC_LIMIT, soc_max, color="0.85", zorder=0,
-                                 label="operating limits"))
         for points, color, label in ((truth, "C0", "truth (white box)"), (predicted, "C1", "PhyLSTM_WF")):
             axis.scatter(points[:, 0], points[:, 1], s=2, color=color, alpha=0.25, lw=0)
             if len(points) >= 3:
                 hull = spatial.ConvexHull(points)
                 ring = np.append(hull.vertices, hull.vertices[0])
                 axis.plot(points[ring, 0], points[ring, 1], color=color, lw=1.5, label=label)
+        # the operating limits; those outside the fitted view are named in the legend entry
+        for soc in (0.0, soc_max):
+            axis.axhline(soc, color="0.35", lw=1.0, ls="--")
+        for roc in (-ROC_LIMIT, ROC_LIMIT):
+            axis.axvline(roc, color="0.35", lw=1.0, ls="--")
         axis.set_title(f"{HORIZON_LABELS.get(horizon, f'{horizon} min')} after training")
         axis.set_xlabel("RoC [-] (k dT_b/dt, K/h)")
         axis.grid(alpha=0.3)
-    np.atleast_1d(axes)[0].set_ylabel("SoC [-]")
-    np.atleast_1d(axes)[0].legend(fontsize=8, loc="lower left")
-    axis.set_xlim(-ROC_LIMIT * 1.1, ROC_LIMIT * 1.1)
-    axis.set_ylim(-0.5, soc_max + 0.5)
+    first = np.atleast_1d(axes)[0]
+    first.plot([], [], color="0.35", lw=1.0, ls="--",
+               label=f"operating limits (SoC 0-{soc_max:.1f}, RoC +-{ROC_LIMIT:g}; off-view ones not shown)")
+    first.set_ylabel("SoC [-]")
+    first.legend(fontsize=8, loc="best")
+    first.set_xlim(low[0] - margin[0], high[0] + margin[0])
+    first.set_ylim(low[1] - margin[1], high[1] + margin[1])
     figure.tight_layout()
     _save(figure, path)
 
