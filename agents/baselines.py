@@ -99,6 +99,8 @@ class ControlSpec:
     observation_names: tuple[str, ...]
     discrete_levels_kw: tuple[float, ...] | None = None
     """The fan levels of a MultiDiscrete env (action = level index), None for a Box env in kW."""
+    flat_actions: bool = False
+    """A flat Discrete env (``discrete="flat"``): the action is one index over all fans' levels."""
 
     def index(self, name: str) -> int:
         """Position of observation ``name``; ValueError naming the available ones."""
@@ -139,7 +141,8 @@ def control_spec(source: Any) -> ControlSpec:
     if not (math.isfinite(p_max) and p_max > 0):
         raise ValueError(f"fan_power_max_kw must be a positive finite number, got {p_max!r}")
     return ControlSpec(n_fans=n_fans, fan_power_max_kw=p_max, basin_temp_min_c=band[0],
-                       basin_temp_max_c=band[1], observation_names=tuple(names), discrete_levels_kw=levels)
+                       basin_temp_max_c=band[1], observation_names=tuple(names), discrete_levels_kw=levels,
+                       flat_actions=bool(getattr(task, "flat_actions", False)))
 
 
 def to_env_action(spec: ControlSpec | Any, fan_kw: np.ndarray) -> np.ndarray:
@@ -149,7 +152,10 @@ def to_env_action(spec: ControlSpec | Any, fan_kw: np.ndarray) -> np.ndarray:
     if spec.discrete_levels_kw is None:
         return power.astype(np.float32)
     levels = np.asarray(spec.discrete_levels_kw)
-    return np.abs(power[..., None] - levels).argmin(axis=-1).astype(np.int64)
+    index = np.abs(power[..., None] - levels).argmin(axis=-1).astype(np.int64)
+    if spec.flat_actions:
+        return np.ravel_multi_index(tuple(np.moveaxis(index, -1, 0)), (len(levels),) * spec.n_fans).astype(np.int64)
+    return index
 
 
 def _check_power(owner: str, name: str, value: float, p_max: float) -> float:

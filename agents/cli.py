@@ -105,9 +105,11 @@ def add_train_agent_command(commands) -> None:
     """The ``train-agent`` subcommand (SB3 PPO/SAC/TD3 on the native vector env, rl-zoo3 layout)."""
     # no argparse choices here: importing agents.rl (torch, SB3) would slow every command down;
     # train_agent names the valid values in its error
-    train = commands.add_parser("train-agent", help="train an SB3 agent (PPO, SAC, TD3) on the truth or surrogate env")
+    train = commands.add_parser("train-agent", help="train an SB3 agent (PPO, SAC, TD3, TQC, DQN) on the truth or "
+                                                    "surrogate env")
     train.add_argument("--env", default="truth", help="env to train on: truth (default) or surrogate")
-    train.add_argument("--algo", default="ppo", help="ppo (default), sac or td3")
+    train.add_argument("--algo", default="ppo",
+                       help="ppo (default), sac, td3, tqc (sb3-contrib) or dqn (on the flat Discrete(25) fan levels)")
     train.add_argument("--timesteps", type=int, default=None, help="env steps of 15 min (default: per algo)")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--n-envs", type=int, default=None, help="sub-envs of the vector env (default: per algo)")
@@ -245,6 +247,37 @@ def _study(args: argparse.Namespace) -> int:
     return 0
 
 
+def _benchmark(args: argparse.Namespace) -> int:
+    from agents.benchmark import TRAIN_ENVS, run_benchmark
+    from agents.benchmark_report import write_report
+
+    algorithms = None if args.algorithms is None else [name.strip() for name in args.algorithms.split(",")]
+    train_envs = TRAIN_ENVS if args.train_envs is None else [name.strip() for name in args.train_envs.split(",")]
+    seeds = None if args.seeds is None else range(args.seeds)
+    results = run_benchmark(args.out, quick=args.quick, algorithms=algorithms, train_envs=train_envs, seeds=seeds,
+                            workers=args.workers, ray_address=args.ray)
+    report = write_report(args.out)
+    print(f"wrote {Path(args.out) / 'results.csv'} ({len(results)} rows), {report} and its figures")
+    return 0
+
+
+def add_benchmark_command(commands) -> None:
+    """The ``benchmark`` subcommand (algorithms x train env x seeds, scored on the truth's evaluation days)."""
+    bench = commands.add_parser("benchmark", help="train every algorithm on truth and surrogate for several seeds, "
+                                                  "score each run on the truth's evaluation days (resumable)")
+    bench.add_argument("--out", default="runs/benchmark", help="output directory (a finished run is not recomputed)")
+    bench.add_argument("--quick", action="store_true",
+                       help="tiny budgets, 2 days, ppo and dqn, 1 seed, a cheap MPC: about a minute, for tests")
+    bench.add_argument("--algorithms", default=None, help="comma-separated (default ppo,sac,td3,tqc,dqn; quick ppo,dqn)")
+    bench.add_argument("--train-envs", default=None, help="comma-separated train envs (default truth,surrogate)")
+    bench.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 per algorithm and env (default 5; quick 1)")
+    bench.add_argument("--workers", type=int, default=2, help="parallel runs (default 2; CPUs of --ray local)")
+    bench.add_argument("--ray", metavar="ADDRESS", default=None,
+                       help="run the jobs as Ray tasks: 'local' starts a local Ray, else a cluster address "
+                            "('auto', 'ray://host:10001'); needs the ray extra")
+    bench.set_defaults(handler=_benchmark)
+
+
 def add_surrogate_commands(commands) -> None:
     """The ``train-surrogate``, ``predict`` and ``evaluate-surrogate`` subcommands."""
     train = commands.add_parser("train-surrogate", help="train an identified model (default PhyLSTM_WF) on truth data")
@@ -363,6 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.set_defaults(handler=_evaluate)
     add_train_agent_command(commands)
     add_surrogate_commands(commands)
+    add_benchmark_command(commands)
     study = commands.add_parser("study", help="the paper's walk-forward study of all models (resumable, parallel)")
     study.add_argument("--out", default="runs/study", help="output directory (a finished job is not recomputed)")
     study.add_argument("--quick", action="store_true", help="tiny grid and budgets: minutes, for tests")

@@ -1,4 +1,5 @@
-"""Train Stable-Baselines3 agents (PPO, SAC, TD3) on the cooling-tower envs and run them as controllers.
+"""Train Stable-Baselines3 agents (PPO, SAC, TD3, sb3-contrib's TQC, DQN) on the cooling-tower envs and run them
+as controllers.
 
 :func:`train_agent` (CLI ``coolingtower train-agent``) trains on the native vector env of the truth
 or the surrogate, through :class:`coolingtower_env.sb3.SB3VecEnv`, with actions rescaled to
@@ -42,6 +43,11 @@ Default hyper-parameters (:data:`DEFAULT_HYPERPARAMS`, shared with rl-zoo3 via :
   rather than SB3's [256, 256]: 12 inputs and 2 actions need no wider net, and an update is
   ~2.5x faster on one CPU thread (SAC with [64, 64] reached PPO's level on the evaluation days
   within 20k steps). TD3 exploration noise 0.1 (in the [-1, 1] scale, 5 % of the fan range).
+- TQC (sb3-contrib): SAC's settings (its 2 critics x 25 quantiles, 2 dropped per critic, are SB3's).
+- DQN: on the paper's fan levels as one flat ``Discrete(25)`` action (env option ``discrete="flat"``,
+  :data:`DISCRETE_ALGOS`), since SB3's DQN refuses ``MultiDiscrete``; SAC's budget, buffer, start and
+  net, an update every 4 steps, the target net copied every 1000 steps, epsilon from 1 to 0.05
+  over the first 20 % of the steps. Its controller maps the index back to the two fans' levels [kW].
 """
 
 from __future__ import annotations
@@ -66,7 +72,8 @@ import yaml
 from gymnasium.vector import AutoresetMode
 from gymnasium.wrappers import RescaleAction
 from gymnasium.wrappers.vector import RescaleAction as VectorRescaleAction
-from stable_baselines3 import PPO, SAC, TD3
+from sb3_contrib import TQC
+from stable_baselines3 import DQN, PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 from stable_baselines3.common.logger import configure
@@ -84,7 +91,9 @@ __all__ = ["ALGOS", "DEFAULT_EVAL_DAYS", "DEFAULT_HYPERPARAMS", "ENV_IDS", "TRUT
 
 TRUTH_ENV_ID = ENV_IDS["truth"]
 
-ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3}
+ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, "tqc": TQC, "dqn": DQN}
+DISCRETE_ALGOS = ("dqn",)
+"""Algorithms that act on the flat ``Discrete`` form of the fan levels (env kwarg ``discrete="flat"``)."""
 
 DEFAULT_EVAL_DAYS = EVALUATION_DAYS[::5]
 """Days of the EvalCallback: one per season (9 Jan, 11 Apr, 11 Jul, 11 Oct 2017)."""
@@ -103,6 +112,13 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
             "buffer_size": 100_000, "learning_starts": 960, "batch_size": 256, "gamma": 0.98, "tau": 0.005,
             "train_freq": 1, "gradient_steps": 1, "noise_type": "normal", "noise_std": 0.1,
             "policy_kwargs": {"net_arch": [64, 64]}},
+    "tqc": {"policy": "MlpPolicy", "n_envs": 1, "n_timesteps": 50_000, "learning_rate": 3e-4,
+            "buffer_size": 100_000, "learning_starts": 960, "batch_size": 256, "gamma": 0.98, "tau": 0.005,
+            "train_freq": 1, "gradient_steps": 1, "policy_kwargs": {"net_arch": [64, 64]}},
+    "dqn": {"policy": "MlpPolicy", "n_envs": 1, "n_timesteps": 50_000, "learning_rate": 1e-3,
+            "buffer_size": 100_000, "learning_starts": 960, "batch_size": 64, "gamma": 0.98, "train_freq": 4,
+            "gradient_steps": 1, "target_update_interval": 1000, "exploration_fraction": 0.2,
+            "exploration_final_eps": 0.05, "policy_kwargs": {"net_arch": [64, 64]}},
 }
 """rl-zoo3-style hyper-parameters per algorithm (``n_envs``, ``n_timesteps`` and ``noise_*`` as in
 rl-zoo3's yml files; everything else goes to the SB3 constructor). Rationale: module docstring."""
@@ -132,9 +148,19 @@ def zoo_hyperparams(algo: str) -> dict[str, dict[str, Any]]:
     [-1, 1] action rescaling, VecNormalize and the exclusion of the evaluation days.
     """
     config = copy.deepcopy(DEFAULT_HYPERPARAMS[_check_choice("algo", algo, tuple(ALGOS))])
-    config.update(normalize={"norm_obs": True, "norm_reward": True}, env_wrapper=[dict(_RESCALE_WRAPPER)],
-                  env_kwargs={"exclude_dates": list(EVALUATION_DAYS)})
+    config.update(normalize={"norm_obs": True, "norm_reward": True}, env_wrapper=_action_wrappers(algo),
+                  env_kwargs={"exclude_dates": list(EVALUATION_DAYS), **_action_kwargs(algo)})
     return {env_id: copy.deepcopy(config) for env_id in ENV_IDS.values()}
+
+
+def _action_kwargs(algo: str) -> dict[str, Any]:
+    """Env kwargs that give ``algo`` its action space: the flat Discrete levels for DQN, else none (a Box)."""
+    return {"discrete": "flat"} if algo in DISCRETE_ALGOS else {}
+
+
+def _action_wrappers(algo: str) -> list[dict[str, Any]]:
+    """rl-zoo3 ``env_wrapper`` of ``algo``: [-1, 1] rescaling of the Box in kW, none for a Discrete action."""
+    return [] if algo in DISCRETE_ALGOS else [dict(_RESCALE_WRAPPER)]
 
 
 def _registered_env_id(env: str) -> str:
@@ -267,6 +293,21 @@ def _check_hyperparams(algorithm: type[BaseAlgorithm], config: Mapping[str, Any]
             raise ValueError(f"hyperparams: {algorithm.__name__} takes no argument {key!r}")
 
 
+def _n_actions(space: gym.Space) -> int:
+    """Action dimensions of ``space`` (1 for a Discrete index), the size of an action noise."""
+    return int(np.prod(space.shape, dtype=np.int64))
+
+
+def _fan_power_description(task: Any) -> dict[str, Any]:
+    """agent.json's action fields: the kW bounds of each fan and, for a discrete task, its levels [kW]."""
+    p_max = float(task.preset.fan_power_max_kw)
+    high = task.action_space.high.tolist() if isinstance(task.action_space, gym.spaces.Box) else [p_max] * task.preset.n_fans
+    description: dict[str, Any] = {"fan_power_low_kw": [0.0] * len(high), "fan_power_high_kw": high}
+    if task.discrete:
+        description.update(fan_levels_kw=task.fan_levels_kw.tolist(), flat_actions=bool(task.flat_actions))
+    return description
+
+
 def _model_kwargs(config: Mapping[str, Any], n_actions: int) -> dict[str, Any]:
     """SB3 constructor arguments of an rl-zoo3-style config (its ``noise_type`` becomes ``action_noise``)."""
     kwargs = {key: value for key, value in config.items() if key not in _RUN_KEYS}
@@ -292,7 +333,7 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
     Args:
         out: output root; the run goes to ``out/logs/<algo>/<EnvId>_<N>``.
         env: "truth" or "surrogate" (:data:`ENV_IDS`).
-        algo: "ppo", "sac" or "td3".
+        algo: "ppo", "sac", "td3", "tqc" (sb3-contrib) or "dqn" (on the flat Discrete fan levels).
         timesteps: env steps (15 min each) to train for; None = the algorithm's default.
         seed: seeds torch, numpy, the env starts and the model; the same seed gives the same run.
         n_envs: sub-envs of the native vector env; None = the algorithm's default.
@@ -324,11 +365,13 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
     config = {**copy.deepcopy(DEFAULT_HYPERPARAMS[algo]), **overrides}
     timesteps = _check_int("timesteps", config["n_timesteps"] if timesteps is None else timesteps, 1)
     n_envs = _check_int("n_envs", config["n_envs"] if n_envs is None else n_envs, 1)
-    train_kwargs = {**dict(env_kwargs or {}), "exclude_dates": tuple(EVALUATION_DAYS)}
-    eval_kwargs = dict(env_kwargs or {}) if eval_env_kwargs is None else dict(eval_env_kwargs)
+    train_kwargs = {**dict(env_kwargs or {}), "exclude_dates": tuple(EVALUATION_DAYS), **_action_kwargs(algo)}
+    eval_kwargs = {**(dict(env_kwargs or {}) if eval_env_kwargs is None else dict(eval_env_kwargs)),
+                   **_action_kwargs(algo)}
+    discrete = algo in DISCRETE_ALGOS
     normalize_kwargs = {"norm_obs": True, "norm_reward": True, "gamma": config.get("gamma", 0.99)}
     config.update(n_timesteps=timesteps, n_envs=n_envs, normalize=normalize_kwargs if normalize else False,
-                  env_wrapper=[dict(_RESCALE_WRAPPER)], env_kwargs=train_kwargs)
+                  env_wrapper=_action_wrappers(algo), env_kwargs=train_kwargs)
 
     _check_hyperparams(algorithm, config)
     with _compute_threads(threads):
@@ -339,12 +382,12 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
                               autoreset_mode=AutoresetMode.SAME_STEP, **train_kwargs)
         run_dir = _new_run_dir(Path(out) / "logs", algo, env_id)
         params_dir = run_dir / env_id
-        vec_env: VecEnv = VecMonitor(SB3VecEnv(VectorRescaleAction(native, _UNIT_LOW, _UNIT_HIGH)),
-                                     filename=str(run_dir))
+        acting = native if discrete else VectorRescaleAction(native, _UNIT_LOW, _UNIT_HIGH)
+        vec_env: VecEnv = VecMonitor(SB3VecEnv(acting), filename=str(run_dir))
         if normalize:
             vec_env = VecNormalize(vec_env, **normalize_kwargs)
         model = algorithm(env=vec_env, seed=seed, verbose=verbose, device="cpu",
-                          **_model_kwargs(config, native.single_action_space.shape[0]))
+                          **_model_kwargs(config, _n_actions(native.single_action_space)))
         model.set_logger(configure(str(run_dir), (["stdout"] if verbose else []) + ["csv", "tensorboard"]))
 
         # describe the run before training, as rl-zoo3 does, so that a crashed run is identifiable
@@ -356,8 +399,7 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
             "log_folder": Path(out) / "logs", "hyperparams": overrides})
         atomic_write_text(params_dir / "command.txt", " ".join(getattr(sys, "orig_argv", sys.argv)))
         atomic_write_text(params_dir / "agent.json", json.dumps({
-            "algo": algo, "env_id": env_id, "fan_power_low_kw": native.single_action_space.low.tolist(),
-            "fan_power_high_kw": native.single_action_space.high.tolist(),
+            "algo": algo, "env_id": env_id, **_fan_power_description(native.unwrapped.task),
             "observation_names": list(native.unwrapped.observation_names)}, indent=2) + "\n")
 
         callbacks: list[BaseCallback] = []
@@ -366,8 +408,8 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
                                                  name_prefix="rl_model"))
         if eval_freq:
             def make_eval_env() -> gym.Env:
-                truth = RescaleAction(gym.make(TRUTH_ENV_ID, **eval_kwargs), _UNIT_LOW, _UNIT_HIGH)
-                return _CycleStarts(truth, eval_days)
+                truth = gym.make(TRUTH_ENV_ID, **eval_kwargs)
+                return _CycleStarts(truth if discrete else RescaleAction(truth, _UNIT_LOW, _UNIT_HIGH), eval_days)
 
             eval_env: VecEnv = VecMonitor(DummyVecEnv([make_eval_env]))
             if normalize:  # EvalCallback copies the training statistics in before every evaluation
@@ -397,27 +439,38 @@ class AgentController:
 
     ``act`` normalises the observation with the saved VecNormalize statistics (if any), takes the
     deterministic action of the policy and maps it affinely from the policy's action box (e.g.
-    [-1, 1]) onto the fan powers [``low_kw``, ``high_kw``].
+    [-1, 1]) onto the fan powers [``low_kw``, ``high_kw``]; a flat ``Discrete`` action (DQN) is an
+    index over the fans' levels, ``numpy.unravel_index(action, (len(fan_levels_kw),) * n_fans)``.
 
     Args:
         model: the SB3 model.
         low_kw, high_kw: the fan-power bounds [kW] that the policy's action bounds map to.
         vec_normalize: the training env's VecNormalize (only its observation statistics are used).
         name: a label for KPI tables and file names.
+        fan_levels_kw: the fan levels [kW] of a model with a flat Discrete action (None for a Box).
     """
 
     def __init__(self, model: BaseAlgorithm, low_kw: Sequence[float], high_kw: Sequence[float],
-                 vec_normalize: VecNormalize | None = None, name: str = "agent") -> None:
+                 vec_normalize: VecNormalize | None = None, name: str = "agent",
+                 fan_levels_kw: Sequence[float] | None = None) -> None:
         space = model.action_space
         self.low_kw, self.high_kw = np.asarray(low_kw, dtype=np.float64), np.asarray(high_kw, dtype=np.float64)
-        if not isinstance(space, gym.spaces.Box) or space.shape != self.low_kw.shape or \
+        self.fan_levels_kw = None if fan_levels_kw is None else np.asarray(fan_levels_kw, dtype=np.float64)
+        if isinstance(space, gym.spaces.Discrete):
+            grid = (0 if self.fan_levels_kw is None else len(self.fan_levels_kw),) * len(self.low_kw)
+            if int(space.n) != int(np.prod(grid)):
+                raise ValueError(f"the model's action space {space} is not one flat index over fan levels "
+                                 f"{fan_levels_kw!r} for {len(self.low_kw)} fans")
+            self._level_grid = grid
+        elif not isinstance(space, gym.spaces.Box) or space.shape != self.low_kw.shape or \
                 self.high_kw.shape != self.low_kw.shape:
             raise ValueError(f"the model's action space {space} does not match fan-power bounds of shape "
                              f"{self.low_kw.shape}")
         if not (np.all(np.isfinite(self.low_kw)) and np.all(self.high_kw > self.low_kw)):
             raise ValueError(f"fan-power bounds must be finite with high > low, got {low_kw!r}, {high_kw!r}")
         self.model, self.vec_normalize, self.name = model, vec_normalize, name
-        self._low, self._high = space.low.astype(np.float64), space.high.astype(np.float64)
+        if isinstance(space, gym.spaces.Box):
+            self._low, self._high = space.low.astype(np.float64), space.high.astype(np.float64)
         self.observation_shape = model.observation_space.shape
 
     def reset(self) -> None:
@@ -432,6 +485,8 @@ class AgentController:
         if self.vec_normalize is not None:
             obs = self.vec_normalize.normalize_obs(obs)
         action, _ = self.model.predict(obs, deterministic=True)
+        if self.fan_levels_kw is not None and isinstance(self.model.action_space, gym.spaces.Discrete):
+            return self.fan_levels_kw[np.array(np.unravel_index(int(action), self._level_grid))]
         fraction = (np.clip(np.asarray(action, dtype=np.float64), self._low, self._high) - self._low) / (
             self._high - self._low)
         return self.low_kw + fraction * (self.high_kw - self.low_kw)
@@ -451,15 +506,17 @@ def _vecnormalize_path(model_path: Path, params_dir: Path) -> Path:
 
 
 def _fan_power_bounds_kw(params_dir: Path, env_id: str,
-                         config: Mapping[str, Any]) -> tuple[list[float], list[float]]:
-    """The kW bounds of a run: from ``agent.json``, or (an rl-zoo3 run) from the env its config builds."""
+                         config: Mapping[str, Any]) -> tuple[list[float], list[float], list[float] | None]:
+    """The kW bounds (and discrete levels, or None) of a run: from ``agent.json``, or (an rl-zoo3 run)
+    from the env its config builds."""
     described = params_dir / "agent.json"
     if described.is_file():
         meta = json.loads(described.read_text(encoding="utf-8"))
-        return meta["fan_power_low_kw"], meta["fan_power_high_kw"]
+        return meta["fan_power_low_kw"], meta["fan_power_high_kw"], meta.get("fan_levels_kw")
     env = gym.make(env_id, **(config.get("env_kwargs") or {}))
     try:
-        return env.action_space.low.tolist(), env.action_space.high.tolist()
+        meta = _fan_power_description(env.unwrapped.task)
+        return meta["fan_power_low_kw"], meta["fan_power_high_kw"], meta.get("fan_levels_kw")
     finally:
         env.close()
 
@@ -491,7 +548,7 @@ def _load_model_and_statistics(model_path: Path, stats_path: Path | None, algo: 
     env = _policy_env(env_id, config, config_path)
     model = load_model(model_path, ALGOS[algo], observation_space=env.observation_space,
                        action_space=env.action_space,
-                       constructor_kwargs=_model_kwargs(config, env.action_space.shape[0]))
+                       constructor_kwargs=_model_kwargs(config, _n_actions(env.action_space)))
     if stats_path is None:
         env.close()
         return model, None
@@ -554,7 +611,7 @@ def load_agent(path: str | os.PathLike[str], name: str | None = None, *, trust_p
                                                           params_dir / "config.yml")
     if vec_normalize is not None:
         vec_normalize.training, vec_normalize.norm_reward = False, False
-    low_kw, high_kw = _fan_power_bounds_kw(params_dir, env_id, config)
+    low_kw, high_kw, levels_kw = _fan_power_bounds_kw(params_dir, env_id, config)
     if name is None:
         name = f"{algo}-{run_dir.name}" + ("" if model_path.stem == env_id else f"-{model_path.stem}")
-    return AgentController(model, low_kw, high_kw, vec_normalize, name=name)
+    return AgentController(model, low_kw, high_kw, vec_normalize, name=name, fan_levels_kw=levels_kw)

@@ -49,10 +49,10 @@ TRUST_HINT = ("unpickling it runs any code the file holds: only for a run from s
               "--trust-pickle (trust_pickle=True in agents.rl.load_agent)")
 
 # ":serialized:" fields that need no rebuilding: training state that the next learn() starts
-# afresh, and lr_schedule, which _setup_model recomputes from learning_rate. A loaded model acts
-# the same without them.
+# afresh, and lr_schedule and DQN's exploration_schedule, which _setup_model recomputes from
+# learning_rate and the exploration_* arguments. A loaded model acts the same without them.
 _TRAINING_STATE = frozenset({"_last_obs", "_last_episode_starts", "_last_original_obs", "ep_info_buffer",
-                             "ep_success_buffer", "lr_schedule"})
+                             "ep_success_buffer", "lr_schedule", "exploration_schedule"})
 _ALWAYS_REBUILT = ("policy_class", "observation_space", "action_space")  # in every zip, replaced even if plain
 
 

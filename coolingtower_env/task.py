@@ -37,6 +37,8 @@ OBSERVATION_NAMES = (
 _EXOGENOUS_BEFORE_STATE = 4  # observation columns 0-3 come from the table, 4-6 from the state
 BASIN_TEMP_RANGE_C = (-100.0, 150.0)
 RATE_OF_CHARGE_RANGE = (-1000.0, 1000.0)  # k x (-1667..1667) K/h: far beyond any tower here
+DISCRETE_FORMS = (False, True, "multi", "flat")
+"""Values of the ``discrete`` option: Box in kW, MultiDiscrete (True = "multi"), flat Discrete."""
 
 
 @functools.lru_cache(maxsize=8)
@@ -88,14 +90,16 @@ class TowerTask:
         process_heat_w: constant process heat Q_p [W]; None = preset's.
         exclude_dates: days never drawn as random starts (e.g. evaluation days).
         start_dates: the days random starts are drawn from (default: every weather day).
-        discrete: MultiDiscrete actions over the preset's fan levels instead of a Box in kW.
+        discrete: False (a Box in kW), True or "multi" (``MultiDiscrete([n_levels] * n_fans)`` over the
+            preset's fan levels) or "flat" (one ``Discrete(n_levels ** n_fans)`` index, what SB3's DQN takes:
+            index = level of fan 1 x n_levels + level of fan 2, ``numpy.ravel_multi_index`` order).
     """
 
     def __init__(self, preset: str | TowerPreset = "paper", weather: Weather | str | None = None,
                  price=None, reward="cost", control_interval_s: float = 900.0,
                  physics_dt_s: float = 60.0, episode_days: float = 1.0, method: str = "rk4",
                  process_heat_w: float | None = None, exclude_dates=(), start_dates=None,
-                 discrete: bool = False) -> None:
+                 discrete: bool | str = False) -> None:
         self.preset = get_preset(preset)
         self.weather = weather if isinstance(weather, Weather) else load_weather(weather)
         self.price_signal = make_price_signal(price)
@@ -140,11 +144,17 @@ class TowerTask:
         else:
             self.dr_cap_kw = None
 
+        if discrete not in DISCRETE_FORMS:
+            raise ValueError(f"discrete must be one of {DISCRETE_FORMS}, got {discrete!r}")
         self.discrete = bool(discrete)
+        self.flat_actions = discrete == "flat"
         self.fan_levels_kw = np.asarray(self.preset.fan_levels_kw, dtype=np.float64)
+        self._level_grid = (len(self.fan_levels_kw),) * self.preset.n_fans
         p_max = self.preset.fan_power_max_kw
-        if self.discrete:
-            self.action_space = spaces.MultiDiscrete([len(self.fan_levels_kw)] * self.preset.n_fans)
+        if self.flat_actions:
+            self.action_space = spaces.Discrete(math.prod(self._level_grid))
+        elif self.discrete:
+            self.action_space = spaces.MultiDiscrete(list(self._level_grid))
         else:
             self.action_space = spaces.Box(0.0, p_max, shape=(self.preset.n_fans,), dtype=np.float32)
         self.fan_high_kw = float(self.action_space.high[0]) if not self.discrete else p_max
@@ -216,6 +226,8 @@ class TowerTask:
         """Fan powers [kW] of one action (shape (2,)) or, given ``num_envs``, of a batch
         (shape (num_envs, 2)), and whether each action was clipped."""
         array = np.asarray(action)
+        if self.flat_actions:
+            array = self._unflatten(array, num_envs)
         shape = (self.preset.n_fans,) if num_envs is None else (num_envs, self.preset.n_fans)
         if array.shape != shape:
             name = "action" if num_envs is None else "actions"
@@ -235,6 +247,21 @@ class TowerTask:
             raise ValueError(f"action must be finite fan powers in kW, got {action!r}")
         clipped_power = np.clip(power, 0.0, self.fan_high_kw)
         return clipped_power, np.any(clipped_power != power, axis=-1)
+
+    def _unflatten(self, action: np.ndarray, num_envs: int | None) -> np.ndarray:
+        """Flat Discrete index (shape () or (num_envs,)) -> per-fan level indices (last axis over fans)."""
+        shape = () if num_envs is None else (num_envs,)
+        if action.shape != shape:
+            name = "action" if num_envs is None else "actions"
+            raise ValueError(f"flat discrete {name} must have shape {shape}, got shape {action.shape}")
+        if not np.issubdtype(action.dtype, np.integer) and not (
+                np.issubdtype(action.dtype, np.floating) and np.all(action == np.round(action))):
+            raise ValueError(f"flat discrete action must hold integer indices, got {action.tolist()!r}")
+        index = action.astype(np.int64)
+        size = math.prod(self._level_grid)
+        if np.any(index < 0) or np.any(index >= size):
+            raise ValueError(f"flat discrete action indices must lie in [0, {size - 1}], got {action.tolist()!r}")
+        return np.stack(np.unravel_index(index, self._level_grid), axis=-1)
 
     # -- observations -------------------------------------------------------------------------
     def observe(self, minute, basin_temp_c, rate_k_s) -> np.ndarray:

@@ -264,7 +264,11 @@ def test_zoo_hyperparams_are_the_train_agent_defaults():
         config = configs[ENV_ID]
         assert {key: config[key] for key in rl.DEFAULT_HYPERPARAMS[algo]} == rl.DEFAULT_HYPERPARAMS[algo]
         rescale = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
-        assert config["env_wrapper"] == [rescale] and config["normalize"]["norm_obs"]
+        if algo in rl.DISCRETE_ALGOS:  # the flat Discrete fan levels, nothing to rescale
+            assert config["env_wrapper"] == [] and config["env_kwargs"]["discrete"] == "flat"
+        else:
+            assert config["env_wrapper"] == [rescale] and "discrete" not in config["env_kwargs"]
+        assert config["normalize"]["norm_obs"]
 
 
 def test_rl_zoo3_enjoy_replays_a_train_agent_run(ppo_run):

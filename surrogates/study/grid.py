@@ -31,28 +31,27 @@ Budgets (the paper: Adam 1000 x lr 1e-3, then L-BFGS up to 5000 evaluations):
   evaluations on 32 windows, 65 simulated days: a smoke test of the pipeline (~1 min).
 
 Jobs run in local processes (``workers``) or, with ``ray_address``, as Ray tasks (the optional
-``ray`` extra); either way the parent writes the job files, so Ray workers need no shared disk.
+``ray`` extra), through :func:`coolingtower_env.jobs.run_jobs`; either way the parent writes the
+job files, so Ray workers need no shared disk.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
+import functools
 import json
 import math
-import multiprocessing
 import time
-import warnings
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
-import torch
 from tqdm.auto import tqdm
 
 from coolingtower_env.datagen import generate_dataset, load_dataset, save_dataset
 from coolingtower_env.files import atomic_write, atomic_write_text
+from coolingtower_env.jobs import read_result, run_jobs, write_result
 from surrogates.greybox import GreyBox
 from surrogates.metrics import HORIZONS_MIN, evaluate_on_frame, soc_mae
 from surrogates.training import TrainingConfig, fit
@@ -228,31 +227,13 @@ def compute_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig) -> d
 
 
 def _stored_result(path: Path, config: TrainingConfig) -> dict[str, Any] | None:
-    """The result in ``path`` if it exists; a file from another ``config`` is a ValueError.
-
-    A file that does not hold a JSON object (damaged or cut short: the writes are atomic, but a
-    disk or a hand can still spoil one) counts as missing, with a warning naming it, so that the
-    job runs again and its new result replaces the file; the other jobs are kept.
-    """
-    if not path.is_file():
-        return None
-    try:
-        stored = json.loads(path.read_text(encoding="utf-8"))
-        problem = None if isinstance(stored, dict) else f"holds a JSON {type(stored).__name__}, not an object"
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        problem = f"is not valid JSON ({error})"
-    if problem is not None:
-        warnings.warn(f"{path}: the stored job result {problem}; the job runs again and replaces it",
-                      RuntimeWarning, stacklevel=2)
-        return None
-    if stored.get("study_config") != dataclasses.asdict(config):
+    """The result in ``path`` if it exists (a damaged file counts as missing, with a warning:
+    :func:`coolingtower_env.jobs.read_result`); a file from another ``config`` is a ValueError."""
+    stored = read_result(path)
+    if stored is not None and stored.get("study_config") != dataclasses.asdict(config):
         raise ValueError(f"{path}: stored with study_config {stored.get('study_config')}, "
                          f"not the current config {dataclasses.asdict(config)}; use another out_dir")
     return stored
-
-
-def _write_result(path: Path, result: dict[str, Any]) -> None:
-    atomic_write_text(path, json.dumps(result, indent=1, default=str))
 
 
 def run_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig, out_dir: str | Path) -> dict[str, Any]:
@@ -265,28 +246,12 @@ def run_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig, out_dir:
     if stored is not None:
         return stored
     result = compute_job(job, frame, config)
-    _write_result(path, result)
+    write_result(path, result)
     return result
 
 
-# Worker state: the study frame, read once per process instead of pickled with every job.
-_FRAME: pd.DataFrame | None = None
-
-
-def _init_worker(data_path: str) -> None:
-    global _FRAME
-    torch.set_num_threads(1)
-    _FRAME = load_dataset(data_path)
-
-
-def _run_in_worker(job: StudyJob, config: TrainingConfig) -> dict[str, Any]:
-    if _FRAME is None:
-        raise RuntimeError("study worker has no data: _init_worker did not run")
-    return compute_job(job, _FRAME, config)
-
-
-def _run_on_ray_worker(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig) -> dict[str, Any]:
-    torch.set_num_threads(1)
+def _compute_with_frame(job: StudyJob, frame: pd.DataFrame, *, config: TrainingConfig) -> dict[str, Any]:
+    """:func:`compute_job` in the argument order of :func:`coolingtower_env.jobs.run_jobs`."""
     return compute_job(job, frame, config)
 
 
@@ -310,38 +275,6 @@ def _result_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
              "horizon_min": int(horizon), "mae_k": mae, "soc_mae": result["soc_mae"][horizon],
              "training_s": result["training_s"], "adam_iterations": adam}
             for horizon, mae in result["mae_k"].items()]
-
-
-def _local_results(jobs: list[StudyJob], config: TrainingConfig, data_path: Path, workers: int
-                   ) -> Iterable[tuple[StudyJob, dict[str, Any]]]:
-    # spawn: a forked child would inherit the parent's torch/OpenMP thread state
-    context = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
-                                                initargs=(str(data_path),)) as pool:
-        futures = {pool.submit(_run_in_worker, job, config): job for job in jobs}
-        for future in concurrent.futures.as_completed(futures):
-            yield futures[future], future.result()
-
-
-def _ray_results(jobs: list[StudyJob], config: TrainingConfig, data_path: Path, address: str, workers: int
-                 ) -> Iterable[tuple[StudyJob, dict[str, Any]]]:
-    try:
-        import ray
-    except ImportError as error:
-        raise ImportError("ray_address needs Ray: pip install 'coolingtower[ray]'") from error
-    if address == "local":
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-    else:
-        ray.init(address=address, log_to_driver=False)
-    try:
-        frame = ray.put(load_dataset(data_path))
-        task = ray.remote(num_cpus=1)(_run_on_ray_worker)
-        pending = {task.remote(job, frame, config): job for job in jobs}
-        while pending:
-            (ready,), _ = ray.wait(list(pending), num_returns=1)
-            yield pending.pop(ready), ray.get(ready)
-    finally:
-        ray.shutdown()
 
 
 def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, seed: int = 0,
@@ -369,7 +302,7 @@ def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, see
     if unknown:
         raise ValueError(f"models must be among {list(MODELS)}, got {unknown}")
     if ray_address is not None and (not isinstance(ray_address, str) or not ray_address):
-        raise ValueError(f"ray_address must be a non-empty str or None, got {ray_address!r}")
+        raise ValueError(f"ray_address must be a non-empty str or None, got {ray_address!r}")  # before the data
     out = Path(out_dir)
     periods, n_folds = (QUICK_PERIODS_MONTHS, QUICK_N_FOLDS) if quick else (PERIODS_MONTHS, N_FOLDS)
     config = QUICK_CONFIG if quick else FULL_CONFIG
@@ -384,12 +317,13 @@ def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, see
 
     results = {job: _stored_result(job_path(out, job), config) for job in jobs}
     todo = [job for job, result in results.items() if result is None]
-    computed = (_ray_results(todo, config, data_path, ray_address, workers) if ray_address is not None
-                else _local_results(todo, config, data_path, workers)) if todo else iter(())
+    # the frame is read once per worker process (or once and put in Ray's object store)
+    computed = run_jobs(functools.partial(_compute_with_frame, config=config), todo, workers=workers,
+                        ray_address=ray_address, setup=functools.partial(load_dataset, str(data_path)))
     started = time.perf_counter()
     with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="study", unit="job") as bar:
         for job, result in computed:
-            _write_result(job_path(out, job), result)
+            write_result(job_path(out, job), result)
             results[job] = result
             bar.update(1)
     if todo:

@@ -1,0 +1,295 @@
+"""The controller benchmark: algorithms x train env x seeds, each run scored on the truth's evaluation days.
+
+    coolingtower benchmark --out runs/benchmark                       # 5 algorithms x 2 envs x 5 seeds
+    coolingtower benchmark --quick --out runs/benchmark_quick         # what the tests run (~1 min)
+    coolingtower benchmark --ray auto --out runs/benchmark            # the runs as Ray tasks
+
+Jobs (:class:`BenchmarkJob`): one per algorithm, train env ("truth", "surrogate") and seed, and one
+per rule baseline and the MPC (:data:`agents.closed_loop.CONTROLLERS`, computed once: the MPC takes
+~35 s of CPU per day). An agent job trains with :func:`agents.rl.train_agent` (default
+hyper-parameters and budget of its algorithm, no EvalCallback: the final model is scored, not a
+best model picked on evaluation days), then runs the final model deterministically on the truth
+(CoolingTower-v0, continuous fans in kW; DQN's flat levels are exact kW values there) on each day
+of :data:`agents.evaluation.EVALUATION_DAYS` from the shared start state, in every climate of
+:data:`CLIMATES` (the second one is never trained on), and runs each of its
+:data:`CURVE_POINTS` checkpoints on the same days in the training climate for the learning curve.
+
+Files in ``out_dir``:
+
+- ``jobs/<name>.json``: each job's result, written atomically by the parent as the job ends; a
+  job with a result is not recomputed (an interrupted benchmark resumes), a damaged file is redone
+  with a warning, a file from another :class:`BenchmarkConfig` is a ValueError
+  (:mod:`coolingtower_env.jobs`, the study's runner);
+- ``runs/<name>/logs/...``: the agents' train-agent runs (on the machine that trained them);
+- ``results.csv``: one row per controller run, climate and day, :data:`RESULT_COLUMNS`
+  (``train_env`` and ``seed`` empty for the baselines);
+- ``curves.csv``: per agent run, checkpoint (``steps``, env steps) and day the ``reward_sum``;
+- ``run_info.json``: wall seconds of each computed job and of the whole call, workers, executor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+import shutil
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from tqdm.auto import tqdm
+
+from agents.closed_loop import CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS
+from agents.evaluation import ENV_IDS, EVALUATION_DAYS
+from coolingtower_env.files import atomic_write, atomic_write_text
+from coolingtower_env.jobs import read_result, run_jobs, write_result
+
+__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "CURVE_POINTS", "FULL_CONFIG", "QUICK_CONFIG",
+           "RESULT_COLUMNS", "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs", "compute_job", "run_benchmark"]
+
+ALGORITHMS = ("ppo", "sac", "td3", "tqc", "dqn")
+"""Benchmarked algorithms (:data:`agents.rl.ALGOS`; DQN acts on the flat Discrete fan levels)."""
+TRAIN_ENVS = tuple(ENV_IDS)
+BASELINE_CONTROLLERS = CONTROLLERS
+DEFAULT_SEEDS = 5
+CURVE_POINTS = 5
+"""Checkpoints per agent run for the learning curve (every timesteps / CURVE_POINTS env steps)."""
+TRAINING_CLIMATE = "greensboro"
+CLIMATES: dict[str, str | None] = {
+    TRAINING_CLIMATE: None,  # the default weather: Greensboro NC TMY3 (pvlib), what the agents train on
+    "sand-point": "pvlib:703165TY.csv",  # Sand Point AK TMY3 (pvlib), cold and coastal: no retraining
+}
+"""Climate name -> weather file (``pvlib:<name>`` = a file of pvlib's data folder; None = default)."""
+KPI_COLUMNS = ("reward_sum", "cost_eur", "violation_kh", "fan_energy_mwh", "process_energy_mwh", "peak_fan_power_kw")
+RESULT_COLUMNS = ("controller", "train_env", "seed", "climate", "day", *KPI_COLUMNS)
+CURVE_COLUMNS = ("controller", "train_env", "seed", "steps", "day", "reward_sum")
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchmarkConfig:
+    """What every job of a benchmark shares (stored in each result; results of two configs never mix).
+
+    Attributes:
+        timesteps: env steps per algorithm; an algorithm not named trains for its default budget.
+        n_envs: sub-envs per algorithm; not named = the algorithm's default.
+        days: the evaluation days.
+        climates: names in :data:`CLIMATES` every run is scored in.
+        mpc_kwargs: constructor arguments of the MPC baseline.
+        curve_points: checkpoints per agent run for the learning curve.
+    """
+
+    timesteps: Mapping[str, int] = dataclasses.field(default_factory=dict)
+    n_envs: Mapping[str, int] = dataclasses.field(default_factory=dict)
+    days: tuple[str, ...] = EVALUATION_DAYS
+    climates: tuple[str, ...] = tuple(CLIMATES)
+    mpc_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    curve_points: int = CURVE_POINTS
+
+    def as_json(self) -> dict[str, Any]:
+        """The config as plain JSON data (what a result file stores)."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+
+FULL_CONFIG = BenchmarkConfig()
+QUICK_CONFIG = BenchmarkConfig(timesteps={algo: 1536 if algo == "ppo" else 1200 for algo in ALGORITHMS},
+                               n_envs={"ppo": 8}, days=QUICK_DAYS, mpc_kwargs=QUICK_MPC_KWARGS, curve_points=2)
+"""``--quick``: one PPO rollout (8 x 192 steps), 240 updates of the off-policy algorithms, 2 days, a cheap MPC."""
+QUICK_ALGORITHMS = ("ppo", "dqn")
+QUICK_SEEDS = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchmarkJob:
+    """An agent run (``controller`` an algorithm, ``train_env`` and ``seed`` set) or a baseline (both None)."""
+
+    controller: str
+    train_env: str | None = None
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.controller in ALGORITHMS:
+            if self.train_env not in TRAIN_ENVS:
+                raise ValueError(f"BenchmarkJob.train_env must be one of {TRAIN_ENVS}, got {self.train_env!r}")
+            if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+                raise ValueError(f"BenchmarkJob.seed must be an int >= 0, got {self.seed!r}")
+        elif self.controller in BASELINE_CONTROLLERS:
+            if self.train_env is not None or self.seed is not None:
+                raise ValueError(f"BenchmarkJob of baseline {self.controller!r} takes no train_env or seed")
+        else:
+            raise ValueError(f"BenchmarkJob.controller must be one of {ALGORITHMS + BASELINE_CONTROLLERS}, "
+                             f"got {self.controller!r}")
+
+    @property
+    def name(self) -> str:
+        """File stem of the job's result and run folder."""
+        return self.controller if self.train_env is None else f"{self.controller}_{self.train_env}_seed{self.seed}"
+
+
+def benchmark_jobs(algorithms: Iterable[str] = ALGORITHMS, train_envs: Iterable[str] = TRAIN_ENVS,
+                   seeds: Iterable[int] = range(DEFAULT_SEEDS)) -> list[BenchmarkJob]:
+    """The baselines first (the MPC's days are the longest single jobs), then algorithm x env x seed."""
+    algorithms, train_envs, seeds = tuple(algorithms), tuple(train_envs), tuple(seeds)
+    for field, values in (("algorithms", algorithms), ("train_envs", train_envs), ("seeds", seeds)):
+        if not values:
+            raise ValueError(f"{field} must not be empty")
+    return [BenchmarkJob(name) for name in BASELINE_CONTROLLERS] + [
+        BenchmarkJob(algo, env, seed) for algo in algorithms for env in train_envs for seed in seeds]
+
+
+def job_path(out_dir: str | os.PathLike[str], job: BenchmarkJob) -> Path:
+    """``<out_dir>/jobs/<name>.json``."""
+    return Path(out_dir) / "jobs" / f"{job.name}.json"
+
+
+def _weather(climate: str) -> str | None:
+    if climate not in CLIMATES:
+        raise ValueError(f"climate must be one of {list(CLIMATES)}, got {climate!r}")
+    source = CLIMATES[climate]
+    if source is not None and source.startswith("pvlib:"):
+        import pvlib
+
+        return str(Path(pvlib.__file__).parent / "data" / source.removeprefix("pvlib:"))
+    return source
+
+
+def _truth(climate: str) -> Any:
+    import gymnasium as gym
+
+    weather = _weather(climate)
+    return gym.make(ENV_IDS["truth"], **({} if weather is None else {"weather": weather}))
+
+
+def _day_rows(env: Any, controller: Any, days: Sequence[str]) -> list[dict[str, float]]:
+    from agents.evaluation import evaluate_on_days
+
+    per_day, _ = evaluate_on_days(env, controller, days)
+    return [{"day": row["day"], **{kpi: row[kpi] for kpi in KPI_COLUMNS}} for row in per_day]
+
+
+def _scored_rows(job: BenchmarkJob, make_controller: Any, config: BenchmarkConfig) -> list[dict[str, Any]]:
+    """Rows of :data:`RESULT_COLUMNS` of ``make_controller(env)`` on the days of every climate."""
+    rows = []
+    for climate in config.climates:
+        env = _truth(climate)
+        try:
+            rows += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "climate": climate,
+                      **row} for row in _day_rows(env, make_controller(env), config.days)]
+        finally:
+            env.close()
+    return rows
+
+
+def _learning_curve(run_dir: Path, job: BenchmarkJob, days: Sequence[str], timesteps: int) -> list[dict[str, Any]]:
+    """Rows of :data:`CURVE_COLUMNS`: each checkpoint of ``run_dir`` before the final model on ``days``."""
+    from agents.rl import load_agent
+
+    checkpoints = sorted((path for path in run_dir.glob("rl_model_*_steps.zip")
+                          if int(path.stem.split("_")[2]) < timesteps), key=lambda path: int(path.stem.split("_")[2]))
+    env = _truth(TRAINING_CLIMATE)
+    try:
+        rows = []
+        for path in checkpoints:
+            steps = int(path.stem.split("_")[2])
+            rows += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "steps": steps,
+                      "day": row["day"], "reward_sum": row["reward_sum"]}
+                     for row in _day_rows(env, load_agent(path), days)]
+        return rows
+    finally:
+        env.close()
+
+
+def compute_job(job: BenchmarkJob, shared: Any = None, *, config: BenchmarkConfig,
+                out_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """Run ``job`` (module docstring) and return its result; writes only the agent's training run.
+
+    ``shared`` is unused (the :func:`coolingtower_env.jobs.run_jobs` signature).
+    """
+    import coolingtower_env  # noqa: F401  (registers the env ids)
+    from agents.closed_loop import make_controller
+
+    began = time.perf_counter()
+    if job.train_env is None:
+        rows = _scored_rows(job, lambda env: make_controller(job.controller, env, config.mpc_kwargs), config)
+        return {"job": dataclasses.asdict(job), "benchmark_config": config.as_json(), "rows": rows, "curve": [],
+                "train_s": 0.0, "wall_s": time.perf_counter() - began}
+
+    from agents.rl import DEFAULT_HYPERPARAMS, load_agent, train_agent
+
+    timesteps = int(config.timesteps.get(job.controller, DEFAULT_HYPERPARAMS[job.controller]["n_timesteps"]))
+    runs = Path(out_dir) / "runs" / job.name
+    shutil.rmtree(runs, ignore_errors=True)  # a redone job starts clean (not as run _2 of a killed one)
+    run_dir = train_agent(out=runs, env=job.train_env, algo=job.controller, timesteps=timesteps, seed=job.seed,
+                          n_envs=config.n_envs.get(job.controller), eval_freq=0,
+                          checkpoint_freq=max(timesteps // config.curve_points, 1), progress_bar=False, verbose=0)
+    train_s = time.perf_counter() - began
+    agent = load_agent(run_dir)
+    rows = _scored_rows(job, lambda env: agent, config)
+    curve = _learning_curve(run_dir, job, config.days, timesteps)
+    final = [row for row in rows if row["climate"] == TRAINING_CLIMATE]
+    curve += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "steps": timesteps,
+               "day": row["day"], "reward_sum": row["reward_sum"]} for row in final]
+    return {"job": dataclasses.asdict(job), "benchmark_config": config.as_json(), "rows": rows, "curve": curve,
+            "timesteps": timesteps, "run_dir": str(run_dir), "train_s": train_s, "wall_s": time.perf_counter() - began}
+
+
+def _stored_result(path: Path, config: BenchmarkConfig) -> dict[str, Any] | None:
+    stored = read_result(path)
+    if stored is not None and stored.get("benchmark_config") != config.as_json():
+        raise ValueError(f"{path}: stored with benchmark_config {stored.get('benchmark_config')}, not the current "
+                         f"{config.as_json()}; use another out_dir")
+    return stored
+
+
+def _table(results: Iterable[Mapping[str, Any]], key: str, columns: Sequence[str]) -> pd.DataFrame:
+    table = pd.DataFrame([row for result in results for row in result[key]], columns=list(columns))
+    table["seed"] = table["seed"].astype("Int64")  # empty, not NaN or 0.0, for the baselines
+    return table
+
+
+def run_benchmark(out_dir: str | os.PathLike[str], *, quick: bool = False,
+                  algorithms: Iterable[str] | None = None, train_envs: Iterable[str] = TRAIN_ENVS,
+                  seeds: Iterable[int] | None = None, workers: int = 2, ray_address: str | None = None,
+                  config: BenchmarkConfig | None = None) -> pd.DataFrame:
+    """Run the benchmark into ``out_dir`` (resumable, module docstring) and return ``results.csv``'s table.
+
+    Args:
+        quick: :data:`QUICK_CONFIG`, algorithms ppo and dqn and one seed unless given: the smoke test.
+        algorithms, train_envs, seeds: the grid (default all of :data:`ALGORITHMS`, both envs, seeds 0-4).
+        workers: parallel jobs (local processes, or the CPUs of ``ray_address="local"``).
+        ray_address: run the jobs as Ray tasks: "local", "auto" or a cluster address ("ray://host:10001").
+        config: the shared settings; None = :data:`QUICK_CONFIG` or :data:`FULL_CONFIG`.
+    """
+    config = config if config is not None else (QUICK_CONFIG if quick else FULL_CONFIG)
+    unknown = sorted(set(config.climates) - set(CLIMATES))
+    if unknown:
+        raise ValueError(f"config.climates must be among {list(CLIMATES)}, got {unknown}")
+    if TRAINING_CLIMATE not in config.climates:
+        raise ValueError(f"config.climates must include the training climate {TRAINING_CLIMATE!r}")
+    algorithms = (QUICK_ALGORITHMS if quick else ALGORITHMS) if algorithms is None else tuple(algorithms)
+    seeds = range(QUICK_SEEDS if quick else DEFAULT_SEEDS) if seeds is None else tuple(seeds)
+    jobs = benchmark_jobs(algorithms, train_envs, seeds)
+    out = Path(out_dir)
+    results = {job: _stored_result(job_path(out, job), config) for job in jobs}
+    todo = [job for job, result in results.items() if result is None]
+    began = time.perf_counter()
+    computed = run_jobs(functools.partial(compute_job, config=config, out_dir=str(out.resolve())), todo,
+                        workers=workers, ray_address=ray_address)
+    with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="benchmark", unit="run") as bar:
+        for job, result in computed:
+            write_result(job_path(out, job), result)
+            results[job] = result
+            bar.update(1)
+    if todo:
+        run_info = {"wall_s": time.perf_counter() - began, "jobs_computed": len(todo), "jobs": len(jobs),
+                    "workers": workers, "executor": "ray" if ray_address is not None else "local process",
+                    "job_wall_s": {job.name: results[job]["wall_s"] for job in todo},
+                    "note": "measured by run_benchmark over the jobs it computed"}
+        atomic_write_text(out / "run_info.json", json.dumps(run_info, indent=1))
+    table = _table(results.values(), "rows", RESULT_COLUMNS)
+    curves = _table(results.values(), "curve", CURVE_COLUMNS)
+    atomic_write({out / "results.csv": lambda temp: table.to_csv(temp, index=False),
+                  out / "curves.csv": lambda temp: curves.to_csv(temp, index=False)})
+    return table

@@ -1,0 +1,170 @@
+"""report.md and figures of a benchmark directory (:mod:`agents.benchmark`, :mod:`agents.benchmark_stats`).
+
+Files written (atomically) into the benchmark's ``out_dir``:
+
+- ``scores.csv``: per controller run and climate the reward total and score;
+- ``aggregates.csv``: per algorithm, train env and climate the IQM score with its 95 % CI;
+- ``report.md``: the reference totals, the IQM table per climate, P(surrogate-trained beats
+  truth-trained), wall time per run and in total, and the figures;
+- ``iqm.png`` (IQM and CI per algorithm and train env), ``performance_profile.png`` (fraction of
+  runs above each score, training climate), ``learning_curves.png`` (IQM score vs env steps with the
+  CI band over seeds).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from agents.benchmark import TRAINING_CLIMATE, job_path
+from agents.benchmark_stats import (aggregate_scores, improvement_probabilities, learning_curve_scores,
+                                    performance_profile, reference_totals, run_scores)
+from agents.kpi import markdown_table
+from coolingtower_env.files import atomic_write, atomic_write_text
+
+__all__ = ["write_report"]
+
+_COLORS = {"truth": "tab:blue", "surrogate": "tab:orange"}
+
+
+def _number(value: float) -> str:
+    return f"{value:,.3f}" if abs(value) < 10 else f"{value:,.0f}"
+
+
+def _save(figure: Any, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    try:
+        figure.tight_layout()
+        atomic_write({path: lambda temp: figure.savefig(temp, dpi=110, format="png")})
+    finally:
+        plt.close(figure)
+
+
+def _iqm_figure(aggregates: pd.DataFrame, path: Path) -> None:
+    from coolingtower_env import plotting  # noqa: F401  (selects the Agg backend)
+    import matplotlib.pyplot as plt
+
+    climates = list(dict.fromkeys(aggregates["climate"]))
+    figure, axes = plt.subplots(1, len(climates), figsize=(5.5 * len(climates), 0.6 * aggregates["controller"].nunique()
+                                                           + 2.0), squeeze=False)
+    for axis, climate in zip(axes[0], climates):
+        rows = aggregates[aggregates["climate"] == climate]
+        controllers = sorted(set(rows["controller"]))
+        for offset, (train_env, group) in zip((-0.15, 0.15), rows.groupby("train_env", sort=False)):
+            y = np.array([controllers.index(name) for name in group["controller"]]) + offset
+            axis.errorbar(group["iqm"], y, xerr=[group["iqm"] - group["ci_low"], group["ci_high"] - group["iqm"]],
+                          fmt="o", capsize=3, color=_COLORS.get(train_env), label=f"trained on {train_env}")
+        axis.set_yticks(range(len(controllers)), controllers)
+        for x, label in ((0.0, "best rule"), (1.0, "MPC")):
+            axis.axvline(x, color="grey", lw=0.8, ls="--")
+            axis.annotate(label, (x, 1.0), xycoords=("data", "axes fraction"), fontsize=8, ha="center", va="bottom")
+        axis.set_xlabel("IQM score (95 % CI)")
+        axis.set_title(f"evaluated in {climate}", pad=14)
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=8, loc="best")
+    _save(figure, path)
+
+
+def _profile_figure(scores: pd.DataFrame, path: Path) -> None:
+    from coolingtower_env import plotting  # noqa: F401
+    import matplotlib.pyplot as plt
+
+    agents = scores.dropna(subset=["train_env"])
+    taus = np.linspace(min(-1.0, agents["score"].min()), max(1.0, agents["score"].max()), 81)
+    figure, axis = plt.subplots(figsize=(8, 5))
+    for (controller, train_env), group in agents.groupby(["controller", "train_env"], sort=True):
+        profile, low, high = performance_profile(group["score"].to_numpy(), taus)
+        (line,) = axis.plot(taus, profile, ls="-" if train_env == "truth" else "--", label=f"{controller} ({train_env})")
+        axis.fill_between(taus, low, high, color=line.get_color(), alpha=0.12)
+    axis.axvline(0.0, color="grey", lw=0.8)
+    axis.set_xlabel("score tau (0 = best rule, 1 = MPC)")
+    axis.set_ylabel("fraction of runs with score > tau")
+    axis.set_title(f"Performance profiles ({TRAINING_CLIMATE}, 95 % CI)")
+    axis.grid(alpha=0.3)
+    axis.legend(fontsize=8, ncol=2)
+    _save(figure, path)
+
+
+def _curve_figure(curves: pd.DataFrame, path: Path) -> None:
+    from coolingtower_env import plotting  # noqa: F401
+    import matplotlib.pyplot as plt
+
+    controllers = sorted(set(curves["controller"]))
+    figure, axes = plt.subplots(1, len(controllers), figsize=(4.5 * len(controllers), 4), squeeze=False)
+    for axis, controller in zip(axes[0], controllers):
+        for train_env, group in curves[curves["controller"] == controller].groupby("train_env", sort=True):
+            axis.plot(group["steps"], group["iqm"], marker="o", color=_COLORS.get(train_env), label=f"trained on {train_env}")
+            axis.fill_between(group["steps"], group["ci_low"], group["ci_high"], color=_COLORS.get(train_env), alpha=0.2)
+        axis.axhline(0.0, color="grey", lw=0.8, ls="--")
+        axis.set_title(controller)
+        axis.set_xlabel("env steps (15 min)")
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=8)
+    axes[0][0].set_ylabel("IQM score on the truth's days (95 % CI)")
+    _save(figure, path)
+
+
+def _wall_times(out: Path, scores: pd.DataFrame) -> pd.DataFrame:
+    """Per job: wall and training seconds (from its result file)."""
+    from agents.benchmark import BenchmarkJob
+
+    rows = []
+    for run in scores[scores["climate"] == TRAINING_CLIMATE].itertuples():
+        job = BenchmarkJob(run.controller, None if pd.isna(run.train_env) else run.train_env,
+                           None if pd.isna(run.seed) else int(run.seed))
+        stored = json.loads(job_path(out, job).read_text(encoding="utf-8"))
+        rows.append({"run": job.name, "wall_s": stored["wall_s"], "train_s": stored["train_s"]})
+    return pd.DataFrame(rows)
+
+
+def write_report(out_dir: str | os.PathLike[str]) -> Path:
+    """Write the tables and figures of a finished benchmark in ``out_dir`` (module docstring); returns report.md."""
+    out = Path(out_dir)
+    results = pd.read_csv(out / "results.csv", dtype={"train_env": "string"})
+    curves = pd.read_csv(out / "curves.csv", dtype={"train_env": "string"})
+    climates = list(dict.fromkeys(results["climate"]))
+    scores = pd.concat([run_scores(results, climate).assign(climate=climate) for climate in climates],
+                       ignore_index=True)
+    aggregates = pd.concat([aggregate_scores(scores[scores["climate"] == climate]).assign(climate=climate)
+                            for climate in climates], ignore_index=True)
+    training = scores[scores["climate"] == TRAINING_CLIMATE]
+    improvement = improvement_probabilities(training)
+    curve_scores = learning_curve_scores(curves, results, TRAINING_CLIMATE)
+    walls = _wall_times(out, scores)
+    atomic_write({out / "scores.csv": lambda temp: scores.to_csv(temp, index=False),
+                  out / "aggregates.csv": lambda temp: aggregates.to_csv(temp, index=False)})
+    _iqm_figure(aggregates, out / "iqm.png")
+    _profile_figure(scores, out / "performance_profile.png")
+    _curve_figure(curve_scores, out / "learning_curves.png")
+
+    lines = ["# Controller benchmark", "",
+             f"{results['day'].nunique()} evaluation days on the truth, climates {', '.join(climates)} "
+             f"(agents trained in {TRAINING_CLIMATE} only). Score = (R - R_best_rule) / (R_mpc - R_best_rule) of "
+             "the reward total R over the days: 0 = the best rule baseline, 1 = the MPC. IQM and 95 % "
+             "stratified-bootstrap CIs over seeds (agents.benchmark_stats).", ""]
+    for climate in climates:
+        best, best_total, mpc_total = reference_totals(results, climate)
+        lines += [f"## {climate}", "",
+                  f"Best rule: {best} ({_number(best_total)}); MPC: {_number(mpc_total)} (reward totals, EUR)."
+                  + ("" if mpc_total > best_total else " **The MPC does not beat the best rule here (a cheap "
+                     "MPC?): the score scale is reversed.**"), "",
+                  markdown_table(aggregates[aggregates["climate"] == climate].drop(columns="climate")
+                                 .set_index(["controller", "train_env"]), "controller, train env", _number), ""]
+    lines += ["## Surrogate-trained vs truth-trained", "",
+              "P(a surrogate-trained run scores above a truth-trained run of the same algorithm), ties half:", "",
+              markdown_table(improvement.set_index("controller"), "controller", _number), "",
+              "## Wall time", "",
+              f"Total over the runs: {walls['wall_s'].sum():,.0f} s of job time "
+              f"(training {walls['train_s'].sum():,.0f} s); per run:", "",
+              markdown_table(walls.set_index("run"), "run", _number), "",
+              "## Figures", "", "![IQM](iqm.png)", "", "![performance profiles](performance_profile.png)", "",
+              "![learning curves](learning_curves.png)", ""]
+    path = out / "report.md"
+    atomic_write_text(path, "\n".join(lines))
+    return path

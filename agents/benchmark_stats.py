@@ -1,0 +1,154 @@
+"""Statistics of the controller benchmark (pure functions on the tables of :mod:`agents.benchmark`).
+
+- Score of a run: its reward total R over the evaluation days, normalised
+  (R - R_best_rule) / (R_mpc - R_best_rule): 0 = the best rule baseline (constant powers,
+  thermostat, wet-bulb approach; the highest total), 1 = the MPC.
+- Aggregates as rliable defines them (Agarwal et al., NeurIPS 2021), with rliable's own
+  ``rliable.metrics`` for the point estimates: the IQM (mean of the middle 50 % of the runs'
+  scores) and the probability of improvement P(X > Y) (+ half the ties).
+- 95 % CIs by the percentile stratified bootstrap (runs resampled with replacement within each
+  task; one task here, the 20-day total, so it resamples the seeds), seeded. It is computed here
+  rather than with ``rliable.library``, which imports ``arch``: rliable 1.2 pins arch < 8, and
+  arch 7 does not import with pandas 3.
+- Performance profile: the fraction of runs with a score above tau, with bootstrap CIs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+from rliable import metrics
+
+__all__ = ["BOOTSTRAP_REPS", "RULE_BASELINES", "aggregate_scores", "bootstrap_ci", "improvement_probabilities",
+           "iqm", "learning_curve_scores", "normalised_score", "performance_profile", "probability_of_improvement",
+           "reference_totals", "run_scores"]
+
+RULE_BASELINES = ("constant-0.1", "constant-0.2", "constant-0.3", "constant-0.5", "thermostat", "wet-bulb-approach")
+MPC = "mpc"
+BOOTSTRAP_REPS = 2000
+RUN_KEYS = ["controller", "train_env", "seed"]
+
+
+def iqm(scores: Sequence[float] | np.ndarray) -> float:
+    """Interquartile mean of ``scores`` (rliable's ``aggregate_iqm``: trimmed mean, 25 % off each end)."""
+    values = np.asarray(scores, dtype=np.float64).reshape(-1, 1)
+    if values.size == 0:
+        raise ValueError("iqm needs at least one score")
+    return float(metrics.aggregate_iqm(values))
+
+
+def probability_of_improvement(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
+    """P(a run of X scores above a run of Y), ties counted half (rliable's ``probability_of_improvement``)."""
+    x_values, y_values = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    if x_values.size == 0 or y_values.size == 0:
+        raise ValueError("probability_of_improvement needs at least one score on each side")
+    return float(metrics.probability_of_improvement(x_values.reshape(-1, 1), y_values.reshape(-1, 1)))
+
+
+def bootstrap_ci(samples: Sequence[np.ndarray], statistic: Callable[..., float], *, reps: int = BOOTSTRAP_REPS,
+                 seed: int = 0, level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap CI of ``statistic(*samples)``, each sample resampled (with replacement) on its own."""
+    arrays = [np.asarray(sample, dtype=np.float64) for sample in samples]
+    if any(array.size == 0 for array in arrays):
+        raise ValueError("bootstrap_ci needs at least one value in every sample")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must lie in (0, 1), got {level!r}")
+    rng = np.random.default_rng(seed)
+    values = np.array([statistic(*(array[rng.integers(len(array), size=len(array))] for array in arrays))
+                       for _ in range(reps)])
+    tail = 100.0 * (1.0 - level) / 2.0
+    low, high = np.percentile(values, [tail, 100.0 - tail])
+    return float(low), float(high)
+
+
+def normalised_score(total: float | np.ndarray, best_rule: float, mpc: float) -> float | np.ndarray:
+    """(R - R_best_rule) / (R_mpc - R_best_rule); ValueError if the two references are equal.
+
+    A cheap MPC (``--quick``) can fall below the best rule; the score is then still this formula,
+    with the scale reversed (the report says so).
+    """
+    if not (np.isfinite(mpc) and np.isfinite(best_rule)) or mpc == best_rule:
+        raise ValueError(f"the MPC's reward total ({mpc!r}) must differ from the best rule's ({best_rule!r}) "
+                         "for the score to be defined")
+    return (total - best_rule) / (mpc - best_rule)
+
+
+def _totals(results: pd.DataFrame, climate: str) -> pd.DataFrame:
+    rows = results[results["climate"] == climate]
+    if rows.empty:
+        raise ValueError(f"results have no rows for climate {climate!r}")
+    return rows.groupby(RUN_KEYS, dropna=False, sort=False)["reward_sum"].agg(["sum", "count"]).reset_index()
+
+
+def reference_totals(results: pd.DataFrame, climate: str) -> tuple[str, float, float]:
+    """(best rule's name, its reward total, the MPC's total) in ``climate``."""
+    totals = _totals(results, climate).set_index("controller")["sum"]
+    missing = [name for name in (*RULE_BASELINES, MPC) if name not in totals.index]
+    if missing:
+        raise ValueError(f"results lack the baselines {missing} in climate {climate!r}")
+    rules = totals[list(RULE_BASELINES)]
+    return str(rules.idxmax()), float(rules.max()), float(totals[MPC])
+
+
+def run_scores(results: pd.DataFrame, climate: str) -> pd.DataFrame:
+    """One row per controller run in ``climate``: ``reward_total``, ``days`` and ``score``."""
+    _, best_rule, mpc = reference_totals(results, climate)
+    totals = _totals(results, climate).rename(columns={"sum": "reward_total", "count": "days"})
+    day_counts = set(totals["days"])
+    if len(day_counts) != 1:
+        raise ValueError(f"runs in climate {climate!r} cover different numbers of days: {sorted(day_counts)}")
+    totals["score"] = normalised_score(totals["reward_total"].to_numpy(), best_rule, mpc)
+    return totals
+
+
+def aggregate_scores(scores: pd.DataFrame, *, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> pd.DataFrame:
+    """Per agent controller and train env: runs, IQM, its 95 % CI, mean, min and max of the scores."""
+    agents = scores.dropna(subset=["train_env"])
+    rows = []
+    for (controller, train_env), group in agents.groupby(["controller", "train_env"], sort=True):
+        values = group["score"].to_numpy()
+        low, high = bootstrap_ci([values], iqm, reps=reps, seed=seed)
+        rows.append({"controller": controller, "train_env": train_env, "runs": len(values), "iqm": iqm(values),
+                     "ci_low": low, "ci_high": high, "mean": float(values.mean()), "min": float(values.min()),
+                     "max": float(values.max())})
+    return pd.DataFrame(rows)
+
+
+def improvement_probabilities(scores: pd.DataFrame, *, reps: int = BOOTSTRAP_REPS, seed: int = 0) -> pd.DataFrame:
+    """Per algorithm trained on both envs: P(surrogate-trained run beats truth-trained run) and its 95 % CI."""
+    rows = []
+    for controller, group in scores.dropna(subset=["train_env"]).groupby("controller", sort=True):
+        surrogate = group.loc[group["train_env"] == "surrogate", "score"].to_numpy()
+        truth = group.loc[group["train_env"] == "truth", "score"].to_numpy()
+        if surrogate.size and truth.size:
+            low, high = bootstrap_ci([surrogate, truth], probability_of_improvement, reps=reps, seed=seed)
+            rows.append({"controller": controller, "p_surrogate_beats_truth": probability_of_improvement(surrogate, truth),
+                         "ci_low": low, "ci_high": high})
+    return pd.DataFrame(rows, columns=["controller", "p_surrogate_beats_truth", "ci_low", "ci_high"])
+
+
+def performance_profile(scores: np.ndarray, taus: np.ndarray, *, reps: int = BOOTSTRAP_REPS,
+                        seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(fraction of runs with score > tau, CI low, CI high) for each tau."""
+    values = np.asarray(scores, dtype=np.float64)
+    profile = np.array([(values > tau).mean() for tau in taus])
+    bounds = np.array([bootstrap_ci([values], lambda sample, tau=tau: float((sample > tau).mean()), reps=reps,
+                                    seed=seed) for tau in taus])
+    return profile, bounds[:, 0], bounds[:, 1]
+
+
+def learning_curve_scores(curves: pd.DataFrame, results: pd.DataFrame, climate: str, *,
+                          reps: int = BOOTSTRAP_REPS, seed: int = 0) -> pd.DataFrame:
+    """Per agent controller, train env and checkpoint ``steps``: IQM score over seeds and its 95 % CI."""
+    _, best_rule, mpc = reference_totals(results, climate)
+    totals = curves.groupby([*RUN_KEYS, "steps"], sort=True)["reward_sum"].sum().reset_index()
+    totals["score"] = normalised_score(totals["reward_sum"].to_numpy(), best_rule, mpc)
+    rows = []
+    for (controller, train_env, steps), group in totals.groupby(["controller", "train_env", "steps"], sort=True):
+        values = group["score"].to_numpy()
+        low, high = bootstrap_ci([values], iqm, reps=reps, seed=seed)
+        rows.append({"controller": controller, "train_env": train_env, "steps": int(steps), "runs": len(values),
+                     "iqm": iqm(values), "ci_low": low, "ci_high": high})
+    return pd.DataFrame(rows)

@@ -1,0 +1,127 @@
+"""Resumable job grids: one JSON result file per job, run in local processes or as Ray tasks.
+
+The walk-forward study (:mod:`surrogates.study.grid`) and the controller benchmark
+(:mod:`agents.benchmark`) both run a grid of independent jobs that take minutes each and must
+survive an interruption. The pattern they share lives here:
+
+- :func:`read_result` reads a job's stored JSON result; a file that does not hold a JSON object
+  (damaged or cut short) counts as missing, with a warning naming it, so the job runs again;
+- :func:`write_result` stores a result atomically (temporary file + ``os.replace``);
+- :func:`run_jobs` computes jobs with ``function(job, shared)`` in ``workers`` spawned processes
+  (torch on one thread each) or, with ``ray_address``, as Ray tasks of one CPU each, and yields
+  ``(job, result)`` as each one ends. ``shared`` is what ``setup()`` returns: built once per
+  local worker process (e.g. a data frame read from disk), or once by the parent and put in
+  Ray's object store, so Ray workers need no shared disk. The parent writes the result files.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import json
+import multiprocessing
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any, TypeVar
+
+from coolingtower_env.files import atomic_write_text
+
+__all__ = ["read_result", "run_jobs", "write_result"]
+
+Job = TypeVar("Job")
+
+
+def read_result(path: Path) -> dict[str, Any] | None:
+    """The JSON object stored in ``path``, or None if there is none or it is damaged (with a warning)."""
+    if not path.is_file():
+        return None
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+        problem = None if isinstance(stored, dict) else f"holds a JSON {type(stored).__name__}, not an object"
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        problem = f"is not valid JSON ({error})"
+    if problem is not None:
+        warnings.warn(f"{path}: the stored job result {problem}; the job runs again and replaces it",
+                      RuntimeWarning, stacklevel=2)
+        return None
+    return stored
+
+
+def write_result(path: Path, result: dict[str, Any]) -> None:
+    """Store ``result`` as JSON in ``path`` atomically (objects JSON cannot encode become strings)."""
+    atomic_write_text(path, json.dumps(result, indent=1, default=str))
+
+
+# Worker state of a local process: what setup() returned, built once per process.
+_SHARED: Any = None
+
+
+def _init_worker(setup: Callable[[], Any] | None) -> None:
+    global _SHARED
+    import torch
+
+    torch.set_num_threads(1)
+    _SHARED = None if setup is None else setup()
+
+
+def _run_in_worker(function: Callable[[Any, Any], dict[str, Any]], job: Any) -> dict[str, Any]:
+    return function(job, _SHARED)
+
+
+def _run_on_ray_worker(function: Callable[[Any, Any], dict[str, Any]], job: Any, shared: Any) -> dict[str, Any]:
+    import torch
+
+    torch.set_num_threads(1)
+    return function(job, shared)
+
+
+def _local_results(function: Callable[[Any, Any], dict[str, Any]], jobs: Sequence[Job], workers: int,
+                   setup: Callable[[], Any] | None) -> Iterator[tuple[Job, dict[str, Any]]]:
+    # spawn: a forked child would inherit the parent's torch/OpenMP thread state
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker,
+                                                initargs=(setup,)) as pool:
+        futures = {pool.submit(_run_in_worker, function, job): job for job in jobs}
+        for future in concurrent.futures.as_completed(futures):
+            yield futures[future], future.result()
+
+
+def _ray_results(function: Callable[[Any, Any], dict[str, Any]], jobs: Sequence[Job], workers: int,
+                 setup: Callable[[], Any] | None, address: str) -> Iterator[tuple[Job, dict[str, Any]]]:
+    try:
+        import ray
+    except ImportError as error:
+        raise ImportError("ray_address needs Ray: pip install 'coolingtower[ray]'") from error
+    if address == "local":
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    else:
+        ray.init(address=address, log_to_driver=False)
+    try:
+        shared = ray.put(None if setup is None else setup())
+        task = ray.remote(num_cpus=1)(_run_on_ray_worker)
+        pending = {task.remote(function, job, shared): job for job in jobs}
+        while pending:
+            (ready,), _ = ray.wait(list(pending), num_returns=1)
+            yield pending.pop(ready), ray.get(ready)
+    finally:
+        ray.shutdown()
+
+
+def run_jobs(function: Callable[[Any, Any], dict[str, Any]], jobs: Sequence[Job], *, workers: int,
+             ray_address: str | None = None,
+             setup: Callable[[], Any] | None = None) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """``(job, function(job, setup()))`` for each of ``jobs``, in the order they finish (module docstring).
+
+    ``function`` and ``setup`` must be picklable (module-level functions or ``functools.partial`` of
+    them). ``ray_address``: ``"local"`` starts a local Ray with ``workers`` CPUs, anything else goes
+    to ``ray.init(address=...)`` (``"auto"``, ``"ray://host:10001"``). No jobs: nothing is started.
+    """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an int >= 1, got {workers!r}")
+    if ray_address is not None and (not isinstance(ray_address, str) or not ray_address):
+        raise ValueError(f"ray_address must be a non-empty str or None, got {ray_address!r}")
+    if not jobs:
+        return iter(())
+    if ray_address is not None:
+        return _ray_results(function, jobs, workers, setup, ray_address)
+    return _local_results(function, jobs, workers, setup)

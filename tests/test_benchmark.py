@@ -1,0 +1,145 @@
+"""The controller benchmark: --quick end to end, the resume path, DQN's flat actions, the statistics."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+
+import coolingtower_env  # noqa: F401  (registers the env ids)
+from agents import benchmark_stats as stats
+from agents.baselines import control_spec, to_env_action
+from agents.benchmark import BASELINE_CONTROLLERS, RESULT_COLUMNS, QUICK_CONFIG
+from agents.cli import main
+
+
+@pytest.fixture(scope="module")
+def quick_benchmark(tmp_path_factory):
+    out = tmp_path_factory.mktemp("benchmark")
+    assert main(["benchmark", "--quick", "--workers", "2", "--out", str(out)]) == 0
+    return out
+
+
+def test_quick_benchmark_writes_consistent_results_and_report(quick_benchmark):
+    results = pd.read_csv(quick_benchmark / "results.csv", dtype={"train_env": "string"})
+    assert tuple(results.columns) == RESULT_COLUMNS
+    baselines = results[results["controller"].isin(BASELINE_CONTROLLERS)]
+    assert set(baselines["controller"]) == set(BASELINE_CONTROLLERS)
+    assert baselines["train_env"].isna().all() and baselines["seed"].isna().all()
+    agents = results[~results["controller"].isin(BASELINE_CONTROLLERS)]
+    assert set(agents["controller"]) == {"ppo", "dqn"} and set(agents["train_env"]) == {"truth", "surrogate"}
+    assert (agents["seed"] == 0).all()
+    # every run on every day of every climate, once
+    assert (results.groupby(["controller", "train_env", "seed", "climate"], dropna=False).size()
+            == len(QUICK_CONFIG.days)).all()
+    assert set(results["climate"]) == set(QUICK_CONFIG.climates)
+
+    # the score recomputed from results.csv by hand
+    scores = pd.read_csv(quick_benchmark / "scores.csv", dtype={"train_env": "string"})
+    for climate, rows in results.groupby("climate"):
+        totals = rows.fillna({"train_env": "", "seed": -1}).groupby(["controller", "train_env", "seed"])[
+            "reward_sum"].sum()
+        best = max(totals[(name, "", -1)] for name in stats.RULE_BASELINES)
+        mpc = totals[("mpc", "", -1)]
+        ppo = totals[("ppo", "truth", 0)]
+        stored = scores[(scores["climate"] == climate) & (scores["controller"] == "ppo")
+                        & (scores["train_env"] == "truth")]["score"]
+        assert stored.item() == pytest.approx((ppo - best) / (mpc - best), rel=1e-12)
+    # one seed: the IQM and both CI ends are that run's score
+    aggregates = pd.read_csv(quick_benchmark / "aggregates.csv")
+    merged = aggregates.merge(scores, on=["controller", "train_env", "climate"])
+    np.testing.assert_allclose(merged["iqm"], merged["score"], rtol=1e-12)
+    np.testing.assert_allclose(merged["ci_low"], merged["score"], rtol=1e-12)
+    np.testing.assert_allclose(merged["ci_high"], merged["score"], rtol=1e-12)
+    # learning curve: the checkpoint and the final model of each run on the days
+    curves = pd.read_csv(quick_benchmark / "curves.csv")
+    assert set(curves.groupby(["controller", "train_env"])["steps"].nunique()) == {QUICK_CONFIG.curve_points}
+    final = curves[curves["steps"] == curves.groupby("controller")["steps"].transform("max")]
+    on_days = results[(results["climate"] == "greensboro") & results["controller"].isin(["ppo", "dqn"])]
+    assert np.isclose(final["reward_sum"].sum(), on_days["reward_sum"].sum(), rtol=1e-12)
+
+    report = (quick_benchmark / "report.md").read_text(encoding="utf-8")
+    for name in ("iqm.png", "performance_profile.png", "learning_curves.png"):
+        assert f"]({name})" in report and (quick_benchmark / name).stat().st_size > 10_000
+    assert "P(a surrogate-trained run" in report and "Wall time" in report
+
+
+def test_benchmark_resumes_and_redoes_only_a_damaged_result(quick_benchmark, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(quick_benchmark, out)
+    jobs = sorted((out / "jobs").glob("*.json"))
+    damaged = out / "jobs" / "dqn_truth_seed0.json"
+    damaged.write_text('{"cut short', encoding="utf-8")
+    before = {path.name: path.stat().st_mtime_ns for path in jobs if path != damaged}
+    with pytest.warns(RuntimeWarning, match="dqn_truth_seed0.json: the stored job result is not valid JSON"):
+        assert main(["benchmark", "--quick", "--workers", "1", "--out", str(out)]) == 0
+    assert {path.name: path.stat().st_mtime_ns for path in jobs if path != damaged} == before
+    redone = json.loads(damaged.read_text(encoding="utf-8"))
+    assert redone["job"] == {"controller": "dqn", "train_env": "truth", "seed": 0}
+    assert json.loads((out / "run_info.json").read_text())["jobs_computed"] == 1
+    # training is seeded: the redone run acts as the first one did
+    first = json.loads((quick_benchmark / "jobs" / "dqn_truth_seed0.json").read_text(encoding="utf-8"))
+    assert [row["reward_sum"] for row in redone["rows"]] == [row["reward_sum"] for row in first["rows"]]
+
+
+def test_flat_discrete_form_indexes_both_fans_levels():
+    env = gym.make("CoolingTowerDiscrete-v0", discrete="flat")
+    assert env.action_space == gym.spaces.Discrete(25)
+    levels = env.unwrapped.task.fan_levels_kw
+    env.reset(options={"start": "2017-07-11"})
+    _, _, _, _, info = env.step(7)  # 7 = 1 x 5 + 2: fan 1 at level 1, fan 2 at level 2
+    np.testing.assert_array_equal(info["fan_power_kw"], [levels[1], levels[2]])
+    assert to_env_action(control_spec(env), np.array([levels[4], levels[0]])) == 20
+    with pytest.raises(ValueError, match=r"flat discrete action indices must lie in \[0, 24\], got 25"):
+        env.step(25)
+    vector = gym.make_vec("CoolingTowerDiscrete-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                          discrete="flat")
+    vector.reset(options={"start": "2017-07-11"})
+    _, _, _, _, infos = vector.step(np.array([7, 24]))
+    np.testing.assert_array_equal(infos["fan_power_kw"], [[levels[1], levels[2]], [levels[4], levels[4]]])
+    with pytest.raises(ValueError, match="discrete must be one of"):
+        gym.make("CoolingTower-v0", discrete="flattened")
+
+
+def test_dqn_run_acts_on_the_fan_levels(quick_benchmark):
+    from agents.evaluation import run_controller
+    from agents.rl import load_agent
+
+    agent = load_agent(next((quick_benchmark / "runs" / "dqn_truth_seed0").glob("logs/dqn/*_1")))
+    assert isinstance(agent.model.action_space, gym.spaces.Discrete) and agent.model.action_space.n == 25
+    env = gym.make("CoolingTower-v0")
+    log = run_controller(env, agent, start="2017-01-09", days=0.25)
+    fans = np.concatenate([log.column("fan1_kw"), log.column("fan2_kw")])
+    assert set(fans) <= set(env.unwrapped.task.fan_levels_kw)
+
+
+def test_statistics_on_known_inputs():
+    assert stats.iqm(np.arange(8.0)) == pytest.approx(3.5)  # mean of 2, 3, 4, 5
+    assert stats.iqm([0.3] * 5) == pytest.approx(0.3)
+    assert stats.bootstrap_ci([np.full(5, 0.3)], stats.iqm, reps=200) == pytest.approx((0.3, 0.3))
+    low, high = stats.bootstrap_ci([np.arange(8.0)], stats.iqm, reps=500)
+    assert 0.0 < low < 3.5 < high < 7.0
+    assert stats.probability_of_improvement([2.0, 3.0], [0.0, 1.0]) == 1.0
+    assert stats.probability_of_improvement([1.0, 1.0], [1.0, 1.0]) == 0.5
+    assert stats.probability_of_improvement([0.0, 2.0], [1.0]) == 0.5
+    assert stats.normalised_score(-10.0, -10.0, -4.0) == 0.0 and stats.normalised_score(-4.0, -10.0, -4.0) == 1.0
+    with pytest.raises(ValueError, match="must differ"):
+        stats.normalised_score(-5.0, -4.0, -4.0)
+    profile, low, high = stats.performance_profile(np.array([0.0, 1.0]), np.array([-0.5, 0.5, 1.5]), reps=200)
+    np.testing.assert_array_equal(profile, [1.0, 0.5, 0.0])
+    assert low[0] == high[0] == 1.0 and low[2] == high[2] == 0.0 and low[1] <= 0.5 <= high[1]
+
+    # totals per run: rules -10 (best) and -12, MPC -4; agent runs at -7 and -10 -> scores 0.5 and 0
+    rows = [("constant-0.1", None, None, -12.0), ("mpc", None, None, -4.0), ("ppo", "truth", 0, -7.0),
+            ("ppo", "truth", 1, -10.0), ("ppo", "surrogate", 0, -4.0)]
+    rows += [(name, None, None, -10.0) for name in stats.RULE_BASELINES if name != "constant-0.1"]
+    frame = pd.DataFrame([{"controller": c, "train_env": e, "seed": s, "climate": "x", "day": day, "reward_sum": r / 2}
+                          for c, e, s, r in rows for day in ("d1", "d2")])
+    scores = stats.run_scores(frame, "x").set_index(["controller", "train_env", "seed"])["score"]
+    assert scores[("ppo", "truth", 0)] == pytest.approx(0.5) and scores[("ppo", "truth", 1)] == pytest.approx(0.0)
+    table = stats.improvement_probabilities(stats.run_scores(frame, "x"), reps=100)
+    assert table["p_surrogate_beats_truth"].item() == 1.0
