@@ -175,7 +175,7 @@ def test_off_policy_algorithms_train_and_reload(tmp_path, truth_env, algo, extra
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--algo", "dqn"], "algo must be one of ppo, sac, td3; got 'dqn'"),
+    (["--algo", "a2c"], "algo must be one of ppo, sac, td3, tqc, dqn; got 'a2c'"),
     (["--env", "moon"], "env must be one of truth, surrogate; got 'moon'"),
     (["--timesteps", "0"], "timesteps must be an int >= 1, got 0"),
     (["--n-envs", "0"], "n_envs must be an int >= 1, got 0"),
