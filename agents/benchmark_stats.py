@@ -3,13 +3,15 @@
 - Score of a run: its reward total R over the evaluation days, normalised
   (R - R_best_rule) / (R_mpc - R_best_rule): 0 = the best rule baseline (constant powers,
   thermostat, wet-bulb approach; the highest total), 1 = the MPC.
-- Aggregates as rliable defines them (Agarwal et al., NeurIPS 2021), with rliable's own
-  ``rliable.metrics`` for the point estimates: the IQM (mean of the middle 50 % of the runs'
-  scores) and the probability of improvement P(X > Y) (+ half the ties).
+- Aggregates as rliable defines them (Agarwal et al., NeurIPS 2021), computed with scipy: the IQM
+  (``scipy.stats.trim_mean`` with 25 % cut at each end, rliable's ``aggregate_iqm``) and the
+  probability of improvement P(X > Y) + half the ties (the Mann-Whitney U of X over Y divided by
+  n_X n_Y, rliable's ``probability_of_improvement``).
 - 95 % CIs by the percentile stratified bootstrap (runs resampled with replacement within each
-  task; one task here, the 20-day total, so it resamples the seeds), seeded. It is computed here
-  rather than with ``rliable.library``, which imports ``arch``: rliable 1.2 pins arch < 8, and
-  arch 7 does not import with pandas 3.
+  task; one task here, the 20-day total, so it resamples the seeds), seeded.
+- rliable itself is not a dependency: rliable 1.2 pins arch < 8, arch 7 does not import with
+  pandas 3, and once rliable is installed rl_zoo3's CLI imports it (through ``rliable.library``)
+  and crashes, so installing it broke ``rl_zoo3 train`` here.
 - Performance profile: the fraction of runs with a score above tau, with bootstrap CIs.
 """
 
@@ -19,7 +21,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 import pandas as pd
-from rliable import metrics
+from scipy import stats
 
 __all__ = ["BOOTSTRAP_REPS", "RULE_BASELINES", "aggregate_scores", "bootstrap_ci", "improvement_probabilities",
            "iqm", "learning_curve_scores", "normalised_score", "performance_profile", "probability_of_improvement",
@@ -32,11 +34,11 @@ RUN_KEYS = ["controller", "train_env", "seed"]
 
 
 def iqm(scores: Sequence[float] | np.ndarray) -> float:
-    """Interquartile mean of ``scores`` (rliable's ``aggregate_iqm``: trimmed mean, 25 % off each end)."""
-    values = np.asarray(scores, dtype=np.float64).reshape(-1, 1)
+    """Interquartile mean of ``scores``: trimmed mean, 25 % off each end (rliable's ``aggregate_iqm``)."""
+    values = np.asarray(scores, dtype=np.float64).reshape(-1)
     if values.size == 0:
         raise ValueError("iqm needs at least one score")
-    return float(metrics.aggregate_iqm(values))
+    return float(stats.trim_mean(values, proportiontocut=0.25))
 
 
 def probability_of_improvement(x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray) -> float:
@@ -44,7 +46,8 @@ def probability_of_improvement(x: Sequence[float] | np.ndarray, y: Sequence[floa
     x_values, y_values = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     if x_values.size == 0 or y_values.size == 0:
         raise ValueError("probability_of_improvement needs at least one score on each side")
-    return float(metrics.probability_of_improvement(x_values.reshape(-1, 1), y_values.reshape(-1, 1)))
+    u_statistic = stats.mannwhitneyu(x_values.reshape(-1), y_values.reshape(-1), alternative="greater").statistic
+    return float(u_statistic) / (x_values.size * y_values.size)
 
 
 def bootstrap_ci(samples: Sequence[np.ndarray], statistic: Callable[..., float], *, reps: int = BOOTSTRAP_REPS,
