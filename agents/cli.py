@@ -215,7 +215,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
                    else list(CONTROLLERS))
     env_kwargs = {"weather": args.weather} if args.weather else {}
     result = run_closed_loop(controllers=controllers, agents=_load_agents(args.agent, args.trust_pickle), days=days,
-                             model_path=args.model, env_kwargs=env_kwargs,
+                             model_path=args.model[0] if args.model and len(args.model) == 1 else args.model,
+                             env_kwargs=env_kwargs,
                              mpc_kwargs=QUICK_MPC_KWARGS if args.quick else None)
     summary = write_report(result, args.out, worst_count=args.worst)
     print(f"closed loop, truth vs surrogate, {len(days)} day(s); totals:")
@@ -308,7 +309,9 @@ def add_surrogate_commands(commands) -> None:
                              "constant-0.2,constant-0.3,constant-0.5,thermostat,wet-bulb-approach,mpc)")
     closed.add_argument("--agent", action="append", metavar="DIR", default=None,
                         help="also run a trained agent (run dir or .zip); repeatable")
-    closed.add_argument("--model", default=None, help="surrogate checkpoint (default: the bundled PhyLSTM_WF)")
+    closed.add_argument("--model", action="append", default=None,
+                        help="surrogate checkpoint (default: the bundled PhyLSTM_WF); repeat it for an ensemble, "
+                             "whose spread the report relates to the error")
     closed.add_argument("--weather", default=None, help="TMY3/EPW/CSV weather of both envs (default: Greensboro TMY3)")
     closed.add_argument("--worst", type=int, default=4, help="overlay figures of the N worst controller-days (default 4)")
     _add_trust_pickle(closed)

@@ -30,6 +30,13 @@ Files of :func:`write_report` in ``out_dir`` (each written atomically):
   worst controller-days, the configuration;
 - ``report.md`` with the tables, ``rel_cost_diff_per_day.png`` and ``worst_<k>.png``: T_b and fan
   power on both envs for the k-th worst controller-day by |relative cost difference|.
+
+Trust signal: ``per_day.csv`` also has ``outside_training_range_share`` (the fraction of the
+surrogate run's steps with ``info["outside_training_range"]``) and ``mean_spread_k`` (the mean of
+``info["surrogate_spread_k"]`` [K]; NaN without an ensemble). With an ensemble (``model_path`` a
+list of checkpoints) the report adds ``spread_vs_error.png``: per step the members' spread against
+the actual error |T_b surrogate - T_b truth| [K], and the per-day means, with Pearson's r of both
+(:func:`spread_error_correlation`, also in ``summary.json`` under ``spread_vs_error``).
 """
 
 from __future__ import annotations
@@ -55,7 +62,8 @@ from agents.surrogate_evaluation import COMPARED_KPIS, compare_runs
 from coolingtower_env.files import atomic_write
 
 __all__ = ["CONTROLLERS", "ClosedLoopResult", "QUICK_DAYS", "QUICK_MPC_KWARGS", "RANKING_KPIS", "closed_loop_totals",
-           "make_controller", "ranking_agreement", "run_closed_loop", "totals_table", "write_report"]
+           "make_controller", "ranking_agreement", "run_closed_loop", "spread_error_correlation", "spread_errors",
+           "totals_table", "write_report"]
 
 CONTROLLERS = ("constant-0.1", "constant-0.2", "constant-0.3", "constant-0.5", "thermostat", "wet-bulb-approach",
                "mpc")
@@ -97,7 +105,7 @@ class ClosedLoopResult:
         per_day: one row per controller and day (columns in the module docstring).
         logs: (controller, day) -> (truth log, surrogate log), the per-step records of both runs.
         preset: the tower preset of both envs (band and P_max, for the figures).
-        config: what was run (days, controllers, model, env kwargs, MPC kwargs), JSON-ready.
+        config: what was run (days, controllers, model, ensemble_members, env kwargs, MPC kwargs), JSON-ready.
     """
 
     per_day: pd.DataFrame
@@ -107,7 +115,8 @@ class ClosedLoopResult:
 
 
 def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping[str, Controller] | None = None,
-                    days: Iterable[str] = EVALUATION_DAYS, model_path: str | os.PathLike[str] | None = None,
+                    days: Iterable[str] = EVALUATION_DAYS,
+                    model_path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None = None,
                     env_kwargs: Mapping[str, Any] | None = None,
                     mpc_kwargs: Mapping[str, Any] | None = None) -> ClosedLoopResult:
     """Run every controller for one day from each of ``days`` on the truth and on the surrogate env.
@@ -116,7 +125,7 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
         controllers: names for :func:`make_controller`; each is built once per env.
         agents: further controllers by name (e.g. :func:`agents.rl.load_agent`), the same object on both envs.
         days: start days (midnights) of the one-day runs.
-        model_path: the surrogate's checkpoint; None = the bundled PhyLSTM_WF.
+        model_path: the surrogate's checkpoint, a list of them (an ensemble), or None = the bundled PhyLSTM_WF.
         env_kwargs: keyword arguments of both envs (``weather``, ``price``, ...).
         mpc_kwargs: constructor arguments of the MPC.
     """
@@ -135,6 +144,7 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
             "surrogate": gym.make(ENV_IDS["surrogate"], model_path=model_path, **kwargs)}
     try:
         task = envs["truth"].unwrapped.task
+        members = len(envs["surrogate"].unwrapped.models)
         steps_per_hour = round(3600.0 / task.control_interval_s)
         rows, logs = [], {}
         for name in names:
@@ -144,11 +154,17 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
                 logs[name, day] = (truth_log, surrogate_log)
                 rows.append({"controller": name, "day": day, **compare_runs(truth_log, surrogate_log, steps_per_hour),
                              "truth_compute_time_s": truth_log.compute_time_s,
-                             "surrogate_compute_time_s": surrogate_log.compute_time_s})
+                             "surrogate_compute_time_s": surrogate_log.compute_time_s,
+                             "outside_training_range_share":
+                                 float(surrogate_log.column("outside_training_range").mean()),
+                             "mean_spread_k": float(surrogate_log.column("surrogate_spread_k").mean()) if members > 1
+                             else math.nan})
     finally:
         for env in envs.values():
             env.close()
-    config = {"days": days, "controllers": names, "model": str(model_path) if model_path else "bundled",
+    model = ("bundled" if model_path is None else str(model_path) if isinstance(model_path, (str, os.PathLike))
+             else [str(path) for path in model_path])
+    config = {"days": days, "controllers": names, "model": model, "ensemble_members": members,
               "env_kwargs": {key: str(value) for key, value in kwargs.items()}, "mpc_kwargs": dict(mpc_kwargs or {})}
     return ClosedLoopResult(per_day=pd.DataFrame(rows), logs=logs, preset=task.preset, config=config)
 
@@ -182,6 +198,52 @@ def ranking_agreement(totals: pd.DataFrame, kpi: str) -> tuple[float, float]:
     return float(result.statistic), float(result.pvalue)
 
 
+def spread_errors(result: ClosedLoopResult) -> pd.DataFrame:
+    """Per surrogate step of every controller-day: ``spread_k`` (``info["surrogate_spread_k"]``)
+    and ``error_k`` (|T_b surrogate - T_b truth| at the step's end) [K], with controller and day."""
+    frames = [pd.DataFrame({"controller": name, "day": day, "spread_k": surrogate.column("surrogate_spread_k"),
+                            "error_k": np.abs(surrogate.column("basin_temp_c") - truth.column("basin_temp_c"))})
+              for (name, day), (truth, surrogate) in result.logs.items()]
+    return pd.concat(frames, ignore_index=True)
+
+
+def _pearson(x: pd.Series, y: pd.Series) -> float:
+    """Pearson's r, NaN when it is undefined (fewer than 2 points or a constant series)."""
+    if len(x) < 2 or x.std() == 0 or y.std() == 0:
+        return math.nan
+    return float(np.corrcoef(x, y)[0, 1])
+
+
+def spread_error_correlation(errors: pd.DataFrame) -> dict[str, float]:
+    """Pearson's r of spread vs error over the steps of :func:`spread_errors` and over the
+    controller-days' means, with the counts."""
+    days = errors.groupby(["controller", "day"], sort=False)[["spread_k", "error_k"]].mean()
+    return {"pearson_r_steps": _pearson(errors["spread_k"], errors["error_k"]), "steps": len(errors),
+            "pearson_r_days": _pearson(days["spread_k"], days["error_k"]), "controller_days": len(days)}
+
+
+def _save_spread_figure(errors: pd.DataFrame, correlation: Mapping[str, float], path: Path) -> None:
+    from coolingtower_env import plotting  # noqa: F401  (selects the Agg backend)
+    import matplotlib.pyplot as plt
+
+    days = errors.groupby(["controller", "day"], sort=False)[["spread_k", "error_k"]].mean()
+    figure, axis = plt.subplots(figsize=(6.5, 5))
+    axis.scatter(errors["spread_k"], errors["error_k"], s=4, alpha=0.3, color="tab:blue", label="step")
+    axis.scatter(days["spread_k"], days["error_k"], s=30, color="tab:red", edgecolor="black", lw=0.5,
+                 label="controller-day mean")
+    axis.set_xlabel("ensemble spread of T_b (std of the members) [K]")
+    axis.set_ylabel("|T_b surrogate - T_b truth| [K]")
+    axis.set_title(f"Spread vs actual error: r = {correlation['pearson_r_steps']:.2f} per step, "
+                   f"{correlation['pearson_r_days']:.2f} per day", fontsize=10)
+    axis.grid(alpha=0.3)
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    try:
+        atomic_write({path: lambda temp: figure.savefig(temp, dpi=110, format="png")})
+    finally:
+        plt.close(figure)
+
+
 def _worst_days(per_day: pd.DataFrame, count: int) -> pd.DataFrame:
     """The ``count`` controller-days with the largest |relative cost difference|."""
     order = per_day["rel_diff_cost_eur"].abs().sort_values(ascending=False, na_position="last").index
@@ -213,8 +275,24 @@ def totals_table(totals: pd.DataFrame) -> str:
     return markdown_table(table, "controller", str)
 
 
+def _correlation(value: float) -> str:
+    return "undefined" if not math.isfinite(value) else f"{value:.3f}"
+
+
+def _spread_text(correlation: Mapping[str, float] | None) -> list[str]:
+    """The report's trust-signal section."""
+    lines = ["## Ensemble spread vs actual error", ""]
+    if correlation is None:
+        return lines + ["One surrogate model: no spread. Give an ensemble (`--model` repeated) to relate the "
+                        "members' spread to the error against the truth.", ""]
+    return lines + [f"Pearson's r of the spread (std of the members' T_b) and |T_b surrogate - T_b truth|: "
+                    f"{_correlation(correlation['pearson_r_steps'])} over {correlation['steps']} steps, "
+                    f"{_correlation(correlation['pearson_r_days'])} over {correlation['controller_days']} "
+                    "controller-day means.", "", "![spread vs error](spread_vs_error.png)", ""]
+
+
 def _report_text(result: ClosedLoopResult, totals: pd.DataFrame, agreement: Mapping[str, tuple[float, float]],
-                 worst: pd.DataFrame, figures: Sequence[str]) -> str:
+                 worst: pd.DataFrame, figures: Sequence[str], correlation: Mapping[str, float] | None) -> str:
     config = result.config
     ranks = pd.DataFrame({f"{side} by {kpi}": totals[f"rank_{side}_{kpi}"].map(lambda v: f"{v:.0f}")
                           for kpi in RANKING_KPIS for side in SIDES})
@@ -241,6 +319,7 @@ def _report_text(result: ClosedLoopResult, totals: pd.DataFrame, agreement: Mapp
                   f"{row['surrogate_cost_eur']:,.2f} EUR on the surrogate ({_percent(row['rel_diff_cost_eur'])}); "
                   f"T_b MAE {row['mae_basin_temp_k_run']:.3f} K", "", f"   ![{row['controller']} {row['day']}]({figure})",
                   ""]
+    lines += _spread_text(correlation)
     lines += ["## Compute time (controller + env, all days)", "", markdown_table(seconds, "controller", str), ""]
     return "\n".join(lines)
 
@@ -297,13 +376,19 @@ def write_report(result: ClosedLoopResult, out_dir: str | os.PathLike[str], wors
                                      f"{row['surrogate_cost_eur']:,.0f} EUR on the surrogate "
                                      f"({_percent(row['rel_diff_cost_eur'])})", zoom_basin_temp=True)
     _save_daily_figure(result.per_day, out / "rel_cost_diff_per_day.png")
+    correlation = None
+    if result.config["ensemble_members"] > 1:
+        errors = spread_errors(result)
+        correlation = spread_error_correlation(errors)
+        _save_spread_figure(errors, correlation, out / "spread_vs_error.png")
     summary = _json_ready({
         **result.config,
         "kendall_tau": {kpi: {"tau": tau, "p_value": p_value} for kpi, (tau, p_value) in agreement.items()},
         "worst": [{"controller": row["controller"], "day": row["day"], "rel_diff_cost_eur": row["rel_diff_cost_eur"],
                    "figure": figure} for figure, (_, row) in zip(figures, worst.iterrows())],
-        "compute_time_s": {side: float(totals[f"{side}_compute_time_s"].sum()) for side in SIDES}})
-    report = _report_text(result, totals, agreement, worst, figures)
+        "compute_time_s": {side: float(totals[f"{side}_compute_time_s"].sum()) for side in SIDES},
+        "spread_vs_error": correlation})
+    report = _report_text(result, totals, agreement, worst, figures, correlation)
     atomic_write({out / "per_day.csv": lambda temp: result.per_day.to_csv(temp, index=False),
                   out / "totals.csv": lambda temp: totals.to_csv(temp, index_label="controller"),
                   out / "summary.json": lambda temp: temp.write_text(json.dumps(summary, indent=2), encoding="utf-8"),

@@ -29,13 +29,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["EpisodeLog", "KPI_UNITS", "RECORD_FIELDS", "kpi_table", "kpis", "markdown_table", "ratios_to_reference"]
+__all__ = ["EpisodeLog", "KPI_UNITS", "RECORD_FIELDS", "TRUST_FIELDS", "kpi_table", "kpis", "markdown_table",
+           "ratios_to_reference"]
 
 RECORD_FIELDS = (
     "time", "basin_temp_c", "fan1_kw", "fan2_kw", "price_eur_per_mwh", "reward", "fan_energy_kwh",
     "process_energy_kwh", "cost_eur", "violation_kh", "state_of_charge", "rate_of_charge",
 )
 """The columns of one step record; ``time`` is the step's end (np.datetime64)."""
+TRUST_FIELDS = ("outside_training_range", "surrogate_spread_k")
+"""Trust-signal infos of the surrogate env (:class:`surrogates.surrogate_env.CoolingTowerSurrogateEnv`) that
+:meth:`EpisodeLog.record_step` keeps as extra columns when the env reports them (a flag as 0/1, the spread in K)."""
 
 KPI_UNITS: dict[str, str] = {
     "fan_energy_mwh": "MWh",
@@ -89,7 +93,8 @@ class EpisodeLog:
 
     def record_step(self, obs: np.ndarray, reward: float, info: Mapping[str, Any],
                     soc_index: int, roc_index: int) -> None:
-        """Add the record of an env step from its observation, reward and info."""
+        """Add the record of an env step from its observation, reward and info (and the
+        :data:`TRUST_FIELDS` the info has)."""
         fan = np.asarray(info["fan_power_kw"], dtype=np.float64).reshape(-1)
         obs = np.asarray(obs).reshape(-1)
         self.append(time=np.datetime64(info["time"]), basin_temp_c=float(info["basin_temp_c"]),
@@ -98,7 +103,8 @@ class EpisodeLog:
                     fan_energy_kwh=float(info["fan_energy_kwh"]),
                     process_energy_kwh=float(info["process_energy_kwh"]),
                     cost_eur=float(info["cost_eur"]), violation_kh=float(info["violation_kh"]),
-                    state_of_charge=float(obs[soc_index]), rate_of_charge=float(obs[roc_index]))
+                    state_of_charge=float(obs[soc_index]), rate_of_charge=float(obs[roc_index]),
+                    **{field: float(info[field]) for field in TRUST_FIELDS if field in info})
 
     def __len__(self) -> int:
         return len(self.records)

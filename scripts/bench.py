@@ -6,8 +6,9 @@
 
 Prints steps per second of CoolingTower-v0 (15-min control, 60 s RK4 physics) in a single
 env and in the native vector env (1024 and 4096 envs, SAME_STEP autoreset as SB3 uses it), of
-CoolingTowerSurrogate-v0 (single, 1024) next to the truth, the time to simulate a year of minutes,
-the time to generate and write a year's dataset, and CartPole-v1 (single and its 64-env vector env) as the reference, with ratios and the
+CoolingTowerSurrogate-v0 (single, 1024, and 1024 with an ensemble of ``--ensemble-size`` members,
+the checkpoint repeated: the cost does not depend on the weights) next to the truth, the time to
+simulate a year of minutes, the time to generate and write a year's dataset, and CartPole-v1 (single and its 64-env vector env) as the reference, with ratios and the
 targets of the truth-env issue. Numba compilation is excluded (everything is warmed up first).
 
 The two autoreset modes are compared over simulated days of 4096 envs, the episode ends included
@@ -47,6 +48,7 @@ import torch  # noqa: E402  (after coolingtower_env: spinning OpenMP threads slo
 from coolingtower_env import load_weather, simulate
 from coolingtower_env.datagen import generate_dataset, save_dataset
 from coolingtower_env.files import atomic_write_text
+from surrogates.surrogate_env import bundled_checkpoint_path
 
 TARGETS = {"single_env_steps_per_s": 20_000, "vector_4096_env_steps_per_s": 500_000, "year_simulation_s": 2.0,
            "dataset_year_s": 2.0, "surrogate_single_ms_per_minute": 0.1,
@@ -251,8 +253,12 @@ def main() -> None:
     parser.add_argument("--json", help="also write the results to this JSON file")
     parser.add_argument("--surrogate-model", default=None,
                         help="checkpoint for CoolingTowerSurrogate-v0 (default: the bundled PhyLSTM_WF)")
+    parser.add_argument("--ensemble-size", type=int, default=3,
+                        help="members of the surrogate-ensemble row (the checkpoint repeated; default 3)")
     parser.add_argument("--only", choices=("envs", "training"), default=None, help="run one section only")
     args = parser.parse_args()
+    if args.ensemble_size < 2:
+        parser.error(f"--ensemble-size must be >= 2, got {args.ensemble_size}")
     torch.set_num_threads(1)
     results: dict[str, float] = {}
     if args.only != "training":
@@ -268,6 +274,7 @@ def main() -> None:
 def env_rates(args: argparse.Namespace) -> dict[str, float]:
     """The env section: measures, prints the table and returns the rates."""
     surrogate = {"model_path": args.surrogate_model}
+    ensemble = {"model_path": [args.surrogate_model or bundled_checkpoint_path()] * args.ensemble_size}
     repeats = 2 if args.quick else 5
     steps = 5_000 if args.quick else 20_000
 
@@ -285,6 +292,9 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
         "surrogate_vector_1024_env_steps_per_s": vector_env_rate("CoolingTowerSurrogate-v0", 1024,
                                                                  10 if args.quick else 25, repeats,
                                                                  **surrogate, **SAME_STEP),
+        "surrogate_ensemble_vector_1024_env_steps_per_s": vector_env_rate("CoolingTowerSurrogate-v0", 1024,
+                                                                          10 if args.quick else 25, repeats,
+                                                                          **ensemble, **SAME_STEP),
     }
     day_rates = autoreset_day_rates(4096, days=repeats)
     results["vector_4096_day_same_step_env_steps_per_s"] = day_rates[AutoresetMode.SAME_STEP]
@@ -293,6 +303,8 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
                                               / results["vector_4096_day_same_step_env_steps_per_s"])
     results["surrogate_single_ms_per_minute"] = 1000.0 / (results["surrogate_single_steps_per_s"] * MINUTES_PER_STEP)
     results["surrogate_vector_1024_env_minutes_per_s"] = results["surrogate_vector_1024_env_steps_per_s"] * MINUTES_PER_STEP
+    results["surrogate_ensemble_vector_1024_env_minutes_per_s"] = (
+        results["surrogate_ensemble_vector_1024_env_steps_per_s"] * MINUTES_PER_STEP)
     results["physics_minutes_per_s_4096"] = results["vector_4096_env_steps_per_s"] * MINUTES_PER_STEP
 
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}")
@@ -303,6 +315,8 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
         ("Surrogate single env [steps/s]", "surrogate_single_steps_per_s", "single_env_steps_per_s"),
         ("Surrogate vector 1024 [env-steps/s]", "surrogate_vector_1024_env_steps_per_s",
          "vector_1024_env_steps_per_s"),
+        (f"Surrogate vector 1024, {args.ensemble_size}-member ensemble",
+         "surrogate_ensemble_vector_1024_env_steps_per_s", "surrogate_vector_1024_env_steps_per_s"),
         ("CoolingTower vector 4096, a day, SAME_STEP", "vector_4096_day_same_step_env_steps_per_s", None),
         ("CoolingTower vector 4096, a day, NEXT_STEP", "vector_4096_day_next_step_env_steps_per_s",
          "vector_4096_day_same_step_env_steps_per_s"),
@@ -322,6 +336,9 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
           f"{'':>12s} {'<= 0.1':>10s}")
     print(f"{'surrogate vector 1024 [env-minutes/s]':44s} {results['surrogate_vector_1024_env_minutes_per_s']:14,.0f} "
           f"{'':>12s} {'>= 200,000':>10s}")
+    ensemble_rate = results["surrogate_ensemble_vector_1024_env_minutes_per_s"]
+    print(f"{'surrogate ensemble vector 1024 [env-minutes/s]':44s} {ensemble_rate:14,.0f} {'':>12s} {'>= 200,000':>10s}"
+          f" (the ensemble may be the default: {'yes' if ensemble_rate >= 200_000 else 'no'})")
     print(f"{'NEXT_STEP / SAME_STEP rate, 4096 envs, a day':44s} {results['next_step_vs_same_step_4096']:14.3f} "
           f"{'':>12s} {'>= 0.95':>10s}")
     print("references: CoolingTower rows vs CartPole-v1 (single) or its 64-env vector env; surrogate rows vs "

@@ -19,9 +19,11 @@ path); mean air flow from the preset's fan law with the minute's weather (known 
 learned); the K·s integrals by the trapezoid rule over the minute grid; dT_b/dt at the end =
 (T_n - T_{n-1}) / 60 s. The truth integrates RK4 at 60 s with the same bookkeeping.
 
-Trust: actions outside the fan range seen in the model's training data are applied, but flagged
-with ``info["outside_training_range"]``. A checkpoint whose preset, input set or action range does
-not fit the env is refused (ValueError naming both sides).
+Trust: actions, weather and T_b outside the ranges of the model's training data are applied, but
+flagged in ``info`` (``outside_training_range`` and one flag per quantity), and an ensemble of
+models (``model_path=[...]``) reports the spread of its members' T_b (``surrogate_spread_k``);
+keys and meaning in :class:`CoolingTowerSurrogateEnv`. A checkpoint whose preset, input set or
+action range does not fit the env is refused (ValueError naming both sides).
 
 Everything per tower runs in one compiled kernel (``prange`` over towers, float64), so a vector
 env of N towers gives the same bits as N single envs, and one call advances all of them.
@@ -29,7 +31,9 @@ env of N towers gives the same bits as N single envs, and one call advances all 
 
 from __future__ import annotations
 
+import math
 import os
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -46,11 +50,15 @@ from surrogates.features import weather_features
 from surrogates.lstm_kernel import kernel_scales, kernel_weights, lstm_minute
 from surrogates.models import RecurrentSurrogate
 
-__all__ = ["BUNDLED_CHECKPOINT", "CoolingTowerSurrogateEnv", "CoolingTowerSurrogateVectorEnv", "SurrogatePlant",
-           "bundled_checkpoint_path", "load_env_model"]
+__all__ = ["BUNDLED_CHECKPOINT", "TRUST_RANGES", "CoolingTowerSurrogateEnv", "CoolingTowerSurrogateVectorEnv",
+           "SurrogatePlant", "bundled_checkpoint_path", "load_env_model", "load_env_models", "training_ranges"]
 
 BUNDLED_CHECKPOINT = "phylstm_wf_weather_rich.safetensors"
 """File name of the default PhyLSTM_WF inside ``surrogates/checkpoints`` (README: how it was made)."""
+
+
+ModelPath = str | os.PathLike[str]
+"""A checkpoint file; ``model_path`` is one, a sequence of them (an ensemble) or None (the bundled one)."""
 
 
 def bundled_checkpoint_path() -> Path:
@@ -58,7 +66,7 @@ def bundled_checkpoint_path() -> Path:
     return Path(str(resources.files("surrogates") / "checkpoints" / BUNDLED_CHECKPOINT))
 
 
-def load_env_model(model_path: str | os.PathLike[str] | None, task: TowerTask,
+def load_env_model(model_path: ModelPath | None, task: TowerTask,
                    input_set: str = "weather") -> RecurrentSurrogate:
     """Load a checkpoint for a surrogate env on ``task``, refusing one that does not fit it.
 
@@ -84,25 +92,98 @@ def load_env_model(model_path: str | os.PathLike[str] | None, task: TowerTask,
     return model
 
 
+TRUST_RANGES = {"fans": "fan_power_range_kw", "basin_temp": "basin_temp_range_c", "dry_bulb": "dry_bulb_range_c",
+                "hum_ratio": "hum_ratio_range", "pressure": "pressure_range_pa"}
+"""Flagged quantity -> its ``training_info["data"]`` range key (:data:`surrogates.training.TRAINING_RANGE_COLUMNS`);
+the step info ``outside_training_range_<quantity>`` flags it."""
+_KERNEL_FLAGS = {"basin_temp": 1, "dry_bulb": 2, "hum_ratio": 4, "pressure": 8}
+"""Bits of the per-tower flags the advance kernel sets (the fans are held per step, checked outside it)."""
+_WEATHER_INPUTS = {"dry_bulb": "dry_bulb_c", "hum_ratio": "hum_ratio", "pressure": "pressure_pa"}
+"""Flagged weather quantity -> its :class:`~coolingtower_env.weather.Weather` attribute."""
+
+
+def _model_paths(model_path: ModelPath | Sequence[ModelPath] | None) -> list[Path]:
+    """The checkpoint files of ``model_path``: the bundled one for None, else one or several."""
+    if model_path is None:
+        return [bundled_checkpoint_path()]
+    if isinstance(model_path, (str, os.PathLike)):
+        return [Path(model_path)]
+    paths = [Path(path) for path in model_path]
+    if not paths:
+        raise ValueError("model_path must name at least one checkpoint, got an empty sequence")
+    return paths
+
+
+def load_env_models(model_path: ModelPath | Sequence[ModelPath] | None, task: TowerTask,
+                    input_set: str = "weather") -> tuple[RecurrentSurrogate, ...]:
+    """The members of a surrogate env's ensemble (one model unless ``model_path`` is a sequence).
+
+    Each must pass :func:`load_env_model`; members after the first must also have its kind, hidden
+    units, activation and history length (they run in one kernel), else ValueError naming the file.
+    """
+    paths = _model_paths(model_path)
+    models = tuple(load_env_model(path, task, input_set) for path in paths)
+    first = models[0]
+    for path, model in zip(paths[1:], models[1:]):
+        for field in ("hidden_units", "activation", "history_minutes"):
+            if getattr(model, field) != getattr(first, field):
+                raise ValueError(f"{path}: ensemble member has {field}={getattr(model, field)!r}, the first member "
+                                 f"({paths[0]}) has {getattr(first, field)!r}")
+        if type(model) is not type(first):
+            raise ValueError(f"{path}: ensemble member is a {type(model).__name__}, the first member ({paths[0]}) "
+                             f"is a {type(first).__name__}")
+    return models
+
+
+def training_ranges(models: Sequence[RecurrentSurrogate]) -> dict[str, tuple[float, float] | None]:
+    """Per :data:`TRUST_RANGES` quantity the range every member was trained on (the intersection
+    of the members that recorded it), or None where no member's checkpoint records it."""
+    ranges: dict[str, tuple[float, float] | None] = {}
+    for name, key in TRUST_RANGES.items():
+        known = [model.training_info.get("data", {}).get(key) for model in models]
+        known = [value for value in known if value is not None]
+        ranges[name] = (max(low for low, _ in known), min(high for _, high in known)) if known else None
+    return ranges
+
+
+@numba.njit(cache=True, nogil=True)
+def _member(weights: tuple, m: int) -> tuple:
+    """Member ``m``'s kernel weights from the members' stacked weights."""
+    w_in, b1, w_rec1, w2, b2, head_w, head_b = weights
+    return w_in[m], b1[m], w_rec1[m], w2[m], b2[m], head_w[m], head_b[m]
+
+
 def _warm_up_batch(state: np.ndarray, features: np.ndarray, temp_c: np.ndarray, weights: tuple, feedback: bool,
                    sigmoid: bool, scales: np.ndarray) -> None:
-    """Run each tower's LSTM from a zero state over its history, feeding back the held T_b."""
+    """Run each tower's members' LSTMs from a zero state over its history, feeding back the held T_b.
+
+    state (B, M, 4, U); features (M, B, K, F) z-scored per member; scales (M, 3).
+    """
     for b in numba.prange(state.shape[0]):
-        state[b] = 0.0
-        gates = np.empty(state.shape[2] * 4)
-        for k in range(features.shape[1]):
-            lstm_minute(features[b, k], temp_c[b], state[b], gates, weights, feedback, sigmoid, scales)
+        gates = np.empty(state.shape[3] * 4)
+        for m in range(state.shape[1]):
+            state[b, m] = 0.0
+            member = _member(weights, m)
+            for k in range(features.shape[2]):
+                lstm_minute(features[m, b, k], temp_c[b], state[b, m], gates, member, feedback, sigmoid, scales[m])
 
 
-def _advance_batch(state: np.ndarray, basin_temp_c: np.ndarray, features: np.ndarray, weights: tuple,
-                   feedback: bool, sigmoid: bool, scales: np.ndarray, fan_w: np.ndarray, air_table: np.ndarray,
-                   minute: np.ndarray, params: np.ndarray, process_heat_w: float, reference_temp_c: float,
-                   band_low_c: float, band_high_c: float, out: np.ndarray) -> None:
-    """One control interval per tower in free run; ``out[b]`` as physics.advance_control_step's six."""
-    n_minutes = features.shape[1]
+def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: np.ndarray, features: np.ndarray,
+                   weights: tuple, feedback: bool, sigmoid: bool, scales: np.ndarray, fan_w: np.ndarray,
+                   air_table: np.ndarray, minute: np.ndarray, params: np.ndarray, process_heat_w: float,
+                   reference_temp_c: float, band_low_c: float, band_high_c: float, weather_flags: np.ndarray,
+                   basin_range_c: np.ndarray, out: np.ndarray, flags: np.ndarray, spread_k: np.ndarray) -> None:
+    """One control interval per tower in free run; ``out[b]`` as physics.advance_control_step's six.
+
+    Every member m advances its own T_b (``member_temp_c[b, m]``, fed back to itself); the tower's
+    T_b is the members' mean at each minute end. ``flags[b]``: the :data:`_KERNEL_FLAGS` bits of the
+    step (``weather_flags`` per weather minute, the mean T_b against ``basin_range_c``);
+    ``spread_k[b]``: the members' T_b standard deviation at the step's end (0 for one member).
+    """
+    n_members, n_minutes = features.shape[0], features.shape[2]
     n_weather = air_table.shape[0]
     for b in numba.prange(state.shape[0]):
-        gates = np.empty(state.shape[2] * 4)
+        gates = np.empty(state.shape[3] * 4)
         fans = physics.fan_term(fan_w[b, 0], fan_w[b, 1], params)
         temp0 = basin_temp_c[b]
         prev = temp0
@@ -110,11 +191,21 @@ def _advance_batch(state: np.ndarray, basin_temp_c: np.ndarray, features: np.nda
         flow_sum = 0.0
         excess_ks = 0.0
         violation_ks = 0.0
+        bits = 0
         excess_prev, violation_prev = physics.band_terms(prev, reference_temp_c, band_low_c, band_high_c)
         for k in range(n_minutes):
-            flow_sum += physics.dry_air_flow_kg_s(fans, air_table[(minute[b] + k) % n_weather, 0], params)
+            weather_minute = (minute[b] + k) % n_weather
+            flow_sum += physics.dry_air_flow_kg_s(fans, air_table[weather_minute, 0], params)
+            bits |= weather_flags[weather_minute]
             last_prev = prev
-            prev = lstm_minute(features[b, k], prev, state[b], gates, weights, feedback, sigmoid, scales)
+            total = 0.0
+            for m in range(n_members):
+                member_temp_c[b, m] = lstm_minute(features[m, b, k], member_temp_c[b, m], state[b, m], gates,
+                                                  _member(weights, m), feedback, sigmoid, scales[m])
+                total += member_temp_c[b, m]
+            prev = total / n_members
+            if prev < basin_range_c[0] or prev > basin_range_c[1]:
+                bits |= 1
             excess, violation = physics.band_terms(prev, reference_temp_c, band_low_c, band_high_c)
             excess_ks += 30.0 * (excess_prev + excess)
             violation_ks += 30.0 * (violation_prev + violation)
@@ -127,6 +218,11 @@ def _advance_batch(state: np.ndarray, basin_temp_c: np.ndarray, features: np.nda
         out[b, 3] = excess_ks
         out[b, 4] = violation_ks
         out[b, 5] = (prev - last_prev) / 60.0
+        flags[b] = bits
+        squares = 0.0
+        for m in range(n_members):
+            squares += (member_temp_c[b, m] - prev) ** 2
+        spread_k[b] = math.sqrt(squares / n_members)
 
 
 PARALLEL_MIN_TOWERS = 64
@@ -138,82 +234,141 @@ _KERNELS = {parallel: tuple(numba.njit(cache=True, nogil=True, parallel=parallel
 
 
 class SurrogatePlant:
-    """The LSTM states of ``num_envs`` towers and their minute-by-minute advance.
+    """The LSTM states of ``num_envs`` towers (one per ensemble member) and their minute-by-minute advance.
 
     Args:
-        model: a recurrent surrogate (its preset must be the task's, see :func:`load_env_model`).
+        models: the ensemble's members, one or more recurrent surrogates with the same architecture
+            (see :func:`load_env_models`).
         task: the env's task (weather, preset, control interval).
         num_envs: number of towers.
+
+    Attributes:
+        training_ranges: :func:`training_ranges` of the members (None: not recorded, not flagged).
     """
 
-    def __init__(self, model: RecurrentSurrogate, task: TowerTask, num_envs: int) -> None:
+    def __init__(self, models: Sequence[RecurrentSurrogate], task: TowerTask, num_envs: int) -> None:
         if task.physics_dt_s != 60.0:
             raise ValueError(f"the surrogate steps minute by minute: physics_dt_s must be 60, got {task.physics_dt_s}")
-        self.model = model
+        self.models = tuple(models)
+        self.model = self.models[0]
         self.task = task
-        self.weights = kernel_weights(model)
-        self.scales = kernel_scales(model)
-        self.sigmoid = model.activation == "sigmoid"
-        self.state = np.zeros((num_envs, 4, model.hidden_units))
-        self.feature_mean = np.asarray(model.normalization.feature_mean)
-        self.feature_std = np.asarray(model.normalization.feature_std)
+        members = [kernel_weights(model) for model in self.models]
+        self.weights = tuple(np.ascontiguousarray(np.stack(arrays)) for arrays in zip(*members))
+        self.scales = np.stack([kernel_scales(model) for model in self.models])
+        self.sigmoid = self.model.activation == "sigmoid"
+        self.state = np.zeros((num_envs, len(self.models), 4, self.model.hidden_units))
+        self.member_temp_c = np.zeros((num_envs, len(self.models)))
+        self.feature_mean = np.stack([np.asarray(model.normalization.feature_mean) for model in self.models])
+        self.feature_std = np.stack([np.asarray(model.normalization.feature_std) for model in self.models])
         self.out = np.empty((num_envs, 6))
-        fan_range = model.training_info.get("data", {}).get("fan_power_range_kw")
-        self.trained_fan_range_kw = (0.0, model.preset.fan_power_max_kw) if fan_range is None else tuple(fan_range)
+        self.flags = np.zeros(num_envs, dtype=np.int64)
+        self.spread_k = np.zeros(num_envs)
+        self.training_ranges = training_ranges(self.models)
+        unbounded = (-np.inf, np.inf)
+        self.basin_range_c = np.array(self.training_ranges["basin_temp"] or unbounded)
+        self.weather_flags = np.zeros(len(task.weather), dtype=np.int64)
+        for name, attribute in _WEATHER_INPUTS.items():
+            low, high = self.training_ranges[name] or unbounded
+            values = getattr(task.weather, attribute)
+            self.weather_flags[(values < low) | (values > high)] |= _KERNEL_FLAGS[name]
 
     def _features(self, fan_kw: np.ndarray, first_minute: np.ndarray, n_minutes: int) -> np.ndarray:
-        """z-scored inputs of ``n_minutes`` minutes from ``first_minute`` per tower, fans held."""
+        """Per member, z-scored inputs of ``n_minutes`` minutes from ``first_minute`` per tower, fans
+        held: shape (members, towers, n_minutes, features)."""
         minutes = first_minute[:, None] + np.arange(n_minutes)
         fans = np.broadcast_to(fan_kw[:, None, :], (len(first_minute), n_minutes, 2))
         features = weather_features(fans, self.task.weather, minutes, self.model.input_set)
-        return np.ascontiguousarray((features - self.feature_mean) / self.feature_std)
+        return np.ascontiguousarray((features[None] - self.feature_mean[:, None, None])
+                                    / self.feature_std[:, None, None])
 
     def start(self, index: np.ndarray, minute: np.ndarray, basin_temp_c: np.ndarray) -> None:
         """Warm up towers ``index`` on the documented steady history ending at ``minute``."""
         history = self.model.history_minutes
         mid_kw = np.full((len(index), 2), 0.5 * self.task.preset.fan_power_max_kw)
         features = self._features(mid_kw, np.asarray(minute, dtype=np.int64) - history, history)
-        state = np.zeros((len(index), 4, self.model.hidden_units))
-        _KERNELS[len(index) >= PARALLEL_MIN_TOWERS][0](state, features, np.asarray(basin_temp_c, dtype=np.float64), self.weights,
-                       self.model.feedback, self.sigmoid, self.scales)
+        state = np.zeros((len(index), *self.state.shape[1:]))
+        temp = np.asarray(basin_temp_c, dtype=np.float64)
+        _KERNELS[len(index) >= PARALLEL_MIN_TOWERS][0](state, features, temp, self.weights, self.model.feedback,
+                                                      self.sigmoid, self.scales)
         self.state[index] = state
+        self.member_temp_c[index] = temp[:, None]
 
     def advance(self, basin_temp_c: np.ndarray, fan_kw: np.ndarray, minute: np.ndarray) -> tuple[np.ndarray, ...]:
-        """One control interval for all towers: six arrays as the truth's advance_control_step_batch."""
+        """One control interval for all towers: six arrays as the truth's advance_control_step_batch
+        (the ensemble mean's); the step's flags and spread are kept for :meth:`infos`."""
         task = self.task
         features = self._features(fan_kw, minute, task.control_minutes)
-        _KERNELS[len(minute) >= PARALLEL_MIN_TOWERS][1](self.state, np.asarray(basin_temp_c, dtype=np.float64), features, self.weights,
-                       self.model.feedback, self.sigmoid, self.scales, np.ascontiguousarray(fan_kw * 1000.0),
-                       task.air_table, np.asarray(minute, dtype=np.int64), task.params, task.process_heat_w,
-                       task.preset.basin_temp_min_c, task.preset.basin_temp_min_c, task.preset.basin_temp_max_c,
-                       self.out)
+        _KERNELS[len(minute) >= PARALLEL_MIN_TOWERS][1](
+            self.state, self.member_temp_c, np.asarray(basin_temp_c, dtype=np.float64), features, self.weights,
+            self.model.feedback, self.sigmoid, self.scales, np.ascontiguousarray(fan_kw * 1000.0), task.air_table,
+            np.asarray(minute, dtype=np.int64), task.params, task.process_heat_w, task.preset.basin_temp_min_c,
+            task.preset.basin_temp_min_c, task.preset.basin_temp_max_c, self.weather_flags, self.basin_range_c,
+            self.out, self.flags, self.spread_k)
         return tuple(self.out[:, j].copy() for j in range(6))
 
     def outside_training_range(self, fan_kw: np.ndarray) -> np.ndarray:
-        """Per tower: is any fan power outside the range the model saw in training?"""
-        low, high = self.trained_fan_range_kw
+        """Per tower: is any fan power [kW] outside the range the members saw in training (False if unknown)?"""
+        if self.training_ranges["fans"] is None:
+            return np.zeros(fan_kw.shape[0], dtype=bool)
+        low, high = self.training_ranges["fans"]
         return np.any((fan_kw < low - 1e-9) | (fan_kw > high + 1e-9), axis=-1)
+
+    def infos(self, fan_kw: np.ndarray) -> dict[str, np.ndarray]:
+        """The trust-signal step infos of the last :meth:`advance` (applied fans ``fan_kw`` [kW]), arrays
+        over towers: ``outside_training_range`` (any of the next), ``outside_training_range_<quantity>``
+        per :data:`TRUST_RANGES` quantity, and ``surrogate_spread_k`` [K]."""
+        each = {"fans": self.outside_training_range(fan_kw),
+                **{name: (self.flags & bit) != 0 for name, bit in _KERNEL_FLAGS.items()}}
+        return {"outside_training_range": np.logical_or.reduce(list(each.values())),
+                **{f"outside_training_range_{name}": flag for name, flag in each.items()},
+                "surrogate_spread_k": self.spread_k.copy()}
 
 
 class CoolingTowerSurrogateEnv(CoolingTowerEnv):
-    """CoolingTower-v0 with the basin temperature predicted by a trained PhyLSTM_WF.
+    """CoolingTower-v0 with the basin temperature predicted by a trained PhyLSTM_WF (or an ensemble).
 
     Spaces, observation table (index, name, unit, range), reward, starting state and episode end
     are exactly those of :class:`coolingtower_env.cooling_tower.CoolingTowerEnv`; the start
     history of the model and the per-step bookkeeping are in this module's docstring.
-    ``info["outside_training_range"]`` flags actions the model was not trained on.
+
+    ## Trust signal (step ``info``, besides the truth's keys)
+    - ``outside_training_range`` (bool): any of the five flags below.
+    - ``outside_training_range_fans`` (bool): a fan power of the action is outside the training
+      data's fan range.
+    - ``outside_training_range_basin_temp`` (bool): the env's T_b at the end of some minute of the
+      step is outside the measured T_b range of the training data.
+    - ``outside_training_range_dry_bulb``, ``outside_training_range_hum_ratio``,
+      ``outside_training_range_pressure`` (bool): that weather input of some minute of the step
+      is outside the training data's range.
+    - ``surrogate_spread_k`` (float, K): the population standard deviation of the ensemble
+      members' T_b at the step's end; 0.0 with a single model (no ensemble, hence no spread
+      information: 0.0 rather than NaN keeps infos comparable, as Gymnasium's env checker needs).
+
+    Ranges come from the checkpoint (``training_info["data"]``, see
+    :data:`surrogates.training.TRAINING_RANGE_COLUMNS`; ``env.unwrapped.plant.training_ranges``).
+    A range the checkpoint does not record is never flagged: checkpoints written before the T_b
+    and weather ranges were recorded flag only the fans. With an ensemble a range is the
+    intersection of the members'.
+
+    ## Ensemble
+    ``model_path=[p1, p2, ...]``: each member runs its own free run from the shared start state
+    (its own T_b fed back to it), and the env's T_b is the members' mean at every minute end, from
+    which the step's bookkeeping follows. Members must fit the env (preset, input set, action range)
+    and each other (kind, hidden units, activation, history), else ValueError naming the file.
 
     Args:
-        model_path: a checkpoint from ``coolingtower train-surrogate``; None = the bundled PhyLSTM_WF.
+        model_path: a checkpoint from ``coolingtower train-surrogate``, a sequence of them (an
+            ensemble) or None = the bundled PhyLSTM_WF.
         input_set: the input set the env expects of the model ("weather": weather-aware).
         render_mode, **task_kwargs: as CoolingTower-v0 (``preset``, ``weather``, ``price``, ...).
     """
 
-    def __init__(self, render_mode: str | None = None, model_path: str | os.PathLike[str] | None = None,
+    def __init__(self, render_mode: str | None = None, model_path: ModelPath | Sequence[ModelPath] | None = None,
                  input_set: str = "weather", **task_kwargs: Any) -> None:
         super().__init__(render_mode=render_mode, **task_kwargs)
-        self.model = load_env_model(model_path, self.task, input_set)
-        self.plant = SurrogatePlant(self.model, self.task, 1)
+        self.models = load_env_models(model_path, self.task, input_set)
+        self.model = self.models[0]
+        self.plant = SurrogatePlant(self.models, self.task, 1)
 
     def _start_plant(self, minute: int, basin_temp_c: float) -> None:
         self.plant.start(np.array([0]), np.array([minute]), np.array([basin_temp_c]))
@@ -224,7 +379,7 @@ class CoolingTowerSurrogateEnv(CoolingTowerEnv):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
-        info["outside_training_range"] = bool(self.plant.outside_training_range(info["fan_power_kw"][None, :])[0])
+        info.update({key: value[0].item() for key, value in self.plant.infos(info["fan_power_kw"][None, :]).items()})
         return obs, reward, terminated, truncated, info
 
 
@@ -234,8 +389,9 @@ class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
     Sub-env i seeded with ``seed + i`` reproduces :class:`CoolingTowerSurrogateEnv` seeded with
     ``seed + i`` bit for bit (same kernel per tower). Autoreset modes (default NEXT_STEP,
     Gymnasium's, so that its vector wrappers apply; SAME_STEP for SB3) and infos are the truth's
-    vector env's (:class:`~coolingtower_env.cooling_tower.CoolingTowerVectorEnv`), plus
-    ``outside_training_range``.
+    vector env's (:class:`~coolingtower_env.cooling_tower.CoolingTowerVectorEnv`), plus the trust
+    signal of :class:`CoolingTowerSurrogateEnv` (one array over sub-envs per key, with its
+    ``_<key>`` mask).
 
     Args:
         num_envs: number of towers.
@@ -243,11 +399,12 @@ class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
         **kwargs: ``autoreset_mode`` and the task's kwargs, as the truth's vector env.
     """
 
-    def __init__(self, num_envs: int = 1, model_path: str | os.PathLike[str] | None = None,
+    def __init__(self, num_envs: int = 1, model_path: ModelPath | Sequence[ModelPath] | None = None,
                  input_set: str = "weather", **kwargs: Any) -> None:
         super().__init__(num_envs=num_envs, **kwargs)
-        self.model = load_env_model(model_path, self.task, input_set)
-        self.plant = SurrogatePlant(self.model, self.task, self.num_envs)
+        self.models = load_env_models(model_path, self.task, input_set)
+        self.model = self.models[0]
+        self.plant = SurrogatePlant(self.models, self.task, self.num_envs)
 
     def _start_plants(self, index: np.ndarray, minute: np.ndarray, basin_temp_c: np.ndarray) -> None:
         self.plant.start(index, minute, basin_temp_c)
@@ -256,4 +413,4 @@ class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
         return self.plant.advance(self._basin_temp_c, fan_kw, self._minute)
 
     def _plant_infos(self, fan_kw: np.ndarray) -> dict[str, np.ndarray]:
-        return {"outside_training_range": self.plant.outside_training_range(fan_kw)}
+        return self.plant.infos(fan_kw)

@@ -377,14 +377,25 @@ def train_model(model: SurrogateModel, frame: pd.DataFrame, config: TrainingConf
     return result
 
 
+TRAINING_RANGE_COLUMNS = {"fan_power_range_kw": ("fan1_kw", "fan2_kw"), "basin_temp_range_c": ("basin_temp_noisy_c",),
+                          "dry_bulb_range_c": ("dry_bulb_c",), "hum_ratio_range": ("hum_ratio",),
+                          "pressure_range_pa": ("pressure_pa",)}
+"""``training_info["data"]`` key -> the frame columns whose [min, max] it records: fan power [kW] (both
+fans), measured T_b [°C], dry bulb [°C], humidity ratio [kg/kg_da], pressure [Pa]. The surrogate env
+flags steps outside them; checkpoints written before the T_b and weather ranges were recorded have
+only ``fan_power_range_kw``."""
+
+
 def _data_range(frame: pd.DataFrame) -> dict[str, Any]:
+    """What ``training_info["data"]`` records of the training frame: its span, the ranges of
+    :data:`TRAINING_RANGE_COLUMNS` and the generator's description (schedule, seed, ...) if any."""
     time_column = frame["time"].to_numpy()
     metadata = frame.attrs.get("metadata", {})
     return {"first_minute": str(np.datetime_as_string(time_column[0], unit="m")),
             "last_minute": str(np.datetime_as_string(time_column[-1], unit="m")), "n_minutes": len(frame),
-            # the surrogate env flags actions outside this range (the model was not trained there)
-            "fan_power_range_kw": [float(frame[["fan1_kw", "fan2_kw"]].to_numpy().min()),
-                                   float(frame[["fan1_kw", "fan2_kw"]].to_numpy().max())],
+            # the surrogate env flags steps outside these ranges (the model was not trained there)
+            **{key: [float(frame[list(columns)].to_numpy().min()), float(frame[list(columns)].to_numpy().max())]
+               for key, columns in TRAINING_RANGE_COLUMNS.items()},
             **{key: metadata[key] for key in ("schedule", "seed", "weather_source", "noise_std_k", "start_index")
                if key in metadata}}
 

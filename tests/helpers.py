@@ -5,11 +5,14 @@
   a range check on the logged ``fan1_kw`` / ``fan2_kw`` could never fail.
 - :func:`checker_warnings`: the warnings of Gymnasium's and SB3's env checkers, per checker.
 - :func:`actor_parameters` / :func:`assert_ppo_trained`: that a short PPO run really trained.
+- :func:`tiny_ensemble`: checkpoints of a few PhyLSTM_WF trained a few Adam steps (an ensemble).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -20,6 +23,13 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from agents.baselines import Controller, control_spec
 from agents.evaluation import run_controller
 from agents.kpi import EpisodeLog
+from coolingtower_env.datagen import generate_dataset
+from surrogates import save
+from surrogates.training import TrainingConfig, fit
+
+TINY_TRAINING = TrainingConfig(adam_iterations=4, lbfgs_max_evaluations=2, batch_windows=4, lbfgs_windows=4,
+                               segment_minutes=8, progress=False)
+"""A training budget of a fraction of a second: enough to give members that differ."""
 
 ACTION_SPACE_ADVICE = "symmetric and normalized"
 """The one warning both checkers give (README): the action is in kW, not [-1, 1]."""
@@ -94,3 +104,14 @@ def assert_ppo_trained(model: Any, initial_actor: dict[str, torch.Tensor], times
     after = actor_parameters(model)
     assert set(after) == set(initial_actor) and after
     assert any(not torch.equal(after[name], initial_actor[name]) for name in after), "PPO never updated its policy"
+
+
+def tiny_ensemble(out_dir: Path, members: int = 3):
+    """(training frame, checkpoint paths): ``members`` PhyLSTM_WF trained with :data:`TINY_TRAINING` on one
+    day of April, seeds 0, 1, ... (weight init and window order)."""
+    frame = generate_dataset(schedule="rich", days=1, seed=3, start="2017-04-01")
+    paths = []
+    for seed in range(members):
+        model, _ = fit("PhyLSTM_WF", frame, config=dataclasses.replace(TINY_TRAINING, seed=seed))
+        paths.append(save(model, Path(out_dir) / f"member{seed}.safetensors"))
+    return frame, paths

@@ -13,11 +13,12 @@ from scipy.stats import kendalltau
 
 from agents.baselines import Thermostat
 from agents.cli import main
-from agents.closed_loop import CONTROLLERS, QUICK_DAYS, make_controller, run_closed_loop
+from agents.closed_loop import CONTROLLERS, QUICK_DAYS, make_controller, run_closed_loop, write_report
 from agents.evaluation import run_controller
 from agents.kpi import kpis
 from agents.rl import load_agent
 from agents.surrogate_evaluation import COMPARED_KPIS
+from helpers import tiny_ensemble
 
 TRAIN_TINY_PPO = ["train-agent", "--algo", "ppo", "--timesteps", "192", "--n-envs", "2", "--seed", "1",
                   "--eval-freq", "0", "--checkpoint-freq", "0", "--hyperparams", "n_steps:96", "batch_size:96",
@@ -58,6 +59,11 @@ def test_writes_the_tables_summary_and_figures(report):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["days"] == list(QUICK_DAYS) and summary["controllers"][-1] == agent
     assert summary["mpc_kwargs"]["horizon_h"] == 6.0
+    # one surrogate model: no spread, hence no spread figure (the file set above) and a note in the report
+    assert summary["ensemble_members"] == 1 and summary["spread_vs_error"] is None
+    assert per_day["mean_spread_k"].isna().all()
+    assert per_day["outside_training_range_share"].between(0.0, 1.0).all()
+    assert "One surrogate model: no spread" in (out / "report.md").read_text()
 
 
 def test_differences_and_totals_add_up(report):
@@ -133,3 +139,26 @@ def test_bad_arguments_are_refused(tmp_path):
         run_closed_loop(days=[])
     assert main(["closed-loop", "--controllers", "nope", "--days", "2017-01-27", "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_an_ensemble_report_relates_the_spread_to_the_error(tmp_path):
+    """With an ensemble: the spread figure, and Pearson's r of spread vs |T_b error| per step and per
+    controller-day, recomputed here from the runs' own logs and from per_day.csv."""
+    from scipy.stats import pearsonr
+
+    _, paths = tiny_ensemble(tmp_path / "members", members=2)
+    result = run_closed_loop(controllers=["constant-0.2", "thermostat"], days=["2017-01-27", "2017-04-02"],
+                             model_path=paths)
+    summary = write_report(result, tmp_path / "report", worst_count=1)
+    assert (tmp_path / "report" / "spread_vs_error.png").read_bytes()[:4] == b"\x89PNG"
+    assert "(spread_vs_error.png)" in (tmp_path / "report" / "report.md").read_text()
+    spread = np.concatenate([surrogate.column("surrogate_spread_k") for _, surrogate in result.logs.values()])
+    error = np.concatenate([np.abs(surrogate.column("basin_temp_c") - truth.column("basin_temp_c"))
+                            for truth, surrogate in result.logs.values()])
+    assert summary["ensemble_members"] == 2 and (spread > 0).all()
+    correlation = summary["spread_vs_error"]
+    assert correlation["steps"] == len(spread) == 4 * 96 and correlation["controller_days"] == 4
+    assert correlation["pearson_r_steps"] == pytest.approx(pearsonr(spread, error).statistic, abs=1e-12)
+    per_day = read(tmp_path / "report", "per_day.csv")
+    assert correlation["pearson_r_days"] == pytest.approx(
+        pearsonr(per_day["mean_spread_k"], per_day["mae_basin_temp_k_run"]).statistic, abs=1e-9)

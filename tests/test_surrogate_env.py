@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -14,20 +16,28 @@ from coolingtower_env.datagen import generate_dataset
 from coolingtower_env.sb3 import SB3VecEnv
 from surrogates import GreyBox, Normalization, make_model, save
 from surrogates.features import frame_features
-from surrogates.surrogate_env import CoolingTowerSurrogateEnv, bundled_checkpoint_path
-from helpers import ACTION_SPACE_ADVICE, actor_parameters, assert_ppo_trained, checker_warnings
+from surrogates.surrogate_env import TRUST_RANGES, CoolingTowerSurrogateEnv, bundled_checkpoint_path
+from surrogates.training import TRAINING_RANGE_COLUMNS
+from helpers import ACTION_SPACE_ADVICE, actor_parameters, assert_ppo_trained, checker_warnings, tiny_ensemble
 
 TRUTH, SURROGATE = "CoolingTower-v0", "CoolingTowerSurrogate-v0"
+TRUST_KEYS = ("outside_training_range", "outside_training_range_fans", "outside_training_range_basin_temp",
+              "outside_training_range_dry_bulb", "outside_training_range_hum_ratio", "outside_training_range_pressure",
+              "surrogate_spread_k")
+"""The trust-signal step infos the surrogate adds to the truth's (env docstring, README)."""
 
 
 def _untrained(tmp_path, name: str, *, preset: str = "paper", input_set: str = "weather",
-               fan_range_kw: tuple[float, float] | None = None, seed: int = 0):
-    """A randomly initialised PhyLSTM_WF with real normalisation: enough for the mechanics."""
+               data: dict[str, list[float]] | None = None, seed: int = 0, hidden_units: int = 16):
+    """A randomly initialised PhyLSTM_WF with real normalisation: enough for the mechanics.
+
+    ``data``: its ``training_info["data"]`` (the training ranges the env flags); None records none.
+    """
     frame = generate_dataset(schedule="rich", days=1, seed=seed, preset=preset)
     normalization = Normalization.fit(frame_features(frame, input_set), frame["basin_temp_noisy_c"].to_numpy())
-    model = make_model("PhyLSTM_WF", input_set, normalization, preset, seed=seed)
-    if fan_range_kw is not None:
-        model.training_info = {"data": {"fan_power_range_kw": list(fan_range_kw)}}
+    model = make_model("PhyLSTM_WF", input_set, normalization, preset, seed=seed, hidden_units=hidden_units)
+    if data is not None:
+        model.training_info = {"data": data}
     return save(model, tmp_path / f"{name}.safetensors")
 
 
@@ -60,7 +70,7 @@ def test_same_spaces_names_and_start_observation_as_the_truth(model_path):
     _, _, _, _, info_truth = truth.step(action)
     _, _, _, _, info_surrogate = surrogate.step(action)
     assert set(info_truth) <= set(info_surrogate)
-    assert set(info_surrogate) - set(info_truth) == {"outside_training_range"}
+    assert set(info_surrogate) - set(info_truth) == set(TRUST_KEYS)
 
 
 def test_step_bookkeeping_follows_the_basin_balance(model_path):
@@ -74,32 +84,43 @@ def test_step_bookkeeping_follows_the_basin_balance(model_path):
     assert info["air_flow_kg_s"] > task.preset.natural_air_flow_kg_s
 
 
-@pytest.mark.parametrize("n_envs", [3, 64])  # 64: the threaded build of the kernels (PARALLEL_MIN_TOWERS)
-def test_deterministic_and_vector_equals_single_envs_bit_for_bit(model_path, n_envs):
+@pytest.mark.parametrize("n_envs, members", [(3, 1), (64, 1), (64, 3)])  # 64: the threaded build (PARALLEL_MIN_TOWERS)
+def test_deterministic_and_vector_equals_single_envs_bit_for_bit(request, n_envs, members):
+    """Observations, rewards and the trust-signal infos, for one model and for an ensemble."""
+    model_path = request.getfixturevalue("model_path") if members == 1 else request.getfixturevalue("ensemble")[1]
     n_steps = 110  # past the 96-step episode end: autoreset included
     actions = _random_actions(n_steps, (n_envs, 2))
     vector = gym.make_vec(SURROGATE, num_envs=n_envs, vectorization_mode="vector_entry_point", model_path=model_path,
                           autoreset_mode=AutoresetMode.SAME_STEP)  # the single envs below reset within the step
     obs_v, _ = vector.reset(seed=10)
-    trajectory_v = [obs_v]
+    trajectory_v, trust_v, masks_v = [obs_v], [], []
     for action in actions:
-        obs_v, reward_v, _, truncated_v, _ = vector.step(action)
+        obs_v, reward_v, _, truncated_v, infos = vector.step(action)
         trajectory_v.append(np.concatenate([obs_v, reward_v[:, None]], axis=1))
+        # a sub-env whose episode ended has the reset's infos (no trust keys; none at all if all ended)
+        trust_v.append(np.stack([infos.get(key, np.zeros(n_envs)).astype(np.float64) for key in TRUST_KEYS], axis=1))
+        masks_v.append(infos.get("_surrogate_spread_k", np.zeros(n_envs, dtype=bool)))
+    trust_v, masks_v = np.array(trust_v), np.array(masks_v)
+    assert (members > 1) == bool((trust_v[masks_v][:, -1] > 0).all())
     for i in sorted({0, 1, n_envs - 1}):
-        runs = []
+        runs, trusts = [], []
         for _ in range(2):  # twice: the same seed gives the same bits
             env = gym.make(SURROGATE, model_path=model_path)
             obs, _ = env.reset(seed=10 + i)
-            rows = [obs]
+            rows, trust = [obs], []
             for action in actions[:, i]:
-                obs, reward, _, truncated, _ = env.step(action)
+                obs, reward, _, truncated, info = env.step(action)
                 rows.append(np.concatenate([obs, [reward]]))
+                trust.append([float(info[key]) for key in TRUST_KEYS])
                 if truncated:
                     obs, _ = env.reset()
                     rows[-1] = np.concatenate([obs, [reward]])
             runs.append(np.array(rows[1:]))
+            trusts.append(np.array(trust))
         np.testing.assert_array_equal(runs[0], runs[1])
+        np.testing.assert_array_equal(trusts[0], trusts[1])
         np.testing.assert_array_equal(runs[0], np.array([step[i] for step in trajectory_v[1:]]))
+        np.testing.assert_array_equal(trusts[0][masks_v[:, i]], trust_v[masks_v[:, i], i])
 
 
 def test_mismatched_checkpoints_are_refused(tmp_path):
@@ -121,15 +142,123 @@ def test_mismatched_checkpoints_are_refused(tmp_path):
 
 
 def test_actions_outside_the_training_range_are_flagged(tmp_path):
-    path = _untrained(tmp_path, "narrow", fan_range_kw=(100.0, 250.0))
+    """A checkpoint that records only the fan range (as those written before the T_b and weather
+    ranges were): only the fans are flagged."""
+    path = _untrained(tmp_path, "narrow", data={"fan_power_range_kw": [100.0, 250.0]})
     env = gym.make(SURROGATE, model_path=path)
+    assert env.unwrapped.plant.training_ranges == {"fans": (100.0, 250.0), "basin_temp": None, "dry_bulb": None,
+                                                   "hum_ratio": None, "pressure": None}
     env.reset(seed=0)
-    assert env.step(np.array([150.0, 250.0], dtype=np.float32))[4]["outside_training_range"] is False
-    assert env.step(np.array([50.0, 250.0], dtype=np.float32))[4]["outside_training_range"] is True
+    inside = env.step(np.array([150.0, 250.0], dtype=np.float32))[4]
+    assert inside["outside_training_range"] is False and inside["outside_training_range_fans"] is False
+    outside = env.step(np.array([50.0, 250.0], dtype=np.float32))[4]
+    assert outside["outside_training_range"] is True and outside["outside_training_range_fans"] is True
+    assert not any(outside[f"outside_training_range_{name}"] for name in TRUST_RANGES if name != "fans")
     vector = gym.make_vec(SURROGATE, num_envs=2, vectorization_mode="vector_entry_point", model_path=path)
     vector.reset(seed=0)
     infos = vector.step(np.array([[150.0, 150.0], [0.0, 150.0]], dtype=np.float32))[4]
     assert infos["outside_training_range"].tolist() == [False, True]
+    assert infos["_outside_training_range_fans"].tolist() == [True, True]
+
+
+@pytest.mark.parametrize("name, attribute", [("dry_bulb", "dry_bulb_c"), ("hum_ratio", "hum_ratio"),
+                                             ("pressure", "pressure_pa")])
+def test_a_weather_input_outside_the_training_range_at_any_minute_flags_the_step(tmp_path, name, attribute):
+    """A range that holds the step's first 14 minutes but not its 15th flags the step; one that
+    holds all 15 does not (in the single and in the vector env alike)."""
+    env = gym.make(SURROGATE, model_path=_untrained(tmp_path, "probe"))
+    start = env.unwrapped.task.resolve_start({"start": "2017-03-10 07:00"}, None)[0]
+    values = getattr(env.unwrapped.task.weather, attribute)[start:start + 15]
+    assert values[14] > values[:14].max(), "the probe needs a morning minute that leaves the first 14's range"
+    for high, expected in ((float(values[:14].max()), True), (float(values.max()), False)):
+        path = _untrained(tmp_path, f"{name}_{expected}", data={TRUST_RANGES[name]: [float(values.min()), high]})
+        env = gym.make(SURROGATE, model_path=path)
+        env.reset(options={"start": start})
+        info = env.step(np.array([100.0, 100.0], dtype=np.float32))[4]
+        assert info[f"outside_training_range_{name}"] is expected and info["outside_training_range"] is expected
+        assert not any(info[f"outside_training_range_{other}"] for other in TRUST_RANGES if other != name)
+        vector = gym.make_vec(SURROGATE, num_envs=2, vectorization_mode="vector_entry_point", model_path=path)
+        vector.reset(options={"start": start})
+        infos = vector.step(np.full((2, 2), 100.0, dtype=np.float32))[4]
+        assert infos[f"outside_training_range_{name}"].tolist() == [expected, expected]
+
+
+def test_a_basin_temperature_outside_the_training_range_at_any_minute_flags_the_step(tmp_path):
+    """The flag follows the env's per-minute T_b path (the model's free run, as in
+    test_env_steps_are_the_models_free_run_prediction), not only the step ends."""
+    probe = _untrained(tmp_path, "probe")
+    env = gym.make(SURROGATE, model_path=probe)
+    _, info = env.reset(options={"start": "2017-05-02 06:00"})
+    actions = _random_actions(6, (2,), seed=4)
+    path = env.unwrapped.model.rollout(np.repeat(actions.astype(np.float64), 15, axis=0), env.unwrapped.task.weather,
+                                       info["start_minute"], 90, np.full(60, info["basin_temp_c"]),
+                                       history_fan_power_kw=np.full((60, 2), 125.0))
+    ordered = np.sort(path)
+    high = 0.5 * (ordered[44] + ordered[45])  # between two path values: no minute sits on the bound
+    expected = [bool((path[15 * step:15 * step + 15] > high).any()) for step in range(6)]
+    assert True in expected and False in expected
+    env = gym.make(SURROGATE, model_path=_untrained(tmp_path, "basin", data={"basin_temp_range_c": [-50.0, high]}))
+    env.reset(options={"start": "2017-05-02 06:00"})
+    infos = [env.step(action)[4] for action in actions]
+    assert [info["outside_training_range_basin_temp"] for info in infos] == expected
+    assert [info["outside_training_range"] for info in infos] == expected
+
+
+@pytest.fixture(scope="module")
+def ensemble(tmp_path_factory):
+    """(frame, three checkpoints) of :func:`helpers.tiny_ensemble`."""
+    return tiny_ensemble(tmp_path_factory.mktemp("ensemble"))
+
+
+def test_training_records_the_ranges_the_env_flags(ensemble):
+    frame, paths = ensemble
+    env = gym.make(SURROGATE, model_path=paths[0])
+    data = env.unwrapped.model.training_info["data"]
+    for key, columns in TRAINING_RANGE_COLUMNS.items():
+        values = frame[list(columns)].to_numpy()
+        assert data[key] == [values.min(), values.max()], key
+    assert set(TRUST_RANGES.values()) == set(TRAINING_RANGE_COLUMNS)
+    assert env.unwrapped.plant.training_ranges == {name: tuple(data[key]) for name, key in TRUST_RANGES.items()}
+
+
+def test_ensemble_is_the_members_mean_and_reports_their_spread(ensemble):
+    """Each member runs its own free run: the ensemble's T_b is the mean of the members run alone,
+    ``surrogate_spread_k`` their population standard deviation; 0 for one model."""
+    _, paths = ensemble
+    actions = _random_actions(12, (2,), seed=2)
+
+    def run(model_path):
+        env = gym.make(SURROGATE, model_path=model_path)
+        env.reset(options={"start": "2017-04-02 03:00"})
+        return [env.step(action)[4] for action in actions]
+
+    members = np.array([[info["basin_temp_c"] for info in run(path)] for path in paths])
+    assert all(info["surrogate_spread_k"] == 0.0 for info in run(paths[0]))
+    infos = run(paths)
+    np.testing.assert_array_equal([info["basin_temp_c"] for info in infos], (members[0] + members[1] + members[2]) / 3)
+    spread = np.array([info["surrogate_spread_k"] for info in infos])
+    np.testing.assert_allclose(spread, members.std(axis=0), rtol=1e-12)
+    assert (spread > 0).all()
+
+
+def test_ensemble_members_must_fit_the_env_and_each_other(tmp_path, ensemble):
+    _, paths = ensemble
+    wider = _untrained(tmp_path, "wide", hidden_units=8)
+    with pytest.raises(ValueError, match=f"{wider}: ensemble member has hidden_units=8.*has 16"):
+        gym.make(SURROGATE, model_path=[paths[0], wider])
+    package_model = _untrained(tmp_path, "package", preset="package")
+    with pytest.raises(ValueError, match=f"{package_model}: the model was trained on preset 'package'"):
+        gym.make_vec(SURROGATE, num_envs=2, vectorization_mode="vector_entry_point",
+                     model_path=[paths[0], package_model])
+    with pytest.raises(ValueError, match="model_path must name at least one checkpoint"):
+        gym.make(SURROGATE, model_path=[])
+
+
+def test_trust_keys_are_documented():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    for key in TRUST_KEYS:
+        assert f"``{key}``" in CoolingTowerSurrogateEnv.__doc__, key
+        assert f"`{key}`" in readme, key
 
 
 def test_bundled_model_tracks_the_truth_over_a_day():
