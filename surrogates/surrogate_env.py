@@ -50,8 +50,8 @@ from surrogates.features import weather_features
 from surrogates.lstm_kernel import kernel_scales, kernel_weights, lstm_minute
 from surrogates.models import RecurrentSurrogate
 
-__all__ = ["BUNDLED_CHECKPOINT", "TRUST_RANGES", "CoolingTowerSurrogateEnv", "CoolingTowerSurrogateVectorEnv",
-           "SurrogatePlant", "bundled_checkpoint_path", "load_env_model", "load_env_models", "training_ranges"]
+__all__ = ["BUNDLED_CHECKPOINT", "RANGE_MARGIN", "TRUST_RANGES", "CoolingTowerSurrogateEnv", "CoolingTowerSurrogateVectorEnv",
+           "SurrogatePlant", "bundled_checkpoint_path", "flag_bounds", "load_env_model", "load_env_models", "training_ranges"]
 
 BUNDLED_CHECKPOINT = "phylstm_wf_weather_rich.safetensors"
 """File name of the default PhyLSTM_WF inside ``surrogates/checkpoints`` (README: how it was made)."""
@@ -144,6 +144,21 @@ def training_ranges(models: Sequence[RecurrentSurrogate]) -> dict[str, tuple[flo
         known = [value for value in known if value is not None]
         ranges[name] = (max(low for low, _ in known), min(high for _, high in known)) if known else None
     return ranges
+
+
+RANGE_MARGIN = 1e-3
+"""A value is outside a training range [low, high] beyond ``RANGE_MARGIN x (high - low)`` of it: a
+fan schedule drawn from [0, P_max] tops out just below P_max (249.98 kW in 210 days of the rich
+schedule), and a P_max action is not an extrapolation worth a flag."""
+
+
+def flag_bounds(bounds: tuple[float, float] | None) -> tuple[float, float]:
+    """The flag bounds of a training range: widened by :data:`RANGE_MARGIN`; unbounded if unknown."""
+    if bounds is None:
+        return -math.inf, math.inf
+    low, high = bounds
+    margin = RANGE_MARGIN * (high - low)
+    return low - margin, high + margin
 
 
 @numba.njit(cache=True, nogil=True)
@@ -244,6 +259,7 @@ class SurrogatePlant:
 
     Attributes:
         training_ranges: :func:`training_ranges` of the members (None: not recorded, not flagged).
+        flag_bounds: per quantity the bounds beyond which a step is flagged (:func:`flag_bounds`).
     """
 
     def __init__(self, models: Sequence[RecurrentSurrogate], task: TowerTask, num_envs: int) -> None:
@@ -264,11 +280,11 @@ class SurrogatePlant:
         self.flags = np.zeros(num_envs, dtype=np.int64)
         self.spread_k = np.zeros(num_envs)
         self.training_ranges = training_ranges(self.models)
-        unbounded = (-np.inf, np.inf)
-        self.basin_range_c = np.array(self.training_ranges["basin_temp"] or unbounded)
+        self.flag_bounds = {name: flag_bounds(bounds) for name, bounds in self.training_ranges.items()}
+        self.basin_range_c = np.array(self.flag_bounds["basin_temp"])
         self.weather_flags = np.zeros(len(task.weather), dtype=np.int64)
         for name, attribute in _WEATHER_INPUTS.items():
-            low, high = self.training_ranges[name] or unbounded
+            low, high = self.flag_bounds[name]
             values = getattr(task.weather, attribute)
             self.weather_flags[(values < low) | (values > high)] |= _KERNEL_FLAGS[name]
 
@@ -307,11 +323,9 @@ class SurrogatePlant:
         return tuple(self.out[:, j].copy() for j in range(6))
 
     def outside_training_range(self, fan_kw: np.ndarray) -> np.ndarray:
-        """Per tower: is any fan power [kW] outside the range the members saw in training (False if unknown)?"""
-        if self.training_ranges["fans"] is None:
-            return np.zeros(fan_kw.shape[0], dtype=bool)
-        low, high = self.training_ranges["fans"]
-        return np.any((fan_kw < low - 1e-9) | (fan_kw > high + 1e-9), axis=-1)
+        """Per tower: is any fan power [kW] outside the members' training range (with :data:`RANGE_MARGIN`)?"""
+        low, high = self.flag_bounds["fans"]
+        return np.any((fan_kw < low) | (fan_kw > high), axis=-1)
 
     def infos(self, fan_kw: np.ndarray) -> dict[str, np.ndarray]:
         """The trust-signal step infos of the last :meth:`advance` (applied fans ``fan_kw`` [kW]), arrays
@@ -345,10 +359,11 @@ class CoolingTowerSurrogateEnv(CoolingTowerEnv):
       information: 0.0 rather than NaN keeps infos comparable, as Gymnasium's env checker needs).
 
     Ranges come from the checkpoint (``training_info["data"]``, see
-    :data:`surrogates.training.TRAINING_RANGE_COLUMNS`; ``env.unwrapped.plant.training_ranges``).
+    :data:`surrogates.training.TRAINING_RANGE_COLUMNS`; ``env.unwrapped.plant.training_ranges``);
+    a value is outside beyond a margin of 0.1 % of the range's width (:data:`RANGE_MARGIN`).
     A range the checkpoint does not record is never flagged: checkpoints written before the T_b
-    and weather ranges were recorded flag only the fans. With an ensemble a range is the
-    intersection of the members'.
+    and weather ranges were recorded flag only the fans, and the bundled checkpoint records no
+    range at all. With an ensemble a range is the intersection of the members'.
 
     ## Ensemble
     ``model_path=[p1, p2, ...]``: each member runs its own free run from the shared start state

@@ -16,7 +16,7 @@ from coolingtower_env.datagen import generate_dataset
 from coolingtower_env.sb3 import SB3VecEnv
 from surrogates import GreyBox, Normalization, make_model, save
 from surrogates.features import frame_features
-from surrogates.surrogate_env import TRUST_RANGES, CoolingTowerSurrogateEnv, bundled_checkpoint_path
+from surrogates.surrogate_env import RANGE_MARGIN, TRUST_RANGES, CoolingTowerSurrogateEnv, bundled_checkpoint_path
 from surrogates.training import TRAINING_RANGE_COLUMNS
 from helpers import ACTION_SPACE_ADVICE, actor_parameters, assert_ppo_trained, checker_warnings, tiny_ensemble
 
@@ -143,15 +143,15 @@ def test_mismatched_checkpoints_are_refused(tmp_path):
 
 def test_actions_outside_the_training_range_are_flagged(tmp_path):
     """A checkpoint that records only the fan range (as those written before the T_b and weather
-    ranges were): only the fans are flagged."""
-    path = _untrained(tmp_path, "narrow", data={"fan_power_range_kw": [100.0, 250.0]})
+    ranges were): only the fans are flagged, beyond a margin of 0.1 % of the range."""
+    path = _untrained(tmp_path, "narrow", data={"fan_power_range_kw": [100.0, 249.98]})
     env = gym.make(SURROGATE, model_path=path)
-    assert env.unwrapped.plant.training_ranges == {"fans": (100.0, 250.0), "basin_temp": None, "dry_bulb": None,
+    assert env.unwrapped.plant.training_ranges == {"fans": (100.0, 249.98), "basin_temp": None, "dry_bulb": None,
                                                    "hum_ratio": None, "pressure": None}
     env.reset(seed=0)
-    inside = env.step(np.array([150.0, 250.0], dtype=np.float32))[4]
+    inside = env.step(np.array([150.0, 250.0], dtype=np.float32))[4]  # 250 kW: within the margin
     assert inside["outside_training_range"] is False and inside["outside_training_range_fans"] is False
-    outside = env.step(np.array([50.0, 250.0], dtype=np.float32))[4]
+    outside = env.step(np.array([99.8, 250.0], dtype=np.float32))[4]  # 0.2 kW below: beyond the 0.15 kW margin
     assert outside["outside_training_range"] is True and outside["outside_training_range_fans"] is True
     assert not any(outside[f"outside_training_range_{name}"] for name in TRUST_RANGES if name != "fans")
     vector = gym.make_vec(SURROGATE, num_envs=2, vectorization_mode="vector_entry_point", model_path=path)
@@ -194,10 +194,13 @@ def test_a_basin_temperature_outside_the_training_range_at_any_minute_flags_the_
                                        info["start_minute"], 90, np.full(60, info["basin_temp_c"]),
                                        history_fan_power_kw=np.full((60, 2), 125.0))
     ordered = np.sort(path)
-    high = 0.5 * (ordered[44] + ordered[45])  # between two path values: no minute sits on the bound
-    expected = [bool((path[15 * step:15 * step + 15] > high).any()) for step in range(6)]
+    k = 30 + int(np.argmax(np.diff(ordered[30:60])))
+    low, high = float(ordered[0]), 0.5 * (ordered[k] + ordered[k + 1])  # between two path values
+    margin = RANGE_MARGIN * (high - low)
+    assert ordered[k + 1] > high + 2 * margin, "no minute may sit within the flag margin"
+    expected = [bool((path[15 * step:15 * step + 15] > high + margin).any()) for step in range(6)]
     assert True in expected and False in expected
-    env = gym.make(SURROGATE, model_path=_untrained(tmp_path, "basin", data={"basin_temp_range_c": [-50.0, high]}))
+    env = gym.make(SURROGATE, model_path=_untrained(tmp_path, "basin", data={"basin_temp_range_c": [low, high]}))
     env.reset(options={"start": "2017-05-02 06:00"})
     infos = [env.step(action)[4] for action in actions]
     assert [info["outside_training_range_basin_temp"] for info in infos] == expected
