@@ -199,6 +199,14 @@ def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: n
     n_weather = air_table.shape[0]
     for b in numba.prange(state.shape[0]):
         gates = np.empty(state.shape[3] * 4)
+        path_sum = np.zeros(n_minutes)  # sum over the members of T_b at each minute end
+        for m in range(n_members):  # members outermost: each one's weights are unpacked once per step
+            member = _member(weights, m)
+            temp = member_temp_c[b, m]
+            for k in range(n_minutes):
+                temp = lstm_minute(features[m, b, k], temp, state[b, m], gates, member, feedback, sigmoid, scales[m])
+                path_sum[k] += temp
+            member_temp_c[b, m] = temp
         fans = physics.fan_term(fan_w[b, 0], fan_w[b, 1], params)
         temp0 = basin_temp_c[b]
         prev = temp0
@@ -213,12 +221,7 @@ def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: n
             flow_sum += physics.dry_air_flow_kg_s(fans, air_table[weather_minute, 0], params)
             bits |= weather_flags[weather_minute]
             last_prev = prev
-            total = 0.0
-            for m in range(n_members):
-                member_temp_c[b, m] = lstm_minute(features[m, b, k], member_temp_c[b, m], state[b, m], gates,
-                                                  _member(weights, m), feedback, sigmoid, scales[m])
-                total += member_temp_c[b, m]
-            prev = total / n_members
+            prev = path_sum[k] / n_members
             if prev < basin_range_c[0] or prev > basin_range_c[1]:
                 bits |= 1
             excess, violation = physics.band_terms(prev, reference_temp_c, band_low_c, band_high_c)
