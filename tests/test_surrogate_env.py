@@ -185,22 +185,27 @@ def test_a_weather_input_outside_the_training_range_at_any_minute_flags_the_step
 
 def test_a_basin_temperature_outside_the_training_range_at_any_minute_flags_the_step(tmp_path):
     """The flag follows the env's per-minute T_b path (the model's free run, as in
-    test_env_steps_are_the_models_free_run_prediction), not only the step ends."""
-    probe = _untrained(tmp_path, "probe")
-    env = gym.make(SURROGATE, model_path=probe)
+    test_env_steps_are_the_models_free_run_prediction), not only the step ends: the cooling step
+    after a warming one is flagged by its first minutes. The bundled model, given a T_b range."""
+    env = gym.make(SURROGATE)
     _, info = env.reset(options={"start": "2017-05-02 06:00"})
-    actions = _random_actions(6, (2,), seed=4)
-    path = env.unwrapped.model.rollout(np.repeat(actions.astype(np.float64), 15, axis=0), env.unwrapped.task.weather,
-                                       info["start_minute"], 90, np.full(60, info["basin_temp_c"]),
-                                       history_fan_power_kw=np.full((60, 2), 125.0))
-    ordered = np.sort(path)
-    k = 30 + int(np.argmax(np.diff(ordered[30:60])))
-    low, high = float(ordered[0]), 0.5 * (ordered[k] + ordered[k + 1])  # between two path values
+    actions = np.array([[250.0, 250.0]] * 2 + [[0.0, 0.0]] + [[250.0, 250.0]] * 3, dtype=np.float32)
+    model = env.unwrapped.model
+    path = model.rollout(np.repeat(actions.astype(np.float64), 15, axis=0), env.unwrapped.task.weather,
+                         info["start_minute"], 90, np.full(60, info["basin_temp_c"]),
+                         history_fan_power_kw=np.full((60, 2), 125.0))
+    steps = path.reshape(6, 15)
+    inner, ends = steps[:, :14].max(axis=1), steps[:, 14]
+    probe_step = int(np.argmax(inner - ends))
+    assert inner[probe_step] > ends[probe_step], "the probe needs a step whose T_b peaks before its end"
+    low, high = float(path.min()), 0.5 * (inner[probe_step] + ends[probe_step])
     margin = RANGE_MARGIN * (high - low)
-    assert ordered[k + 1] > high + 2 * margin, "no minute may sit within the flag margin"
-    expected = [bool((path[15 * step:15 * step + 15] > high + margin).any()) for step in range(6)]
-    assert True in expected and False in expected
-    env = gym.make(SURROGATE, model_path=_untrained(tmp_path, "basin", data={"basin_temp_range_c": [low, high]}))
+    assert np.abs(path - (high + margin)).min() > 1e-9, "no minute may sit on the flag bound"
+    expected = [bool((step > high + margin).any()) for step in steps]
+    assert expected[probe_step] and ends[probe_step] < high + margin, "flagged by an inner minute only"
+    assert False in expected
+    model.training_info = {"data": {"basin_temp_range_c": [low, high]}}
+    env = gym.make(SURROGATE, model_path=save(model, tmp_path / "basin.safetensors"))
     env.reset(options={"start": "2017-05-02 06:00"})
     infos = [env.step(action)[4] for action in actions]
     assert [info["outside_training_range_basin_temp"] for info in infos] == expected
@@ -217,10 +222,12 @@ def test_training_records_the_ranges_the_env_flags(ensemble):
     frame, paths = ensemble
     env = gym.make(SURROGATE, model_path=paths[0])
     data = env.unwrapped.model.training_info["data"]
-    for key, columns in TRAINING_RANGE_COLUMNS.items():
-        values = frame[list(columns)].to_numpy()
+    measured = {"fan_power_range_kw": ["fan1_kw", "fan2_kw"], "basin_temp_range_c": ["basin_temp_noisy_c"],
+                "dry_bulb_range_c": ["dry_bulb_c"], "hum_ratio_range": ["hum_ratio"], "pressure_range_pa": ["pressure_pa"]}
+    assert set(measured) == set(TRAINING_RANGE_COLUMNS) == set(TRUST_RANGES.values())
+    for key, columns in measured.items():
+        values = frame[columns].to_numpy()
         assert data[key] == [values.min(), values.max()], key
-    assert set(TRUST_RANGES.values()) == set(TRAINING_RANGE_COLUMNS)
     assert env.unwrapped.plant.training_ranges == {name: tuple(data[key]) for name, key in TRUST_RANGES.items()}
 
 
