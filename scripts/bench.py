@@ -8,8 +8,9 @@ Prints steps per second of CoolingTower-v0 (15-min control, 60 s RK4 physics) in
 env and in the native vector env (1024 and 4096 envs, SAME_STEP autoreset as SB3 uses it), of
 CoolingTowerSurrogate-v0 (single, 1024, and 1024 with an ensemble of ``--ensemble-size`` members,
 the checkpoint repeated: the cost does not depend on the weights) next to the truth, the time to
-simulate a year of minutes, the time to generate and write a year's dataset, and CartPole-v1 (single and its 64-env vector env) as the reference, with ratios and the
-targets of the truth-env issue. Numba compilation is excluded (everything is warmed up first).
+simulate a year of minutes, the time to generate and write a year's dataset, and CartPole-v1
+(single and its 64-env vector env) as the reference, with ratios and the targets of the truth-env
+issue. Numba compilation is excluded (everything is warmed up first).
 
 The two autoreset modes are compared over simulated days of 4096 envs, the episode ends included
 (where the modes differ): SAME_STEP's 96 steps a day, the last resetting every sub-env, against

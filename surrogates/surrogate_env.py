@@ -13,7 +13,8 @@ state held: the 60 minutes before the start with both fans at P_max / 2 and T_b 
 of every minute. Truth and surrogate therefore start from the same observation for the same seed
 and start (RoC at reset is the truth's rate at that state, as in the truth env).
 
-Per control step, from the predicted minute ends T_1..T_n (n = 15) and the step's start T_0:
+Per control step, from the predicted minute ends T_1..T_n (n = 15; an ensemble's: the members'
+mean) and the step's start T_0:
 T_b = T_n; mean Q_t = Q_p - C (T_n - T_0) / interval (the basin balance, exact for the predicted
 path); mean air flow from the preset's fan law with the minute's weather (known physics, not
 learned); the K·s integrals by the trapezoid rule over the minute grid; dT_b/dt at the end =
@@ -50,8 +51,9 @@ from surrogates.features import weather_features
 from surrogates.lstm_kernel import kernel_scales, kernel_weights, lstm_minute
 from surrogates.models import RecurrentSurrogate
 
-__all__ = ["BUNDLED_CHECKPOINT", "RANGE_MARGIN", "TRUST_RANGES", "CoolingTowerSurrogateEnv", "CoolingTowerSurrogateVectorEnv",
-           "SurrogatePlant", "bundled_checkpoint_path", "flag_bounds", "load_env_model", "load_env_models", "training_ranges"]
+__all__ = ["BUNDLED_CHECKPOINT", "RANGE_MARGIN", "TRUST_RANGES", "CoolingTowerSurrogateEnv",
+           "CoolingTowerSurrogateVectorEnv", "SurrogatePlant", "bundled_checkpoint_path", "flag_bounds", "load_env_model",
+           "load_env_models", "training_ranges"]
 
 BUNDLED_CHECKPOINT = "phylstm_wf_weather_rich.safetensors"
 """File name of the default PhyLSTM_WF inside ``surrogates/checkpoints`` (README: how it was made)."""
@@ -96,7 +98,8 @@ TRUST_RANGES = {"fans": "fan_power_range_kw", "basin_temp": "basin_temp_range_c"
                 "hum_ratio": "hum_ratio_range", "pressure": "pressure_range_pa"}
 """Flagged quantity -> its ``training_info["data"]`` range key (:data:`surrogates.training.TRAINING_RANGE_COLUMNS`);
 the step info ``outside_training_range_<quantity>`` flags it."""
-_KERNEL_FLAGS = {"basin_temp": 1, "dry_bulb": 2, "hum_ratio": 4, "pressure": 8}
+_BASIN_TEMP_FLAG = 1
+_KERNEL_FLAGS = {"basin_temp": _BASIN_TEMP_FLAG, "dry_bulb": 2, "hum_ratio": 4, "pressure": 8}
 """Bits of the per-tower flags the advance kernel sets (the fans are held per step, checked outside it)."""
 _WEATHER_INPUTS = {"dry_bulb": "dry_bulb_c", "hum_ratio": "hum_ratio", "pressure": "pressure_pa"}
 """Flagged weather quantity -> its :class:`~coolingtower_env.weather.Weather` attribute."""
@@ -223,7 +226,7 @@ def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: n
             last_prev = prev
             prev = path_sum[k] / n_members
             if prev < basin_range_c[0] or prev > basin_range_c[1]:
-                bits |= 1
+                bits |= _BASIN_TEMP_FLAG
             excess, violation = physics.band_terms(prev, reference_temp_c, band_low_c, band_high_c)
             excess_ks += 30.0 * (excess_prev + excess)
             violation_ks += 30.0 * (violation_prev + violation)
