@@ -162,3 +162,9 @@ def test_an_ensemble_report_relates_the_spread_to_the_error(tmp_path):
     per_day = read(tmp_path / "report", "per_day.csv")
     assert correlation["pearson_r_days"] == pytest.approx(
         pearsonr(per_day["mean_spread_k"], per_day["mae_basin_temp_k_run"]).statistic, abs=1e-9)
+    # the CLI: --model repeated is the same ensemble
+    assert main(["closed-loop", "--model", str(paths[0]), "--model", str(paths[1]), "--controllers",
+                 "constant-0.2,thermostat", "--days", "2017-01-27,2017-04-02", "--worst", "1",
+                 "--out", str(tmp_path / "cli")]) == 0
+    cli = json.loads((tmp_path / "cli" / "summary.json").read_text())
+    assert cli["model"] == [str(path) for path in paths] and cli["spread_vs_error"] == correlation
