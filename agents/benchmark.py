@@ -40,12 +40,11 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from tqdm.auto import tqdm
 
 from agents.closed_loop import CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS
 from agents.evaluation import ENV_IDS, EVALUATION_DAYS
-from coolingtower_env.files import atomic_write, atomic_write_text
-from coolingtower_env.jobs import read_result, run_jobs, write_result
+from coolingtower_env.files import atomic_write
+from coolingtower_env.jobs import read_result, run_jobs, store_results
 
 __all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "CURVE_POINTS", "FULL_CONFIG", "QUICK_CONFIG",
            "RESULT_COLUMNS", "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs", "compute_job", "run_benchmark"]
@@ -274,20 +273,10 @@ def run_benchmark(out_dir: str | os.PathLike[str], *, quick: bool = False,
     out = Path(out_dir)
     results = {job: _stored_result(job_path(out, job), config) for job in jobs}
     todo = [job for job, result in results.items() if result is None]
-    began = time.perf_counter()
     computed = run_jobs(functools.partial(compute_job, config=config, out_dir=str(out.resolve())), todo,
                         workers=workers, ray_address=ray_address)
-    with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="benchmark", unit="run") as bar:
-        for job, result in computed:
-            write_result(job_path(out, job), result)
-            results[job] = result
-            bar.update(1)
-    if todo:
-        run_info = {"wall_s": time.perf_counter() - began, "jobs_computed": len(todo), "jobs": len(jobs),
-                    "workers": workers, "executor": "ray" if ray_address is not None else "local process",
-                    "job_wall_s": {job.name: results[job]["wall_s"] for job in todo},
-                    "note": "measured by run_benchmark over the jobs it computed"}
-        atomic_write_text(out / "run_info.json", json.dumps(run_info, indent=1))
+    store_results(computed, results, functools.partial(job_path, out), out, workers=workers, ray_address=ray_address,
+                  label="benchmark", job_wall_s=lambda job, result: result["wall_s"])
     table = _table(results.values(), "rows", RESULT_COLUMNS)
     curves = _table(results.values(), "curve", CURVE_COLUMNS)
     atomic_write({out / "results.csv": lambda temp: table.to_csv(temp, index=False),

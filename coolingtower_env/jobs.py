@@ -7,6 +7,8 @@ survive an interruption. The pattern they share lives here:
 - :func:`read_result` reads a job's stored JSON result; a file that does not hold a JSON object
   (damaged or cut short) counts as missing, with a warning naming it, so the job runs again;
 - :func:`write_result` stores a result atomically (temporary file + ``os.replace``);
+- :func:`store_results` writes each result as it arrives (with a progress bar) and, when jobs
+  ran, ``run_info.json`` with their wall time;
 - :func:`run_jobs` computes jobs with ``function(job, shared)`` in ``workers`` spawned processes
   (torch on one thread each) or, with ``ray_address``, as Ray tasks of one CPU each, and yields
   ``(job, result)`` as each one ends. ``shared`` is what ``setup()`` returns: built once per
@@ -19,14 +21,17 @@ from __future__ import annotations
 import concurrent.futures
 import json
 import multiprocessing
+import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
+from tqdm.auto import tqdm
+
 from coolingtower_env.files import atomic_write_text
 
-__all__ = ["read_result", "run_jobs", "write_result"]
+__all__ = ["read_result", "run_jobs", "store_results", "write_result"]
 
 Job = TypeVar("Job")
 
@@ -125,3 +130,30 @@ def run_jobs(function: Callable[[Any, Any], dict[str, Any]], jobs: Sequence[Job]
     if ray_address is not None:
         return _ray_results(function, jobs, workers, setup, ray_address)
     return _local_results(function, jobs, workers, setup)
+
+
+def store_results(computed: Iterator[tuple[Job, dict[str, Any]]], results: dict[Job, dict[str, Any] | None],
+                  path_of: Callable[[Job], Path], out_dir: Path, *, workers: int, ray_address: str | None,
+                  label: str, job_wall_s: Callable[[Job, dict[str, Any]], float] | None = None) -> None:
+    """Write each ``(job, result)`` of ``computed`` to ``path_of(job)`` and into ``results`` as it ends.
+
+    ``results`` holds every job of the grid (None for those still to run). When any job ran,
+    ``out_dir/run_info.json`` gets the wall seconds of the run (from its first job on), the job
+    counts, the executor and, with ``job_wall_s``, each computed job's own wall seconds.
+    """
+    todo = sum(result is None for result in results.values())
+    started = time.perf_counter()
+    done: dict[Job, dict[str, Any]] = {}
+    with tqdm(total=len(results), initial=len(results) - todo, desc=label, unit="job") as bar:
+        for job, result in computed:
+            write_result(path_of(job), result)
+            results[job] = done[job] = result
+            bar.update(1)
+    if done:
+        run_info = {"wall_s": time.perf_counter() - started, "jobs_computed": len(done), "jobs": len(results),
+                    "workers": workers, "executor": "ray" if ray_address is not None else "local process",
+                    "note": f"measured by the {label} runner over the jobs it computed"}
+        if job_wall_s is not None:
+            run_info["job_wall_s"] = {getattr(job, "name", str(job)): job_wall_s(job, result)
+                                      for job, result in done.items()}
+        atomic_write_text(Path(out_dir) / "run_info.json", json.dumps(run_info, indent=1))

@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import math
 import time
 from collections.abc import Iterable
@@ -47,11 +46,10 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from tqdm.auto import tqdm
 
 from coolingtower_env.datagen import generate_dataset, load_dataset, save_dataset
-from coolingtower_env.files import atomic_write, atomic_write_text
-from coolingtower_env.jobs import read_result, run_jobs, write_result
+from coolingtower_env.files import atomic_write
+from coolingtower_env.jobs import read_result, run_jobs, store_results, write_result
 from surrogates.greybox import GreyBox
 from surrogates.metrics import HORIZONS_MIN, evaluate_on_frame, soc_mae
 from surrogates.training import TrainingConfig, fit
@@ -320,17 +318,8 @@ def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, see
     # the frame is read once per worker process (or once and put in Ray's object store)
     computed = run_jobs(functools.partial(_compute_with_frame, config=config), todo, workers=workers,
                         ray_address=ray_address, setup=functools.partial(load_dataset, str(data_path)))
-    started = time.perf_counter()
-    with tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="study", unit="job") as bar:
-        for job, result in computed:
-            write_result(job_path(out, job), result)
-            results[job] = result
-            bar.update(1)
-    if todo:
-        run_info = {"wall_s": time.perf_counter() - started, "jobs_computed": len(todo), "jobs": len(jobs),
-                    "workers": workers, "executor": "ray" if ray_address is not None else "local process",
-                    "note": "measured by run_study over the jobs it computed"}
-        atomic_write_text(out / "run_info.json", json.dumps(run_info, indent=1))
+    store_results(computed, results, functools.partial(job_path, out), out, workers=workers, ray_address=ray_address,
+                  label="study")
     table = pd.DataFrame([row for result in results.values() for row in _result_rows(result)],
                          columns=list(RESULT_COLUMNS))
     table = table.sort_values(["model", "period_months", "fold", "horizon_min"], ignore_index=True)
