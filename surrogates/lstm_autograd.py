@@ -5,12 +5,13 @@ recorded op by op by autograd. For these 16-unit networks the cost of a loss eva
 graph bookkeeping and the element-wise passes over the batch, not the arithmetic.
 :class:`TwoLayerUnroll` runs the same arithmetic with far fewer passes:
 
-- forward, per minute and layer: the gate pre-activations by one or two matrix products written
-  straight into a preallocated time-major buffer, activated in place, then cell, act(cell) and
-  hidden state; no graph is recorded;
-- backward, per minute: only what recurs, dh (a matrix product per layer) and dc (the chain rule
-  through the cell, one compiled pass on CPU, :mod:`surrogates.lstm_bptt`; torch ops elsewhere);
-  the weight gradients are one matrix product each over all minutes at the end.
+- forward, per minute and layer: the gate pre-activations as one matrix product of the layer's
+  input row [inputs, 1, h_prev] with its stacked weights [W_in; b; W_rec], written straight into
+  a pooled time-major buffer and activated in place, then cell, act(cell) and hidden state; no
+  graph is recorded;
+- backward, per minute: dh (a matrix product per layer), dc and dz (the chain rule through the
+  cell, one compiled pass on CPU, :mod:`surrogates.lstm_bptt`; torch ops elsewhere), and each
+  layer's weight gradient summed by one product of its input row with dz while dz is in cache.
 
 It covers the three recurrent kinds, both activations and both training modes (teacher forcing,
 and PhyLSTM_WF's free run, where each predicted minute's T_b is the next minute's input).
@@ -105,11 +106,11 @@ class _Buffers:
     """The time-major buffers of one unroll, which the forward fills and its backward reads.
 
     ``inputs1`` (T, B, F1 + U) holds layer 1's input rows [x_k, 1, (fed_k), h1_{k-1}] and
-    ``inputs2`` (T + 1, B, 2U + 1) layer 2's [h1_k, 1, h2_{k-1}], so that each layer's gates are
-    one product with its stacked weights [W_x; b; (w_fb); W_rec] and its weight gradient one
-    product over all minutes. Row 0's h1_{-1}/h2_{-1} and the ones columns are set once (the
-    loop never writes them). ``generation`` counts checkouts, so a backward can tell that its
-    buffers were taken by a later forward (see :data:`_POOL`).
+    ``inputs2`` (T + 1, B, 2U + 1) layer 2's [h1_k, 1, h2_{k-1}], so that each layer's gates, and
+    its weight gradient, are one product per minute with its stacked weights [W_x; b; (w_fb);
+    W_rec]. Row 0's h1_{-1}/h2_{-1}, the cells' zero start and inputs2's ones column are set
+    here once (the unroll never writes them). ``generation`` counts checkouts, so a backward can
+    tell that its buffers were taken by a later forward (see :data:`_POOL`).
     """
 
     def __init__(self, n_minutes: int, batch: int, n_inputs1: int, units: int, like: torch.Tensor) -> None:
