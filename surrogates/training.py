@@ -172,20 +172,13 @@ def air_inputs(physics_inputs: torch.Tensor, params: torch.Tensor) -> torch.Tens
 
 
 def _increment_at_air_k(prev_basin_temp_c: torch.Tensor, air: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+    """The truth's one-minute change of T_b [K] from ``prev_basin_temp_c``, given :func:`air_inputs`.
+
+    Float64: the heat balance is a difference of ~33 MW terms.
+    """
     prev = prev_basin_temp_c.double()
     flow, enthalpy, pressure, heat = air.unbind(-1)
     return torch_physics.rk4_step_at_air(prev, flow, enthalpy, pressure, heat, MINUTE_S, params) - prev
-
-
-def truth_increment_k(prev_basin_temp_c: torch.Tensor, physics_inputs: torch.Tensor,
-                      params: torch.Tensor) -> torch.Tensor:
-    """The truth's one-minute change of T_b [K] from ``prev_basin_temp_c``: one 60 s RK4 step - T_prev.
-
-    ``physics_inputs[..., :]``: minute k's fans, weather and Q_p in the order of
-    :data:`surrogates.features.PHYSICS_COLUMNS`. Float64 (the heat balance is a difference of
-    ~33 MW terms).
-    """
-    return _increment_at_air_k(prev_basin_temp_c, air_inputs(physics_inputs, params), params)
 
 
 def _residual_at_air(basin_temp_c: torch.Tensor, prev_basin_temp_c: torch.Tensor, air: torch.Tensor,
@@ -199,7 +192,7 @@ def physics_residual_k_per_min(basin_temp_c: torch.Tensor, prev_basin_temp_c: to
     """f = dT_b/dt - H on the minute grid [K/min].
 
     dT_b/dt is the one-minute difference (T_b[k] - T_prev[k]) / 1 min; H is the truth's mean rate
-    over minute k from T_prev[k], :func:`truth_increment_k` / 1 min. The truth integrates with the
+    over minute k from T_prev[k]: (one 60 s RK4 step of the truth from T_prev[k]) - T_prev[k], / 1 min. The truth integrates with the
     same RK4 step, so the residual of the true trajectory is zero to rounding; a point value
     H(T_prev) would leave an O(1 min²) discretisation residual.
     """
