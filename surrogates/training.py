@@ -49,6 +49,12 @@ from surrogates.models import (
 )
 
 MINUTE_S = 60.0
+PHYSICS_TEMP_RANGE_C = (-100.0, 70.0)
+"""T_b [°C] range in which the physics residual evaluates the truth's step: a previous T_b outside is
+clamped into it (no gradient through the physics beyond the bound; the data term still has one).
+Above ~88 °C at 96.5 kPa saturated air's humidity ratio diverges and the step is NaN, an L-BFGS
+trial point can predict there (91.6 °C, measured in a 25-evaluation test run of PhyLSTM_WOF), and
+one NaN loss poisons L-BFGS's line search and every later step. Data stay far inside."""
 TRAINING_MODES = ("teacher_forcing", "free_run")
 
 
@@ -172,11 +178,12 @@ def air_inputs(physics_inputs: torch.Tensor, params: torch.Tensor) -> torch.Tens
 
 
 def _increment_at_air_k(prev_basin_temp_c: torch.Tensor, air: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
-    """The truth's one-minute change of T_b [K] from ``prev_basin_temp_c``, given :func:`air_inputs`.
+    """The truth's one-minute change of T_b [K] from ``prev_basin_temp_c`` (clamped into
+    :data:`PHYSICS_TEMP_RANGE_C`), given :func:`air_inputs`.
 
     Float64: the heat balance is a difference of ~33 MW terms.
     """
-    prev = prev_basin_temp_c.double()
+    prev = prev_basin_temp_c.double().clamp(*PHYSICS_TEMP_RANGE_C)
     flow, enthalpy, pressure, heat = air.unbind(-1)
     return torch_physics.rk4_step_at_air(prev, flow, enthalpy, pressure, heat, MINUTE_S, params) - prev
 

@@ -8,7 +8,7 @@ from coolingtower_env import get_preset
 from coolingtower_env.datagen import generate_dataset
 from surrogates import torch_physics
 from surrogates.features import frame_physics_inputs
-from surrogates.training import TrainingConfig, fit, physics_residual_k_per_min
+from surrogates.training import PHYSICS_TEMP_RANGE_C, TrainingConfig, fit, physics_residual_k_per_min
 
 torch.set_num_threads(1)
 
@@ -48,6 +48,24 @@ def test_residual_sees_a_wrong_prediction(frame):
     np.testing.assert_allclose(residual.numpy(), 0.01, atol=1e-9)
 
 
+def test_residual_stays_finite_for_a_wild_prediction(frame):
+    """An L-BFGS trial point may predict near boiling, where the truth's step is NaN: the physics is
+    evaluated at the bound of PHYSICS_TEMP_RANGE_C instead, and its gradient there is 0."""
+    _, _, inputs = _truth_pairs(frame)
+    params = torch.as_tensor(get_preset("paper").as_vector())
+    high = PHYSICS_TEMP_RANGE_C[1]
+    prev = torch.tensor([high + 21.6, 400.0, high], dtype=torch.float64, requires_grad=True)
+    residual = physics_residual_k_per_min(torch.full((3,), 30.0, dtype=torch.float64), prev, inputs[:3], params)
+    assert torch.isfinite(residual).all()
+    # beyond the bound the physics term is that of the bound: d residual / d prev = -1 (the difference only)
+    residual.sum().backward()
+    assert prev.grad[:2].tolist() == [-1.0, -1.0] and prev.grad[2] != -1.0
+    at_bound = physics_residual_k_per_min(torch.full((1,), 30.0, dtype=torch.float64), prev[2:].detach(), inputs[:1],
+                                          params)
+    increment_at_bound = 30.0 - high - at_bound
+    assert torch.allclose(residual[0], 30.0 - prev[0].detach() - increment_at_bound)
+
+
 @pytest.mark.parametrize("kind", ["NN", "PhyLSTM_WF"])
 def test_same_seed_same_loss_history_and_weights(kind, frame):
     config = TrainingConfig(**TINY, seed=7)
@@ -64,7 +82,9 @@ def test_same_seed_same_loss_history_and_weights(kind, frame):
 def test_training_reduces_the_loss(kind, frame):
     config = TrainingConfig(**(TINY | dict(adam_iterations=30, lbfgs_max_evaluations=25)))
     model, result = fit(kind, frame, config=config, input_set="paper")
-    assert result.phase.count("adam") == 30 and 1 <= result.phase.count("lbfgs") <= 25
+    # torch's L-BFGS checks max_eval between iterations; its last strong-Wolfe line search may add up
+    # to max_ls = 25 evaluations (26 happened here on an AMD EPYC, whose rounding took another path)
+    assert result.phase.count("adam") == 30 and 1 <= result.phase.count("lbfgs") <= 25 + 25
     lbfgs = [loss for loss, phase in zip(result.loss, result.phase) if phase == "lbfgs"]
     assert min(lbfgs) < 0.9 * lbfgs[0]  # L-BFGS on its fixed subset
     assert np.mean(result.loss[-5:]) < np.mean(result.loss[:5])
