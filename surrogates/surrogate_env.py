@@ -368,8 +368,8 @@ class CoolingTowerSurrogateEnv(CoolingTowerEnv):
     :data:`surrogates.training.TRAINING_RANGE_COLUMNS`; ``env.unwrapped.plant.training_ranges``);
     a value is outside beyond a margin of 0.1 % of the range's width (:data:`RANGE_MARGIN`).
     A range the checkpoint does not record is never flagged: checkpoints written before the T_b
-    and weather ranges were recorded flag only the fans, and the bundled checkpoint records no
-    range at all. With an ensemble a range is the intersection of the members'.
+    and weather ranges were recorded flag only the fans. The bundled checkpoint records all five
+    (its 360 training days of 2017). With an ensemble a range is the intersection of the members'.
 
     ## Ensemble
     ``model_path=[p1, p2, ...]``: each member runs its own free run from the shared start state

@@ -276,7 +276,7 @@ def test_bundled_model_tracks_the_truth_over_a_day():
     assert bundled_checkpoint_path().is_file()
     truth, surrogate = gym.make(TRUTH), gym.make(SURROGATE)
     actions = _random_actions(96, (2,), seed=3)
-    for start in ("2017-09-01", "2017-11-15"):  # both after the bundled model's training window
+    for start in ("2017-09-01", "2017-11-15"):  # random actions, which its rich-schedule training data never held
         truth.reset(options={"start": start})
         surrogate.reset(options={"start": start})
         errors, costs = [], []
