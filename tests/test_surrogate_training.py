@@ -49,8 +49,8 @@ def test_residual_sees_a_wrong_prediction(frame):
 
 
 def test_residual_stays_finite_for_a_wild_prediction(frame):
-    """An L-BFGS trial point may predict near boiling, where the truth's step is NaN: the physics is
-    evaluated at the bound of PHYSICS_TEMP_RANGE_C instead, and its gradient there is 0."""
+    """An L-BFGS trial point may predict near boiling, where the truth's step is NaN: beyond the bound
+    of PHYSICS_TEMP_RANGE_C the physics is evaluated at the bound, with no gradient through it."""
     _, _, inputs = _truth_pairs(frame)
     params = torch.as_tensor(get_preset("paper").as_vector())
     high = PHYSICS_TEMP_RANGE_C[1]
