@@ -9,7 +9,7 @@ per rule baseline and the MPC (:data:`agents.closed_loop.CONTROLLERS`, computed 
 ~35 s of CPU per day). An agent job trains with :func:`agents.rl.train_agent` (default
 hyper-parameters and budget of its algorithm, no EvalCallback: the final model is scored, not a
 best model picked on evaluation days), then runs the final model deterministically on the truth
-(CoolingTower-v0, continuous fans in kW; DQN's flat levels are exact kW values there) on each day
+(CoolingTower-<env_version>, continuous fans in kW; DQN's flat levels are exact kW values there) on each day
 of :data:`agents.evaluation.EVALUATION_DAYS` from the shared start state, in every climate of
 :data:`CLIMATES` (the second one is never trained on), and runs each of its
 :data:`CURVE_POINTS` checkpoints on the same days in the training climate for the learning curve.
@@ -42,7 +42,7 @@ from typing import Any
 import pandas as pd
 
 from agents.closed_loop import CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS
-from agents.evaluation import ENV_IDS, EVALUATION_DAYS
+from agents.evaluation import ENV_IDS, EVALUATION_DAYS, env_id
 from coolingtower_env.files import atomic_write
 from coolingtower_env.jobs import read_result, run_jobs, store_results
 
@@ -78,6 +78,8 @@ class BenchmarkConfig:
         climates: names in :data:`CLIMATES` every run is scored in.
         mpc_kwargs: constructor arguments of the MPC baseline.
         curve_points: checkpoints per agent run for the learning curve.
+        env_version: the envs' version (the observation): agents train and every controller is scored
+            on it; the reward, and so the score, is the same in every version.
     """
 
     timesteps: Mapping[str, int] = dataclasses.field(default_factory=dict)
@@ -86,6 +88,7 @@ class BenchmarkConfig:
     climates: tuple[str, ...] = tuple(CLIMATES)
     mpc_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     curve_points: int = CURVE_POINTS
+    env_version: str = "v1"
 
     def as_json(self) -> dict[str, Any]:
         """The config as plain JSON data (what a result file stores)."""
@@ -93,9 +96,9 @@ class BenchmarkConfig:
 
 
 FULL_CONFIG = BenchmarkConfig()
-QUICK_CONFIG = BenchmarkConfig(timesteps={algo: 1536 if algo == "ppo" else 1200 for algo in ALGORITHMS},
+QUICK_CONFIG = BenchmarkConfig(timesteps={algo: 2048 if algo == "ppo" else 1200 for algo in ALGORITHMS},
                                n_envs={"ppo": 8}, days=QUICK_DAYS, mpc_kwargs=QUICK_MPC_KWARGS, curve_points=2)
-"""``--quick``: one PPO rollout (8 x 192 steps), 240 updates of the off-policy algorithms, 2 days, a cheap MPC."""
+"""``--quick``: one PPO rollout (8 x 256 steps), 240 updates of the off-policy algorithms, 2 days, a cheap MPC."""
 QUICK_ALGORITHMS = ("ppo", "dqn")
 QUICK_SEEDS = 1
 
@@ -154,11 +157,11 @@ def _weather(climate: str) -> str | None:
     return source
 
 
-def _truth(climate: str) -> Any:
+def _truth(climate: str, version: str) -> Any:
     import gymnasium as gym
 
     weather = _weather(climate)
-    return gym.make(ENV_IDS["truth"], **({} if weather is None else {"weather": weather}))
+    return gym.make(env_id("truth", version), **({} if weather is None else {"weather": weather}))
 
 
 def _day_rows(env: Any, controller: Any, days: Sequence[str]) -> list[dict[str, float]]:
@@ -172,7 +175,7 @@ def _scored_rows(job: BenchmarkJob, make_controller: Any, config: BenchmarkConfi
     """Rows of :data:`RESULT_COLUMNS` of ``make_controller(env)`` on the days of every climate."""
     rows = []
     for climate in config.climates:
-        env = _truth(climate)
+        env = _truth(climate, config.env_version)
         try:
             rows += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "climate": climate,
                       **row} for row in _day_rows(env, make_controller(env), config.days)]
@@ -181,20 +184,20 @@ def _scored_rows(job: BenchmarkJob, make_controller: Any, config: BenchmarkConfi
     return rows
 
 
-def _learning_curve(run_dir: Path, job: BenchmarkJob, days: Sequence[str], timesteps: int) -> list[dict[str, Any]]:
+def _learning_curve(run_dir: Path, job: BenchmarkJob, config: BenchmarkConfig, timesteps: int) -> list[dict[str, Any]]:
     """Rows of :data:`CURVE_COLUMNS`: each checkpoint of ``run_dir`` before the final model on ``days``."""
     from agents.rl import load_agent
 
     checkpoints = sorted((path for path in run_dir.glob("rl_model_*_steps.zip")
                           if int(path.stem.split("_")[2]) < timesteps), key=lambda path: int(path.stem.split("_")[2]))
-    env = _truth(TRAINING_CLIMATE)
+    env = _truth(TRAINING_CLIMATE, config.env_version)
     try:
         rows = []
         for path in checkpoints:
             steps = int(path.stem.split("_")[2])
             rows += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "steps": steps,
                       "day": row["day"], "reward_sum": row["reward_sum"]}
-                     for row in _day_rows(env, load_agent(path), days)]
+                     for row in _day_rows(env, load_agent(path), config.days)]
         return rows
     finally:
         env.close()
@@ -220,13 +223,13 @@ def compute_job(job: BenchmarkJob, shared: Any = None, *, config: BenchmarkConfi
     timesteps = int(config.timesteps.get(job.controller, DEFAULT_HYPERPARAMS[job.controller]["n_timesteps"]))
     runs = Path(out_dir) / "runs" / job.name
     shutil.rmtree(runs, ignore_errors=True)  # a redone job starts clean (not as run _2 of a killed one)
-    run_dir = train_agent(out=runs, env=job.train_env, algo=job.controller, timesteps=timesteps, seed=job.seed,
-                          n_envs=config.n_envs.get(job.controller), eval_freq=0,
+    run_dir = train_agent(out=runs, env=job.train_env, env_version=config.env_version, algo=job.controller,
+                          timesteps=timesteps, seed=job.seed, n_envs=config.n_envs.get(job.controller), eval_freq=0,
                           checkpoint_freq=max(timesteps // config.curve_points, 1), progress_bar=False, verbose=0)
     train_s = time.perf_counter() - began
     agent = load_agent(run_dir)
     rows = _scored_rows(job, lambda env: agent, config)
-    curve = _learning_curve(run_dir, job, config.days, timesteps)
+    curve = _learning_curve(run_dir, job, config, timesteps)
     final = [row for row in rows if row["climate"] == TRAINING_CLIMATE]
     curve += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "steps": timesteps,
                "day": row["day"], "reward_sum": row["reward_sum"]} for row in final]

@@ -22,8 +22,8 @@ import numpy as np
 import pandas as pd
 
 from agents.benchmark import TRAINING_CLIMATE, job_path
-from agents.benchmark_stats import (aggregate_scores, improvement_probabilities, learning_curve_scores,
-                                    performance_profile, reference_totals, run_scores)
+from agents.benchmark_stats import (TARGET_IQM, aggregate_scores, improvement_probabilities, learning_curve_scores,
+                                    performance_profile, reference_totals, run_scores, target_check)
 from agents.kpi import markdown_table
 from coolingtower_env.files import atomic_write, atomic_write_text
 
@@ -123,6 +123,30 @@ def _wall_times(out: Path, scores: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _target_lines(check: pd.DataFrame) -> list[str]:
+    """The target's section: met or not, and by how much, from :func:`agents.benchmark_stats.target_check`."""
+    lines = ["## Target", "",
+             f"The best algorithm trained on the surrogate reaches an IQM score of at least {TARGET_IQM} on the truth "
+             f"({TRAINING_CLIMATE}), with the lower end of its CI above 0; for every algorithm the surrogate-trained "
+             "IQM lies inside the truth-trained CI.", ""]
+    if check.empty:
+        return lines + ["No algorithm was trained on both envs: the target cannot be checked.", ""]
+    best = check.iloc[0]
+    if best["meets_target"]:
+        verdict = f"**Met** by {best['controller']}: IQM {_number(best['surrogate_iqm'])}, CI low {_number(best['surrogate_ci_low'])}."
+    else:
+        verdict = (f"**Not met.** The best surrogate-trained algorithm, {best['controller']}, has IQM "
+                   f"{_number(best['surrogate_iqm'])} (CI {_number(best['surrogate_ci_low'])} to "
+                   f"{_number(best['surrogate_ci_high'])}): {_number(TARGET_IQM - best['surrogate_iqm'])} short of "
+                   f"{TARGET_IQM}" + ("" if best["surrogate_ci_low"] > 0 else ", and its CI reaches 0 or below") + ".")
+    failed = check.loc[~check["transfer_holds"], "controller"].tolist()
+    transfer = ("The surrogate-trained IQM lies inside the truth-trained CI for every algorithm."
+                if not failed else f"The surrogate-trained IQM lies outside the truth-trained CI for {', '.join(failed)}.")
+    return lines + [verdict + " " + transfer, "", markdown_table(check.set_index("controller"), "controller",
+                                                                lambda value: str(bool(value)) if isinstance(value, (bool, np.bool_))
+                                                                else _number(value)), ""]
+
+
 def write_report(out_dir: str | os.PathLike[str]) -> Path:
     """Write the tables and figures of a finished benchmark in ``out_dir`` (module docstring); returns report.md."""
     out = Path(out_dir)
@@ -156,6 +180,7 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
                      "MPC?): the score scale is reversed.**"), "",
                   markdown_table(aggregates[aggregates["climate"] == climate].drop(columns="climate")
                                  .set_index(["controller", "train_env"]), "controller, train env", _number), ""]
+    lines += _target_lines(target_check(aggregates[aggregates["climate"] == TRAINING_CLIMATE]))
     lines += ["## Surrogate-trained vs truth-trained", "",
               "P(a surrogate-trained run scores above a truth-trained run of the same algorithm), ties half:", "",
               markdown_table(improvement.set_index("controller"), "controller", _number), "",

@@ -25,11 +25,13 @@ from scipy import stats
 
 __all__ = ["BOOTSTRAP_REPS", "RULE_BASELINES", "aggregate_scores", "bootstrap_ci", "improvement_probabilities",
            "iqm", "learning_curve_scores", "normalised_score", "performance_profile", "probability_of_improvement",
-           "reference_totals", "run_scores"]
+           "reference_totals", "run_scores", "target_check"]
 
 RULE_BASELINES = ("constant-0.1", "constant-0.2", "constant-0.3", "constant-0.5", "thermostat", "wet-bulb-approach")
 MPC = "mpc"
 BOOTSTRAP_REPS = 2000
+TARGET_IQM = 0.5
+"""The benchmark's target: the best surrogate-trained algorithm reaches this IQM score, with its CI above 0."""
 RUN_KEYS = ["controller", "train_env", "seed"]
 
 
@@ -155,3 +157,24 @@ def learning_curve_scores(curves: pd.DataFrame, results: pd.DataFrame, climate: 
         rows.append({"controller": controller, "train_env": train_env, "steps": int(steps), "runs": len(values),
                      "iqm": iqm(values), "ci_low": low, "ci_high": high})
     return pd.DataFrame(rows)
+
+
+def target_check(aggregates: pd.DataFrame) -> pd.DataFrame:
+    """The target on one climate's :func:`aggregate_scores`, per algorithm trained on both envs: the
+    surrogate-trained IQM and CI, whether it reaches :data:`TARGET_IQM` with ``ci_low`` > 0
+    (``meets_target``), and whether it lies inside the truth-trained CI (``transfer_holds``).
+    Sorted by the surrogate-trained IQM, best first."""
+    rows = []
+    for controller, group in aggregates.groupby("controller", sort=True):
+        by_env = group.set_index("train_env")
+        if not {"truth", "surrogate"} <= set(by_env.index):
+            continue
+        surrogate, truth = by_env.loc["surrogate"], by_env.loc["truth"]
+        rows.append({"controller": controller, "surrogate_iqm": surrogate["iqm"], "surrogate_ci_low": surrogate["ci_low"],
+                     "surrogate_ci_high": surrogate["ci_high"], "truth_iqm": truth["iqm"],
+                     "truth_ci_low": truth["ci_low"], "truth_ci_high": truth["ci_high"],
+                     "meets_target": bool(surrogate["iqm"] >= TARGET_IQM and surrogate["ci_low"] > 0.0),
+                     "transfer_holds": bool(truth["ci_low"] <= surrogate["iqm"] <= truth["ci_high"])})
+    columns = ["controller", "surrogate_iqm", "surrogate_ci_low", "surrogate_ci_high", "truth_iqm", "truth_ci_low",
+               "truth_ci_high", "meets_target", "transfer_holds"]
+    return pd.DataFrame(rows, columns=columns).sort_values("surrogate_iqm", ascending=False, ignore_index=True)

@@ -76,8 +76,8 @@ def _train_agent(args: argparse.Namespace) -> int:
 
     env_kwargs = {"preset": args.preset, "reward": args.reward}
     began = time.perf_counter()
-    run_dir = train_agent(out=args.out, env=args.env, algo=args.algo, timesteps=args.timesteps, seed=args.seed,
-                          n_envs=args.n_envs, normalize=args.normalize, threads=args.threads,
+    run_dir = train_agent(out=args.out, env=args.env, env_version=args.env_version, algo=args.algo,
+                          timesteps=args.timesteps, seed=args.seed, n_envs=args.n_envs, normalize=args.normalize, threads=args.threads,
                           env_kwargs=env_kwargs, hyperparams=dict(args.hyperparams or []),
                           eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq,
                           progress_bar=args.progress, verbose=args.verbose)
@@ -108,6 +108,9 @@ def add_train_agent_command(commands) -> None:
     train = commands.add_parser("train-agent", help="train an SB3 agent (PPO, SAC, TD3, TQC, DQN) on the truth or "
                                                     "surrogate env")
     train.add_argument("--env", default="truth", help="env to train on: truth (default) or surrogate")
+    train.add_argument("--env-version", default="v0",
+                       help="v0 (default) or v1 (observation with weather forecasts, time to the next price "
+                            "change and weekday)")
     train.add_argument("--algo", default="ppo",
                        help="ppo (default), sac, td3, tqc (sb3-contrib) or dqn (on the flat Discrete(25) fan levels)")
     train.add_argument("--timesteps", type=int, default=None, help="env steps of 15 min (default: per algo)")

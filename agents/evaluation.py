@@ -29,11 +29,22 @@ from agents.baselines import REFERENCE_BASELINE, BASELINES, Controller, control_
 from agents.kpi import EpisodeLog, kpi_table, kpis
 from coolingtower_env.files import atomic_write, atomic_write_text
 
-__all__ = ["ENV_IDS", "EVALUATION_DAYS", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
+__all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "env_id", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
            "save_episode_figure", "steps_per_day"]
 
 ENV_IDS: dict[str, str] = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
 """``--env`` choice -> Gymnasium id (both take the same kwargs)."""
+ENV_VERSIONS = ("v0", "v1")
+"""Env versions (``--env-version``): the observation (:data:`coolingtower_env.task.OBSERVATION_VERSIONS`)."""
+
+
+def env_id(env: str, version: str = "v0") -> str:
+    """The Gymnasium id of ``env`` (a key of :data:`ENV_IDS`) in ``version`` (one of :data:`ENV_VERSIONS`)."""
+    if env not in ENV_IDS:
+        raise ValueError(f"env must be one of {', '.join(ENV_IDS)}; got {env!r}")
+    if version not in ENV_VERSIONS:
+        raise ValueError(f"env version must be one of {', '.join(ENV_VERSIONS)}; got {version!r}")
+    return ENV_IDS[env].removesuffix("-v0") + f"-{version}"
 
 EVALUATION_DAYS = (
     "2017-01-09", "2017-01-27", "2017-02-15", "2017-03-05", "2017-03-23", "2017-04-11", "2017-04-29",

@@ -37,8 +37,15 @@ Default hyper-parameters (:data:`DEFAULT_HYPERPARAMS`, shared with rl-zoo3 via :
 - gamma 0.98 (a ~12 h horizon): the basin's time constant is 20-30 min and the price forecast
   reaches 4 h, so a day-long horizon (0.99) adds variance without information; episodes are one
   day and are truncated (bootstrapped), not terminated.
-- PPO: 8 envs x 192 steps (16 simulated days per update), minibatches of 192 (a divisor of the
-  rollout for any number of envs), 10 epochs, lr 3e-4, [64, 64].
+- PPO: 16 envs x 256 steps (43 simulated days per update), minibatches of 512, 10 epochs, gamma
+  0.99 (PPO's own, overriding the 0.98 above), lr 3e-4 decaying linearly to 0 (rl-zoo3's
+  ``lin_3e-4``), [64, 64], 2M steps. Tuned on CoolingTower-v1 (seed 1, 20-day score of
+  :mod:`agents.benchmark_stats`, 0 = best rule, 1 = MPC; 2026-12-17): the former defaults (8 x 192,
+  batch 192, gamma 0.98, constant lr, 200k steps) gave 0.055 on v0 and 0.135 on v1 after 1M steps;
+  16 x 256 / 512 / 0.99 gave 0.177, with the linear decay 0.39 (seeds 1 and 2) after 3M. Tried
+  and worse at 1M steps: lr ``lin_1e-3`` (0.159), 20 epochs (0.176, and slower), an initial
+  log-std of -1.5 (-27: with little exploration noise it never finds "fans off" on winter days
+  and runs the basin below 9 °C). 16 envs also halve the wall time per step against 8.
 - SAC/TD3: one env, one update per step, learning starts after 10 days (960 steps), [64, 64]
   rather than SB3's [256, 256]: 12 inputs and 2 actions need no wider net, and an update is
   ~2.5x faster on one CPU thread (SAC with [64, 64] reached PPO's level on the evaluation days
@@ -56,6 +63,7 @@ import contextlib
 import copy
 import inspect
 import json
+import math
 import os
 import pickle
 import re
@@ -78,18 +86,17 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, EvalCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.noise import NormalActionNoise
-from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.utils import LinearSchedule, set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 
-from agents.evaluation import ENV_IDS, EVALUATION_DAYS
+from agents.evaluation import ENV_IDS, ENV_VERSIONS, EVALUATION_DAYS, env_id as versioned_env_id
 from agents.run_files import TRUST_HINT, load_model, load_normalization, normalization_writers, sidecar_path
 from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.sb3 import SB3VecEnv  # importing coolingtower_env registers its env ids
 
-__all__ = ["ALGOS", "DEFAULT_EVAL_DAYS", "DEFAULT_HYPERPARAMS", "ENV_IDS", "TRUTH_ENV_ID", "AgentController",
+__all__ = ["ALGOS", "DEFAULT_EVAL_DAYS", "DEFAULT_HYPERPARAMS", "ENV_IDS", "AgentController",
            "load_agent", "train_agent", "zoo_hyperparams"]
 
-TRUTH_ENV_ID = ENV_IDS["truth"]
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, "tqc": TQC, "dqn": DQN}
 DISCRETE_ALGOS = ("dqn",)
@@ -102,8 +109,8 @@ _RESCALE_WRAPPER = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "ma
 _UNIT_LOW, _UNIT_HIGH = np.float32(-1.0), np.float32(1.0)  # float32 like the env's Box (float64 makes Gymnasium warn)
 
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
-    "ppo": {"policy": "MlpPolicy", "n_envs": 8, "n_timesteps": 200_000, "n_steps": 192, "batch_size": 192,
-            "n_epochs": 10, "gamma": 0.98, "gae_lambda": 0.95, "learning_rate": 3e-4, "clip_range": 0.2,
+    "ppo": {"policy": "MlpPolicy", "n_envs": 16, "n_timesteps": 2_000_000, "n_steps": 256, "batch_size": 512,
+            "n_epochs": 10, "gamma": 0.99, "gae_lambda": 0.95, "learning_rate": "lin_3e-4", "clip_range": 0.2,
             "ent_coef": 0.0, "policy_kwargs": {"net_arch": [64, 64]}},
     "sac": {"policy": "MlpPolicy", "n_envs": 1, "n_timesteps": 50_000, "learning_rate": 3e-4,
             "buffer_size": 100_000, "learning_starts": 960, "batch_size": 256, "gamma": 0.98, "tau": 0.005,
@@ -123,6 +130,8 @@ DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
 """rl-zoo3-style hyper-parameters per algorithm (``n_envs``, ``n_timesteps`` and ``noise_*`` as in
 rl-zoo3's yml files; everything else goes to the SB3 constructor). Rationale: module docstring."""
 
+_SCHEDULED_KEYS = ("learning_rate", "clip_range")
+"""Hyper-parameters that may be rl-zoo3's linear schedule string ``lin_<value>``."""
 # keys of a config that describe the run, not the SB3 constructor (rl-zoo3's names)
 _RUN_KEYS = ("n_envs", "n_timesteps", "normalize", "env_wrapper", "env_kwargs", "noise_type", "noise_std")
 
@@ -150,7 +159,7 @@ def zoo_hyperparams(algo: str) -> dict[str, dict[str, Any]]:
     config = copy.deepcopy(DEFAULT_HYPERPARAMS[_check_choice("algo", algo, tuple(ALGOS))])
     config.update(normalize={"norm_obs": True, "norm_reward": True}, env_wrapper=_action_wrappers(algo),
                   env_kwargs={"exclude_dates": list(EVALUATION_DAYS), **_action_kwargs(algo)})
-    return {env_id: copy.deepcopy(config) for env_id in ENV_IDS.values()}
+    return {versioned_env_id(env, version): copy.deepcopy(config) for env in ENV_IDS for version in ENV_VERSIONS}
 
 
 def _action_kwargs(algo: str) -> dict[str, Any]:
@@ -163,9 +172,9 @@ def _action_wrappers(algo: str) -> list[dict[str, Any]]:
     return [] if algo in DISCRETE_ALGOS else [dict(_RESCALE_WRAPPER)]
 
 
-def _registered_env_id(env: str) -> str:
-    """The Gymnasium id of ``env`` ("truth" or "surrogate"); ValueError if it is not registered."""
-    env_id = ENV_IDS[_check_choice("env", env, tuple(ENV_IDS))]
+def _registered_env_id(env: str, version: str = "v0") -> str:
+    """The Gymnasium id of ``env`` ("truth" or "surrogate") in ``version``; ValueError if it is not registered."""
+    env_id = versioned_env_id(_check_choice("env", env, tuple(ENV_IDS)), version)
     if env_id not in gym.registry:
         raise ValueError(f"env {env!r} needs the Gymnasium id {env_id!r}, which is not registered "
                          "(import the package that registers it)")
@@ -319,10 +328,26 @@ def _model_kwargs(config: Mapping[str, Any], n_actions: int) -> dict[str, Any]:
         kwargs["action_noise"] = NormalActionNoise(np.zeros(n_actions), sigma)
     if isinstance(kwargs.get("train_freq"), list):  # YAML has no tuples
         kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    for key in _SCHEDULED_KEYS:
+        if isinstance(kwargs.get(key), str):
+            kwargs[key] = _linear_schedule(key, kwargs[key])
     return kwargs
 
 
-def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = "ppo", timesteps: int | None = None,
+def _linear_schedule(field: str, text: str) -> LinearSchedule:
+    """rl-zoo3's ``lin_<value>``: from ``value`` at the start of training linearly down to 0 at its end."""
+    prefix, _, value = text.partition("_")
+    try:
+        start = float(value)
+    except ValueError:
+        start = math.nan
+    if prefix != "lin" or not math.isfinite(start) or start <= 0:
+        raise ValueError(f"hyperparams {field} must be a positive number or 'lin_<positive number>', got {text!r}")
+    return LinearSchedule(start, 0.0, 1.0)
+
+
+def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version: str = "v0", algo: str = "ppo",
+                timesteps: int | None = None,
                 seed: int = 0, n_envs: int | None = None, normalize: bool = True, threads: int = 1,
                 env_kwargs: Mapping[str, Any] | None = None, eval_env_kwargs: Mapping[str, Any] | None = None,
                 hyperparams: Mapping[str, Any] | None = None, eval_freq: int = 10_000,
@@ -333,6 +358,8 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
     Args:
         out: output root; the run goes to ``out/logs/<algo>/<EnvId>_<N>``.
         env: "truth" or "surrogate" (:data:`ENV_IDS`).
+        env_version: "v0" or "v1" (:data:`~agents.evaluation.ENV_VERSIONS`): the observation; the evaluations
+            run on the truth of the same version.
         algo: "ppo", "sac", "td3", "tqc" (sb3-contrib) or "dqn" (on the flat Discrete fan levels).
         timesteps: env steps (15 min each) to train for; None = the algorithm's default.
         seed: seeds torch, numpy, the env starts and the model; the same seed gives the same run.
@@ -349,7 +376,8 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
         progress_bar: show SB3's progress bar.
         verbose: 0 silent, 1 SB3's log on stdout.
     """
-    env_id = _registered_env_id(env)
+    env_id = _registered_env_id(env, env_version)
+    truth_id = _registered_env_id("truth", env_version)
     algorithm = ALGOS[_check_choice("algo", algo, tuple(ALGOS))]
     seed = _check_int("seed", seed, 0)
     threads = _check_int("threads", threads, 1)
@@ -408,7 +436,7 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", algo: str = 
                                                  name_prefix="rl_model"))
         if eval_freq:
             def make_eval_env() -> gym.Env:
-                truth = gym.make(TRUTH_ENV_ID, **eval_kwargs)
+                truth = gym.make(truth_id, **eval_kwargs)
                 return _CycleStarts(truth if discrete else RescaleAction(truth, _UNIT_LOW, _UNIT_HIGH), eval_days)
 
             eval_env: VecEnv = VecMonitor(DummyVecEnv([make_eval_env]))

@@ -4,7 +4,8 @@ Importing the package registers the Gymnasium ids ``CoolingTower-v0`` (continuou
 powers in kW), ``CoolingTowerDiscrete-v0`` (the paper's fan levels) and
 ``CoolingTowerSurrogate-v0`` (the same task with T_b predicted by a trained PhyLSTM_WF, from the
 ``surrogates`` package, imported only when that env is made), each with a native batched
-``vector_entry_point``.
+``vector_entry_point``; and their ``-v1`` twins, the same envs with observation v1 (weather
+forecasts, time to the next price change, weekday; :data:`coolingtower_env.task.OBSERVATION_VERSIONS`).
 """
 
 import os
@@ -28,17 +29,19 @@ __version__ = "0.1.0"
 
 
 def _register() -> None:
-    entry = "coolingtower_env.cooling_tower:CoolingTowerEnv"
-    vector_entry = "coolingtower_env.cooling_tower:CoolingTowerVectorEnv"
-    for env_id, kwargs in (("CoolingTower-v0", {}), ("CoolingTowerDiscrete-v0", {"discrete": True})):
-        if env_id not in gym.registry:
-            gym.register(env_id, entry_point=entry, vector_entry_point=vector_entry, kwargs=kwargs,
-                         disable_env_checker=False)
-    if "CoolingTowerSurrogate-v0" not in gym.registry:
-        # A string entry point: coolingtower_env never imports surrogates (which builds on it).
-        gym.register("CoolingTowerSurrogate-v0", entry_point="surrogates.surrogate_env:CoolingTowerSurrogateEnv",
-                     vector_entry_point="surrogates.surrogate_env:CoolingTowerSurrogateVectorEnv",
-                     disable_env_checker=False)
+    truth = ("coolingtower_env.cooling_tower:CoolingTowerEnv", "coolingtower_env.cooling_tower:CoolingTowerVectorEnv")
+    # A string entry point: coolingtower_env never imports surrogates (which builds on it).
+    surrogate = ("surrogates.surrogate_env:CoolingTowerSurrogateEnv",
+                 "surrogates.surrogate_env:CoolingTowerSurrogateVectorEnv")
+    for version in ("v0", "v1"):
+        observation = {} if version == "v0" else {"observation": version}
+        for name, (entry, vector_entry), kwargs in (("CoolingTower", truth, {}),
+                                                     ("CoolingTowerDiscrete", truth, {"discrete": True}),
+                                                     ("CoolingTowerSurrogate", surrogate, {})):
+            env_id = f"{name}-{version}"
+            if env_id not in gym.registry:
+                gym.register(env_id, entry_point=entry, vector_entry_point=vector_entry,
+                             kwargs={**kwargs, **observation}, disable_env_checker=False)
 
 
 _register()

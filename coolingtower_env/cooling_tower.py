@@ -1,4 +1,4 @@
-"""CoolingTower-v0: the white-box induced-draft evaporative cooling tower as a Gymnasium env.
+"""CoolingTower-v0 (and -v1): the white-box induced-draft evaporative cooling tower as a Gymnasium env.
 
 The same module holds :class:`CoolingTowerVectorEnv`, its native batched twin (the
 ``vector_entry_point``), which advances all sub-envs in one compiled parallel call.
@@ -54,6 +54,23 @@ class CoolingTowerEnv(gym.Env):
     Weather and prices are those of the current minute; RoC after a step uses the fans just applied,
     at reset the mid fan power that defines the start state.
 
+    Observation v1 (``CoolingTower-v1``, ``CoolingTowerDiscrete-v1``, ``CoolingTowerSurrogate-v1``, or
+    ``observation="v1"``): ``Box(float32, (20,))``, v0's 12 columns and then
+
+    | index | name | unit | range |
+    |---|---|---|---|
+    | 12 | dry_bulb_in_1h_c | °C | [-70, 70] |
+    | 13 | dry_bulb_in_4h_c | °C | [-70, 70] |
+    | 14 | wet_bulb_in_1h_c | °C | [-70, 70] |
+    | 15 | wet_bulb_in_4h_c | °C | [-70, 70] |
+    | 16 | hours_to_price_change | h | [0, 24] (24: no change within a day) |
+    | 17 | next_price_eur_per_mwh | EUR/MWh | the price from that change on |
+    | 18 | day_of_week | - | 0 (Monday) ... 6 (Sunday) |
+    | 19 | is_weekend | - | 0 or 1 |
+
+    The forecasts are perfect (read from the weather file, as the price forecasts are from the signal).
+    Actions, reward, dynamics and starts are v0's, so scores of v0 and v1 agents compare directly.
+
     ## Reward
     Default "cost" [EUR per step]: -(price x (fan energy + process energy)) - 500 EUR per K·h
     outside [9, 36] °C, where the process energy is k_proc (T_b - 9 °C)+ integrated over the
@@ -74,7 +91,7 @@ class CoolingTowerEnv(gym.Env):
     ## Arguments
     See :class:`coolingtower_env.task.TowerTask` for ``preset``, ``weather``, ``price``, ``reward``,
     ``control_interval_s``, ``physics_dt_s``, ``episode_days``, ``method``, ``process_heat_w``,
-    ``exclude_dates``, ``start_dates``, ``discrete``; ``render_mode`` may be "rgb_array".
+    ``exclude_dates``, ``start_dates``, ``discrete``, ``observation``; ``render_mode`` may be "rgb_array".
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}

@@ -72,7 +72,7 @@ def _hour_ns(hour: float) -> int:
     return int(round(hour * _NS_PER_HOUR))
 
 
-def _weekday(days_since_epoch: np.ndarray) -> np.ndarray:
+def day_of_week(days_since_epoch: np.ndarray) -> np.ndarray:
     """Day of week, Monday = 0 ... Sunday = 6."""
     return (days_since_epoch + _EPOCH_WEEKDAY) % 7
 
@@ -145,7 +145,7 @@ class TimeOfUseTariff:
         """Price at each minute of ``time`` [EUR/MWh], float64, same shape."""
         t = _time_ns(time)
         day, of_day = np.divmod(t, _NS_PER_DAY)
-        tariff_day = np.isin(_weekday(day), self.weekdays)
+        tariff_day = np.isin(day_of_week(day), self.weekdays)
         peak = tariff_day & (of_day >= _hour_ns(self.peak_hours[0])) & (
             of_day < _hour_ns(self.peak_hours[1])
         )
@@ -396,7 +396,7 @@ class DemandResponseEvents:
         start_day, since_start = np.divmod(t - _hour_ns(self.start_hour), _NS_PER_DAY)
         on = since_start < _hour_ns(self.duration_h)
         if self.weekdays_only:
-            on &= _weekday(start_day) < 5
+            on &= day_of_week(start_day) < 5
         return on
 
     def cap_fraction(self, time: np.ndarray) -> np.ndarray:

@@ -21,12 +21,14 @@ from coolingtower_env.flexibility import rate_of_charge, state_of_charge
 from coolingtower_env.physics import METHODS
 from coolingtower_env.presets import TowerPreset, get_preset
 from coolingtower_env.rewards import StepOutcome, make_reward
-from coolingtower_env.signals import make_price_signal
+from coolingtower_env.signals import day_of_week, make_price_signal
 from coolingtower_env.simulation import inlet_air_table
 from coolingtower_env.weather import Weather, load_weather
 
 MINUTES_PER_DAY = 1440
 FORECAST_MINUTES = (60, 240)
+PRICE_CHANGE_HORIZON_H = 24.0
+"""``hours_to_price_change`` is capped here: a price constant for a day or more reads as this horizon."""
 
 OBSERVATION_NAMES = (
     "dry_bulb_c", "rel_humidity", "pressure_kpa", "wet_bulb_c",
@@ -34,6 +36,15 @@ OBSERVATION_NAMES = (
     "time_of_day_sin", "time_of_day_cos",
     "price_eur_per_mwh", "price_in_1h_eur_per_mwh", "price_in_4h_eur_per_mwh",
 )
+"""Observation v0 (CoolingTower-v0, CoolingTowerSurrogate-v0)."""
+OBSERVATION_V1_EXTRA_NAMES = (
+    "dry_bulb_in_1h_c", "dry_bulb_in_4h_c", "wet_bulb_in_1h_c", "wet_bulb_in_4h_c",
+    "hours_to_price_change", "next_price_eur_per_mwh", "day_of_week", "is_weekend",
+)
+"""What observation v1 (the ``-v1`` ids) adds after v0's columns: perfect forecasts from the weather file
+(as the price forecasts are), the time to the next price change and the price then, and the weekday."""
+OBSERVATION_VERSIONS: dict[str, tuple[str, ...]] = {
+    "v0": OBSERVATION_NAMES, "v1": OBSERVATION_NAMES + OBSERVATION_V1_EXTRA_NAMES}
 _EXOGENOUS_BEFORE_STATE = 4  # observation columns 0-3 come from the table, 4-6 from the state
 BASIN_TEMP_RANGE_C = (-100.0, 150.0)
 RATE_OF_CHARGE_RANGE = (-1000.0, 1000.0)  # k x (-1667..1667) K/h: far beyond any tower here
@@ -41,18 +52,41 @@ DISCRETE_FORMS = (False, True, "multi", "flat")
 """Values of the ``discrete`` option: Box in kW, MultiDiscrete (True = "multi"), flat Discrete."""
 
 
+def _next_price_change(price: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per minute of a periodic price series: hours until the price first differs from this minute's
+    (capped at :data:`PRICE_CHANGE_HORIZON_H`) and the price from then on (this price if capped)."""
+    n = len(price)
+    starts = np.flatnonzero(price != np.roll(price, 1))  # minutes whose price differs from the one before
+    minutes = np.arange(n)
+    if len(starts) == 0:
+        return np.full(n, PRICE_CHANGE_HORIZON_H), price.copy()
+    starts = np.concatenate([starts, starts + n])  # the year wraps: the next change may come after its end
+    change = starts[np.searchsorted(starts, minutes, side="right")]
+    hours = (change - minutes) / 60.0
+    capped = hours > PRICE_CHANGE_HORIZON_H
+    return np.minimum(hours, PRICE_CHANGE_HORIZON_H), np.where(capped, price, price[change % n])
+
+
 @functools.lru_cache(maxsize=8)
-def _exogenous_table(weather: Weather, price_signal) -> tuple[np.ndarray, np.ndarray]:
-    """Per minute: the float32 observation columns that do not depend on the state, and
-    the float64 price [EUR/MWh] charged in that minute."""
+def _exogenous_table(weather: Weather, price_signal, observation: str) -> tuple[np.ndarray, np.ndarray]:
+    """Per minute: the float32 observation columns of version ``observation`` that do not depend on
+    the state, and the float64 price [EUR/MWh] charged in that minute."""
     price = np.ascontiguousarray(price_signal.prices(weather.time), dtype=np.float64)
     if price.shape != (len(weather),) or not np.all(np.isfinite(price)):
         raise ValueError(f"price signal {price_signal!r} must give one finite price per weather minute")
     angle = 2.0 * np.pi * weather.minute_of_day / MINUTES_PER_DAY
     minutes = np.arange(len(weather))
-    forecasts = [price[(minutes + lead) % len(weather)] for lead in FORECAST_MINUTES]
-    table = np.column_stack([weather.dry_bulb_c, weather.rel_humidity, weather.pressure_pa / 1000.0,
-                             weather.wet_bulb_c, np.sin(angle), np.cos(angle), price, *forecasts])
+
+    def ahead(values: np.ndarray) -> list[np.ndarray]:
+        return [values[(minutes + lead) % len(weather)] for lead in FORECAST_MINUTES]
+
+    columns = [weather.dry_bulb_c, weather.rel_humidity, weather.pressure_pa / 1000.0,
+               weather.wet_bulb_c, np.sin(angle), np.cos(angle), price, *ahead(price)]
+    if observation == "v1":
+        weekday = day_of_week(weather.time.astype("datetime64[D]").astype(np.int64))
+        columns += [*ahead(weather.dry_bulb_c), *ahead(weather.wet_bulb_c), *_next_price_change(price),
+                    weekday, weekday >= 5]
+    table = np.column_stack(columns)
     table = np.ascontiguousarray(table, dtype=np.float32)
     table.setflags(write=False)
     price.setflags(write=False)
@@ -93,13 +127,17 @@ class TowerTask:
         discrete: False (a Box in kW), True or "multi" (``MultiDiscrete([n_levels] * n_fans)`` over the
             preset's fan levels) or "flat" (one ``Discrete(n_levels ** n_fans)`` index, what SB3's DQN takes:
             index = level of fan 1 x n_levels + level of fan 2, ``numpy.ravel_multi_index`` order).
+        observation: the observation version, "v0" (12 columns) or "v1" (20: v0's and
+            :data:`OBSERVATION_V1_EXTRA_NAMES`); the ``-v1`` env ids set "v1".
     """
 
     def __init__(self, preset: str | TowerPreset = "paper", weather: Weather | str | None = None,
                  price=None, reward="cost", control_interval_s: float = 900.0,
                  physics_dt_s: float = 60.0, episode_days: float = 1.0, method: str = "rk4",
                  process_heat_w: float | None = None, exclude_dates=(), start_dates=None,
-                 discrete: bool | str = False) -> None:
+                 discrete: bool | str = False, observation: str = "v0") -> None:
+        if not isinstance(observation, str) or observation not in OBSERVATION_VERSIONS:
+            raise ValueError(f"observation must be one of {list(OBSERVATION_VERSIONS)}, got {observation!r}")
         self.preset = get_preset(preset)
         self.weather = weather if isinstance(weather, Weather) else load_weather(weather)
         self.price_signal = make_price_signal(price)
@@ -135,7 +173,8 @@ class TowerTask:
         self.interval_h = self.control_interval_s / 3600.0
         self.process_energy_kw_k = 0.0042 * self.process_heat_w / 1000.0
 
-        self.obs_table, self.price = _exogenous_table(self.weather, self.price_signal)
+        self.observation_version = observation
+        self.obs_table, self.price = _exogenous_table(self.weather, self.price_signal, observation)
         self.start_minutes = self._allowed_start_minutes(start_dates, exclude_dates)
         if self.reward_fn.uses_demand_response:
             self.dr_cap_kw = np.where(self.reward_fn.events.active(self.weather.time),
@@ -162,7 +201,7 @@ class TowerTask:
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         state_columns = slice(_EXOGENOUS_BEFORE_STATE, _EXOGENOUS_BEFORE_STATE + 3)
         self._state_low, self._state_high = low[state_columns], high[state_columns]
-        self.observation_names = OBSERVATION_NAMES
+        self.observation_names = OBSERVATION_VERSIONS[observation]
 
     # -- spaces -------------------------------------------------------------------------------
     def _observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -170,11 +209,14 @@ class TowerTask:
         soc_range = state_of_charge(np.array(BASIN_TEMP_RANGE_C), self.preset)
         price_low = min(float(self.price.min()), 0.0)
         price_high = max(float(self.price.max()), price_low + 1.0)  # a constant price still spans a range
-        low = np.array([-70, 0, 30, -70, BASIN_TEMP_RANGE_C[0], soc_range[0], RATE_OF_CHARGE_RANGE[0], -1, -1,
-                        price_low, price_low, price_low], dtype=np.float32)
-        high = np.array([70, 1, 120, 70, BASIN_TEMP_RANGE_C[1], soc_range[1], RATE_OF_CHARGE_RANGE[1], 1, 1,
-                         price_high, price_high, price_high], dtype=np.float32)
-        return low, high
+        low = [-70, 0, 30, -70, BASIN_TEMP_RANGE_C[0], soc_range[0], RATE_OF_CHARGE_RANGE[0], -1, -1,
+               price_low, price_low, price_low]
+        high = [70, 1, 120, 70, BASIN_TEMP_RANGE_C[1], soc_range[1], RATE_OF_CHARGE_RANGE[1], 1, 1,
+                price_high, price_high, price_high]
+        if self.observation_version == "v1":
+            low += [-70, -70, -70, -70, 0, price_low, 0, 0]
+            high += [70, 70, 70, 70, PRICE_CHANGE_HORIZON_H, price_high, 6, 1]
+        return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
 
     # -- starts -------------------------------------------------------------------------------
     def _allowed_start_minutes(self, start_dates, exclude_dates) -> np.ndarray:

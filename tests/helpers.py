@@ -77,14 +77,18 @@ def assert_acted_in_range(env: Any, log: EpisodeLog, actions: np.ndarray, name: 
 
 
 def checker_warnings(make_env) -> dict[str, list[str]]:
-    """The warning messages of each env checker on a fresh ``make_env()`` (unwrapped), by checker."""
+    """The warning messages of each env checker on a fresh ``make_env()`` (unwrapped), by checker.
+
+    The env is made outside the record: ``gym.make`` of a ``-v0`` id warns that a ``-v1`` exists, which
+    is Gymnasium's, not a checker's."""
     messages = {}
     for checker, run in (("gymnasium", lambda env: gym_check_env(env, skip_render_check=False)),
                          ("sb3", sb3_check_env)):
+        env = make_env().unwrapped
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             warnings.simplefilter("ignore", ResourceWarning)  # files other tests left to the garbage collector
-            run(make_env().unwrapped)
+            run(env)
         messages[checker] = [str(warning.message) for warning in caught]
     return messages
 

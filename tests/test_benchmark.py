@@ -66,6 +66,7 @@ def test_quick_benchmark_writes_consistent_results_and_report(quick_benchmark):
     for name in ("iqm.png", "performance_profile.png", "learning_curves.png"):
         assert f"]({name})" in report and (quick_benchmark / name).stat().st_size > 10_000
     assert "P(a surrogate-trained run" in report and "Wall time" in report
+    assert "## Target" in report and ("**Met**" in report or "**Not met.**" in report)
 
 
 def test_benchmark_resumes_and_redoes_only_a_damaged_result(quick_benchmark, tmp_path):
@@ -111,7 +112,7 @@ def test_dqn_run_acts_on_the_fan_levels(quick_benchmark):
 
     agent = load_agent(next((quick_benchmark / "runs" / "dqn_truth_seed0").glob("logs/dqn/*_1")))
     assert isinstance(agent.model.action_space, gym.spaces.Discrete) and agent.model.action_space.n == 25
-    env = gym.make("CoolingTower-v0")
+    env = gym.make("CoolingTower-v1")  # the benchmark's env version
     log = run_controller(env, agent, start="2017-01-09", days=0.25)
     fans = np.concatenate([log.column("fan1_kw"), log.column("fan2_kw")])
     assert set(fans) <= set(env.unwrapped.task.fan_levels_kw)
@@ -143,3 +144,19 @@ def test_statistics_on_known_inputs():
     assert scores[("ppo", "truth", 0)] == pytest.approx(0.5) and scores[("ppo", "truth", 1)] == pytest.approx(0.0)
     table = stats.improvement_probabilities(stats.run_scores(frame, "x"), reps=100)
     assert table["p_surrogate_beats_truth"].item() == 1.0
+
+
+def test_target_check_names_the_best_surrogate_run_and_the_transfer():
+    aggregates = pd.DataFrame([
+        {"controller": "ppo", "train_env": "truth", "iqm": 0.55, "ci_low": 0.40, "ci_high": 0.70},
+        {"controller": "ppo", "train_env": "surrogate", "iqm": 0.60, "ci_low": 0.10, "ci_high": 0.80},
+        {"controller": "td3", "train_env": "truth", "iqm": 0.20, "ci_low": 0.10, "ci_high": 0.30},
+        {"controller": "td3", "train_env": "surrogate", "iqm": 0.35, "ci_low": -0.10, "ci_high": 0.50},
+        {"controller": "sac", "train_env": "truth", "iqm": 0.9, "ci_low": 0.8, "ci_high": 1.0},  # one env only
+    ])
+    check = stats.target_check(aggregates)
+    assert check["controller"].tolist() == ["ppo", "td3"]
+    assert check["meets_target"].tolist() == [True, False]  # td3: below 0.5 and its CI reaches below 0
+    assert check["transfer_holds"].tolist() == [True, False]  # td3: 0.35 outside [0.10, 0.30]
+    almost = aggregates.assign(iqm=aggregates["iqm"].where(aggregates["controller"] != "ppo", 0.49))
+    assert not stats.target_check(almost)["meets_target"].any()

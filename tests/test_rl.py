@@ -26,7 +26,7 @@ from tqdm import TqdmExperimentalWarning
 
 import agents.rl as rl
 from agents.cli import main
-from agents.evaluation import EVALUATION_DAYS, evaluate_on_days, run_controller
+from agents.evaluation import ENV_VERSIONS, EVALUATION_DAYS, env_id, evaluate_on_days, run_controller
 from agents.run_files import sidecar_path
 from helpers import assert_acted_in_range, run_recorded
 
@@ -260,7 +260,7 @@ def test_rl_zoo3_trains_with_the_shipped_config_and_the_run_loads(tmp_path, trut
 def test_zoo_hyperparams_are_the_train_agent_defaults():
     for algo in rl.ALGOS:
         configs = rl.zoo_hyperparams(algo)
-        assert set(configs) == set(rl.ENV_IDS.values())
+        assert set(configs) == {env_id(env, version) for env in rl.ENV_IDS for version in ENV_VERSIONS}
         config = configs[ENV_ID]
         assert {key: config[key] for key in rl.DEFAULT_HYPERPARAMS[algo]} == rl.DEFAULT_HYPERPARAMS[algo]
         rescale = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
@@ -463,3 +463,31 @@ def test_the_cli_refuses_a_run_without_sidecars_unless_trusted(run_copy, capsys)
         assert "no plain statistics vecnormalize.json" in error and "--trust-pickle" in error, error
         assert main([*argv, "--trust-pickle"]) == 0
         assert run_copy.name in capsys.readouterr().out
+
+
+def test_a_v1_run_evaluates_on_the_v1_truth_and_loads_with_its_observation(tmp_path):
+    run = rl.train_agent(out=tmp_path, env="truth", env_version="v1", timesteps=192, n_envs=2, seed=0, eval_freq=96,
+                         checkpoint_freq=0, hyperparams={"n_steps": 96, "batch_size": 96, "n_epochs": 1},
+                         progress_bar=False, verbose=0)
+    assert run.name == "CoolingTower-v1_1"
+    args = yaml.safe_load((run / "CoolingTower-v1" / "args.yml").read_text())
+    assert args["env"] == "CoolingTower-v1"
+    assert np.load(run / "evaluations.npz")["results"].shape == (2, len(rl.DEFAULT_EVAL_DAYS))
+    agent = rl.load_agent(run)
+    assert agent.observation_shape == (20,)
+    log = run_controller(gym.make("CoolingTower-v1"), agent, start="2017-07-11", days=0.25)
+    assert len(log.records) == 24
+    with pytest.raises(ValueError, match=r"observation must be finite with shape \(20,\), got shape \(12,\)"):
+        run_controller(gym.make(ENV_ID), agent, start="2017-07-11", days=0.25)
+    with pytest.raises(ValueError, match="env version must be one of v0, v1; got 'v9'"):
+        rl.train_agent(out=tmp_path, env_version="v9", timesteps=96)
+
+
+def test_linear_schedule_strings_are_rl_zoo3s():
+    kwargs = rl._model_kwargs({"learning_rate": "lin_3e-4", "clip_range": 0.2}, 2)
+    assert kwargs["learning_rate"](1.0) == pytest.approx(3e-4) and kwargs["learning_rate"](0.25) == pytest.approx(7.5e-5)
+    assert kwargs["clip_range"] == 0.2
+    for bad in ("lin_x", "exp_1e-3", "lin_-1"):
+        with pytest.raises(ValueError, match=f"learning_rate must be a positive number or 'lin_<positive number>', "
+                                             f"got '{re.escape(bad)}'"):
+            rl._model_kwargs({"learning_rate": bad}, 2)

@@ -65,6 +65,10 @@ def test_the_main_job_trains_on_the_surrogate_and_evaluates_on_the_truth(tmp_pat
 IMPROVEMENT_DAYS = (EVALUATION_DAYS[0], EVALUATION_DAYS[3])
 
 
+MEASURED_PPO = {"n_steps": 192, "batch_size": 192, "gamma": 0.98, "learning_rate": 3e-4}
+"""The PPO settings the bound below was measured with (the defaults before the 2M-step tuning)."""
+
+
 def test_a_short_seeded_ppo_run_on_the_truth_beats_its_untrained_policy(tmp_path):
     """PPO, 15,360 steps on the truth (8 envs x 192 steps x 10 rollouts, seed 0, ~5 s), more than halves
     the cost (minus the reward) of its own untrained policy on each of two fixed days.
@@ -77,7 +81,7 @@ def test_a_short_seeded_ppo_run_on_the_truth_beats_its_untrained_policy(tmp_path
     """
     rollout = 8 * 192
     run = rl.train_agent(out=tmp_path, env="truth", timesteps=10 * rollout, n_envs=8, seed=0, eval_freq=0,
-                         checkpoint_freq=rollout, progress_bar=False, verbose=0)
+                         checkpoint_freq=rollout, progress_bar=False, verbose=0, hyperparams=MEASURED_PPO)
     untrained = rl.load_agent(run / f"rl_model_{rollout}_steps.zip")
     trained = rl.load_agent(run)
 

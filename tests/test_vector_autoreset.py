@@ -73,7 +73,7 @@ def random_actions(env: gym.vector.VectorEnv, n_steps: int, seed: int) -> list[n
 
 
 @pytest.mark.parametrize("mode", list(AutoresetMode))
-@pytest.mark.parametrize("env_id", [TRUTH, DISCRETE, SURROGATE])
+@pytest.mark.parametrize("env_id", [TRUTH, DISCRETE, SURROGATE, "CoolingTower-v1", "CoolingTowerSurrogate-v1"])
 def test_native_vector_env_equals_sync_vector_env_bit_for_bit(env_id, mode):
     """Same seeds and actions, across episode ends, partial resets (options["reset_mask"]) included:
     observations, rewards, flags and infos (final_obs / final_info in SAME_STEP) as SyncVectorEnv's."""
