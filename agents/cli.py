@@ -9,8 +9,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -31,7 +32,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     from agents.baselines import baseline_names
-    from agents.evaluation import ENV_IDS, evaluate_baselines
+    from agents.evaluation import ENV_IDS, env_id, evaluate_baselines
     from agents.kpi import kpi_table
 
     names = [name.strip() for name in args.baseline.split(",") if name.strip()]
@@ -47,15 +48,26 @@ def _evaluate(args: argparse.Namespace) -> int:
         env_kwargs["price"] = _price_argument(args.price)
     if args.env not in ENV_IDS:
         raise ValueError(f"--env must be one of {sorted(ENV_IDS)}, got {args.env!r}")
+    agents = _load_agents(args.agent, args.trust_pickle)
+    version = args.env_version or _agents_env_version(agents.values())
     results = evaluate_baselines(names, env_kwargs=env_kwargs, start=args.start, days=args.days,
-                                 out_dir=args.out, controllers=_load_agents(args.agent, args.trust_pickle),
-                                 env_id=ENV_IDS[args.env])
-    print(f"{args.days:g} days from {args.start} on the {args.env} env, preset {args.preset}, reward {args.reward}")
+                                 out_dir=args.out, controllers=agents, env_id=env_id(args.env, version))
+    print(f"{args.days:g} days from {args.start} on the {args.env} env ({env_id(args.env, version)}), "
+          f"preset {args.preset}, reward {args.reward}")
     print(kpi_table(results))
     if args.out:
         print(f"wrote KPIs (total: kpis.csv, per day: kpis_per_day.csv), per-step CSVs and figures to "
               f"{Path(args.out).resolve()}")
     return 0
+
+
+def _agents_env_version(agents: Iterable[Any]) -> str:
+    """The env version the agents were trained on (``v0`` without agents); SystemExit if they differ."""
+    versions = {agent.env_id.rpartition("-")[2] for agent in agents if getattr(agent, "env_id", None)}
+    if len(versions) > 1:
+        raise SystemExit(f"error: --agent: the agents were trained on different env versions {sorted(versions)}; "
+                         "evaluate them separately, or pass --env-version")
+    return versions.pop() if versions else "v0"
 
 
 def _load_agents(paths: Sequence[str] | None, trust_pickle: bool) -> dict[str, object]:
@@ -396,6 +408,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--price", default=None, help="constant EUR/MWh or a price CSV (default: time-of-use)")
     evaluate.add_argument("--weather", default=None)
     evaluate.add_argument("--env", default="truth", help="truth (default) or surrogate")
+    evaluate.add_argument("--env-version", default=None,
+                          help="v0 or v1 (default: the version the --agent runs were trained on, else v0)")
     evaluate.add_argument("--agent", action="append", metavar="DIR", default=None,
                           help="also evaluate a trained agent (run dir or .zip, of train-agent or rl_zoo3); repeatable")
     _add_trust_pickle(evaluate)

@@ -476,11 +476,12 @@ class AgentController:
         vec_normalize: the training env's VecNormalize (only its observation statistics are used).
         name: a label for KPI tables and file names.
         fan_levels_kw: the fan levels [kW] of a model with a flat Discrete action (None for a Box).
+        env_id: the Gymnasium id it was trained on (None if unknown), whose observation it expects.
     """
 
     def __init__(self, model: BaseAlgorithm, low_kw: Sequence[float], high_kw: Sequence[float],
                  vec_normalize: VecNormalize | None = None, name: str = "agent",
-                 fan_levels_kw: Sequence[float] | None = None) -> None:
+                 fan_levels_kw: Sequence[float] | None = None, env_id: str | None = None) -> None:
         space = model.action_space
         self.low_kw, self.high_kw = np.asarray(low_kw, dtype=np.float64), np.asarray(high_kw, dtype=np.float64)
         self.fan_levels_kw = None if fan_levels_kw is None else np.asarray(fan_levels_kw, dtype=np.float64)
@@ -496,7 +497,7 @@ class AgentController:
                              f"{self.low_kw.shape}")
         if not (np.all(np.isfinite(self.low_kw)) and np.all(self.high_kw > self.low_kw)):
             raise ValueError(f"fan-power bounds must be finite with high > low, got {low_kw!r}, {high_kw!r}")
-        self.model, self.vec_normalize, self.name = model, vec_normalize, name
+        self.model, self.vec_normalize, self.name, self.env_id = model, vec_normalize, name, env_id
         if isinstance(space, gym.spaces.Box):
             self._low, self._high = space.low.astype(np.float64), space.high.astype(np.float64)
         self.observation_shape = model.observation_space.shape
@@ -508,7 +509,8 @@ class AgentController:
         """Fan powers [kW] for ``obs``, shape (n_fans,), inside [low_kw, high_kw]."""
         obs = np.asarray(obs, dtype=np.float32)
         if obs.shape != self.observation_shape or not np.all(np.isfinite(obs)):
-            raise ValueError(f"{self.name}: observation must be finite with shape {self.observation_shape}, "
+            trained_on = f" (trained on {self.env_id})" if self.env_id else ""
+            raise ValueError(f"{self.name}: observation must be finite with shape {self.observation_shape}{trained_on}, "
                              f"got shape {obs.shape}")
         if self.vec_normalize is not None:
             obs = self.vec_normalize.normalize_obs(obs)
@@ -642,4 +644,4 @@ def load_agent(path: str | os.PathLike[str], name: str | None = None, *, trust_p
     low_kw, high_kw, levels_kw = _fan_power_bounds_kw(params_dir, env_id, config)
     if name is None:
         name = f"{algo}-{run_dir.name}" + ("" if model_path.stem == env_id else f"-{model_path.stem}")
-    return AgentController(model, low_kw, high_kw, vec_normalize, name=name, fan_levels_kw=levels_kw)
+    return AgentController(model, low_kw, high_kw, vec_normalize, name=name, fan_levels_kw=levels_kw, env_id=env_id)

@@ -15,7 +15,7 @@ from gymnasium.vector.vector_env import AutoresetMode
 
 from coolingtower_env import physics
 from coolingtower_env.autoreset import add_infos, parse_autoreset_mode, reset_mask_index
-from coolingtower_env.task import TowerTask
+from coolingtower_env.task import EpisodeWeather, TowerTask
 
 
 class CoolingTowerEnv(gym.Env):
@@ -71,6 +71,13 @@ class CoolingTowerEnv(gym.Env):
     The forecasts are perfect (read from the weather file, as the price forecasts are from the signal).
     Actions, reward, dynamics and starts are v0's, so scores of v0 and v1 agents compare directly.
 
+    ## Weather variability
+    ``weather_variability=WeatherVariability(...)`` (or a dict of its fields, e.g.
+    ``{"dry_bulb_sigma_k": 1.0, "dew_point_sigma_k": 1.0, "tau_h": 24.0}``; default None = off) runs
+    every episode in its own seeded Ornstein-Uhlenbeck perturbation of the dry bulb and dew point
+    (:mod:`coolingtower_env.weather_variability`), drawn at reset from the env's generator: the
+    observation, its forecasts, the start state and the plant all see the perturbed weather.
+
     ## Reward
     Default "cost" [EUR per step]: -(price x (fan energy + process energy)) - 500 EUR per K·h
     outside [9, 36] °C, where the process energy is k_proc (T_b - 9 °C)+ integrated over the
@@ -91,7 +98,8 @@ class CoolingTowerEnv(gym.Env):
     ## Arguments
     See :class:`coolingtower_env.task.TowerTask` for ``preset``, ``weather``, ``price``, ``reward``,
     ``control_interval_s``, ``physics_dt_s``, ``episode_days``, ``method``, ``process_heat_w``,
-    ``exclude_dates``, ``start_dates``, ``discrete``, ``observation``; ``render_mode`` may be "rgb_array".
+    ``exclude_dates``, ``start_dates``, ``discrete``, ``observation``, ``weather_variability``; ``render_mode``
+    may be "rgb_array".
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -111,13 +119,19 @@ class CoolingTowerEnv(gym.Env):
         self._minute = 0
         self._basin_temp_c = 0.0
         self._steps = 0
+        self._episode: EpisodeWeather | None = None
         self._history: list[tuple[float, float, float, float]] = []
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         minute, temp = self.task.resolve_start(options, self.np_random)
+        self._episode = self.task.episode_weather(minute, self.np_random)
         mid_w = 500.0 * self.task.preset.fan_power_max_kw
-        dry_bulb, hum_ratio, pressure = (array[minute] for array in self._weather_arrays)
+        if self._episode is None:
+            dry_bulb, hum_ratio, pressure = (array[minute] for array in self._weather_arrays)
+        else:
+            weather, row = self._episode.weather, minute - self._episode.first_minute
+            dry_bulb, hum_ratio, pressure = weather.dry_bulb_c[row], weather.hum_ratio[row], weather.pressure_pa[row]
         if temp is None:
             temp = physics.steady_basin_temp_c(mid_w, mid_w, dry_bulb, hum_ratio, pressure,
                                                self.task.process_heat_w, self.task.params)
@@ -127,7 +141,17 @@ class CoolingTowerEnv(gym.Env):
         self._start_plant(minute, temp)
         self._history = [(minute, temp, np.nan, np.nan)] if self.render_mode else []
         info = {"basin_temp_c": temp, "time": self.task.time_at(minute), "start_minute": minute}
-        return self.task.observe(minute, temp, rate), info
+        return self.task.observe(minute, temp, rate, self._exogenous()), info
+
+    def _exogenous(self) -> np.ndarray | None:
+        """The current minute's row of the episode's perturbed exogenous table; None: the year's."""
+        return None if self._episode is None else self._episode.obs_table[self._minute - self._episode.first_minute]
+
+    def _weather_tables(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """(inlet-air table, pressure [Pa], the current minute's row in them): the episode's or the year's."""
+        if self._episode is None:
+            return self.task.air_table, self.task.pressure_pa, self._minute
+        return self._episode.air_table, self._episode.pressure_pa, self._minute - self._episode.first_minute
 
     def step(self, action):
         fan_kw, clipped = self.task.fan_power_kw(action)
@@ -142,7 +166,8 @@ class CoolingTowerEnv(gym.Env):
         if self.render_mode:
             self._history.append((self._minute, temp, fan_kw[0], fan_kw[1]))
         truncated = self._steps >= task.episode_steps
-        return task.observe(self._minute, temp, rate), float(result.reward), False, truncated, result.info
+        return task.observe(self._minute, temp, rate, self._exogenous()), float(result.reward), False, truncated, \
+            result.info
 
     def _start_plant(self, minute: int, basin_temp_c: float) -> None:
         """Hook for plants with internal state (the surrogate's model); the truth has none."""
@@ -152,9 +177,10 @@ class CoolingTowerEnv(gym.Env):
         (T_b - T_ref)+ [K·s], band violation [K·s], dT_b/dt at the end [K/s]), as
         :func:`coolingtower_env.physics.advance_control_step`."""
         task = self.task
+        air_table, pressure_pa, row = self._weather_tables()
         return physics.advance_control_step(
-            self._basin_temp_c, fan_kw[0] * 1000.0, fan_kw[1] * 1000.0, task.air_table, task.pressure_pa,
-            self._minute, task.n_physics_steps, task.physics_dt_s, task.process_heat_w,
+            self._basin_temp_c, fan_kw[0] * 1000.0, fan_kw[1] * 1000.0, air_table, pressure_pa,
+            row, task.n_physics_steps, task.physics_dt_s, task.process_heat_w,
             physics.METHODS[task.method], task.params, task.preset.basin_temp_min_c,
             task.preset.basin_temp_min_c, task.preset.basin_temp_max_c)
 
@@ -232,6 +258,11 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         self._observations = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
         # episodes that ended in the last step: NEXT_STEP resets them in the next, DISABLED waits for reset()
         self._ended = np.zeros(self.num_envs, dtype=bool)
+        # with weather_variability: each sub-env's episode weather, stacked so that one kernel call reads
+        # sub-env i's rows at i x window + (minute - first minute)
+        self._episodes: list[EpisodeWeather | None] = [None] * self.num_envs
+        self._stacked: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._first_minute = np.zeros(self.num_envs, dtype=np.int64)
 
     def _reset_envs(self, index: np.ndarray, options: dict | None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Reset sub-envs ``index`` and store their start state; returns their observations and
@@ -239,7 +270,10 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         starts = [self.task.resolve_start(options, self._rngs[i]) for i in index]
         minute = np.array([start[0] for start in starts], dtype=np.int64)
         mid_w = np.full((len(index), 2), 500.0 * self.task.preset.fan_power_max_kw)
-        dry_bulb, hum_ratio, pressure = (array[minute] for array in self._weather_arrays)
+        if self.task.weather_variability is None:
+            dry_bulb, hum_ratio, pressure = (array[minute] for array in self._weather_arrays)
+        else:
+            dry_bulb, hum_ratio, pressure = self._start_episodes(index, minute)
         heat = np.full(len(index), self.task.process_heat_w)
         temp = physics.steady_basin_temp_batch(mid_w, dry_bulb, hum_ratio, pressure, heat, self.task.params)
         for j, (_, given) in enumerate(starts):
@@ -251,7 +285,40 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         self._minute[index], self._basin_temp_c[index], self._steps[index] = minute, temp, 0
         self._start_plants(index, minute, temp)
         infos = {"basin_temp_c": temp, "time": self.task.time_at(minute), "start_minute": minute}
-        return self.task.observe(minute, temp, rate), infos
+        return self.task.observe(minute, temp, rate, self._exogenous(index)), infos
+
+    def _start_episodes(self, index: np.ndarray, minute: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Draw the perturbed weather of sub-envs ``index`` starting at ``minute`` (each from its own
+        generator, as the single env does) into the stacked tables; returns their start (T_db, W, p)."""
+        episodes = [self.task.episode_weather(int(start), self._rngs[i]) for i, start in zip(index, minute)]
+        if self._stacked is None:
+            window = len(episodes[0].pressure_pa)
+            self._stacked = (np.empty((self.num_envs, window, 2)), np.empty((self.num_envs, window)),
+                             np.empty((self.num_envs, window, episodes[0].obs_table.shape[1]), dtype=np.float32))
+        air, pressure, exogenous = self._stacked
+        start = np.empty((3, len(index)))
+        for j, (i, episode) in enumerate(zip(index, episodes)):
+            self._episodes[i] = episode
+            self._first_minute[i] = episode.first_minute
+            air[i], pressure[i], exogenous[i] = episode.air_table, episode.pressure_pa, episode.obs_table
+            row = minute[j] - episode.first_minute
+            start[:, j] = episode.weather.dry_bulb_c[row], episode.weather.hum_ratio[row], episode.pressure_pa[row]
+        return start[0], start[1], start[2]
+
+    def _exogenous(self, index: np.ndarray) -> np.ndarray | None:
+        """Sub-envs ``index``' rows of their episodes' exogenous tables at their current minutes; None: the year's."""
+        if self._stacked is None:
+            return None
+        return self._stacked[2][index, self._minute[index] - self._first_minute[index]]
+
+    def _weather_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(inlet-air table, pressure [Pa], each sub-env's row in them now): the stacked episodes' or the year's."""
+        if self._stacked is None:
+            return self.task.air_table, self.task.pressure_pa, self._minute
+        air, pressure, _ = self._stacked
+        window = pressure.shape[1]
+        rows = np.arange(self.num_envs) * window + (self._minute - self._first_minute)
+        return air.reshape(-1, 2), pressure.reshape(-1), rows
 
     def _start_plants(self, index: np.ndarray, minute: np.ndarray, basin_temp_c: np.ndarray) -> None:
         """Hook for plants with internal state (the surrogate's model); the truth has none."""
@@ -260,8 +327,9 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         """:meth:`CoolingTowerEnv._advance_plant` for all sub-envs: six arrays of shape (num_envs,)."""
         task = self.task
         out = self._out
+        air_table, pressure_pa, rows = self._weather_tables()
         physics.advance_control_step_batch(
-            self._basin_temp_c, np.ascontiguousarray(fan_kw * 1000.0), task.air_table, task.pressure_pa, self._minute,
+            self._basin_temp_c, np.ascontiguousarray(fan_kw * 1000.0), air_table, pressure_pa, rows,
             task.n_physics_steps, task.physics_dt_s, task.process_heat_w, physics.METHODS[task.method],
             task.params, task.preset.basin_temp_min_c, task.preset.basin_temp_min_c,
             task.preset.basin_temp_max_c, out)
@@ -309,7 +377,7 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
                       for key, value in result.info.items()}
         step_infos["time"] = task.time_at(self._minute)
         step_infos.update(self._plant_infos(fan_kw))
-        observations = task.observe(self._minute, temp, rate)
+        observations = task.observe(self._minute, temp, rate, self._exogenous(np.arange(self.num_envs)))
         rewards = np.array(result.reward, dtype=np.float64)
         terminations = np.zeros(self.num_envs, dtype=bool)
         truncations = self._steps >= task.episode_steps

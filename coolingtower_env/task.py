@@ -24,6 +24,7 @@ from coolingtower_env.rewards import StepOutcome, make_reward
 from coolingtower_env.signals import day_of_week, make_price_signal
 from coolingtower_env.simulation import inlet_air_table
 from coolingtower_env.weather import Weather, load_weather
+from coolingtower_env.weather_variability import WeatherVariability, make_weather_variability
 
 MINUTES_PER_DAY = 1440
 FORECAST_MINUTES = (60, 240)
@@ -67,6 +68,24 @@ def _next_price_change(price: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.minimum(hours, PRICE_CHANGE_HORIZON_H), np.where(capped, price, price[change % n])
 
 
+# Columns of the exogenous table read from the weather: column -> (Weather attribute, lead [min], divisor).
+# One map for the year's table and for a perturbed episode window (weather_variability) to rewrite.
+_WEATHER_COLUMNS = {"v0": {0: ("dry_bulb_c", 0, 1.0), 1: ("rel_humidity", 0, 1.0), 2: ("pressure_pa", 0, 1000.0),
+                           3: ("wet_bulb_c", 0, 1.0)}}
+_WEATHER_COLUMNS["v1"] = {**_WEATHER_COLUMNS["v0"],
+                          9: ("dry_bulb_c", FORECAST_MINUTES[0], 1.0), 10: ("dry_bulb_c", FORECAST_MINUTES[1], 1.0),
+                          11: ("wet_bulb_c", FORECAST_MINUTES[0], 1.0), 12: ("wet_bulb_c", FORECAST_MINUTES[1], 1.0)}
+
+
+def _fill_weather_columns(table: np.ndarray, weather: Weather, observation: str, *, wrap: bool) -> None:
+    """Write the weather-read columns of ``table`` (one row per minute of ``weather``); a lead past the
+    end wraps around (a year) or stays at the last minute (an episode window: those rows are never observed)."""
+    rows = np.arange(len(weather))
+    for column, (attribute, lead, divisor) in _WEATHER_COLUMNS[observation].items():
+        ahead = (rows + lead) % len(weather) if wrap else np.minimum(rows + lead, len(weather) - 1)
+        table[:, column] = getattr(weather, attribute)[ahead] / divisor
+
+
 @functools.lru_cache(maxsize=8)
 def _exogenous_table(weather: Weather, price_signal, observation: str) -> tuple[np.ndarray, np.ndarray]:
     """Per minute: the float32 observation columns of version ``observation`` that do not depend on
@@ -76,18 +95,16 @@ def _exogenous_table(weather: Weather, price_signal, observation: str) -> tuple[
         raise ValueError(f"price signal {price_signal!r} must give one finite price per weather minute")
     angle = 2.0 * np.pi * weather.minute_of_day / MINUTES_PER_DAY
     minutes = np.arange(len(weather))
-
-    def ahead(values: np.ndarray) -> list[np.ndarray]:
-        return [values[(minutes + lead) % len(weather)] for lead in FORECAST_MINUTES]
-
-    columns = [weather.dry_bulb_c, weather.rel_humidity, weather.pressure_pa / 1000.0,
-               weather.wet_bulb_c, np.sin(angle), np.cos(angle), price, *ahead(price)]
+    price_ahead = [price[(minutes + lead) % len(weather)] for lead in FORECAST_MINUTES]
+    other = [np.sin(angle), np.cos(angle), price, *price_ahead]  # columns 4-8
     if observation == "v1":
         weekday = day_of_week(weather.time.astype("datetime64[D]").astype(np.int64))
-        columns += [*ahead(weather.dry_bulb_c), *ahead(weather.wet_bulb_c), *_next_price_change(price),
-                    weekday, weekday >= 5]
-    table = np.column_stack(columns)
-    table = np.ascontiguousarray(table, dtype=np.float32)
+        other += [*_next_price_change(price), weekday, weekday >= 5]  # columns 13-16
+    n_weather = len(_WEATHER_COLUMNS[observation])
+    table = np.empty((len(weather), n_weather + len(other)), dtype=np.float32)
+    other_columns = [column for column in range(table.shape[1]) if column not in _WEATHER_COLUMNS[observation]]
+    table[:, other_columns] = np.column_stack(other)
+    _fill_weather_columns(table, weather, observation, wrap=True)
     table.setflags(write=False)
     price.setflags(write=False)
     return table, price
@@ -100,6 +117,21 @@ def _day_index(weather: Weather, when, field: str) -> int:
     except (ValueError, TypeError) as error:
         raise ValueError(f"{field}: {error}") from None
     return minute // MINUTES_PER_DAY
+
+
+EPISODE_HISTORY_MINUTES = 240
+"""A perturbed episode window starts this long before the episode (a surrogate's warm-up reads it)."""
+
+
+class EpisodeWeather(NamedTuple):
+    """One episode's perturbed weather (``weather_variability``): minutes ``first_minute`` (a weather
+    minute index, may be negative: it wraps) onwards, long enough for the episode and its forecasts."""
+
+    first_minute: int
+    weather: Weather
+    air_table: np.ndarray
+    pressure_pa: np.ndarray
+    obs_table: np.ndarray
 
 
 class StepResult(NamedTuple):
@@ -129,13 +161,17 @@ class TowerTask:
             index = level of fan 1 x n_levels + level of fan 2, ``numpy.ravel_multi_index`` order).
         observation: the observation version, "v0" (12 columns) or "v1" (20: v0's and
             :data:`OBSERVATION_V1_EXTRA_NAMES`); the ``-v1`` env ids set "v1".
+        weather_variability: None, or a :class:`~coolingtower_env.weather_variability.WeatherVariability`
+            (or a dict of its fields): every episode runs in its own seeded Ornstein-Uhlenbeck perturbation
+            of the weather (dry bulb and dew point), which the observations and the plant both see.
     """
 
     def __init__(self, preset: str | TowerPreset = "paper", weather: Weather | str | None = None,
                  price=None, reward="cost", control_interval_s: float = 900.0,
                  physics_dt_s: float = 60.0, episode_days: float = 1.0, method: str = "rk4",
                  process_heat_w: float | None = None, exclude_dates=(), start_dates=None,
-                 discrete: bool | str = False, observation: str = "v0") -> None:
+                 discrete: bool | str = False, observation: str = "v0",
+                 weather_variability: WeatherVariability | dict | None = None) -> None:
         if not isinstance(observation, str) or observation not in OBSERVATION_VERSIONS:
             raise ValueError(f"observation must be one of {list(OBSERVATION_VERSIONS)}, got {observation!r}")
         self.preset = get_preset(preset)
@@ -174,6 +210,7 @@ class TowerTask:
         self.process_energy_kw_k = 0.0042 * self.process_heat_w / 1000.0
 
         self.observation_version = observation
+        self.weather_variability = make_weather_variability(weather_variability)
         self.obs_table, self.price = _exogenous_table(self.weather, self.price_signal, observation)
         self.start_minutes = self._allowed_start_minutes(start_dates, exclude_dates)
         if self.reward_fn.uses_demand_response:
@@ -305,10 +342,30 @@ class TowerTask:
             raise ValueError(f"flat discrete action indices must lie in [0, {size - 1}], got {action.tolist()!r}")
         return np.stack(np.unravel_index(index, self._level_grid), axis=-1)
 
+    # -- perturbed weather ----------------------------------------------------------------------
+    @property
+    def episode_minutes(self) -> int:
+        """Minutes in an episode."""
+        return self.episode_steps * self.control_minutes
+
+    def episode_weather(self, start_minute: int, rng: np.random.Generator) -> EpisodeWeather | None:
+        """The perturbed weather of an episode starting at ``start_minute``, drawn from ``rng``; None
+        (drawing nothing) without ``weather_variability``."""
+        if self.weather_variability is None:
+            return None
+        first = start_minute - EPISODE_HISTORY_MINUTES
+        n_minutes = EPISODE_HISTORY_MINUTES + self.episode_minutes + FORECAST_MINUTES[-1] + 1
+        window = self.weather_variability.perturbed_window(self.weather, first, n_minutes, rng)
+        obs_table = self.obs_table[(first + np.arange(n_minutes)) % len(self.weather)]  # prices and time as the year's
+        _fill_weather_columns(obs_table, window, self.observation_version, wrap=False)
+        return EpisodeWeather(first, window, inlet_air_table(window, self.preset),
+                              np.ascontiguousarray(window.pressure_pa), obs_table)
+
     # -- observations -------------------------------------------------------------------------
-    def observe(self, minute, basin_temp_c, rate_k_s) -> np.ndarray:
-        """Observation(s) at minute index/indices for T_b [°C] and dT_b/dt [K/s]."""
-        rows = self.obs_table[np.asarray(minute) % len(self.weather)]
+    def observe(self, minute, basin_temp_c, rate_k_s, exogenous: np.ndarray | None = None) -> np.ndarray:
+        """Observation(s) at minute index/indices for T_b [°C] and dT_b/dt [K/s]; ``exogenous`` = the
+        table rows to use instead of the year's (a perturbed episode's)."""
+        rows = self.obs_table[np.asarray(minute) % len(self.weather)] if exogenous is None else exogenous
         temp = np.asarray(basin_temp_c, dtype=np.float64)
         state = np.stack([temp, state_of_charge(temp, self.preset),
                           rate_of_charge(np.asarray(rate_k_s, dtype=np.float64), self.preset)], axis=-1)

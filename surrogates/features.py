@@ -50,12 +50,28 @@ def _stack(columns: dict[str, np.ndarray], input_set: str) -> np.ndarray:
     return np.stack([np.asarray(columns[name], dtype=np.float64) for name in INPUT_SETS[input_set]], axis=-1)
 
 
-@functools.lru_cache(maxsize=8)
-def _weather_columns(weather: Weather) -> dict[str, np.ndarray]:
-    """Per weather minute: the time-of-day and weather features (computed once per Weather)."""
+def weather_columns(weather: Weather) -> dict[str, np.ndarray]:
+    """Per weather minute: the time-of-day and weather features, by name."""
     columns = _time_columns(weather.minute_of_day.astype(np.float64))
     columns.update(dry_bulb_c=weather.dry_bulb_c, hum_ratio=weather.hum_ratio, pressure_pa=weather.pressure_pa)
     return columns
+
+
+_weather_columns = functools.lru_cache(maxsize=8)(weather_columns)  # a weather year's, computed once
+
+
+def column_features(fan_power_kw: np.ndarray, columns: dict[str, np.ndarray], row: np.ndarray,
+                    input_set: str) -> np.ndarray:
+    """Features [physical units] for fans (..., 2) [kW] at rows ``row`` (...) of :func:`weather_columns`
+    (or a stack of them); returns (..., n_features)."""
+    check_input_set(input_set)
+    fans = np.asarray(fan_power_kw, dtype=np.float64)
+    if fans.shape[-1:] != (2,) or fans.shape[:-1] != np.shape(row):
+        raise ValueError(f"fan_power_kw must have shape {np.shape(row) + (2,)} to match minute_index, "
+                         f"got {fans.shape}")
+    features = {name: values[row] for name, values in columns.items()}
+    features.update(fan1_kw=fans[..., 0], fan2_kw=fans[..., 1])
+    return _stack(features, input_set)
 
 
 def weather_features(fan_power_kw: np.ndarray, weather: Weather, minute_index: np.ndarray,
@@ -64,15 +80,7 @@ def weather_features(fan_power_kw: np.ndarray, weather: Weather, minute_index: n
 
     ``minute_index`` wraps around the weather year (as datagen does); returns (..., n_features).
     """
-    check_input_set(input_set)
-    fans = np.asarray(fan_power_kw, dtype=np.float64)
-    index = np.asarray(minute_index) % len(weather)
-    if fans.shape[-1:] != (2,) or fans.shape[:-1] != index.shape:
-        raise ValueError(f"fan_power_kw must have shape {index.shape + (2,)} to match minute_index, "
-                         f"got {fans.shape}")
-    columns = {name: values[index] for name, values in _weather_columns(weather).items()}
-    columns.update(fan1_kw=fans[..., 0], fan2_kw=fans[..., 1])
-    return _stack(columns, input_set)
+    return column_features(fan_power_kw, _weather_columns(weather), np.asarray(minute_index) % len(weather), input_set)
 
 
 def _minute_of_day(frame: pd.DataFrame) -> np.ndarray:

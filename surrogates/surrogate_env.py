@@ -45,9 +45,9 @@ import numpy as np
 from coolingtower_env import physics
 from coolingtower_env.cooling_tower import CoolingTowerEnv, CoolingTowerVectorEnv
 from coolingtower_env.presets import P_THERMAL_MASS
-from coolingtower_env.task import TowerTask
+from coolingtower_env.task import EPISODE_HISTORY_MINUTES, EpisodeWeather, TowerTask
 from surrogates.checkpoint import load
-from surrogates.features import weather_features
+from surrogates.features import column_features, weather_columns
 from surrogates.lstm_kernel import kernel_scales, kernel_weights, lstm_minute
 from surrogates.models import RecurrentSurrogate
 
@@ -288,18 +288,55 @@ class SurrogatePlant:
         self.training_ranges = training_ranges(self.models)
         self.flag_bounds = {name: flag_bounds(bounds) for name, bounds in self.training_ranges.items()}
         self.basin_range_c = np.array(self.flag_bounds["basin_temp"])
-        self.weather_flags = np.zeros(len(task.weather), dtype=np.int64)
+        self.weather_flags = self._weather_flags(task.weather)
+        self.columns = weather_columns(task.weather)
+        # with weather_variability: per tower its episode's window (set_episodes), stacked as the truth's vector env
+        self._stacked: tuple[dict[str, np.ndarray], np.ndarray, np.ndarray] | None = None
+        self._first_minute = np.zeros(num_envs, dtype=np.int64)
+
+    def _weather_flags(self, weather: Any) -> np.ndarray:
+        """Per minute of ``weather``: the :data:`_KERNEL_FLAGS` bits of its inputs outside the training ranges."""
+        flags = np.zeros(len(weather), dtype=np.int64)
         for name, attribute in _WEATHER_INPUTS.items():
             low, high = self.flag_bounds[name]
-            values = getattr(task.weather, attribute)
-            self.weather_flags[(values < low) | (values > high)] |= _KERNEL_FLAGS[name]
+            values = getattr(weather, attribute)
+            flags[(values < low) | (values > high)] |= _KERNEL_FLAGS[name]
+        return flags
 
-    def _features(self, fan_kw: np.ndarray, first_minute: np.ndarray, n_minutes: int) -> np.ndarray:
+    def set_episodes(self, index: np.ndarray, episodes: Sequence[EpisodeWeather]) -> None:
+        """Towers ``index`` run in these perturbed episode windows (the task's ``weather_variability``) from now on."""
+        if self.model.history_minutes > EPISODE_HISTORY_MINUTES:
+            raise ValueError(f"the model's history ({self.model.history_minutes} min) is longer than an episode "
+                             f"window's ({EPISODE_HISTORY_MINUTES} min): weather_variability cannot warm it up")
+        if self._stacked is None:
+            towers, window = len(self._first_minute), len(episodes[0].pressure_pa)
+            self._stacked = ({name: np.empty((towers, window)) for name in weather_columns(episodes[0].weather)},
+                             np.empty((towers, window, 2)), np.empty((towers, window), dtype=np.int64))
+        columns, air, flags = self._stacked
+        for i, episode in zip(index, episodes):
+            for name, values in weather_columns(episode.weather).items():
+                columns[name][i] = values
+            air[i], flags[i] = episode.air_table, self._weather_flags(episode.weather)
+            self._first_minute[i] = episode.first_minute
+
+    def _tables(self, towers: np.ndarray, minute: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray,
+                                                                         np.ndarray, np.ndarray]:
+        """(feature columns, inlet-air table, weather flags, rows of ``minute`` (towers x ...) in them): the
+        year's, or the stacked episode windows'."""
+        if self._stacked is None:
+            return self.columns, self.task.air_table, self.weather_flags, minute % len(self.task.weather)
+        columns, air, flags = self._stacked
+        window = flags.shape[1]
+        offset = (towers * window - self._first_minute[towers]).reshape(-1, *([1] * (np.ndim(minute) - 1)))
+        return ({name: values.reshape(-1) for name, values in columns.items()}, air.reshape(-1, 2),
+                flags.reshape(-1), minute + offset)
+
+    def _features(self, fan_kw: np.ndarray, towers: np.ndarray, first_minute: np.ndarray, n_minutes: int) -> np.ndarray:
         """Per member, z-scored inputs of ``n_minutes`` minutes from ``first_minute`` per tower, fans
         held: shape (members, towers, n_minutes, features)."""
-        minutes = first_minute[:, None] + np.arange(n_minutes)
+        columns, _, _, rows = self._tables(towers, first_minute[:, None] + np.arange(n_minutes))
         fans = np.broadcast_to(fan_kw[:, None, :], (len(first_minute), n_minutes, 2))
-        features = weather_features(fans, self.task.weather, minutes, self.model.input_set)
+        features = column_features(fans, columns, rows, self.model.input_set)
         return np.ascontiguousarray((features[None] - self.feature_mean[:, None, None])
                                     / self.feature_std[:, None, None])
 
@@ -307,7 +344,7 @@ class SurrogatePlant:
         """Warm up towers ``index`` on the documented steady history ending at ``minute``."""
         history = self.model.history_minutes
         mid_kw = np.full((len(index), 2), 0.5 * self.task.preset.fan_power_max_kw)
-        features = self._features(mid_kw, np.asarray(minute, dtype=np.int64) - history, history)
+        features = self._features(mid_kw, np.asarray(index), np.asarray(minute, dtype=np.int64) - history, history)
         state = np.zeros((len(index), *self.state.shape[1:]))
         temp = np.asarray(basin_temp_c, dtype=np.float64)
         _KERNELS[len(index) >= PARALLEL_MIN_TOWERS][0](state, features, temp, self.weights, self.model.feedback,
@@ -319,12 +356,14 @@ class SurrogatePlant:
         """One control interval for all towers: six arrays as the truth's advance_control_step_batch
         (the ensemble mean's); the step's flags and spread are kept for :meth:`infos`."""
         task = self.task
-        features = self._features(fan_kw, minute, task.control_minutes)
+        towers = np.arange(len(minute))
+        features = self._features(fan_kw, towers, minute, task.control_minutes)
+        _, air_table, weather_flags, rows = self._tables(towers, np.asarray(minute, dtype=np.int64))
         _KERNELS[len(minute) >= PARALLEL_MIN_TOWERS][1](
             self.state, self.member_temp_c, np.asarray(basin_temp_c, dtype=np.float64), features, self.weights,
-            self.model.feedback, self.sigmoid, self.scales, np.ascontiguousarray(fan_kw * 1000.0), task.air_table,
-            np.asarray(minute, dtype=np.int64), task.params, task.process_heat_w, task.preset.basin_temp_min_c,
-            task.preset.basin_temp_min_c, task.preset.basin_temp_max_c, self.weather_flags, self.basin_range_c,
+            self.model.feedback, self.sigmoid, self.scales, np.ascontiguousarray(fan_kw * 1000.0), air_table,
+            rows, task.params, task.process_heat_w, task.preset.basin_temp_min_c,
+            task.preset.basin_temp_min_c, task.preset.basin_temp_max_c, weather_flags, self.basin_range_c,
             self.out, self.flags, self.spread_k)
         return tuple(self.out[:, j].copy() for j in range(6))
 
@@ -392,6 +431,8 @@ class CoolingTowerSurrogateEnv(CoolingTowerEnv):
         self.plant = SurrogatePlant(self.models, self.task, 1)
 
     def _start_plant(self, minute: int, basin_temp_c: float) -> None:
+        if self._episode is not None:
+            self.plant.set_episodes(np.array([0]), [self._episode])
         self.plant.start(np.array([0]), np.array([minute]), np.array([basin_temp_c]))
 
     def _advance_plant(self, fan_kw: np.ndarray) -> tuple[float, ...]:
@@ -428,6 +469,8 @@ class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
         self.plant = SurrogatePlant(self.models, self.task, self.num_envs)
 
     def _start_plants(self, index: np.ndarray, minute: np.ndarray, basin_temp_c: np.ndarray) -> None:
+        if self.task.weather_variability is not None:
+            self.plant.set_episodes(index, [self._episodes[i] for i in index])
         self.plant.start(index, minute, basin_temp_c)
 
     def _advance_plants(self, fan_kw: np.ndarray) -> tuple[np.ndarray, ...]:

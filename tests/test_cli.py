@@ -169,3 +169,14 @@ def test_evaluate_on_the_surrogate_writes_kpis_per_day(tmp_path, capsys):
     by_controller = per_day.groupby("controller")["cost_eur"].sum()
     assert by_controller["thermostat"] == pytest.approx(totals.loc["thermostat", "cost_eur"])
     assert main(["evaluate", "--env", "nope", "--days", "1"]) == 2
+
+
+def test_evaluate_refuses_agents_of_different_env_versions():
+    from types import SimpleNamespace
+
+    from agents.cli import _agents_env_version
+
+    v0, v1 = SimpleNamespace(env_id="CoolingTower-v0"), SimpleNamespace(env_id="CoolingTowerSurrogate-v1")
+    assert _agents_env_version([]) == "v0" and _agents_env_version([v1, v1]) == "v1"
+    with pytest.raises(SystemExit, match=r"different env versions \['v0', 'v1'\]"):
+        _agents_env_version([v0, v1])

@@ -477,7 +477,8 @@ def test_a_v1_run_evaluates_on_the_v1_truth_and_loads_with_its_observation(tmp_p
     assert agent.observation_shape == (20,)
     log = run_controller(gym.make("CoolingTower-v1"), agent, start="2017-07-11", days=0.25)
     assert len(log.records) == 24
-    with pytest.raises(ValueError, match=r"observation must be finite with shape \(20,\), got shape \(12,\)"):
+    with pytest.raises(ValueError, match=r"observation must be finite with shape \(20,\) \(trained on CoolingTower-v1\), "
+                                         r"got shape \(12,\)"):
         run_controller(gym.make(ENV_ID), agent, start="2017-07-11", days=0.25)
     with pytest.raises(ValueError, match="env version must be one of v0, v1; got 'v9'"):
         rl.train_agent(out=tmp_path, env_version="v9", timesteps=96)

@@ -18,7 +18,7 @@ import agents.rl as rl
 from agents.cli import main
 from agents.evaluation import EVALUATION_DAYS, evaluate_on_days
 
-SURROGATE_ID = "CoolingTowerSurrogate-v0"
+SURROGATE_ID = "CoolingTowerSurrogate-v1"  # the README main job's env
 
 
 @pytest.fixture(autouse=True)
@@ -30,11 +30,11 @@ def keep_torch_threads():
 
 
 def test_the_main_job_trains_on_the_surrogate_and_evaluates_on_the_truth(tmp_path, capsys):
-    """README's main job with a tiny budget: ``train-agent --env surrogate --out DIR``, then
-    ``evaluate --agent DIR`` next to the baselines on the truth (one day instead of seven)."""
+    """README's main job with a tiny budget: ``train-agent --env surrogate --env-version v1 --out DIR``, then
+    ``evaluate --agent DIR`` next to the baselines on the truth of the agent's version (one day instead of seven)."""
     out = tmp_path / "demo"
-    assert main(["train-agent", "--env", "surrogate", "--timesteps", "192", "--n-envs", "2", "--seed", "0",
-                 "--eval-freq", "96", "--checkpoint-freq", "0", "--hyperparams", "n_steps:96", "batch_size:96",
+    assert main(["train-agent", "--env", "surrogate", "--env-version", "v1", "--timesteps", "192", "--n-envs", "2",
+                 "--seed", "0", "--eval-freq", "96", "--checkpoint-freq", "0", "--hyperparams", "n_steps:96", "batch_size:96",
                  "n_epochs:1", "--no-progress", "--verbose", "0", "--out", str(out)]) == 0
     run = out / "logs" / "ppo" / f"{SURROGATE_ID}_1"
     assert (run / f"{SURROGATE_ID}.zip").is_file() and (run / SURROGATE_ID / "vecnormalize.pkl").is_file()
@@ -51,7 +51,7 @@ def test_the_main_job_trains_on_the_surrogate_and_evaluates_on_the_truth(tmp_pat
                  "--start", "2017-03-05", "--days", "1", "--out", str(eval_dir)]) == 0
     agent = f"ppo-{SURROGATE_ID}_1"
     printed = capsys.readouterr().out
-    assert "on the truth env" in printed and agent in printed
+    assert "on the truth env (CoolingTower-v1)" in printed and agent in printed
     table = pd.read_csv(eval_dir / "kpis.csv")
     assert table["controller"].tolist() == ["thermostat", "wet-bulb-approach", "constant-mid", agent]
     steps = pd.read_csv(eval_dir / f"steps_{agent}.csv")

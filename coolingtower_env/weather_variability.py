@@ -1,0 +1,101 @@
+"""Weather variability, as Sinergym has it: a seeded Ornstein-Uhlenbeck offset on the weather per episode.
+
+An env built with ``weather_variability=WeatherVariability(...)`` (or a dict of its fields) draws, at
+every reset, one realisation of two independent stationary OU processes from its own generator and
+runs the episode in the perturbed weather:
+
+- the dry bulb moves by x(t): T_db' = T_db + x;
+- the dew point moves with it and by its own offset y(t): T_dew' = min(T_dew + x + y, T_db'), so the
+  humidity changes too (y = 0 keeps the dew-point depression) and the air never exceeds saturation.
+
+Humidity ratio, relative humidity and wet bulb are recomputed from (T_db', T_dew', p) by
+:meth:`~coolingtower_env.weather.Weather.from_dew_point`; pressure, time and prices are unchanged.
+The dew point is clipped into the loaders' range and the dry bulb into theirs, so a perturbed window
+is as physical as any loaded weather.
+
+Each process has stationary standard deviation ``sigma`` and correlation time ``tau_h``; it starts in
+its stationary law and is advanced exactly per hour, x[k+1] = a x[k] + sigma sqrt(1 - a²) N(0, 1) with
+a = exp(-1 h / tau), then interpolated linearly to minutes (:func:`ou_offsets`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from scipy.signal import lfilter
+
+from coolingtower_env.weather import DEW_POINT_RANGE_C, DRY_BULB_RANGE_C, Weather
+
+__all__ = ["WeatherVariability", "make_weather_variability", "ou_offsets"]
+
+_MINUTE = np.timedelta64(1, "m")
+
+
+def ou_offsets(n_minutes: int, sigma: float, tau_h: float, rng: np.random.Generator) -> np.ndarray:
+    """One stationary Ornstein-Uhlenbeck path (std ``sigma``, correlation time ``tau_h`` hours) over
+    ``n_minutes`` minutes, float64: sampled every hour, the resolution of TMY3 and EPW weather, and
+    interpolated linearly to minutes as the weather itself is (minute-wise white-noise steps would
+    add a jitter that weather has not). Zeros if ``sigma`` is 0 (drawing nothing)."""
+    if sigma == 0.0:
+        return np.zeros(n_minutes)
+    n_hours = -(-n_minutes // 60) + 1
+    decay = math.exp(-1.0 / tau_h)
+    drive = sigma * math.sqrt(1.0 - decay * decay) * rng.standard_normal(n_hours)
+    drive[0] *= 1.0 / math.sqrt(1.0 - decay * decay)  # the first sample from the stationary law N(0, sigma²)
+    hourly = lfilter([1.0], [1.0, -decay], drive)  # hourly[k] = decay hourly[k-1] + drive[k]
+    return np.interp(np.arange(n_minutes) / 60.0, np.arange(n_hours), hourly)
+
+
+@dataclasses.dataclass(frozen=True)
+class WeatherVariability:
+    """Per-episode OU offsets on the weather (module docstring).
+
+    Attributes:
+        dry_bulb_sigma_k: stationary standard deviation of the dry-bulb offset x [K].
+        dew_point_sigma_k: stationary standard deviation of the dew point's own offset y [K].
+        tau_h: correlation time of both processes [h].
+    """
+
+    dry_bulb_sigma_k: float = 1.0
+    dew_point_sigma_k: float = 1.0
+    tau_h: float = 24.0
+
+    def __post_init__(self) -> None:
+        for name in ("dry_bulb_sigma_k", "dew_point_sigma_k"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"WeatherVariability.{name} must be a finite number >= 0 [K], got {value!r}")
+        tau = self.tau_h
+        if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (math.isfinite(tau) and tau > 0):
+            raise ValueError(f"WeatherVariability.tau_h must be a finite number > 0 [h], got {tau!r}")
+
+    def perturbed_window(self, weather: Weather, first_minute: int, n_minutes: int,
+                         rng: np.random.Generator) -> Weather:
+        """The ``n_minutes`` minutes of ``weather`` from minute ``first_minute`` (wrapping around its
+        year, times running on), perturbed by one draw of the offsets from ``rng``."""
+        index = (first_minute + np.arange(n_minutes)) % len(weather)
+        dry_offset = ou_offsets(n_minutes, float(self.dry_bulb_sigma_k), float(self.tau_h), rng)
+        dew_offset = ou_offsets(n_minutes, float(self.dew_point_sigma_k), float(self.tau_h), rng)
+        dry_bulb = np.clip(weather.dry_bulb_c[index] + dry_offset, *DRY_BULB_RANGE_C)
+        dew_point = np.minimum(np.clip(weather.dew_point_c[index] + dry_offset + dew_offset, *DEW_POINT_RANGE_C),
+                               dry_bulb)
+        time = weather.time[index[0]] + np.arange(n_minutes) * _MINUTE
+        return Weather.from_dew_point(time, dry_bulb, dew_point, weather.pressure_pa[index],
+                                      source=f"{weather.source}, perturbed ({self})")
+
+
+def make_weather_variability(value: WeatherVariability | Mapping[str, Any] | None) -> WeatherVariability | None:
+    """The env option ``weather_variability``: None (off), a :class:`WeatherVariability`, or a dict of its fields."""
+    if value is None or isinstance(value, WeatherVariability):
+        return value
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - {field.name for field in dataclasses.fields(WeatherVariability)})
+        if unknown:
+            raise ValueError(f"weather_variability: unknown fields {unknown}; known: "
+                             f"{[field.name for field in dataclasses.fields(WeatherVariability)]}")
+        return WeatherVariability(**value)
+    raise TypeError(f"weather_variability must be None, a WeatherVariability or a dict of its fields, got {value!r}")
