@@ -78,6 +78,12 @@ def test_each_episode_draws_its_own_seeded_weather_and_the_plant_sees_it(env_id)
     assert np.array_equal(again, first) and [env.step([150.0, 150.0])[1] for _ in range(8)] == perturbed_run
     other, _ = env.reset(seed=2, options=options)
     assert other[dry_bulb] != first[dry_bulb]
+    for _ in range(96):
+        truncated = env.step([150.0, 150.0])[3]
+    assert truncated
+    with pytest.raises(gym.error.ResetNeeded, match="perturbed weather"):
+        for _ in range(20):  # stepping on past the end runs out of the episode's weather window
+            env.step([150.0, 150.0])
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP])
