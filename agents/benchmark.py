@@ -185,7 +185,7 @@ def _scored_rows(job: BenchmarkJob, make_controller: Any, config: BenchmarkConfi
 
 
 def _learning_curve(run_dir: Path, job: BenchmarkJob, config: BenchmarkConfig, timesteps: int) -> list[dict[str, Any]]:
-    """Rows of :data:`CURVE_COLUMNS`: each checkpoint of ``run_dir`` before the final model on ``days``."""
+    """Rows of :data:`CURVE_COLUMNS`: each checkpoint of ``run_dir`` before the final model on ``config.days``."""
     from agents.rl import load_agent
 
     checkpoints = sorted((path for path in run_dir.glob("rl_model_*_steps.zip")

@@ -132,16 +132,18 @@ def _target_lines(check: pd.DataFrame) -> list[str]:
     if check.empty:
         return lines + ["No algorithm was trained on both envs: the target cannot be checked.", ""]
     best = check.iloc[0]
-    if best["meets_target"]:
-        verdict = f"**Met** by {best['controller']}: IQM {_number(best['surrogate_iqm'])}, CI low {_number(best['surrogate_ci_low'])}."
-    else:
-        verdict = (f"**Not met.** The best surrogate-trained algorithm, {best['controller']}, has IQM "
-                   f"{_number(best['surrogate_iqm'])} (CI {_number(best['surrogate_ci_low'])} to "
-                   f"{_number(best['surrogate_ci_high'])}): {_number(TARGET_IQM - best['surrogate_iqm'])} short of "
-                   f"{TARGET_IQM}" + ("" if best["surrogate_ci_low"] > 0 else ", and its CI reaches 0 or below") + ".")
     failed = check.loc[~check["transfer_holds"], "controller"].tolist()
     transfer = ("The surrogate-trained IQM lies inside the truth-trained CI for every algorithm."
                 if not failed else f"The surrogate-trained IQM lies outside the truth-trained CI for {', '.join(failed)}.")
+    score = (f"{best['controller']}, the best surrogate-trained algorithm, has IQM {_number(best['surrogate_iqm'])} "
+             f"(CI {_number(best['surrogate_ci_low'])} to {_number(best['surrogate_ci_high'])})")
+    misses = []
+    if best["surrogate_iqm"] < TARGET_IQM:
+        misses.append(f"{_number(TARGET_IQM - best['surrogate_iqm'])} short of {TARGET_IQM}")
+    if best["surrogate_ci_low"] <= 0:
+        misses.append("its CI reaches 0 or below")
+    verdict = ("**Met**: " if not misses and not failed else "**Not met.** ") + score + (
+        f": {' and '.join(misses)}." if misses else ".")
     return lines + [verdict + " " + transfer, "", markdown_table(check.set_index("controller"), "controller",
                                                                 lambda value: str(bool(value)) if isinstance(value, (bool, np.bool_))
                                                                 else _number(value)), ""]

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -64,6 +65,13 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _agents_env_version(agents: Iterable[Any]) -> str:
     """The env version the agents were trained on (``v0`` without agents); SystemExit if they differ."""
     versions = {agent.env_id.rpartition("-")[2] for agent in agents if getattr(agent, "env_id", None)}
+    from agents.evaluation import ENV_VERSIONS
+
+    unknown = sorted(versions - set(ENV_VERSIONS))
+    if unknown:
+        names = [agent.name for agent in agents if agent.env_id.rpartition("-")[2] in unknown]
+        raise SystemExit(f"error: --agent: {', '.join(names)} trained on env version(s) {unknown}, "
+                         f"not one of {', '.join(ENV_VERSIONS)}")
     if len(versions) > 1:
         raise SystemExit(f"error: --agent: the agents were trained on different env versions {sorted(versions)}; "
                          "evaluate them separately, or pass --env-version")
@@ -436,7 +444,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.handler(args)
+        with warnings.catch_warnings():
+            # the commands' v0 defaults are chosen here, not by the user: Gymnasium's "a -v1 exists" is noise
+            warnings.filterwarnings("ignore", message=r".*CoolingTower\w*-v0 is out of date")
+            return args.handler(args)
     except (ValueError, TypeError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -27,6 +27,7 @@ import numpy as np
 
 from agents.baselines import REFERENCE_BASELINE, BASELINES, Controller, control_spec, make_baseline, to_env_action
 from agents.kpi import EpisodeLog, kpi_table, kpis
+from coolingtower_env.task import OBSERVATION_VERSIONS
 from coolingtower_env.files import atomic_write, atomic_write_text
 
 __all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "env_id", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
@@ -34,7 +35,7 @@ __all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "env_id", "evaluate_bas
 
 ENV_IDS: dict[str, str] = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
 """``--env`` choice -> Gymnasium id (both take the same kwargs)."""
-ENV_VERSIONS = ("v0", "v1")
+ENV_VERSIONS = tuple(OBSERVATION_VERSIONS)
 """Env versions (``--env-version``): the observation (:data:`coolingtower_env.task.OBSERVATION_VERSIONS`)."""
 
 

@@ -34,9 +34,9 @@ Default hyper-parameters (:data:`DEFAULT_HYPERPARAMS`, shared with rl-zoo3 via :
   the critic's targets are huge and PPO's value loss swamps the policy loss; VecNormalize
   adapts to the reward variant and preset without a hand-tuned scale, and its statistics are
   saved with the agent.
-- gamma 0.98 (a ~12 h horizon): the basin's time constant is 20-30 min and the price forecast
-  reaches 4 h, so a day-long horizon (0.99) adds variance without information; episodes are one
-  day and are truncated (bootstrapped), not terminated.
+- gamma 0.98 for the off-policy algorithms (a ~12 h horizon): the basin's time constant is 20-30 min
+  and the price forecast reaches 4 h; episodes are one day and are truncated (bootstrapped), not
+  terminated. PPO measured better with 0.99 (below).
 - PPO: 16 envs x 256 steps (43 simulated days per update), minibatches of 512, 10 epochs, gamma
   0.99 (PPO's own, overriding the 0.98 above), lr 3e-4 decaying linearly to 0 (rl-zoo3's
   ``lin_3e-4``), [64, 64], 2M steps. Tuned on CoolingTower-v1 (seed 1, 20-day score of
@@ -45,7 +45,9 @@ Default hyper-parameters (:data:`DEFAULT_HYPERPARAMS`, shared with rl-zoo3 via :
   16 x 256 / 512 / 0.99 gave 0.177, with the linear decay 0.39 (seeds 1 and 2) after 3M. Tried
   and worse at 1M steps: lr ``lin_1e-3`` (0.159), 20 epochs (0.176, and slower), an initial
   log-std of -1.5 (-27: with little exploration noise it never finds "fans off" on winter days
-  and runs the basin below 9 °C). 16 envs also halve the wall time per step against 8.
+  and runs the basin below 9 °C). 16 envs also halve the wall time per step against 8. The
+  minibatch of 512 divides the rollout for an even number of envs; with other ``--n-envs`` SB3
+  warns and trains the rest as a shorter minibatch.
 - SAC/TD3: one env, one update per step, learning starts after 10 days (960 steps), [64, 64]
   rather than SB3's [256, 256]: 12 inputs and 2 actions need no wider net, and an update is
   ~2.5x faster on one CPU thread (SAC with [64, 64] reached PPO's level on the evaluation days

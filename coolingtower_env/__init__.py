@@ -21,6 +21,7 @@ import gymnasium as gym  # noqa: E402
 from coolingtower_env.cooling_tower import CoolingTowerEnv, CoolingTowerVectorEnv  # noqa: E402
 from coolingtower_env.presets import PRESETS, TowerPreset, get_preset  # noqa: E402
 from coolingtower_env.simulation import Trajectory, simulate  # noqa: E402
+from coolingtower_env.task import OBSERVATION_VERSIONS  # noqa: E402
 from coolingtower_env.weather import Weather, load_weather  # noqa: E402
 
 __all__ = ["PRESETS", "TowerPreset", "Trajectory", "Weather", "get_preset", "load_weather", "simulate",
@@ -33,7 +34,7 @@ def _register() -> None:
     # A string entry point: coolingtower_env never imports surrogates (which builds on it).
     surrogate = ("surrogates.surrogate_env:CoolingTowerSurrogateEnv",
                  "surrogates.surrogate_env:CoolingTowerSurrogateVectorEnv")
-    for version in ("v0", "v1"):
+    for version in OBSERVATION_VERSIONS:
         observation = {} if version == "v0" else {"observation": version}
         for name, (entry, vector_entry), kwargs in (("CoolingTower", truth, {}),
                                                      ("CoolingTowerDiscrete", truth, {"discrete": True}),

@@ -156,10 +156,9 @@ class CoolingTowerEnv(gym.Env):
     def step(self, action):
         fan_kw, clipped = self.task.fan_power_kw(action)
         task = self.task
-        if self._episode is not None and (self._minute - self._episode.first_minute + task.control_minutes
-                                          >= len(self._episode.pressure_pa)):
-            raise gym.error.ResetNeeded("the episode's perturbed weather (weather_variability) ends here: "
-                                        "call reset() after the episode is truncated")
+        if self._episode is not None and self._steps >= task.episode_steps:
+            raise gym.error.ResetNeeded("the episode was truncated and its perturbed weather (weather_variability) "
+                                        "ends with it: call reset()")
         temp, heat, flow, excess_ks, violation_ks, rate = self._advance_plant(fan_kw)
         result = task.step_result(self._minute, fan_kw, bool(clipped), temp, heat, flow,
                                   excess_ks, violation_ks, rate)

@@ -37,9 +37,9 @@ _MINUTE = np.timedelta64(1, "m")
 
 def ou_offsets(n_minutes: int, sigma: float, tau_h: float, rng: np.random.Generator) -> np.ndarray:
     """One stationary Ornstein-Uhlenbeck path (std ``sigma``, correlation time ``tau_h`` hours) over
-    ``n_minutes`` minutes, float64: sampled every hour, the resolution of TMY3 and EPW weather, and
-    interpolated linearly to minutes as the weather itself is (minute-wise white-noise steps would
-    add a jitter that weather has not). Zeros if ``sigma`` is 0 (drawing nothing)."""
+    ``n_minutes`` minutes, float64: sampled every 60 minutes from the first (the step of TMY3 and EPW
+    weather) and interpolated linearly in between, as the weather itself is (minute-wise white-noise
+    steps would add a jitter that weather has not). Zeros if ``sigma`` is 0 (drawing nothing)."""
     if sigma == 0.0:
         return np.zeros(n_minutes)
     n_hours = -(-n_minutes // 60) + 1

@@ -57,7 +57,8 @@ def weather_columns(weather: Weather) -> dict[str, np.ndarray]:
     return columns
 
 
-_weather_columns = functools.lru_cache(maxsize=8)(weather_columns)  # a weather year's, computed once
+cached_weather_columns = functools.lru_cache(maxsize=8)(weather_columns)
+""":func:`weather_columns` computed once per weather (a year's)."""
 
 
 def column_features(fan_power_kw: np.ndarray, columns: dict[str, np.ndarray], row: np.ndarray,
@@ -80,7 +81,8 @@ def weather_features(fan_power_kw: np.ndarray, weather: Weather, minute_index: n
 
     ``minute_index`` wraps around the weather year (as datagen does); returns (..., n_features).
     """
-    return column_features(fan_power_kw, _weather_columns(weather), np.asarray(minute_index) % len(weather), input_set)
+    return column_features(fan_power_kw, cached_weather_columns(weather), np.asarray(minute_index) % len(weather),
+                           input_set)
 
 
 def _minute_of_day(frame: pd.DataFrame) -> np.ndarray:

@@ -47,7 +47,7 @@ from coolingtower_env.cooling_tower import CoolingTowerEnv, CoolingTowerVectorEn
 from coolingtower_env.presets import P_THERMAL_MASS
 from coolingtower_env.task import EPISODE_HISTORY_MINUTES, EpisodeWeather, TowerTask
 from surrogates.checkpoint import load
-from surrogates.features import column_features, weather_columns
+from surrogates.features import cached_weather_columns, column_features, weather_columns
 from surrogates.lstm_kernel import kernel_scales, kernel_weights, lstm_minute
 from surrogates.models import RecurrentSurrogate
 
@@ -289,7 +289,10 @@ class SurrogatePlant:
         self.flag_bounds = {name: flag_bounds(bounds) for name, bounds in self.training_ranges.items()}
         self.basin_range_c = np.array(self.flag_bounds["basin_temp"])
         self.weather_flags = self._weather_flags(task.weather)
-        self.columns = weather_columns(task.weather)
+        self.columns = cached_weather_columns(task.weather)
+        if task.weather_variability is not None and self.model.history_minutes > EPISODE_HISTORY_MINUTES:
+            raise ValueError(f"the model's history ({self.model.history_minutes} min) is longer than an episode "
+                             f"window's ({EPISODE_HISTORY_MINUTES} min): weather_variability cannot warm it up")
         # with weather_variability: per tower its episode's window (set_episodes), stacked as the truth's vector env
         self._stacked: tuple[dict[str, np.ndarray], np.ndarray, np.ndarray] | None = None
         self._first_minute = np.zeros(num_envs, dtype=np.int64)
@@ -305,9 +308,6 @@ class SurrogatePlant:
 
     def set_episodes(self, index: np.ndarray, episodes: Sequence[EpisodeWeather]) -> None:
         """Towers ``index`` run in these perturbed episode windows (the task's ``weather_variability``) from now on."""
-        if self.model.history_minutes > EPISODE_HISTORY_MINUTES:
-            raise ValueError(f"the model's history ({self.model.history_minutes} min) is longer than an episode "
-                             f"window's ({EPISODE_HISTORY_MINUTES} min): weather_variability cannot warm it up")
         if self._stacked is None:
             towers, window = len(self._first_minute), len(episodes[0].pressure_pa)
             self._stacked = ({name: np.empty((towers, window)) for name in weather_columns(episodes[0].weather)},

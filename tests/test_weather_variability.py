@@ -81,9 +81,8 @@ def test_each_episode_draws_its_own_seeded_weather_and_the_plant_sees_it(env_id)
     for _ in range(96):
         truncated = env.step([150.0, 150.0])[3]
     assert truncated
-    with pytest.raises(gym.error.ResetNeeded, match="perturbed weather"):
-        for _ in range(20):  # stepping on past the end runs out of the episode's weather window
-            env.step([150.0, 150.0])
+    with pytest.raises(gym.error.ResetNeeded, match="truncated and its perturbed weather"):
+        env.step([150.0, 150.0])  # the episode's weather window ends with the episode
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.NEXT_STEP])
@@ -97,8 +96,11 @@ def test_native_vector_env_with_variability_equals_sync_vector_env_bit_for_bit(e
     rng = np.random.default_rng(3)
     for step in range(2 * 96 + 5):
         actions = rng.uniform(0.0, 250.0, (3, 2)).astype(np.float32)
-        (obs_n, reward_n, _, end_n, _), (obs_s, reward_s, _, end_s, _) = native.step(actions), sync.step(actions)
+        (obs_n, reward_n, _, end_n, info_n), (obs_s, reward_s, _, end_s, info_s) = native.step(actions), sync.step(actions)
         assert np.array_equal(obs_n, obs_s) and np.array_equal(reward_n, reward_s) and np.array_equal(end_n, end_s), step
+        for key in ("basin_temp_c", "heat_rejection_w", "air_flow_kg_s"):  # the plant's own numbers, where present
+            if key in info_s:
+                assert np.array_equal(info_n[key], info_s[key].astype(np.float64)), (step, key)
 
 
 @pytest.mark.parametrize("value, error, message", [
