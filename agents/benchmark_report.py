@@ -32,8 +32,18 @@ __all__ = ["write_report"]
 _COLORS = {"truth": "tab:blue", "surrogate": "tab:orange"}
 
 
-def _number(value: float) -> str:
+def _number(value: float | str) -> str:
+    if isinstance(value, str):
+        return value
     return f"{value:,.3f}" if abs(value) < 10 else f"{value:,.0f}"
+
+
+def _by_run(frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame`` indexed "controller (train env)", its integer ``runs`` as text (not 5.000)."""
+    labelled = frame.assign(label=frame["controller"] + " (" + frame["train_env"] + ")")
+    if "runs" in labelled:
+        labelled["runs"] = labelled["runs"].astype(int).astype(str)
+    return labelled.drop(columns=["controller", "train_env"]).set_index("label")
 
 
 def _save(figure: Any, path: Path) -> None:
@@ -123,6 +133,16 @@ def _wall_times(out: Path, scores: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _whole_run(out: Path) -> str:
+    """The benchmark call's wall time and workers (run_info.json), or nothing if it is missing."""
+    path = out / "run_info.json"
+    if not path.is_file():
+        return ""
+    info = json.loads(path.read_text(encoding="utf-8"))
+    return (f"The whole benchmark: {info['wall_s']:,.0f} s ({info['wall_s'] / 60:.1f} min) of wall time for "
+            f"{info['jobs_computed']} jobs on {info['workers']} workers ({info['executor']}). ")
+
+
 def _target_lines(check: pd.DataFrame) -> list[str]:
     """The target's section: met or not, and by how much, from :func:`agents.benchmark_stats.target_check`."""
     lines = ["## Target", "",
@@ -166,7 +186,7 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
     atomic_write({out / "scores.csv": lambda temp: scores.to_csv(temp, index=False),
                   out / "aggregates.csv": lambda temp: aggregates.to_csv(temp, index=False)})
     _iqm_figure(aggregates, out / "iqm.png")
-    _profile_figure(scores, out / "performance_profile.png")
+    _profile_figure(training, out / "performance_profile.png")  # the training climate only, as its title says
     _curve_figure(curve_scores, out / "learning_curves.png")
 
     lines = ["# Controller benchmark", "",
@@ -180,13 +200,14 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
                   f"Best rule: {best} ({_number(best_total)}); MPC: {_number(mpc_total)} (reward totals, EUR)."
                   + ("" if mpc_total > best_total else " **The MPC does not beat the best rule here (a cheap "
                      "MPC?): the score scale is reversed.**"), "",
-                  markdown_table(aggregates[aggregates["climate"] == climate].drop(columns="climate")
-                                 .set_index(["controller", "train_env"]), "controller, train env", _number), ""]
+                  markdown_table(_by_run(aggregates[aggregates["climate"] == climate].drop(columns="climate")),
+                                 "controller (train env)", _number), ""]
     lines += _target_lines(target_check(aggregates[aggregates["climate"] == TRAINING_CLIMATE]))
     lines += ["## Surrogate-trained vs truth-trained", "",
               "P(a surrogate-trained run scores above a truth-trained run of the same algorithm), ties half:", "",
               markdown_table(improvement.set_index("controller"), "controller", _number), "",
               "## Wall time", "",
+              _whole_run(out) +
               f"Total over the runs: {walls['wall_s'].sum():,.0f} s of job time "
               f"(training {walls['train_s'].sum():,.0f} s); per run:", "",
               markdown_table(walls.set_index("run"), "run", _number), "",
