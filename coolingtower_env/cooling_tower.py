@@ -130,8 +130,7 @@ class CoolingTowerEnv(gym.Env):
         if self._episode is None:
             dry_bulb, hum_ratio, pressure = (array[minute] for array in self._weather_arrays)
         else:
-            weather, row = self._episode.weather, minute - self._episode.first_minute
-            dry_bulb, hum_ratio, pressure = weather.dry_bulb_c[row], weather.hum_ratio[row], weather.pressure_pa[row]
+            dry_bulb, hum_ratio, pressure = self._episode.inlet_weather(minute)
         if temp is None:
             temp = physics.steady_basin_temp_c(mid_w, mid_w, dry_bulb, hum_ratio, pressure,
                                                self.task.process_heat_w, self.task.params)
@@ -145,13 +144,13 @@ class CoolingTowerEnv(gym.Env):
 
     def _exogenous(self) -> np.ndarray | None:
         """The current minute's row of the episode's perturbed exogenous table; None: the year's."""
-        return None if self._episode is None else self._episode.obs_table[self._minute - self._episode.first_minute]
+        return None if self._episode is None else self._episode.obs_table[self._episode.row(self._minute)]
 
     def _weather_tables(self) -> tuple[np.ndarray, np.ndarray, int]:
         """(inlet-air table, pressure [Pa], the current minute's row in them): the episode's or the year's."""
         if self._episode is None:
             return self.task.air_table, self.task.pressure_pa, self._minute
-        return self._episode.air_table, self._episode.pressure_pa, self._minute - self._episode.first_minute
+        return self._episode.air_table, self._episode.weather.pressure_pa, self._episode.row(self._minute)
 
     def step(self, action):
         fan_kw, clipped = self.task.fan_power_kw(action)
@@ -295,7 +294,7 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         generator, as the single env does) into the stacked tables; returns their start (T_db, W, p)."""
         episodes = [self.task.episode_weather(int(start), self._rngs[i]) for i, start in zip(index, minute)]
         if self._stacked is None:
-            window = len(episodes[0].pressure_pa)
+            window = episodes[0].n_minutes
             self._stacked = (np.empty((self.num_envs, window, 2)), np.empty((self.num_envs, window)),
                              np.empty((self.num_envs, window, episodes[0].obs_table.shape[1]), dtype=np.float32))
         air, pressure, exogenous = self._stacked
@@ -303,9 +302,8 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         for j, (i, episode) in enumerate(zip(index, episodes)):
             self._episodes[i] = episode
             self._first_minute[i] = episode.first_minute
-            air[i], pressure[i], exogenous[i] = episode.air_table, episode.pressure_pa, episode.obs_table
-            row = minute[j] - episode.first_minute
-            start[:, j] = episode.weather.dry_bulb_c[row], episode.weather.hum_ratio[row], episode.pressure_pa[row]
+            air[i], pressure[i], exogenous[i] = episode.air_table, episode.weather.pressure_pa, episode.obs_table
+            start[:, j] = episode.inlet_weather(minute[j])
         return start[0], start[1], start[2]
 
     def _exogenous(self, index: np.ndarray) -> np.ndarray | None:

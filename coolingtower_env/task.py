@@ -130,8 +130,21 @@ class EpisodeWeather(NamedTuple):
     first_minute: int
     weather: Weather
     air_table: np.ndarray
-    pressure_pa: np.ndarray
     obs_table: np.ndarray
+
+    @property
+    def n_minutes(self) -> int:
+        """Minutes in the window."""
+        return len(self.weather)
+
+    def row(self, minute):
+        """Row(s) of weather minute index/indices ``minute`` in the window's tables."""
+        return minute - self.first_minute
+
+    def inlet_weather(self, minute: int) -> tuple[float, float, float]:
+        """(dry bulb [°C], humidity ratio [kg/kg_da], pressure [Pa]) at weather minute ``minute``."""
+        row = self.row(minute)
+        return self.weather.dry_bulb_c[row], self.weather.hum_ratio[row], self.weather.pressure_pa[row]
 
 
 class StepResult(NamedTuple):
@@ -358,8 +371,7 @@ class TowerTask:
         window = self.weather_variability.perturbed_window(self.weather, first, n_minutes, rng)
         obs_table = self.obs_table[(first + np.arange(n_minutes)) % len(self.weather)]  # prices and time as the year's
         _fill_weather_columns(obs_table, window, self.observation_version, wrap=False)
-        return EpisodeWeather(first, window, inlet_air_table(window, self.preset),
-                              np.ascontiguousarray(window.pressure_pa), obs_table)
+        return EpisodeWeather(first, window, inlet_air_table(window, self.preset), obs_table)
 
     # -- observations -------------------------------------------------------------------------
     def observe(self, minute, basin_temp_c, rate_k_s, exogenous: np.ndarray | None = None) -> np.ndarray:

@@ -309,7 +309,7 @@ class SurrogatePlant:
     def set_episodes(self, index: np.ndarray, episodes: Sequence[EpisodeWeather]) -> None:
         """Towers ``index`` run in these perturbed episode windows (the task's ``weather_variability``) from now on."""
         if self._stacked is None:
-            towers, window = len(self._first_minute), len(episodes[0].pressure_pa)
+            towers, window = len(self._first_minute), episodes[0].n_minutes
             self._stacked = ({name: np.empty((towers, window)) for name in weather_columns(episodes[0].weather)},
                              np.empty((towers, window, 2)), np.empty((towers, window), dtype=np.int64))
         columns, air, flags = self._stacked
