@@ -65,21 +65,21 @@ def _act_grad(y: torch.Tensor, sigmoid: bool) -> torch.Tensor:
     return y * (1.0 - y) if sigmoid else 1.0 - y * y
 
 
-def _forward_cell(gates: torch.Tensor, cell_prev: torch.Tensor, cell_out: torch.Tensor, act_cell_out: torch.Tensor,
-                  units: int, sigmoid: bool) -> torch.Tensor:
-    """Activate the pre-activations in ``gates`` (B, 4U) in place, write cell and act(cell); return h (B, U).
+def _forward_cell(layer: "_MinuteViews", k: int, sigmoid: bool) -> torch.Tensor:
+    """Activate minute k's pre-activations of ``layer`` in place, write its cell and act(cell); return h (B, U).
 
     h is returned contiguous: the callers copy it into their strided input rows, which is ~15x
     cheaper (measured) than letting the multiplication write there.
     """
+    gates, (i, f, g, o) = layer.gates[k], layer.split[k]
     if sigmoid:
         gates.sigmoid_()
     else:
-        cell_input = gates[:, 2 * units:3 * units].clone()
+        cell_input = g.clone()
         gates.sigmoid_()
-        torch.tanh(cell_input, out=gates[:, 2 * units:3 * units])
-    i, f, g, o = gates.split(units, dim=1)
-    torch.addcmul(f * cell_prev, i, g, out=cell_out)
+        torch.tanh(cell_input, out=g)
+    cell_out, act_cell_out = layer.cells[k + 1], layer.act[k]
+    torch.mul(f, layer.cells[k], out=cell_out).addcmul_(i, g)
     (torch.sigmoid if sigmoid else torch.tanh)(cell_out, out=act_cell_out)
     return o * act_cell_out
 
@@ -121,8 +121,24 @@ class _Buffers:
         self.inputs1 = like.new_zeros(n_minutes, batch, n_inputs1 + units)
         self.inputs2 = like.new_zeros(n_minutes + 1, batch, 2 * units + 1)
         self.inputs2[:, :, units] = 1.0
+        # per-minute views, made once per buffer set: slicing at every minute costs ~10 % of an evaluation
+        self.layer1 = _MinuteViews(self.inputs1, self.gates1, self.cells1, self.act1, units)
+        self.layer2 = _MinuteViews(self.inputs2, self.gates2, self.cells2, self.act2, units)
+        self.hidden1_in_layer2 = self.inputs2[:, :, :units].unbind(0)
+        self.hidden1_prev = self.inputs1[:, :, n_inputs1:].unbind(0)
+        self.hidden2 = self.inputs2[:, :, units + 1:].unbind(0)
+        self.fed = self.inputs1[:, :, n_inputs1 - 1].unbind(0)  # PhyLSTM_WF's fed-back T_b (with feedback)
         self.key: tuple = ()
         self.generation = 0
+
+
+class _MinuteViews:
+    """One layer's buffers as per-minute views: input rows, gates (and i, f, g, o), cells, act(cell)."""
+
+    def __init__(self, inputs: torch.Tensor, gates: torch.Tensor, cells: torch.Tensor, act: torch.Tensor,
+                 units: int) -> None:
+        self.inputs, self.gates, self.cells, self.act = inputs.unbind(0), gates.unbind(0), cells.unbind(0), act.unbind(0)
+        self.split = [row.split(units, dim=1) for row in self.gates]
 
 
 _POOL: collections.OrderedDict[tuple, _Buffers] = collections.OrderedDict()
@@ -195,7 +211,6 @@ class TwoLayerUnroll(torch.autograd.Function):
         n_inputs1 = weight1.shape[0] - units
         buffers = _checkout(n_minutes, batch, n_inputs1, units, features)
         # gates hold the pre-activations, then (in place) the activations; cells row k + 1 is minute k
-        gates1, gates2, cells1, cells2 = buffers.gates1, buffers.gates2, buffers.cells1, buffers.cells2
         inputs1, inputs2 = buffers.inputs1, buffers.inputs2
         # z-scored straight into the input rows: ~4x cheaper than normalising, transposing and copying
         torch.sub(features.transpose(0, 1), feature_mean, out=inputs1[:, :, :n_features]).div_(feature_std)
@@ -207,21 +222,21 @@ class TwoLayerUnroll(torch.autograd.Function):
             torch.sub(measured_prev[:known], spec.temp_mean_c, out=fed_column[:known]).div_(spec.temp_std_k)
         first = spec.warmup - 1  # the first minute whose T_b is used (as the previous one of the first prediction)
         temps = features.new_empty(n_minutes, batch)
+        layer1, layer2, hidden2 = buffers.layer1, buffers.layer2, buffers.hidden2
         for k in range(n_minutes):
-            torch.mm(inputs1[k], weight1, out=gates1[k])
-            hidden1 = _forward_cell(gates1[k], cells1[k], cells1[k + 1], buffers.act1[k], units, spec.sigmoid)
-            inputs2[k, :, :units] = hidden1
+            torch.mm(layer1.inputs[k], weight1, out=layer1.gates[k])
+            hidden1 = _forward_cell(layer1, k, spec.sigmoid)
+            buffers.hidden1_in_layer2[k].copy_(hidden1)
             if k + 1 < n_minutes:
-                inputs1[k + 1, :, n_inputs1:] = hidden1
-            torch.mm(inputs2[k], weight2, out=gates2[k])
-            inputs2[k + 1, :, units + 1:] = _forward_cell(gates2[k], cells2[k], cells2[k + 1], buffers.act2[k], units,
-                                                          spec.sigmoid)
+                buffers.hidden1_prev[k + 1].copy_(hidden1)
+            torch.mm(layer2.inputs[k], weight2, out=layer2.gates[k])
+            hidden2[k + 1].copy_(_forward_cell(layer2, k, spec.sigmoid))
             if steps_feed_back and k >= first:
-                out = torch.addmv(head_bias, inputs2[k + 1, :, units + 1:], head_weight)
+                out = torch.addmv(head_bias, hidden2[k + 1], head_weight)
                 fed = temps[k - 1] if k > spec.warmup else measured_prev[k]
                 torch.add(fed, out, alpha=spec.head_scale, out=temps[k])
                 if k + 1 < n_minutes and k + 1 > spec.warmup:  # this prediction is the next minute's input
-                    torch.sub(temps[k], spec.temp_mean_c, out=fed_column[k + 1]).div_(spec.temp_std_k)
+                    torch.sub(temps[k], spec.temp_mean_c, out=buffers.fed[k + 1]).div_(spec.temp_std_k)
         if not steps_feed_back:  # the head of every used minute at once
             out = torch.addmv(head_bias, inputs2[first + 1:, :, units + 1:].reshape(-1, units), head_weight)
             base = measured_prev[first:] if spec.feedback else spec.temp_mean_c
@@ -250,7 +265,6 @@ class TwoLayerUnroll(torch.autograd.Function):
         compiled = spec.compiled_backward and grad_used_temps.device.type == "cpu"
         layer1 = _Layer(buffers.gates1, buffers.act1, buffers.cells1, compiled)
         layer2 = _Layer(buffers.gates2, buffers.act2, buffers.cells2, compiled)
-        inputs1, inputs2 = buffers.inputs1, buffers.inputs2
         weight2_t, weight_rec1_t = weight2.t(), weight1[n_inputs1:].t()
         weight_fb = weight1[n_features + 1] if spec.feedback else None
         grad_out = grad_used_temps * spec.head_scale  # d loss / d out_k of the used minutes, k >= first
@@ -261,24 +275,25 @@ class TwoLayerUnroll(torch.autograd.Function):
         if ctx.needs_input_grad[0]:
             grad_features = grad_out.new_empty(n_minutes, batch, n_features)
         dh1_next = dh2_next = grad_out.new_zeros(batch, units)
+        inputs1_rows, inputs2_rows, hidden2 = buffers.layer1.inputs, buffers.layer2.inputs, buffers.hidden2
         for k in range(n_minutes - 1, -1, -1):
             dh2 = dh2_next
             if k >= first:
-                grad_head.addmv_(inputs2[k + 1, :, units + 1:].t(), grad_out[k - first])
+                grad_head.addmv_(hidden2[k + 1].t(), grad_out[k - first])
                 dh2 = torch.addr(dh2_next, grad_out[k - first], head_weight)
             dz2 = layer2.backward_step(k, dh2, spec.sigmoid)
-            grad_weight2.addmm_(inputs2[k].t(), dz2)
+            grad_weight2.addmm_(inputs2_rows[k].t(), dz2)
             # one product gives layer 2's input gradient (dh1) and its recurrent one (dh2 of minute k - 1)
             dh_inputs2 = dz2 @ weight2_t
             dz1 = layer1.backward_step(k, dh_inputs2[:, :units] + dh1_next, spec.sigmoid)
-            grad_weight1.addmm_(inputs1[k].t(), dz1)
+            grad_weight1.addmm_(inputs1_rows[k].t(), dz1)
             dh1_next, dh2_next = dz1 @ weight_rec1_t, dh_inputs2[:, units + 1:]
             if grad_features is not None:
                 torch.mm(dz1, weight1[:n_features].t(), out=grad_features[k])
             if spec.feedback and spec.free_run and k > spec.warmup:
                 # T_b_{k-1} was minute k's fed-back input: T_b_k = T_b_{k-1} + s out_k, and z1_k's feedback term
-                grad_out[k - 1 - first].add_(grad_out[k - first]).addmv_(dz1, weight_fb,
-                                                                        alpha=spec.head_scale / spec.temp_std_k)
+                grad_out[k - 1 - first].add_(grad_out[k - first]).addmv_(
+                    dz1, weight_fb, alpha=spec.head_scale / spec.temp_std_k)
         if grad_features is not None:
             grad_features = grad_features.transpose(0, 1) / feature_std
         grads = (grad_features, None, None, grad_weight1, grad_weight2, grad_head, grad_out.sum().reshape(1), None,

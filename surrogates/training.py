@@ -72,6 +72,11 @@ class TrainingConfig:
     windows costs ~0.1 s of one core here with the fused engine (``scripts/bench.py``). ``torch.optim.LBFGS`` checks ``max_eval`` between iterations, so its last line search
     may add a few evaluations.
 
+    ``lbfgs_snapshot_evaluations``: smaller L-BFGS budgets at which a copy of the weights is kept
+    (``TrainingResult.lbfgs_snapshots``), so that one run answers what each budget of the ladder
+    gives. L-BFGS then runs in chunks up to each budget; its state carries over, so the path is
+    the one of a single run, but each resumed chunk re-evaluates its start point once (counted).
+
     Early stopping of Adam (off when ``adam_plateau_window`` is 0, the paper's fixed budget):
     the mean loss of each block of ``adam_plateau_window`` iterations is compared with the best
     block so far; after ``adam_plateau_patience`` blocks in a row without a relative improvement
@@ -97,6 +102,7 @@ class TrainingConfig:
     adam_plateau_window: int = 0
     adam_plateau_patience: int = 4
     adam_plateau_min_improvement: float = 0.005
+    lbfgs_snapshot_evaluations: tuple[int, ...] = ()
     seed: int = 0
     torch_threads: int | None = 1
     device: str = "cpu"
@@ -116,6 +122,11 @@ class TrainingConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"TrainingConfig.{name} must be a finite number >= 0, got {value!r}")
+        snapshots = self.lbfgs_snapshot_evaluations
+        if (not isinstance(snapshots, tuple) or any(isinstance(n, bool) or not isinstance(n, numbers.Integral)
+                                                    or not 0 < n < self.lbfgs_max_evaluations for n in snapshots)):
+            raise ValueError("TrainingConfig.lbfgs_snapshot_evaluations must be a tuple of ints in (0, "
+                             f"lbfgs_max_evaluations={self.lbfgs_max_evaluations}), got {snapshots!r}")
         if self.training_mode not in TRAINING_MODES:
             raise ValueError(f"TrainingConfig.training_mode must be one of {TRAINING_MODES}, got {self.training_mode!r}")
         if self.training_mode == "free_run" and self.adam_plateau_window:
@@ -137,6 +148,8 @@ class TrainingResult:
     """Per optimiser step (Adam iteration or L-BFGS loss evaluation): phase and loss terms.
 
     loss = data_mse_k2 + physics_weight * physics_mse + L2 term; seconds per phase are wall time.
+    ``lbfgs_snapshots``: the weights (state dict) after each budget of
+    ``TrainingConfig.lbfgs_snapshot_evaluations``, by that budget.
     """
 
     phase: list[str]
@@ -145,6 +158,7 @@ class TrainingResult:
     physics_mse_k2_per_min2: list[float]
     adam_seconds: float = 0.0
     lbfgs_seconds: float = 0.0
+    lbfgs_snapshots: dict[int, dict[str, torch.Tensor]] = dataclasses.field(default_factory=dict)
 
     @property
     def adam_seconds_per_iteration(self) -> float:
@@ -369,7 +383,18 @@ def train_model(model: SurrogateModel, frame: pd.DataFrame, config: TrainingConf
             return loss
 
         started = time.perf_counter()
-        lbfgs.step(closure)
+        converged = False
+        for budget in sorted({*config.lbfgs_snapshot_evaluations, config.lbfgs_max_evaluations}):
+            remaining = budget - result.phase.count("lbfgs")
+            # remaining <= 0: torch's last line search overshot a small step of the ladder
+            if remaining > 0 and not converged:
+                lbfgs.param_groups[0].update(max_iter=remaining, max_eval=remaining)
+                lbfgs.step(closure)
+                # a chunk that ends short of its budget met a tolerance: a single run would have stopped too
+                converged = result.phase.count("lbfgs") < budget
+            if budget in config.lbfgs_snapshot_evaluations:
+                result.lbfgs_snapshots[budget] = {name: value.detach().to("cpu", copy=True)
+                                                  for name, value in model.state_dict().items()}
         result.lbfgs_seconds = time.perf_counter() - started
     bar.close()
     model.to("cpu")  # rollouts, the env and checkpoints work on CPU tensors

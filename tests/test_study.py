@@ -14,7 +14,8 @@ import pandas as pd
 import pytest
 
 from coolingtower_env.datagen import load_dataset
-from surrogates.study import MODELS, QUICK_CONFIG, StudyJob, job_path, run_job, run_study, study_days, study_jobs
+from surrogates.study import (FULL_CONFIG, MODELS, QUICK_CONFIG, StudyJob, job_path, lbfgs_ladder, run_job, run_study,
+                              study_days, study_jobs)
 
 DAY = 1440
 
@@ -111,6 +112,26 @@ def test_job_json_records_timings_and_losses(quick_study):
     teacher_forced = [run_job(StudyJob(model, 1, fold), pd.DataFrame(), QUICK_CONFIG, out)["training"]["adam_iterations"]
                       for model in ("nn", "phynn", "lstm", "phylstm_wof", "phylstm_wf") for fold in (0, 1)]
     assert min(teacher_forced) < QUICK_CONFIG.adam_iterations and max(teacher_forced) <= QUICK_CONFIG.adam_iterations
+
+
+def test_every_job_reports_the_halves_of_its_lbfgs_budget(quick_study):
+    """results_by_budget.csv: the validation errors after 1, 2, 5 and 10 L-BFGS evaluations of each
+    trained job (weights kept during its one run); the full budget's rows are results.csv's."""
+    assert lbfgs_ladder(1000) == (125, 250, 500) == FULL_CONFIG.lbfgs_snapshot_evaluations
+    assert lbfgs_ladder(4000) == (500, 1000, 2000) and lbfgs_ladder(1) == () and lbfgs_ladder(0) == ()
+    out, table = quick_study
+    ladder = pd.read_csv(out / "results_by_budget.csv")
+    assert list(ladder.columns) == ["model", "period_months", "fold", "lbfgs_evaluations", "horizon_min", "mae_k",
+                                    "soc_mae"]
+    assert set(ladder["model"]) == set(MODELS) - {"greybox"}  # GreyBox has no L-BFGS
+    assert ladder.groupby(["model", "fold", "horizon_min"])["lbfgs_evaluations"].apply(sorted).map(
+        lambda budgets: budgets == [1, 2, 5, 10]).all()
+    full = ladder[ladder["lbfgs_evaluations"] == 10].drop(columns="lbfgs_evaluations").reset_index(drop=True)
+    trained = table[table["model"] != "greybox"].reset_index(drop=True)
+    pd.testing.assert_frame_equal(full, trained[list(full.columns)], check_dtype=False)
+    # the budgets give different models: the errors move along the ladder
+    spread = ladder.groupby(["model", "fold", "horizon_min"])["mae_k"].agg(lambda mae: mae.max() - mae.min())
+    assert (spread > 0).mean() > 0.5
 
 
 def test_second_run_recomputes_nothing(quick_study):
@@ -223,3 +244,32 @@ def test_study_command_writes_the_report_with_every_figure(quick_study, capsys):
     for name in ("mae_box_plots", "mae_24h_vs_training_period", "training_loss", "soc_mae", "flexibility_region"):
         assert (out / "figures" / f"{name}.png").read_bytes()[:4] == b"\x89PNG", name
         assert f"figures/{name}.png" in report, name
+
+
+def test_the_report_checks_each_doubling_of_the_lbfgs_budget(quick_study, tmp_path):
+    """The budget-check section reads every verdict at each budget of results_by_budget.csv and flags
+    those that change on the last doubling; here PhyLSTM_WF is made the worst model at 5 evaluations."""
+    from surrogates.study.report import write_report
+
+    out, _ = quick_study
+    copy = tmp_path / "study"
+    shutil.copytree(out, copy)
+    ladder = pd.read_csv(copy / "results_by_budget.csv")
+    at_five = (ladder["model"] == "phylstm_wf") & (ladder["lbfgs_evaluations"] == 5)
+    ladder.loc[at_five, "mae_k"] = 99.0
+    ladder.to_csv(copy / "results_by_budget.csv", index=False)
+    report = write_report(copy).read_text()
+    section = report.split("## Budget check")[1].split("\n## ")[0]
+    claims = section.split("### Claims")[1].split("###")[0]
+    assert "| claim (paper) | L-BFGS 1 | L-BFGS 2 | L-BFGS 5 | L-BFGS 10 | changes from 5 to 10 |" in claims
+    lowest = [line for line in claims.splitlines() if "lowest error of the 5 models, 1 h" in line]
+    full_verdict = "yes" if "| 1 h | 1 |" in report else "**no**"  # PhyLSTM_WF's rank at the full budget
+    assert lowest[0].endswith(f"| **no** | {full_verdict} | {'**yes**' if full_verdict == 'yes' else 'no'} |")
+    rankings = section.split("### Rankings")[1].split("###")[0]
+    one_hour = [line for line in rankings.splitlines() if line.startswith("| 1-month | 1 h |")][0]
+    assert one_hour.split(" | ")[4].endswith("< phylstm_wf") and one_hour.endswith("| **yes** |")
+    flagged = section.count("| **yes** |")
+    assert f"**{flagged} of " in section
+    # the mean MAEs at the full budget are the main tables'
+    means = pd.read_csv(copy / "results.csv").query("model == 'lstm' and horizon_min == 60")["mae_k"].mean()
+    assert f"| lstm | 1 h |" in section and f"{means:.4f} |" in section.split("| lstm | 1 h |")[1].splitlines()[0]

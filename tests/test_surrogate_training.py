@@ -141,6 +141,33 @@ def test_plateau_rule_stops_adam_on_a_flat_loss_and_is_refused_in_free_run(frame
         TrainingConfig(training_mode="free_run", adam_plateau_window=50)
 
 
+def test_lbfgs_snapshots_are_the_weights_of_the_smaller_budgets_on_one_path(frame):
+    """A run with snapshots at 6 and 12 evaluations follows the path of a single run (each resumed
+    chunk re-evaluates its start point once), and its snapshot at 6 is a 6-evaluation run's weights."""
+    budget = TINY | dict(lbfgs_max_evaluations=18)
+    _, single = fit("LSTM", frame, config=TrainingConfig(**budget))
+    _, laddered = fit("LSTM", frame, config=TrainingConfig(**budget, lbfgs_snapshot_evaluations=(6, 12)))
+    six, six_result = fit("LSTM", frame, config=TrainingConfig(**(TINY | dict(lbfgs_max_evaluations=6))))
+    assert sorted(laddered.lbfgs_snapshots) == [6, 12]
+    for name, weights in six.state_dict().items():
+        assert torch.equal(laddered.lbfgs_snapshots[6][name], weights), name
+    assert any(not torch.equal(laddered.lbfgs_snapshots[6][name], weights)
+               for name, weights in laddered.lbfgs_snapshots[12].items())
+    single_lbfgs = [loss for loss, phase in zip(single.loss, single.phase) if phase == "lbfgs"]
+    laddered_lbfgs = [loss for loss, phase in zip(laddered.loss, laddered.phase) if phase == "lbfgs"]
+    assert 18 <= len(laddered_lbfgs) <= 18 + 2  # torch's L-BFGS may finish its last line search
+    restart = six_result.phase.count("lbfgs")  # the second chunk's first evaluation: the first one's end point again
+    assert laddered_lbfgs[restart] in laddered_lbfgs[:restart]
+    resumed = laddered_lbfgs[:restart] + laddered_lbfgs[restart + 1:]
+    assert resumed[:12] == single_lbfgs[:12]
+
+
+@pytest.mark.parametrize("snapshots", [(6,), (0,), [3], (2.5,), (True,)])
+def test_lbfgs_snapshots_must_lie_below_the_budget(snapshots):
+    with pytest.raises(ValueError, match="TrainingConfig.lbfgs_snapshot_evaluations"):
+        TrainingConfig(lbfgs_max_evaluations=6, lbfgs_snapshot_evaluations=snapshots)
+
+
 def test_too_short_data_is_an_error(frame):
     with pytest.raises(ValueError, match="fewer than one window"):
         fit("LSTM", frame.iloc[:50], config=TrainingConfig(**TINY))

@@ -16,6 +16,7 @@ from surrogates.study.grid import (
     compute_job,
     fold_rows,
     job_path,
+    lbfgs_ladder,
     run_job,
     run_study,
     study_days,
@@ -23,4 +24,4 @@ from surrogates.study.grid import (
 )
 
 __all__ = ["FREE_RUN_ADAM_ITERATIONS", "FULL_CONFIG", "MODELS", "QUICK_CONFIG", "StudyJob", "compute_job", "fold_rows",
-           "job_path", "run_job", "run_study", "study_days", "study_jobs"]
+           "job_path", "lbfgs_ladder", "run_job", "run_study", "study_days", "study_jobs"]

@@ -21,8 +21,10 @@ Budgets (the paper: Adam 1000 x lr 1e-3, then L-BFGS up to 5000 evaluations):
   of 1024 windows. With the fused training engine (:mod:`surrogates.lstm_autograd`) the LSTM
   models take ~0.1 s of one core per L-BFGS evaluation and ~0.025 s per Adam iteration
   (``scripts/bench.py``); the first run of this grid, at 60 evaluations and ~0.8 s each, showed
-  that most of PhyLSTM_WF's 24-h and 5-day error at that budget was the budget. The budget
-  check reruns the 7-month recurrent jobs at twice the evaluations (``run_study``'s
+  that most of PhyLSTM_WF's 24-h and 5-day error at that budget was the budget. Every job also
+  reports its validation errors at the halves of its L-BFGS budget (:func:`lbfgs_ladder`,
+  weights kept during the one run), so each doubling is checked on the whole grid; the budget
+  check reruns the 7-month recurrent jobs at a larger budget (``run_study``'s
   ``lbfgs_max_evaluations``, ``periods_months`` and ``models``; docs/study/README.md).
   Free-run PhyLSTM_WF (:data:`FREE_RUN_ADAM_ITERATIONS` Adam iterations, no plateau rule: its
   horizon curriculum raises the loss by design) costs more per iteration.
@@ -39,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 import time
 from collections.abc import Iterable
@@ -56,7 +59,7 @@ from surrogates.training import TrainingConfig, fit
 from surrogates.workflows import MODEL_NAMES
 
 __all__ = ["FREE_RUN_ADAM_ITERATIONS", "FULL_CONFIG", "MODELS", "QUICK_CONFIG", "StudyJob", "compute_job", "fold_rows",
-           "job_path", "run_job", "run_study", "study_days", "study_jobs"]
+           "job_path", "lbfgs_ladder", "run_job", "run_study", "study_days", "study_jobs"]
 
 MINUTES_PER_DAY = 1440
 MONTH_DAYS = 30
@@ -76,13 +79,34 @@ YEAR_DAYS = 365
 DATA_START = "2017-01-01"
 NOISE_STD_K = 0.05
 
-FULL_CONFIG = TrainingConfig(adam_iterations=1000, adam_plateau_window=50, adam_plateau_patience=4,
-                             adam_plateau_min_improvement=0.005, lbfgs_max_evaluations=1000, batch_windows=128,
-                             lbfgs_windows=1024, progress=False)
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+    return value
+
+
+LADDER_STEPS = 3
+"""Budgets below the L-BFGS budget that every job also reports: its halves, down to 1/2**LADDER_STEPS."""
+
+
+def lbfgs_ladder(max_evaluations: int) -> tuple[int, ...]:
+    """The smaller L-BFGS budgets whose validation errors a job also reports: ``max_evaluations`` halved
+    :data:`LADDER_STEPS` times (1000 -> (125, 250, 500)), so that each doubling can be checked."""
+    _check_int("max_evaluations", max_evaluations, 0)
+    return tuple(sorted({max_evaluations >> k for k in range(1, LADDER_STEPS + 1)} - {0}))
+
+
+def _study_config(max_evaluations: int, **fields: Any) -> TrainingConfig:
+    return TrainingConfig(lbfgs_max_evaluations=max_evaluations,
+                          lbfgs_snapshot_evaluations=lbfgs_ladder(max_evaluations), progress=False, **fields)
+
+
+FULL_CONFIG = _study_config(1000, adam_iterations=1000, adam_plateau_window=50, adam_plateau_patience=4,
+                            adam_plateau_min_improvement=0.005, batch_windows=128, lbfgs_windows=1024)
 FREE_RUN_ADAM_ITERATIONS = 500
 """Adam budget of the free-run PhyLSTM_WF in the full study (its curriculum spans it)."""
-QUICK_CONFIG = TrainingConfig(adam_iterations=20, adam_plateau_window=5, adam_plateau_patience=1,
-                              lbfgs_max_evaluations=10, batch_windows=32, lbfgs_windows=32, progress=False)
+QUICK_CONFIG = _study_config(10, adam_iterations=20, adam_plateau_window=5, adam_plateau_patience=1,
+                             batch_windows=32, lbfgs_windows=32)
 TRAJECTORY_MODELS = ("phylstm_wf", FREE_RUN_MODEL)
 """Models whose free-run validation trajectory is stored (for the SoC-RoC flexibility region)."""
 QUICK_PERIODS_MONTHS = (1,)
@@ -90,12 +114,8 @@ QUICK_N_FOLDS = 2
 
 RESULT_COLUMNS = ("model", "period_months", "fold", "horizon_min", "mae_k", "soc_mae", "training_s",
                   "adam_iterations")
-
-
-def _check_int(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
-    return value
+LADDER_COLUMNS = ("model", "period_months", "fold", "lbfgs_evaluations", "horizon_min", "mae_k", "soc_mae")
+"""Columns of ``results_by_budget.csv``: the validation errors at each budget of the L-BFGS ladder."""
 
 
 def fold_rows(period_months: int, fold: int) -> tuple[int, int]:
@@ -203,12 +223,19 @@ def compute_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig) -> d
     began = time.perf_counter()
     evaluation = evaluate_on_frame(model, frame, [stop], VALIDATION_MINUTES, horizons_min=HORIZONS_MIN)
     prediction_s = time.perf_counter() - began
-    predicted, truth = evaluation.predicted_c, evaluation.truth_c
+    predicted = evaluation.predicted_c
+    errors = _validation_errors(model, evaluation)
+    by_budget = {}
+    if history is not None:
+        by_budget[str(config.lbfgs_max_evaluations)] = errors
+        for budget, weights in history.lbfgs_snapshots.items():
+            model.load_state_dict(weights)
+            by_budget[str(budget)] = _validation_errors(
+                model, evaluate_on_frame(model, frame, [stop], VALIDATION_MINUTES, horizons_min=HORIZONS_MIN))
 
     return {
         **dataclasses.asdict(job), "train_rows": [start, stop], "validation_rows": list(job.validation_rows),
-        "mae_k": {str(h): mae for h, mae in evaluation.mae_k.items()},
-        "soc_mae": {str(h): soc_mae(predicted[:, :h], truth[:, :h], model.preset) for h in evaluation.mae_k},
+        **errors, "by_lbfgs_evaluations": by_budget,
         "training_s": training_s, "prediction_s": prediction_s,
         "prediction_ms_per_minute": 1000.0 * prediction_s / VALIDATION_MINUTES,
         "adam_seconds_per_iteration": None if history is None else _finite_or_none(history.adam_seconds_per_iteration),
@@ -220,17 +247,29 @@ def compute_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig) -> d
                                                       "loss": [_finite_or_none(v) for v in history.loss]},
         "greybox": None if history is not None else model.fit_report,
         "predicted_c": [round(float(v), 5) for v in predicted[0]] if job.model in TRAJECTORY_MODELS else None,
-        "study_config": dataclasses.asdict(config),
+        "study_config": _config_record(config),
     }
+
+
+def _validation_errors(model: Any, evaluation: Any) -> dict[str, dict[str, float]]:
+    """MAE [K] and SoC MAE [-] per horizon of one validation run, keyed by the horizon's str."""
+    predicted, truth = evaluation.predicted_c, evaluation.truth_c
+    return {"mae_k": {str(h): mae for h, mae in evaluation.mae_k.items()},
+            "soc_mae": {str(h): soc_mae(predicted[:, :h], truth[:, :h], model.preset) for h in evaluation.mae_k}}
+
+
+def _config_record(config: TrainingConfig) -> dict[str, Any]:
+    """``config`` as its job JSON stores it (tuples become lists), so a stored one compares equal."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
 
 
 def _stored_result(path: Path, config: TrainingConfig) -> dict[str, Any] | None:
     """The result in ``path`` if it exists (a damaged file counts as missing, with a warning:
     :func:`coolingtower_env.jobs.read_result`); a file from another ``config`` is a ValueError."""
     stored = read_result(path)
-    if stored is not None and stored.get("study_config") != dataclasses.asdict(config):
+    if stored is not None and stored.get("study_config") != _config_record(config):
         raise ValueError(f"{path}: stored with study_config {stored.get('study_config')}, "
-                         f"not the current config {dataclasses.asdict(config)}; use another out_dir")
+                         f"not the current config {_config_record(config)}; use another out_dir")
     return stored
 
 
@@ -275,13 +314,23 @@ def _result_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
             for horizon, mae in result["mae_k"].items()]
 
 
+def _ladder_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
+    return [{"model": result["model"], "period_months": result["period_months"], "fold": result["fold"],
+             "lbfgs_evaluations": int(budget), "horizon_min": int(horizon), "mae_k": mae,
+             "soc_mae": errors["soc_mae"][horizon]}
+            for budget, errors in result.get("by_lbfgs_evaluations", {}).items()
+            for horizon, mae in errors["mae_k"].items()]
+
+
 def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, seed: int = 0,
               ray_address: str | None = None, lbfgs_max_evaluations: int | None = None,
               periods_months: Iterable[int] | None = None, models: Iterable[str] | None = None) -> pd.DataFrame:
     """Run the walk-forward grid into ``out_dir`` (resumable) and return the tidy results.
 
     Writes ``data.parquet`` (once; reused), ``jobs/*.json``, ``results.csv`` with
-    :data:`RESULT_COLUMNS` (one row per model, period, fold and horizon) and, when it computed
+    :data:`RESULT_COLUMNS` (one row per model, period, fold and horizon), ``results_by_budget.csv``
+    with :data:`LADDER_COLUMNS` (the same errors at each budget of :func:`lbfgs_ladder` and at
+    the full budget, from the one training run of each job) and, when it computed
     jobs, ``run_info.json`` (wall seconds of those jobs, executor, workers). ``quick`` runs the
     smoke-test grid and budget; ``workers`` local processes run the jobs (torch 1 thread each).
     ``ray_address`` runs them as Ray tasks instead: ``"local"`` starts a local Ray with
@@ -305,7 +354,8 @@ def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, see
     periods, n_folds = (QUICK_PERIODS_MONTHS, QUICK_N_FOLDS) if quick else (PERIODS_MONTHS, N_FOLDS)
     config = QUICK_CONFIG if quick else FULL_CONFIG
     if lbfgs_max_evaluations is not None:
-        config = dataclasses.replace(config, lbfgs_max_evaluations=lbfgs_max_evaluations)
+        config = dataclasses.replace(config, lbfgs_max_evaluations=lbfgs_max_evaluations,
+                                     lbfgs_snapshot_evaluations=lbfgs_ladder(lbfgs_max_evaluations))
     # the data cover the whole grid of the mode, so a subset's folds are the grid's folds
     days = study_days(periods, n_folds) if quick else max(YEAR_DAYS, study_days(periods, n_folds))
     jobs = study_jobs(periods if periods_months is None else periods_months, n_folds,
@@ -323,5 +373,10 @@ def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, see
     table = pd.DataFrame([row for result in results.values() for row in _result_rows(result)],
                          columns=list(RESULT_COLUMNS))
     table = table.sort_values(["model", "period_months", "fold", "horizon_min"], ignore_index=True)
-    atomic_write({out / "results.csv": lambda temp: table.to_csv(temp, index=False)})
+    ladder = pd.DataFrame([row for result in results.values() for row in _ladder_rows(result)],
+                          columns=list(LADDER_COLUMNS))
+    ladder = ladder.sort_values(["model", "period_months", "fold", "lbfgs_evaluations", "horizon_min"],
+                                ignore_index=True)
+    atomic_write({out / "results.csv": lambda temp: table.to_csv(temp, index=False),
+                  out / "results_by_budget.csv": lambda temp: ladder.to_csv(temp, index=False)})
     return table

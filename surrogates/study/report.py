@@ -13,6 +13,7 @@ numbers, and tabulates mean MAEs, Wilcoxon tests, Adam convergence and timings.
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 
@@ -27,7 +28,7 @@ from coolingtower_env.datagen import load_dataset
 from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.presets import get_preset
 from surrogates.metrics import HORIZONS_MIN
-from surrogates.study.grid import FREE_RUN_ADAM_ITERATIONS, MODELS, TRAJECTORY_MODELS
+from surrogates.study.grid import FREE_RUN_ADAM_ITERATIONS, MODELS, TRAJECTORY_MODELS, fold_rows
 from surrogates.study.stats import (
     CONVERGENCE_FRACTION,
     FLAT_FALL_DECADES,
@@ -209,6 +210,13 @@ def _fmt(value: float, spec: str = ".3f") -> str:
     return "n/a" if value is None or not np.isfinite(value) else format(value, spec)
 
 
+def _in_model_order(results: pd.DataFrame) -> pd.DataFrame:
+    """Rows sorted by model in the paper's order (black box, physics-informed, then ours), period, fold, horizon."""
+    order = {model: index for index, model in enumerate(MODELS)}
+    return results.sort_values(["model", "period_months", "fold", "horizon_min"], ignore_index=True,
+                               key=lambda column: column.map(order) if column.name == "model" else column)
+
+
 class _Study:
     """The loaded study directory and the numbers the report and its claims table need."""
 
@@ -217,20 +225,35 @@ class _Study:
         if not results_path.is_file():
             raise FileNotFoundError(f"no results.csv in {study_dir}: run the study first")
         self.dir = study_dir
-        results = pd.read_csv(results_path)
-        order = {model: index for index, model in enumerate(MODELS)}
-        # the paper's model order (black box, physics-informed, then ours) in every table and figure
-        self.results = results.sort_values(["model", "period_months", "fold", "horizon_min"], ignore_index=True,
-                                           key=lambda column: column.map(order) if column.name == "model" else column)
+        self.results = _in_model_order(pd.read_csv(results_path))
+        ladder = study_dir / "results_by_budget.csv"
+        self.ladder = pd.read_csv(ladder) if ladder.is_file() else None
         self.jobs = [json.loads(path.read_text(encoding="utf-8")) for path in sorted((study_dir / "jobs").glob("*.json"))]
         self.frame = load_dataset(study_dir / "data.parquet")
         self.preset = self.frame.attrs["metadata"]["preset"]
-        self.longest = int(self.results["period_months"].max())
-        self.shortest = int(self.results["period_months"].min())
-        self.means = self.results.groupby(["model", "period_months", "horizon_min"])["mae_k"].mean()
+        self._set_results(self.results)
         self.convergence = convergence_table(self.jobs)
         run_info = study_dir / "run_info.json"
         self.run_info = json.loads(run_info.read_text(encoding="utf-8")) if run_info.is_file() else None
+
+    def _set_results(self, results: pd.DataFrame) -> None:
+        self.results = results
+        self.longest = int(results["period_months"].max())
+        self.shortest = int(results["period_months"].min())
+        self.means = results.groupby(["model", "period_months", "horizon_min"])["mae_k"].mean()
+
+    @property
+    def budgets(self) -> list[int]:
+        """The L-BFGS budgets of ``results_by_budget.csv`` (the ladder and the full budget), ascending."""
+        return [] if self.ladder is None else sorted(int(b) for b in self.ladder["lbfgs_evaluations"].unique())
+
+    def at_budget(self, budget: int) -> "_Study":
+        """This study with the validation errors after ``budget`` L-BFGS evaluations as its results
+        (GreyBox, which has no L-BFGS, drops out); jobs and timings stay those of the full run."""
+        view = copy.copy(self)
+        rows = self.ladder[self.ladder["lbfgs_evaluations"] == budget].drop(columns="lbfgs_evaluations")
+        view._set_results(_in_model_order(rows))
+        return view
 
     def jobs_of(self, model: str, period: int) -> list[dict[str, Any]]:
         return [job for job in self.jobs if job["model"] == model and job["period_months"] == period]
@@ -289,22 +312,27 @@ def _per_minute_ms(study: _Study, model: str) -> float:
     return finite_median(job.get("prediction_ms_per_minute") for job in study.jobs if job["model"] == model)
 
 
-def _claims(study: _Study, wilcoxon: pd.DataFrame, regions: dict[int, tuple[np.ndarray, np.ndarray]]
-            ) -> pd.DataFrame:
-    """The paper's claims, our number for each, and whether it holds (computed, not written by hand)."""
+def _claim_row(claim: str, paper: str, ours: str, holds: bool | None) -> dict[str, str]:
+    return {"claim (paper)": claim, "paper": paper, "ours": ours,
+            "reproduced": "n/a" if holds is None else ("yes" if holds else "**no**")}
+
+
+def _error_claims(study: _Study, wilcoxon: pd.DataFrame) -> list[dict[str, str]]:
+    """The claims read from the validation errors (the ones the L-BFGS budget can move)."""
     longest, shortest = study.longest, study.shortest
     rows: list[dict[str, str]] = []
 
     def add(claim: str, paper: str, ours: str, holds: bool | None) -> None:
-        rows.append({"claim (paper)": claim, "paper": paper, "ours": ours,
-                     "reproduced": "n/a" if holds is None else ("yes" if holds else "**no**")})
+        rows.append(_claim_row(claim, paper, ours, holds))
 
     if study.has("phylstm_wf"):
-        relative = [relative_error_percent(job, study.frame, 60) for job in study.jobs if job["model"] == "phylstm_wf"]
+        one_hour = study.results[(study.results["model"] == "phylstm_wf") & (study.results["horizon_min"] == 60)]
+        relative = [relative_error_percent(row.mae_k, fold_rows(row.period_months, row.fold)[1], study.frame, 60)
+                    for row in one_hour.itertuples()]
         add("PhyLSTM_WF short-term (1 h) error below 2 % (abstract; 5 % in §VI)", "< 2 %",
             f"max {max(relative):.2f} %, mean {np.mean(relative):.2f} % of T_b [°C] over all {len(relative)} folds",
             max(relative) < 2.0)
-    paper_models = [m for m in ("nn", "lstm", "phynn", "phylstm_wof", "phylstm_wf") if study.has(m)]
+    paper_models = [m for m in PAPER_MODELS if study.has(m)]
     if "phylstm_wf" in paper_models:
         for horizon in HORIZONS_MIN:
             ranked = sorted(paper_models, key=lambda m: study.mean_mae(m, longest, horizon))
@@ -319,6 +347,29 @@ def _claims(study: _Study, wilcoxon: pd.DataFrame, regions: dict[int, tuple[np.n
             ours = ", ".join(f"{row.horizon}: p = {row.p:.3f}" for row in tests.itertuples())
             add(f"{claim_text} (Wilcoxon, per-fold MAE paired over periods and folds)", "similar", ours,
                 bool((tests["p"] >= 0.05).all()))
+    for model, falls in (("phylstm_wf", True), ("nn", False), ("phynn", False)):
+        if study.has(model) and shortest < longest:
+            first, last = study.mean_mae(model, shortest, 1440), study.mean_mae(model, longest, 1440)
+            add(f"{model}: 24-h error {'falls' if falls else 'does not fall'} with more training data",
+                "falls" if falls else f"{longest} months worse than 1",
+                f"{first:.4f} K ({shortest} month) -> {last:.4f} K ({longest} months)", (last < first) == falls)
+    if study.has("phylstm_wf"):
+        soc = [study.results[(study.results["model"] == "phylstm_wf") & (study.results["period_months"] == longest)
+                             & (study.results["horizon_min"] == h)]["soc_mae"].mean() for h in HORIZONS_MIN]
+        add(f"PhyLSTM_WF SoC MAE lower at 1 h than at 24 h and 5 days ({longest} months)", "lower",
+            " / ".join(f"{value:.4f}" for value in soc) + " at 1 h / 24 h / 5 days", soc[0] < min(soc[1:]))
+    return rows
+
+
+def _claims(study: _Study, wilcoxon: pd.DataFrame, regions: dict[int, tuple[np.ndarray, np.ndarray]]
+            ) -> pd.DataFrame:
+    """The paper's claims, our number for each, and whether it holds (computed, not written by hand)."""
+    longest, shortest = study.longest, study.shortest
+    rows = _error_claims(study, wilcoxon)
+
+    def add(claim: str, paper: str, ours: str, holds: bool | None) -> None:
+        rows.append(_claim_row(claim, paper, ours, holds))
+
     for model, paper in (("nn", "~500"), ("phynn", "~300"), ("phylstm_wf", "~150")):
         if study.has(model):
             converged = _converged(study, model, shortest)
@@ -334,12 +385,6 @@ def _claims(study: _Study, wilcoxon: pd.DataFrame, regions: dict[int, tuple[np.n
             add("PhyLSTM_WF converges in less than half the iterations of NN (1 month)", "150 vs 500",
                 f"{_fmt(early, '.0f')} vs {_fmt(_converged(study, 'nn', shortest), '.0f')}",
                 early < 0.5 * _converged(study, "nn", shortest))
-    for model, falls in (("phylstm_wf", True), ("nn", False), ("phynn", False)):
-        if study.has(model):
-            first, last = study.mean_mae(model, shortest, 1440), study.mean_mae(model, longest, 1440)
-            add(f"{model}: 24-h error {'falls' if falls else 'does not fall'} with more training data",
-                "falls" if falls else f"{longest} months worse than 1",
-                f"{first:.4f} K ({shortest} month) -> {last:.4f} K ({longest} months)", (last < first) == falls)
     for model, paper in (("phylstm_wf", 0.15), ("phynn", 0.02), ("nn", 0.001)):
         if study.has(model):
             add(f"{model}: seconds per Adam iteration", f"{paper} s", f"{_fmt(_per_iteration_s(study, model), '.4f')} s",
@@ -348,11 +393,6 @@ def _claims(study: _Study, wilcoxon: pd.DataFrame, regions: dict[int, tuple[np.n
         if study.has(model):
             add(f"{model}: time per predicted minute", paper, f"{_fmt(_per_minute_ms(study, model), '.4f')} ms",
                 None)
-    if study.has("phylstm_wf"):
-        soc = [study.results[(study.results["model"] == "phylstm_wf") & (study.results["period_months"] == longest)
-                             & (study.results["horizon_min"] == h)]["soc_mae"].mean() for h in HORIZONS_MIN]
-        add(f"PhyLSTM_WF SoC MAE lower at 1 h than at 24 h and 5 days ({longest} months)", "lower",
-            " / ".join(f"{value:.4f}" for value in soc) + " at 1 h / 24 h / 5 days", soc[0] < min(soc[1:]))
     if regions:
         areas = {h: (hull_area(t), hull_area(p)) for h, (t, p) in regions.items()}
         add("Estimated flexibility region similar to the truth's; its area grows with the horizon", "similar, grows",
@@ -361,6 +401,76 @@ def _claims(study: _Study, wilcoxon: pd.DataFrame, regions: dict[int, tuple[np.n
             all(abs(b / a - 1.0) < 0.25 for a, b in areas.values() if a > 0)
             and all(np.all(np.diff(column) >= 0) for column in np.array(list(areas.values())).T))
     return pd.DataFrame(rows)
+
+
+PAPER_MODELS = ("nn", "lstm", "phynn", "phylstm_wof", "phylstm_wf")
+"""The paper's five models, among which it ranks PhyLSTM_WF."""
+
+
+def _ranking(study: _Study, period: int, horizon: int) -> list[str]:
+    """The L-BFGS-trained models of ``study`` by mean MAE at ``period`` and ``horizon``, best first."""
+    models = [m for m in MODELS if m != "greybox" and study.has(m)]
+    return sorted(models, key=lambda m: study.mean_mae(m, period, horizon))
+
+
+def _wf_rank_table(study: _Study) -> pd.DataFrame:
+    """PhyLSTM_WF's rank among the paper's models at the longest period, with one-sided Wilcoxon p-values
+    (PhyLSTM_WF's errors smaller) against LSTM and PhyLSTM_WOF, paired over periods and folds."""
+    paper_models = [m for m in PAPER_MODELS if study.has(m)]
+    rows = []
+    for horizon in HORIZONS_MIN:
+        ranked = sorted(paper_models, key=lambda m: study.mean_mae(m, study.longest, horizon))
+        row = {"horizon": HORIZON_LABELS[horizon], "rank of 5": ranked.index("phylstm_wf") + 1,
+               "PhyLSTM_WF [K]": study.mean_mae("phylstm_wf", study.longest, horizon)}
+        for other in ("lstm", "phylstm_wof"):
+            if study.has(other):
+                row[f"{other} [K]"] = study.mean_mae(other, study.longest, horizon)
+                row[f"p vs {other}"] = paired_wilcoxon(study.results, "phylstm_wf", other, horizon, "less")["p_value"]
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _budget_lines(study: _Study) -> list[str]:
+    """The doubling check: claims, rankings and mean MAEs at each budget of the L-BFGS ladder."""
+    budgets = study.budgets
+    if len(budgets) < 2:
+        return []
+    views = {budget: study.at_budget(budget) for budget in budgets}
+    last, before = budgets[-1], budgets[-2]
+    changed = "changes from {} to {}".format(before, last)
+    claims = {budget: pd.DataFrame(_error_claims(view, _wilcoxon_rows(view))) for budget, view in views.items()}
+    verdicts = pd.DataFrame({"claim (paper)": claims[last]["claim (paper)"]})
+    for budget in budgets:
+        verdicts[f"L-BFGS {budget}"] = claims[budget]["reproduced"].to_numpy()
+    verdicts[changed] = np.where(claims[last]["reproduced"] != claims[before]["reproduced"], "**yes**", "no")
+    rankings = []
+    for period in sorted(study.results["period_months"].unique()):
+        for horizon in HORIZONS_MIN:
+            order = {budget: _ranking(view, period, horizon) for budget, view in views.items()}
+            rankings.append({"period": f"{period}-month", "horizon": HORIZON_LABELS[horizon],
+                             **{f"L-BFGS {budget}": " < ".join(order[budget]) for budget in budgets},
+                             changed: "**yes**" if order[last] != order[before] else "no"})
+    means = []
+    for model in _ranking(views[last], study.longest, 1440):
+        for horizon in HORIZONS_MIN:
+            values = [views[budget].mean_mae(model, study.longest, horizon) for budget in budgets]
+            means.append({"model": model, "horizon": HORIZON_LABELS[horizon],
+                          **{f"L-BFGS {budget}": value for budget, value in zip(budgets, values)},
+                          f"change {before} -> {last}": f"{100.0 * (values[-1] / values[-2] - 1.0):+.0f} %"})
+    means = pd.DataFrame(means)
+    n_changed = int((verdicts[changed] != "no").sum()) + sum(row[changed] != "no" for row in rankings)
+    lines = ["## Budget check: the same jobs at smaller L-BFGS budgets", "",
+             f"Every job kept its weights after {', '.join(map(str, budgets[:-1]))} L-BFGS evaluations of its one run "
+             f"(results_by_budget.csv) and was validated with each. A verdict that changes from {before} to {last} "
+             "evaluations has not converged in the budget. GreyBox (no L-BFGS) is left out.", "",
+             f"**{n_changed} of {len(verdicts) + len(rankings)} verdicts and rankings change from {before} to "
+             f"{last} evaluations.**", "", "### Claims", ""]
+    lines += _markdown(verdicts)
+    lines += ["### Rankings (mean MAE, best first)", ""]
+    lines += _markdown(pd.DataFrame(rankings))
+    lines += [f"### Mean MAE [K], {study.longest}-month training", ""]
+    lines += _markdown(means, {f"L-BFGS {budget}": ".4f" for budget in budgets})
+    return lines
 
 
 def _setup_lines(study: _Study) -> list[str]:
@@ -409,6 +519,14 @@ def write_report(study_dir: str | Path) -> Path:
               "physics residual (a factor 60); ours takes both in K/min, so our physics terms weigh what the "
               "paper meant, not what its code did.", ""]
     lines += _markdown(_claims(study, wilcoxon, regions))
+    if study.has(*PAPER_MODELS):
+        lines += [f"## PhyLSTM_WF's rank, {study.longest}-month training", "",
+                  "Among the paper's five models by mean MAE; p: one-sided Wilcoxon signed-rank test that "
+                  "PhyLSTM_WF's per-fold errors are smaller, paired over all periods and folds.", ""]
+        lines += _markdown(_wf_rank_table(study), {"PhyLSTM_WF [K]": ".4f", "lstm [K]": ".4f",
+                                                   "phylstm_wof [K]": ".4f", "p vs lstm": ".4f",
+                                                   "p vs phylstm_wof": ".4f"})
+    lines += _budget_lines(study)
     for period, rows in study.results.groupby("period_months"):
         table = rows.groupby(["model", "horizon_min"], sort=False)["mae_k"].mean().unstack()
         table.columns = [HORIZON_LABELS.get(h, str(h)) for h in table.columns]

@@ -92,14 +92,14 @@ def convergence_table(jobs: list[dict[str, Any]]) -> pd.DataFrame:
     return pd.DataFrame(rows).groupby(["model", "period_months"], as_index=False).mean()
 
 
-def relative_error_percent(job: dict[str, Any], frame: pd.DataFrame, horizon_min: int) -> float:
-    """MAE over the first ``horizon_min`` validation minutes relative to the mean true T_b [%].
+def relative_error_percent(mae_k: float, validation_start: int, frame: pd.DataFrame, horizon_min: int) -> float:
+    """A validation MAE [K] over the first ``horizon_min`` minutes from row ``validation_start``,
+    relative to the mean true T_b there [%].
 
     T_b in °C, the paper's unit: the smaller denominator, so the larger (stricter) percentage.
     """
-    start = job["validation_rows"][0]
-    truth = frame["basin_temp_c"].to_numpy(dtype=np.float64)[start:start + horizon_min]
-    return 100.0 * job["mae_k"][str(horizon_min)] / float(np.mean(np.abs(truth)))
+    truth = frame["basin_temp_c"].to_numpy(dtype=np.float64)[validation_start:validation_start + horizon_min]
+    return 100.0 * mae_k / float(np.mean(np.abs(truth)))
 
 
 def flexibility_points(basin_temp_c: np.ndarray, preset: str = "paper") -> np.ndarray:
