@@ -268,8 +268,9 @@ def test_the_report_checks_each_doubling_of_the_lbfgs_budget(quick_study, tmp_pa
     rankings = section.split("### Rankings")[1].split("###")[0]
     one_hour = [line for line in rankings.splitlines() if line.startswith("| 1-month | 1 h |")][0]
     assert one_hour.split(" | ")[4].endswith("< phylstm_wf") and one_hour.endswith("| **yes** |")
-    flagged = section.count("| **yes** |")
-    assert f"**{flagged} of " in section
+    flagged_claims = claims.count("| **yes** |")
+    flagged_rankings = rankings.count("| **yes** |")
+    assert f"5 -> 10: {flagged_claims} of 7 claims, {flagged_rankings} of 3 rankings" in section
     # the mean MAEs at the full budget are the main tables'
     means = pd.read_csv(copy / "results.csv").query("model == 'lstm' and horizon_min == 60")["mae_k"].mean()
     assert f"| lstm | 1 h |" in section and f"{means:.4f} |" in section.split("| lstm | 1 h |")[1].splitlines()[0]

@@ -458,16 +458,21 @@ def _budget_lines(study: _Study) -> list[str]:
                           **{f"L-BFGS {budget}": value for budget, value in zip(budgets, values)},
                           f"change {before} -> {last}": f"{100.0 * (values[-1] / values[-2] - 1.0):+.0f} %"})
     means = pd.DataFrame(means)
-    n_changed = int((verdicts[changed] != "no").sum()) + sum(row[changed] != "no" for row in rankings)
+    ranking_table = pd.DataFrame(rankings)
+    counts = []
+    for low, high in zip(budgets, budgets[1:]):
+        claims_changed = int((verdicts[f"L-BFGS {low}"] != verdicts[f"L-BFGS {high}"]).sum())
+        rankings_changed = int((ranking_table[f"L-BFGS {low}"] != ranking_table[f"L-BFGS {high}"]).sum())
+        counts.append(f"{low} -> {high}: {claims_changed} of {len(verdicts)} claims, {rankings_changed} of "
+                      f"{len(ranking_table)} rankings")
     lines = ["## Budget check: the same jobs at smaller L-BFGS budgets", "",
              f"Every job kept its weights after {', '.join(map(str, budgets[:-1]))} L-BFGS evaluations of its one run "
              f"(results_by_budget.csv) and was validated with each. A verdict that changes from {before} to {last} "
              "evaluations has not converged in the budget. GreyBox (no L-BFGS) is left out.", "",
-             f"**{n_changed} of {len(verdicts) + len(rankings)} verdicts and rankings change from {before} to "
-             f"{last} evaluations.**", "", "### Claims", ""]
+             "Verdicts that change with each doubling: " + "; ".join(counts) + ".", "", "### Claims", ""]
     lines += _markdown(verdicts)
     lines += ["### Rankings (mean MAE, best first)", ""]
-    lines += _markdown(pd.DataFrame(rankings))
+    lines += _markdown(ranking_table)
     lines += [f"### Mean MAE [K], {study.longest}-month training", ""]
     lines += _markdown(means, {f"L-BFGS {budget}": ".4f" for budget in budgets})
     return lines
