@@ -220,8 +220,11 @@ def compute_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig) -> d
         model, history = fit(kind, train, input_set=INPUT_SET, config=_model_config(job, config))
     training_s = time.perf_counter() - began
 
+    def validate() -> Any:
+        return evaluate_on_frame(model, frame, [stop], VALIDATION_MINUTES, horizons_min=HORIZONS_MIN)
+
     began = time.perf_counter()
-    evaluation = evaluate_on_frame(model, frame, [stop], VALIDATION_MINUTES, horizons_min=HORIZONS_MIN)
+    evaluation = validate()
     prediction_s = time.perf_counter() - began
     predicted = evaluation.predicted_c
     errors = _validation_errors(model, evaluation)
@@ -230,8 +233,7 @@ def compute_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig) -> d
         by_budget[str(config.lbfgs_max_evaluations)] = errors
         for budget, weights in history.lbfgs_snapshots.items():
             model.load_state_dict(weights)
-            by_budget[str(budget)] = _validation_errors(
-                model, evaluate_on_frame(model, frame, [stop], VALIDATION_MINUTES, horizons_min=HORIZONS_MIN))
+            by_budget[str(budget)] = _validation_errors(model, validate())
 
     return {
         **dataclasses.asdict(job), "train_rows": [start, stop], "validation_rows": list(job.validation_rows),
@@ -306,20 +308,21 @@ def _study_data(path: Path, days: int, seed: int) -> None:
     save_dataset(frame, path)
 
 
+def _error_rows(result: dict[str, Any], errors: dict[str, dict[str, float]], **columns: Any) -> list[dict[str, Any]]:
+    """One row per horizon of ``errors`` (a job's ``mae_k`` and ``soc_mae``), with the job's keys and ``columns``."""
+    return [{"model": result["model"], "period_months": result["period_months"], "fold": result["fold"], **columns,
+             "horizon_min": int(horizon), "mae_k": mae, "soc_mae": errors["soc_mae"][horizon]}
+            for horizon, mae in errors["mae_k"].items()]
+
+
 def _result_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
     adam = None if result["training"] is None else result["training"]["adam_iterations"]
-    return [{"model": result["model"], "period_months": result["period_months"], "fold": result["fold"],
-             "horizon_min": int(horizon), "mae_k": mae, "soc_mae": result["soc_mae"][horizon],
-             "training_s": result["training_s"], "adam_iterations": adam}
-            for horizon, mae in result["mae_k"].items()]
+    return _error_rows(result, result, training_s=result["training_s"], adam_iterations=adam)
 
 
 def _ladder_rows(result: dict[str, Any]) -> list[dict[str, Any]]:
-    return [{"model": result["model"], "period_months": result["period_months"], "fold": result["fold"],
-             "lbfgs_evaluations": int(budget), "horizon_min": int(horizon), "mae_k": mae,
-             "soc_mae": errors["soc_mae"][horizon]}
-            for budget, errors in result.get("by_lbfgs_evaluations", {}).items()
-            for horizon, mae in errors["mae_k"].items()]
+    return [row for budget, errors in result.get("by_lbfgs_evaluations", {}).items()
+            for row in _error_rows(result, errors, lbfgs_evaluations=int(budget))]
 
 
 def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, seed: int = 0,

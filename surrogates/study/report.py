@@ -225,13 +225,12 @@ class _Study:
         if not results_path.is_file():
             raise FileNotFoundError(f"no results.csv in {study_dir}: run the study first")
         self.dir = study_dir
-        self.results = _in_model_order(pd.read_csv(results_path))
+        self._set_results(_in_model_order(pd.read_csv(results_path)))
         ladder = study_dir / "results_by_budget.csv"
         self.ladder = pd.read_csv(ladder) if ladder.is_file() else None
         self.jobs = [json.loads(path.read_text(encoding="utf-8")) for path in sorted((study_dir / "jobs").glob("*.json"))]
         self.frame = load_dataset(study_dir / "data.parquet")
         self.preset = self.frame.attrs["metadata"]["preset"]
-        self._set_results(self.results)
         self.convergence = convergence_table(self.jobs)
         run_info = study_dir / "run_info.json"
         self.run_info = json.loads(run_info.read_text(encoding="utf-8")) if run_info.is_file() else None
@@ -312,6 +311,16 @@ def _per_minute_ms(study: _Study, model: str) -> float:
     return finite_median(job.get("prediction_ms_per_minute") for job in study.jobs if job["model"] == model)
 
 
+PAPER_MODELS = ("nn", "lstm", "phynn", "phylstm_wof", "phylstm_wf")
+"""The paper's five models, among which it ranks PhyLSTM_WF."""
+
+
+def _ranking(study: _Study, period: int, horizon: int, models: tuple[str, ...] | None = None) -> list[str]:
+    """``models`` of ``study`` (default: every L-BFGS-trained one) by mean MAE at ``period`` and ``horizon``, best first."""
+    candidates = [m for m in (models or MODELS) if m != "greybox" and study.has(m)]
+    return sorted(candidates, key=lambda m: study.mean_mae(m, period, horizon))
+
+
 def _claim_row(claim: str, paper: str, ours: str, holds: bool | None) -> dict[str, str]:
     return {"claim (paper)": claim, "paper": paper, "ours": ours,
             "reproduced": "n/a" if holds is None else ("yes" if holds else "**no**")}
@@ -332,10 +341,9 @@ def _error_claims(study: _Study, wilcoxon: pd.DataFrame) -> list[dict[str, str]]
         add("PhyLSTM_WF short-term (1 h) error below 2 % (abstract; 5 % in §VI)", "< 2 %",
             f"max {max(relative):.2f} %, mean {np.mean(relative):.2f} % of T_b [°C] over all {len(relative)} folds",
             max(relative) < 2.0)
-    paper_models = [m for m in PAPER_MODELS if study.has(m)]
-    if "phylstm_wf" in paper_models:
+    if study.has("phylstm_wf"):
         for horizon in HORIZONS_MIN:
-            ranked = sorted(paper_models, key=lambda m: study.mean_mae(m, longest, horizon))
+            ranked = _ranking(study, longest, horizon, PAPER_MODELS)
             add(f"PhyLSTM_WF lowest error of the 5 models, {HORIZON_LABELS[horizon]}, {longest}-month training",
                 "lowest", f"best: {ranked[0]} ({study.mean_mae(ranked[0], longest, horizon):.4f} K); PhyLSTM_WF "
                 f"{study.mean_mae('phylstm_wf', longest, horizon):.4f} K, rank {ranked.index('phylstm_wf') + 1}",
@@ -403,23 +411,14 @@ def _claims(study: _Study, wilcoxon: pd.DataFrame, regions: dict[int, tuple[np.n
     return pd.DataFrame(rows)
 
 
-PAPER_MODELS = ("nn", "lstm", "phynn", "phylstm_wof", "phylstm_wf")
-"""The paper's five models, among which it ranks PhyLSTM_WF."""
-
-
-def _ranking(study: _Study, period: int, horizon: int) -> list[str]:
-    """The L-BFGS-trained models of ``study`` by mean MAE at ``period`` and ``horizon``, best first."""
-    models = [m for m in MODELS if m != "greybox" and study.has(m)]
-    return sorted(models, key=lambda m: study.mean_mae(m, period, horizon))
 
 
 def _wf_rank_table(study: _Study) -> pd.DataFrame:
     """PhyLSTM_WF's rank among the paper's models at the longest period, with one-sided Wilcoxon p-values
     (PhyLSTM_WF's errors smaller) against LSTM and PhyLSTM_WOF, paired over periods and folds."""
-    paper_models = [m for m in PAPER_MODELS if study.has(m)]
     rows = []
     for horizon in HORIZONS_MIN:
-        ranked = sorted(paper_models, key=lambda m: study.mean_mae(m, study.longest, horizon))
+        ranked = _ranking(study, study.longest, horizon, PAPER_MODELS)
         row = {"horizon": HORIZON_LABELS[horizon], "rank of 5": ranked.index("phylstm_wf") + 1,
                "PhyLSTM_WF [K]": study.mean_mae("phylstm_wf", study.longest, horizon)}
         for other in ("lstm", "phylstm_wof"):
@@ -437,7 +436,7 @@ def _budget_lines(study: _Study) -> list[str]:
         return []
     views = {budget: study.at_budget(budget) for budget in budgets}
     last, before = budgets[-1], budgets[-2]
-    changed = "changes from {} to {}".format(before, last)
+    changed = f"changes from {before} to {last}"
     claims = {budget: pd.DataFrame(_error_claims(view, _wilcoxon_rows(view))) for budget, view in views.items()}
     verdicts = pd.DataFrame({"claim (paper)": claims[last]["claim (paper)"]})
     for budget in budgets:
