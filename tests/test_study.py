@@ -246,6 +246,24 @@ def test_study_command_writes_the_report_with_every_figure(quick_study, capsys):
         assert f"figures/{name}.png" in report, name
 
 
+def test_the_budget_check_counts_the_jobs_whose_lbfgs_stopped_on_its_tolerances(quick_study, tmp_path):
+    """A job whose L-BFGS ran 3 of its 10 evaluations stopped before the ladder's 5 and 10, not before 1 or 2."""
+    from surrogates.study.report import write_report
+
+    out, _ = quick_study
+    copy = tmp_path / "study"
+    shutil.copytree(out, copy)
+    for fold, evaluations in ((0, 3), (1, 11)):
+        path = copy / "jobs" / f"phylstm_wf_1m_fold{fold}.json"
+        job = json.loads(path.read_text())
+        job["training"]["lbfgs_evaluations"] = evaluations
+        path.write_text(json.dumps(job))
+    section = write_report(copy).read_text().split("### L-BFGS that stopped on its tolerances")[1].split("###")[0]
+    assert "| model | jobs | stopped before 1 | stopped before 2 | stopped before 5 | stopped before 10 |" in section
+    assert "| phylstm_wf | 2 | 0 | 0 | 1 | 1 | 7 (3-11) |" in section
+    assert "greybox" not in section and f"by less than {QUICK_CONFIG.lbfgs_tolerance_change}," in section
+
+
 def test_the_report_checks_each_doubling_of_the_lbfgs_budget(quick_study, tmp_path):
     """The budget-check section reads every verdict at each budget of results_by_budget.csv and flags
     those that change on the last doubling; here PhyLSTM_WF is made the worst model at 5 evaluations."""

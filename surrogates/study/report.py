@@ -429,6 +429,19 @@ def _wf_rank_table(study: _Study) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _tolerance_stops(study: _Study) -> pd.DataFrame:
+    """Per model, how many jobs' L-BFGS stopped on its tolerances before each budget of the ladder, and the
+    evaluations it ran. Such a job runs the same at any larger budget, so its errors can not move there."""
+    rows = []
+    for model in MODELS:
+        runs = [job["training"]["lbfgs_evaluations"] for job in study.jobs if job["model"] == model and job["training"]]
+        if runs:
+            rows.append({"model": model, "jobs": len(runs),
+                         **{f"stopped before {budget}": sum(run < budget for run in runs) for budget in study.budgets},
+                         "evaluations run (median, range)": f"{np.median(runs):.0f} ({min(runs)}-{max(runs)})"})
+    return pd.DataFrame(rows)
+
+
 def _budget_lines(study: _Study) -> list[str]:
     """The doubling check: claims, rankings and mean MAEs at each budget of the L-BFGS ladder."""
     budgets = study.budgets
@@ -436,6 +449,7 @@ def _budget_lines(study: _Study) -> list[str]:
         return []
     views = {budget: study.at_budget(budget) for budget in budgets}
     last, before = budgets[-1], budgets[-2]
+    config = study.jobs[0]["study_config"]
     changed = f"changes from {before} to {last}"
     claims = {budget: pd.DataFrame(_error_claims(view, _wilcoxon_rows(view))) for budget, view in views.items()}
     verdicts = pd.DataFrame({"claim (paper)": claims[last]["claim (paper)"]})
@@ -468,7 +482,14 @@ def _budget_lines(study: _Study) -> list[str]:
              f"Every job kept its weights after {', '.join(map(str, budgets[:-1]))} L-BFGS evaluations of its one run "
              f"(results_by_budget.csv) and was validated with each. A verdict that changes from {before} to {last} "
              "evaluations has not converged in the budget. GreyBox (no L-BFGS) is left out.", "",
-             "Verdicts that change with each doubling: " + "; ".join(counts) + ".", "", "### Claims", ""]
+             "Verdicts that change with each doubling: " + "; ".join(counts) + ".", "",
+             "### L-BFGS that stopped on its tolerances", "",
+             f"A run ends before its budget once the loss or the step changes by less than "
+             f"{config.get('lbfgs_tolerance_change')}, or the largest gradient component falls below "
+             f"{config.get('lbfgs_tolerance_grad')} (torch.optim.LBFGS). A job that "
+             "stopped before a budget runs the same at every larger one, so it can not move a verdict there.", ""]
+    lines += _markdown(_tolerance_stops(study))
+    lines += ["### Claims", ""]
     lines += _markdown(verdicts)
     lines += ["### Rankings (mean MAE, best first)", ""]
     lines += _markdown(ranking_table)
