@@ -285,10 +285,11 @@ def test_the_report_checks_each_doubling_of_the_lbfgs_budget(quick_study, tmp_pa
     assert lowest[0].endswith(f"| **no** | {full_verdict} | {'**yes**' if full_verdict == 'yes' else 'no'} |")
     rankings = section.split("### Rankings")[1].split("###")[0]
     one_hour = [line for line in rankings.splitlines() if line.startswith("| 1-month | 1 h |")][0]
-    assert one_hour.split(" | ")[4].endswith("< phylstm_wf") and one_hour.endswith("| **yes** |")
+    # with 2 folds no pair of models is separated (the smallest one-sided p is 1/4)
+    assert one_hour.split(" | ")[4].endswith("< phylstm_wf") and one_hour.endswith("| **yes** | none |")
     flagged_claims = claims.count("| **yes** |")
     flagged_rankings = rankings.count("| **yes** |")
-    assert f"5 -> 10: {flagged_claims} of 7 claims, {flagged_rankings} of 3 rankings" in section
+    assert f"5 -> 10: {flagged_claims} of 7 claims, {flagged_rankings} of 3 rankings (0 with a swap" in section
     # the mean MAEs at the full budget are the main tables'
     means = pd.read_csv(copy / "results.csv").query("model == 'lstm' and horizon_min == 60")["mae_k"].mean()
     assert f"| lstm | 1 h |" in section and f"{means:.4f} |" in section.split("| lstm | 1 h |")[1].splitlines()[0]

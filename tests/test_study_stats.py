@@ -11,6 +11,7 @@ from surrogates.study.stats import (
     convergence_table,
     flexibility_points,
     hull_area,
+    order_reversals,
     paired_wilcoxon,
 )
 
@@ -35,6 +36,17 @@ def test_wilcoxon_pairs_on_period_and_fold():
     assert paired_wilcoxon(_results(np.zeros(20)), "a", "b", 60)["p_value"] == 1.0
     with pytest.raises(ValueError, match="model 'c'"):
         paired_wilcoxon(_results(np.zeros(20)), "a", "c", 60)
+
+
+def test_order_reversals_tell_a_swap_of_separated_models_from_a_swap_of_ties():
+    """5 folds (period 1): a is worse than b on every fold after, not before; c ties b on the folds."""
+    before = _results(np.array([-0.01, -0.01, 0.01, -0.01, -0.01]))  # a better on average, not on every fold
+    after = _results(np.full(5, 0.02))  # a worse on every fold: p = 1/32
+    assert order_reversals(before, after, 60) == [("a", "b", True)]
+    assert order_reversals(before, after, 60, alpha=0.01) == [("a", "b", False)]
+    assert order_reversals(after, after, 60) == []
+    mixed = np.array([0.01, -0.01, 0.01, -0.01, 0.005])  # b better on average, a on 2 of 5 folds
+    assert order_reversals(_results(mixed), _results(-mixed), 60) == [("b", "a", False)]
 
 
 def test_convergence_iteration_of_a_step_and_of_a_flat_curve():

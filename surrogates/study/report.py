@@ -36,7 +36,9 @@ from surrogates.study.stats import (
     convergence_table,
     finite_median,
     flexibility_points,
+    SEPARATION_P,
     hull_area,
+    order_reversals,
     paired_wilcoxon,
     relative_error_percent,
 )
@@ -442,6 +444,28 @@ def _tolerance_stops(study: _Study) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _budget_rankings(study: _Study, views: dict[int, _Study]) -> tuple[pd.DataFrame, dict[tuple[int, int], int]]:
+    """Every ranking (period x horizon) at each budget of ``views``, whether it changes on the last doubling and
+    which separated pairs swap there; and per doubling, the number of rankings with a swap of separated models."""
+    budgets = list(views)
+    before, last = budgets[-2], budgets[-1]
+    rows, separated_counts = [], {pair: 0 for pair in zip(budgets, budgets[1:])}
+    for period in sorted(study.results["period_months"].unique()):
+        of_period = {budget: view.results[view.results["period_months"] == period] for budget, view in views.items()}
+        for horizon in HORIZONS_MIN:
+            order = {budget: _ranking(view, period, horizon) for budget, view in views.items()}
+            separated = {(low, high): [f"{a}/{b}" for a, b, apart in
+                                       order_reversals(of_period[low], of_period[high], horizon) if apart]
+                         for low, high in separated_counts}
+            for pair, swaps in separated.items():
+                separated_counts[pair] += bool(swaps)
+            rows.append({"period": f"{period}-month", "horizon": HORIZON_LABELS[horizon],
+                         **{f"L-BFGS {budget}": " < ".join(order[budget]) for budget in budgets},
+                         f"changes from {before} to {last}": "**yes**" if order[last] != order[before] else "no",
+                         f"separated pairs that swap, {before} to {last}": ", ".join(separated[(before, last)]) or "none"})
+    return pd.DataFrame(rows), separated_counts
+
+
 def _budget_lines(study: _Study) -> list[str]:
     """The doubling check: claims, rankings and mean MAEs at each budget of the L-BFGS ladder."""
     budgets = study.budgets
@@ -456,13 +480,7 @@ def _budget_lines(study: _Study) -> list[str]:
     for budget in budgets:
         verdicts[f"L-BFGS {budget}"] = claims[budget]["reproduced"].to_numpy()
     verdicts[changed] = np.where(claims[last]["reproduced"] != claims[before]["reproduced"], "**yes**", "no")
-    rankings = []
-    for period in sorted(study.results["period_months"].unique()):
-        for horizon in HORIZONS_MIN:
-            order = {budget: _ranking(view, period, horizon) for budget, view in views.items()}
-            rankings.append({"period": f"{period}-month", "horizon": HORIZON_LABELS[horizon],
-                             **{f"L-BFGS {budget}": " < ".join(order[budget]) for budget in budgets},
-                             changed: "**yes**" if order[last] != order[before] else "no"})
+    ranking_table, separated_counts = _budget_rankings(study, views)
     means = []
     for model in _ranking(views[last], study.longest, 1440):
         for horizon in HORIZONS_MIN:
@@ -471,18 +489,20 @@ def _budget_lines(study: _Study) -> list[str]:
                           **{f"L-BFGS {budget}": value for budget, value in zip(budgets, values)},
                           f"change {before} -> {last}": f"{100.0 * (values[-1] / values[-2] - 1.0):+.0f} %"})
     means = pd.DataFrame(means)
-    ranking_table = pd.DataFrame(rankings)
     counts = []
     for low, high in zip(budgets, budgets[1:]):
         claims_changed = int((verdicts[f"L-BFGS {low}"] != verdicts[f"L-BFGS {high}"]).sum())
         rankings_changed = int((ranking_table[f"L-BFGS {low}"] != ranking_table[f"L-BFGS {high}"]).sum())
         counts.append(f"{low} -> {high}: {claims_changed} of {len(verdicts)} claims, {rankings_changed} of "
-                      f"{len(ranking_table)} rankings")
+                      f"{len(ranking_table)} rankings ({separated_counts[(low, high)]} with a swap of separated models)")
     lines = ["## Budget check: the same jobs at smaller L-BFGS budgets", "",
              f"Every job kept its weights after {', '.join(map(str, budgets[:-1]))} L-BFGS evaluations of its one run "
              f"(results_by_budget.csv) and was validated with each. A verdict that changes from {before} to {last} "
              "evaluations has not converged in the budget. GreyBox (no L-BFGS) is left out.", "",
-             "Verdicts that change with each doubling: " + "; ".join(counts) + ".", "",
+             "Verdicts that change with each doubling: " + "; ".join(counts) + ". Two models are separated at a "
+             f"budget when the better one's per-fold errors are smaller by a one-sided Wilcoxon test with p < "
+             f"{SEPARATION_P} (with 5 folds: on every fold); a swap of models that are separated at neither budget "
+             "swaps two the folds do not tell apart.", "",
              "### L-BFGS that stopped on its tolerances", "",
              f"A run ends before its budget once the loss or the step changes by less than "
              f"{config.get('lbfgs_tolerance_change')}, or the largest gradient component falls below "

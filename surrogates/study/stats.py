@@ -20,8 +20,8 @@ from scipy import spatial, stats
 from coolingtower_env.flexibility import state_of_charge
 from coolingtower_env.presets import get_preset
 
-__all__ = ["convergence_iteration", "convergence_table", "finite_median", "flexibility_points", "hull_area", "paired_wilcoxon",
-           "relative_error_percent"]
+__all__ = ["convergence_iteration", "convergence_table", "finite_median", "flexibility_points", "hull_area",
+           "order_reversals", "paired_wilcoxon", "relative_error_percent"]
 
 CONVERGENCE_FRACTION = 0.95
 """A loss curve has converged once it has made this fraction of its total fall (in log10)."""
@@ -29,6 +29,9 @@ SMOOTHING_ITERATIONS = 25
 """Moving-mean window over the Adam losses before the convergence test [iterations]."""
 FLAT_FALL_DECADES = 0.1
 """A smoothed loss curve that falls by less than this (in log10, about 21 %) is flat from the start."""
+SEPARATION_P = 0.05
+"""One-sided Wilcoxon p below which two models' per-fold errors count as separated. With 5 folds only
+all 5 on one side reach it (p = 1/32)."""
 
 
 def paired_wilcoxon(results: pd.DataFrame, model_a: str, model_b: str, horizon_min: int,
@@ -49,6 +52,30 @@ def paired_wilcoxon(results: pd.DataFrame, model_a: str, model_b: str, horizon_m
     p_value = float(stats.wilcoxon(difference, alternative=alternative).pvalue) if np.any(difference) else 1.0
     return {"model_a": model_a, "model_b": model_b, "horizon_min": horizon_min, "n_pairs": len(pairs),
             "median_difference_k": float(np.median(difference)), "alternative": alternative, "p_value": p_value}
+
+
+def order_reversals(before: pd.DataFrame, after: pd.DataFrame, horizon_min: int,
+                    alpha: float = SEPARATION_P) -> list[tuple[str, str, bool]]:
+    """Pairs of models whose order by mean MAE at ``horizon_min`` reverses from ``before`` to ``after``
+    (results of the same jobs at two budgets), as (better before, better after, separated).
+
+    Separated: at either budget the better model's per-fold errors are smaller by the one-sided
+    :func:`paired_wilcoxon` test with p < ``alpha``. A reversal that is not separated swaps two
+    models that the folds do not tell apart.
+    """
+    def order(results: pd.DataFrame) -> list[str]:
+        means = results[results["horizon_min"] == horizon_min].groupby("model")["mae_k"].mean()
+        return list(means.sort_values(kind="stable").index)
+
+    first, second = order(before), order(after)
+    reversals = []
+    for index, better in enumerate(first):
+        for worse in first[index + 1:]:
+            if worse in second and better in second and second.index(worse) < second.index(better):
+                p_before = paired_wilcoxon(before, better, worse, horizon_min, "less")["p_value"]
+                p_after = paired_wilcoxon(after, worse, better, horizon_min, "less")["p_value"]
+                reversals.append((better, worse, min(p_before, p_after) < alpha))
+    return reversals
 
 
 def convergence_iteration(losses: list[float], fraction: float = CONVERGENCE_FRACTION,
