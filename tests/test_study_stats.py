@@ -39,14 +39,15 @@ def test_wilcoxon_pairs_on_period_and_fold():
 
 
 def test_order_reversals_tell_a_swap_of_separated_models_from_a_swap_of_ties():
-    """5 folds (period 1): a is worse than b on every fold after, not before; c ties b on the folds."""
+    """5 folds (period 1): a is worse than b on every fold after, not before; then a swap of two models
+    that each win on some folds."""
     before = _results(np.array([-0.01, -0.01, 0.01, -0.01, -0.01]))  # a better on average, not on every fold
     after = _results(np.full(5, 0.02))  # a worse on every fold: p = 1/32
-    assert order_reversals(before, after, 60) == [("a", "b", True)]
-    assert order_reversals(before, after, 60, alpha=0.01) == [("a", "b", False)]
-    assert order_reversals(after, after, 60) == []
+    assert order_reversals(["a", "b"], ["b", "a"], before, after, 60) == [("a", "b", True)]
+    assert order_reversals(["a", "b"], ["b", "a"], before, after, 60, alpha=0.01) == [("a", "b", False)]
+    assert order_reversals(["b", "a"], ["b", "a"], after, after, 60) == []
     mixed = np.array([0.01, -0.01, 0.01, -0.01, 0.005])  # b better on average, a on 2 of 5 folds
-    assert order_reversals(_results(mixed), _results(-mixed), 60) == [("b", "a", False)]
+    assert order_reversals(["b", "a"], ["a", "b"], _results(mixed), _results(-mixed), 60) == [("b", "a", False)]
 
 
 def test_convergence_iteration_of_a_step_and_of_a_flat_curve():

@@ -32,11 +32,11 @@ from surrogates.study.grid import FREE_RUN_ADAM_ITERATIONS, MODELS, TRAJECTORY_M
 from surrogates.study.stats import (
     CONVERGENCE_FRACTION,
     FLAT_FALL_DECADES,
+    SEPARATION_P,
     SMOOTHING_ITERATIONS,
     convergence_table,
     finite_median,
     flexibility_points,
-    SEPARATION_P,
     hull_area,
     order_reversals,
     paired_wilcoxon,
@@ -413,8 +413,6 @@ def _claims(study: _Study, wilcoxon: pd.DataFrame, regions: dict[int, tuple[np.n
     return pd.DataFrame(rows)
 
 
-
-
 def _wf_rank_table(study: _Study) -> pd.DataFrame:
     """PhyLSTM_WF's rank among the paper's models at the longest period, with one-sided Wilcoxon p-values
     (PhyLSTM_WF's errors smaller) against LSTM and PhyLSTM_WOF, paired over periods and folds."""
@@ -454,8 +452,8 @@ def _budget_rankings(study: _Study, views: dict[int, _Study]) -> tuple[pd.DataFr
         of_period = {budget: view.results[view.results["period_months"] == period] for budget, view in views.items()}
         for horizon in HORIZONS_MIN:
             order = {budget: _ranking(view, period, horizon) for budget, view in views.items()}
-            separated = {(low, high): [f"{a}/{b}" for a, b, apart in
-                                       order_reversals(of_period[low], of_period[high], horizon) if apart]
+            separated = {(low, high): [f"{a}/{b}" for a, b, apart in order_reversals(
+                                           order[low], order[high], of_period[low], of_period[high], horizon) if apart]
                          for low, high in separated_counts}
             for pair, swaps in separated.items():
                 separated_counts[pair] += bool(swaps)

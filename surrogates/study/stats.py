@@ -54,20 +54,16 @@ def paired_wilcoxon(results: pd.DataFrame, model_a: str, model_b: str, horizon_m
             "median_difference_k": float(np.median(difference)), "alternative": alternative, "p_value": p_value}
 
 
-def order_reversals(before: pd.DataFrame, after: pd.DataFrame, horizon_min: int,
-                    alpha: float = SEPARATION_P) -> list[tuple[str, str, bool]]:
-    """Pairs of models whose order by mean MAE at ``horizon_min`` reverses from ``before`` to ``after``
-    (results of the same jobs at two budgets), as (better before, better after, separated).
+def order_reversals(first: list[str], second: list[str], before: pd.DataFrame, after: pd.DataFrame,
+                    horizon_min: int, alpha: float = SEPARATION_P) -> list[tuple[str, str, bool]]:
+    """Pairs of models whose order reverses from the ranking ``first`` (best first) to ``second``, as
+    (better in first, better in second, separated); ``before`` and ``after`` are the results the two
+    rankings were read from (the same jobs at two budgets).
 
-    Separated: at either budget the better model's per-fold errors are smaller by the one-sided
-    :func:`paired_wilcoxon` test with p < ``alpha``. A reversal that is not separated swaps two
-    models that the folds do not tell apart.
+    Separated: in either the better model's per-fold errors at ``horizon_min`` are smaller by the
+    one-sided :func:`paired_wilcoxon` test with p < ``alpha``. A reversal that is not separated swaps
+    two models that the folds do not tell apart.
     """
-    def order(results: pd.DataFrame) -> list[str]:
-        means = results[results["horizon_min"] == horizon_min].groupby("model")["mae_k"].mean()
-        return list(means.sort_values(kind="stable").index)
-
-    first, second = order(before), order(after)
     reversals = []
     for index, better in enumerate(first):
         for worse in first[index + 1:]:
