@@ -13,9 +13,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from coolingtower_env.datagen import load_dataset
-from surrogates.study import (FULL_CONFIG, MODELS, QUICK_CONFIG, StudyJob, job_path, lbfgs_ladder, run_job, run_study,
-                              study_days, study_jobs)
+from coolingtower_env.datagen import load_dataset, save_dataset
+from surrogates.study import (FULL_CONFIG, MODELS, QUICK_CONFIG, StudyJob, combine_studies, job_path, lbfgs_ladder,
+                              run_job, run_study, study_days, study_jobs)
 
 DAY = 1440
 
@@ -293,3 +293,49 @@ def test_the_report_checks_each_doubling_of_the_lbfgs_budget(quick_study, tmp_pa
     # the mean MAEs at the full budget are the main tables'
     means = pd.read_csv(copy / "results.csv").query("model == 'lstm' and horizon_min == 60")["mae_k"].mean()
     assert f"| lstm | 1 h |" in section and f"{means:.4f} |" in section.split("| lstm | 1 h |")[1].splitlines()[0]
+
+
+def _part(study: Path, part: Path, models: set[str], wall_s: float) -> Path:
+    """A study directory with ``study``'s data and the jobs of ``models``, as a run of ``wall_s`` seconds left it."""
+    (part / "jobs").mkdir(parents=True)
+    shutil.copyfile(study / "data.parquet", part / "data.parquet")
+    jobs = [path for path in (study / "jobs").glob("*.json") if json.loads(path.read_text())["model"] in models]
+    for path in jobs:
+        shutil.copyfile(path, part / "jobs" / path.name)
+    (part / "run_info.json").write_text(json.dumps({"wall_s": wall_s, "jobs_computed": len(jobs), "jobs": len(jobs),
+                                                    "workers": 2, "executor": "local process", "note": ""}))
+    return part
+
+
+def test_combined_studies_have_the_tables_of_one_run_and_the_summed_wall_time(quick_study, tmp_path):
+    """The quick grid split by model into two directories (one job in both) and combined: both tables equal
+    the one run's, run_info sums the parts; mixed budgets, other data or an occupied out_dir are errors."""
+    out, _ = quick_study
+    first = _part(out, tmp_path / "first", {"nn", "lstm", "phynn"}, wall_s=10.0)
+    second = _part(out, tmp_path / "second", set(MODELS) - {"nn", "lstm"}, wall_s=5.5)
+    combined = combine_studies(tmp_path / "combined", [first, second])
+    for name in ("results.csv", "results_by_budget.csv"):
+        pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "combined" / name), pd.read_csv(out / name))
+    pd.testing.assert_frame_equal(combined, pd.read_csv(out / "results.csv"), check_dtype=False)
+    info = json.loads((tmp_path / "combined" / "run_info.json").read_text())
+    jobs = len(list((out / "jobs").glob("*.json")))
+    assert (info["wall_s"], info["jobs"], sorted(info["runs"])) == (15.5, jobs, [str(first), str(second)])
+    assert info["jobs_computed"] == jobs + len(list((first / "jobs").glob("phynn_*.json")))
+    with pytest.raises(ValueError, match="already holds jobs"):
+        combine_studies(tmp_path / "combined", [first])
+    in_both = job_path(second, StudyJob("phynn", 1, 0))
+    job = json.loads(in_both.read_text())
+    job["mae_k"]["60"] += 1.0
+    in_both.write_text(json.dumps(job))
+    with pytest.raises(ValueError, match="a different result for phynn_1m_fold0 is in an earlier source"):
+        combine_studies(tmp_path / "mixed", [first, second])
+    job["study_config"]["lbfgs_max_evaluations"] += 1
+    in_both.write_text(json.dumps(job))
+    with pytest.raises(ValueError, match="phynn_1m_fold0.json: study_config"):
+        combine_studies(tmp_path / "mixed", [first, second])
+    frame = load_dataset(second / "data.parquet")
+    frame.attrs["metadata"]["seed"] = 1
+    save_dataset(frame, second / "data.parquet")
+    with pytest.raises(ValueError, match="second/data.parquet: metadata"):
+        combine_studies(tmp_path / "other_data", [first, second])
+    assert not (tmp_path / "mixed").exists() and not (tmp_path / "other_data").exists()

@@ -13,6 +13,7 @@ from surrogates.study.grid import (
     MODELS,
     QUICK_CONFIG,
     StudyJob,
+    combine_studies,
     compute_job,
     fold_rows,
     job_path,
@@ -23,5 +24,5 @@ from surrogates.study.grid import (
     study_jobs,
 )
 
-__all__ = ["FREE_RUN_ADAM_ITERATIONS", "FULL_CONFIG", "MODELS", "QUICK_CONFIG", "StudyJob", "compute_job", "fold_rows",
-           "job_path", "lbfgs_ladder", "run_job", "run_study", "study_days", "study_jobs"]
+__all__ = ["FREE_RUN_ADAM_ITERATIONS", "FULL_CONFIG", "MODELS", "QUICK_CONFIG", "StudyJob", "combine_studies",
+           "compute_job", "fold_rows", "job_path", "lbfgs_ladder", "run_job", "run_study", "study_days", "study_jobs"]

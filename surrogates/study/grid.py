@@ -25,7 +25,8 @@ Budgets (the paper: Adam 1000 x lr 1e-3, then L-BFGS up to 5000 evaluations):
   reports its validation errors at the halves of its L-BFGS budget (:func:`lbfgs_ladder`,
   weights kept during the one run), so each doubling is checked on the whole grid; the budget
   check reruns the 7-month recurrent jobs at a larger budget (``run_study``'s
-  ``lbfgs_max_evaluations``, ``periods_months`` and ``models``; docs/study/README.md).
+  ``lbfgs_max_evaluations``, ``periods_months`` and ``models``; docs/study/README.md), and
+  :func:`combine_studies` gathers such runs of one budget into one directory for the report.
   Free-run PhyLSTM_WF (:data:`FREE_RUN_ADAM_ITERATIONS` Adam iterations, no plateau rule: its
   horizon curriculum raises the loss by design) costs more per iteration.
   GreyBox always runs its own least-squares fit (seconds).
@@ -43,6 +44,7 @@ import dataclasses
 import functools
 import json
 import math
+import shutil
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -58,8 +60,8 @@ from surrogates.metrics import HORIZONS_MIN, evaluate_on_frame, soc_mae
 from surrogates.training import TrainingConfig, fit
 from surrogates.workflows import MODEL_NAMES
 
-__all__ = ["FREE_RUN_ADAM_ITERATIONS", "FULL_CONFIG", "MODELS", "QUICK_CONFIG", "StudyJob", "compute_job", "fold_rows",
-           "job_path", "lbfgs_ladder", "run_job", "run_study", "study_days", "study_jobs"]
+__all__ = ["FREE_RUN_ADAM_ITERATIONS", "FULL_CONFIG", "MODELS", "QUICK_CONFIG", "StudyJob", "combine_studies",
+           "compute_job", "fold_rows", "job_path", "lbfgs_ladder", "run_job", "run_study", "study_days", "study_jobs"]
 
 MINUTES_PER_DAY = 1440
 MONTH_DAYS = 30
@@ -373,13 +375,74 @@ def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, see
                         ray_address=ray_address, setup=functools.partial(load_dataset, str(data_path)))
     store_results(computed, results, functools.partial(job_path, out), out, workers=workers, ray_address=ray_address,
                   label="study")
-    table = pd.DataFrame([row for result in results.values() for row in _result_rows(result)],
-                         columns=list(RESULT_COLUMNS))
+    return _write_tables(out, list(results.values()))
+
+
+def _write_tables(out: Path, results: list[dict[str, Any]]) -> pd.DataFrame:
+    """Write ``results.csv`` and ``results_by_budget.csv`` of the job ``results`` into ``out``; return the first."""
+    table = pd.DataFrame([row for result in results for row in _result_rows(result)], columns=list(RESULT_COLUMNS))
     table = table.sort_values(["model", "period_months", "fold", "horizon_min"], ignore_index=True)
-    ladder = pd.DataFrame([row for result in results.values() for row in _ladder_rows(result)],
-                          columns=list(LADDER_COLUMNS))
+    ladder = pd.DataFrame([row for result in results for row in _ladder_rows(result)], columns=list(LADDER_COLUMNS))
     ladder = ladder.sort_values(["model", "period_months", "fold", "lbfgs_evaluations", "horizon_min"],
                                 ignore_index=True)
     atomic_write({out / "results.csv": lambda temp: table.to_csv(temp, index=False),
                   out / "results_by_budget.csv": lambda temp: ladder.to_csv(temp, index=False)})
     return table
+
+
+def _data_metadata(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise FileNotFoundError(f"no data.parquet in {path.parent}: not a study directory")
+    return load_dataset(path).attrs["metadata"]
+
+
+def combine_studies(out_dir: str | Path, sources: Iterable[str | Path]) -> pd.DataFrame:
+    """Gather the jobs of several study directories of one budget into a new ``out_dir`` and return its results.
+
+    For a budget check that is not one grid (e.g. every model at 7 months and some models at every
+    period): run each part with :func:`run_study` into its own directory, then combine them and write
+    the report of ``out_dir``. The sources must hold the same data (the metadata of ``data.parquet``) and every
+    job the same ``study_config``; a job in two sources must be the same result. ``out_dir`` gets
+    ``data.parquet``, ``jobs/``, both result tables and a ``run_info.json`` whose ``wall_s`` and job
+    counts are the sums of the sources' (each source's own record is kept under ``runs``).
+    """
+    sources = [Path(source) for source in sources]
+    if not sources:
+        raise ValueError("sources must name at least one study directory, got none")
+    out = Path(out_dir)
+    if (out / "jobs").is_dir() and any((out / "jobs").iterdir()):
+        raise ValueError(f"out_dir {out} already holds jobs; combine into a new directory")
+    data = _data_metadata(sources[0] / "data.parquet")
+    for source in sources[1:]:
+        if (other := _data_metadata(source / "data.parquet")) != data:
+            raise ValueError(f"{source / 'data.parquet'}: metadata {other} differ from {sources[0] / 'data.parquet'}'s "
+                             f"{data}; only studies of the same data combine")
+    jobs: dict[str, dict[str, Any]] = {}
+    config = None
+    for source in sources:
+        for path in sorted((source / "jobs").glob("*.json")):
+            result = read_result(path)
+            if result is None:
+                raise ValueError(f"{path}: not a job result; rerun that study before combining")
+            config = result.get("study_config") if config is None else config
+            if result.get("study_config") != config:
+                raise ValueError(f"{path}: study_config {result.get('study_config')} differs from the first "
+                                 f"job's {config}; only results of one budget combine")
+            if jobs.setdefault(path.name, result) != result:
+                raise ValueError(f"{path}: a different result for {path.stem} is in an earlier source")
+    if not jobs:
+        raise ValueError(f"no job results in {[str(source) for source in sources]}")
+    runs = {str(source): json.loads((source / "run_info.json").read_text(encoding="utf-8"))
+            for source in sources if (source / "run_info.json").is_file()}
+    for name, result in jobs.items():
+        write_result(out / "jobs" / name, result)
+    writers: dict[Path, Any] = {out / "data.parquet": lambda temp: shutil.copyfile(sources[0] / "data.parquet", temp)}
+    if runs:
+        run_info = {"wall_s": sum(run["wall_s"] for run in runs.values()),
+                    "jobs_computed": sum(run["jobs_computed"] for run in runs.values()), "jobs": len(jobs),
+                    "workers": max(run["workers"] for run in runs.values()),
+                    "executor": " and ".join(sorted({run["executor"] for run in runs.values()})),
+                    "note": "the sum of the combined runs' wall times, each measured by the study runner", "runs": runs}
+        writers[out / "run_info.json"] = lambda temp: temp.write_text(json.dumps(run_info, indent=1), encoding="utf-8")
+    atomic_write(writers)
+    return _write_tables(out, list(jobs.values()))
