@@ -339,3 +339,18 @@ def test_combined_studies_have_the_tables_of_one_run_and_the_summed_wall_time(qu
     with pytest.raises(ValueError, match="second/data.parquet: metadata"):
         combine_studies(tmp_path / "other_data", [first, second])
     assert not (tmp_path / "mixed").exists() and not (tmp_path / "other_data").exists()
+
+
+def test_a_data_size_claim_without_the_models_jobs_in_a_period_has_no_verdict(quick_study):
+    """NN with no 3-month jobs reads n/a, not 'yes' from comparing with NaN; PhyNN, worse at 3 months, holds."""
+    from surrogates.study.report import _error_claims, _Study
+
+    out, _ = quick_study
+    study = _Study(out)
+    one_month = study.results[study.results["model"].isin(["nn", "phynn"])]
+    phynn = one_month[one_month["model"] == "phynn"]
+    study._set_results(pd.concat([one_month, phynn.assign(period_months=3, mae_k=2.0 * phynn["mae_k"])]))
+    claims = {row["claim (paper)"]: row for row in _error_claims(study, pd.DataFrame())}
+    nn = claims["nn: 24-h error does not fall with more training data"]
+    assert nn["reproduced"] == "n/a" and nn["ours"].endswith("-> n/a K (3 months)")
+    assert claims["phynn: 24-h error does not fall with more training data"]["reproduced"] == "yes"

@@ -323,6 +323,11 @@ def _ranking(study: _Study, period: int, horizon: int, models: tuple[str, ...] |
     return sorted(candidates, key=lambda m: study.mean_mae(m, period, horizon))
 
 
+def _finite_verdict(holds: bool, *values: float) -> bool | None:
+    """``holds``, or None (no reading) when a number it compares is missing: a model without jobs in a period."""
+    return bool(holds) if all(value is not None and np.isfinite(value) for value in values) else None
+
+
 def _claim_row(claim: str, paper: str, ours: str, holds: bool | None) -> dict[str, str]:
     return {"claim (paper)": claim, "paper": paper, "ours": ours,
             "reproduced": "n/a" if holds is None else ("yes" if holds else "**no**")}
@@ -362,7 +367,8 @@ def _error_claims(study: _Study, wilcoxon: pd.DataFrame) -> list[dict[str, str]]
             first, last = study.mean_mae(model, shortest, 1440), study.mean_mae(model, longest, 1440)
             add(f"{model}: 24-h error {'falls' if falls else 'does not fall'} with more training data",
                 "falls" if falls else f"{longest} months worse than 1",
-                f"{first:.4f} K ({shortest} month) -> {last:.4f} K ({longest} months)", (last < first) == falls)
+                f"{_fmt(first, '.4f')} K ({shortest} month) -> {_fmt(last, '.4f')} K ({longest} months)",
+                _finite_verdict((last < first) == falls, first, last))
     if study.has("phylstm_wf"):
         soc = [study.results[(study.results["model"] == "phylstm_wf") & (study.results["period_months"] == longest)
                              & (study.results["horizon_min"] == h)]["soc_mae"].mean() for h in HORIZONS_MIN]
@@ -390,11 +396,13 @@ def _claims(study: _Study, wilcoxon: pd.DataFrame, regions: dict[int, tuple[np.n
         at_once = " (both at the first smoothed point: the feedback model starts at its noise floor)" \
             if early == late == SMOOTHING_ITERATIONS else ""
         add(f"PhyLSTM_WF converges in fewer iterations with more data ({longest} months)", "~100",
-            f"{_fmt(late, '.0f')} vs {_fmt(early, '.0f')} at {shortest} month(s){at_once}", late < early)
+            f"{_fmt(late, '.0f')} vs {_fmt(early, '.0f')} at {shortest} month(s){at_once}",
+            _finite_verdict(late < early, early, late))
         if study.has("nn"):
+            nn_converged = _converged(study, "nn", shortest)
             add("PhyLSTM_WF converges in less than half the iterations of NN (1 month)", "150 vs 500",
-                f"{_fmt(early, '.0f')} vs {_fmt(_converged(study, 'nn', shortest), '.0f')}",
-                early < 0.5 * _converged(study, "nn", shortest))
+                f"{_fmt(early, '.0f')} vs {_fmt(nn_converged, '.0f')}",
+                _finite_verdict(early < 0.5 * nn_converged, early, nn_converged))
     for model, paper in (("phylstm_wf", 0.15), ("phynn", 0.02), ("nn", 0.001)):
         if study.has(model):
             add(f"{model}: seconds per Adam iteration", f"{paper} s", f"{_fmt(_per_iteration_s(study, model), '.4f')} s",
