@@ -341,9 +341,10 @@ def test_combined_studies_have_the_tables_of_one_run_and_the_summed_wall_time(qu
     assert not (tmp_path / "mixed").exists() and not (tmp_path / "other_data").exists()
 
 
-def test_a_data_size_claim_without_the_models_jobs_in_a_period_has_no_verdict(quick_study):
-    """NN with no 3-month jobs reads n/a, not 'yes' from comparing with NaN; PhyNN, worse at 3 months, holds."""
-    from surrogates.study.report import _error_claims, _Study
+def test_a_model_without_jobs_in_a_period_is_left_out_of_its_claims_and_rankings(quick_study):
+    """NN with no 3-month jobs: its data-size claim reads n/a, not 'yes' from comparing with NaN, and the 3-month
+    ranking has PhyNN alone; PhyNN, worse at 3 months, holds its claim."""
+    from surrogates.study.report import _error_claims, _ranking, _Study
 
     out, _ = quick_study
     study = _Study(out)
@@ -354,3 +355,4 @@ def test_a_data_size_claim_without_the_models_jobs_in_a_period_has_no_verdict(qu
     nn = claims["nn: 24-h error does not fall with more training data"]
     assert nn["reproduced"] == "n/a" and nn["ours"].endswith("-> n/a K (3 months)")
     assert claims["phynn: 24-h error does not fall with more training data"]["reproduced"] == "yes"
+    assert _ranking(study, 3, 1440) == ["phynn"] and sorted(_ranking(study, 1, 1440)) == ["nn", "phynn"]

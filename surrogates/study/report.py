@@ -318,8 +318,9 @@ PAPER_MODELS = ("nn", "lstm", "phynn", "phylstm_wof", "phylstm_wf")
 
 
 def _ranking(study: _Study, period: int, horizon: int, models: tuple[str, ...] | None = None) -> list[str]:
-    """``models`` of ``study`` (default: every L-BFGS-trained one) by mean MAE at ``period`` and ``horizon``, best first."""
-    candidates = [m for m in (models or MODELS) if m != "greybox" and study.has(m)]
+    """``models`` of ``study`` (default: every L-BFGS-trained one) with jobs at ``period``, by mean MAE at ``period``
+    and ``horizon``, best first."""
+    candidates = [m for m in (models or MODELS) if m != "greybox" and np.isfinite(study.mean_mae(m, period, horizon))]
     return sorted(candidates, key=lambda m: study.mean_mae(m, period, horizon))
 
 
@@ -348,9 +349,9 @@ def _error_claims(study: _Study, wilcoxon: pd.DataFrame) -> list[dict[str, str]]
         add("PhyLSTM_WF short-term (1 h) error below 2 % (abstract; 5 % in §VI)", "< 2 %",
             f"max {max(relative):.2f} %, mean {np.mean(relative):.2f} % of T_b [°C] over all {len(relative)} folds",
             max(relative) < 2.0)
-    if study.has("phylstm_wf"):
-        for horizon in HORIZONS_MIN:
-            ranked = _ranking(study, longest, horizon, PAPER_MODELS)
+    for horizon in HORIZONS_MIN:
+        ranked = _ranking(study, longest, horizon, PAPER_MODELS)
+        if "phylstm_wf" in ranked:
             add(f"PhyLSTM_WF lowest error of the 5 models, {HORIZON_LABELS[horizon]}, {longest}-month training",
                 "lowest", f"best: {ranked[0]} ({study.mean_mae(ranked[0], longest, horizon):.4f} K); PhyLSTM_WF "
                 f"{study.mean_mae('phylstm_wf', longest, horizon):.4f} K, rank {ranked.index('phylstm_wf') + 1}",
