@@ -308,10 +308,11 @@ def _part(study: Path, part: Path, models: set[str], wall_s: float) -> Path:
 
 
 def test_combined_studies_have_the_tables_of_one_run_and_the_summed_wall_time(quick_study, tmp_path):
-    """The quick grid split by model into two directories (one job in both) and combined: both tables equal
-    the one run's, run_info sums the parts; mixed budgets, other data or an occupied out_dir are errors."""
+    """The quick grid split by model into two directories and combined: both tables equal the one run's,
+    run_info sums the parts. A job in both parts, another budget, other data, a damaged job, a part without
+    run_info or an occupied out_dir is a ValueError naming it, and then nothing is written."""
     out, _ = quick_study
-    first = _part(out, tmp_path / "first", {"nn", "lstm", "phynn"}, wall_s=10.0)
+    first = _part(out, tmp_path / "first", {"nn", "lstm"}, wall_s=10.0)
     second = _part(out, tmp_path / "second", set(MODELS) - {"nn", "lstm"}, wall_s=5.5)
     combined = combine_studies(tmp_path / "combined", [first, second])
     for name in ("results.csv", "results_by_budget.csv"):
@@ -319,26 +320,40 @@ def test_combined_studies_have_the_tables_of_one_run_and_the_summed_wall_time(qu
     pd.testing.assert_frame_equal(combined, pd.read_csv(out / "results.csv"), check_dtype=False)
     info = json.loads((tmp_path / "combined" / "run_info.json").read_text())
     jobs = len(list((out / "jobs").glob("*.json")))
-    assert (info["wall_s"], info["jobs"], sorted(info["runs"])) == (15.5, jobs, [str(first), str(second)])
-    assert info["jobs_computed"] == jobs + len(list((first / "jobs").glob("phynn_*.json")))
-    with pytest.raises(ValueError, match="already holds jobs"):
+    assert (info["wall_s"], info["jobs_computed"], info["jobs"]) == (15.5, jobs, jobs)
+    assert sorted(info["runs"]) == [str(first), str(second)]
+    assert sorted(path.name for path in (tmp_path / "combined" / "jobs").iterdir()) == \
+        sorted(path.name for path in (out / "jobs").iterdir())
+
+    with pytest.raises(ValueError, match="exists and is not empty"):
         combine_studies(tmp_path / "combined", [first])
-    in_both = job_path(second, StudyJob("phynn", 1, 0))
-    job = json.loads(in_both.read_text())
-    job["mae_k"]["60"] += 1.0
-    in_both.write_text(json.dumps(job))
-    with pytest.raises(ValueError, match="a different result for phynn_1m_fold0 is in an earlier source"):
-        combine_studies(tmp_path / "mixed", [first, second])
+    with pytest.raises(ValueError, match="one directory twice"):
+        combine_studies(tmp_path / "twice", [first, tmp_path / "first" / ".." / "first"])
+    duplicate = job_path(second, StudyJob("nn", 1, 0))
+    shutil.copyfile(job_path(first, StudyJob("nn", 1, 0)), duplicate)
+    with pytest.raises(ValueError, match=f"nn_1m_fold0.json: job nn_1m_fold0 is also in {first}"):
+        combine_studies(tmp_path / "failed", [first, second])
+    duplicate.unlink()
+    edited = job_path(second, StudyJob("phynn", 1, 0))
+    job = json.loads(edited.read_text())
     job["study_config"]["lbfgs_max_evaluations"] += 1
-    in_both.write_text(json.dumps(job))
+    edited.write_text(json.dumps(job))
     with pytest.raises(ValueError, match="phynn_1m_fold0.json: study_config"):
-        combine_studies(tmp_path / "mixed", [first, second])
+        combine_studies(tmp_path / "failed", [first, second])
+    del job["study_config"]
+    edited.write_text(json.dumps(job))
+    with pytest.raises(ValueError, match=r"phynn_1m_fold0.json: not a study job result \(no \['study_config'\]\)"):
+        combine_studies(tmp_path / "failed", [first, second])
+    shutil.copyfile(job_path(out, StudyJob("phynn", 1, 0)), edited)
+    (second / "run_info.json").unlink()
+    with pytest.raises(ValueError, match="second/run_info.json is missing"):
+        combine_studies(tmp_path / "failed", [first, second])
     frame = load_dataset(second / "data.parquet")
     frame.attrs["metadata"]["seed"] = 1
     save_dataset(frame, second / "data.parquet")
     with pytest.raises(ValueError, match="second/data.parquet: metadata"):
-        combine_studies(tmp_path / "other_data", [first, second])
-    assert not (tmp_path / "mixed").exists() and not (tmp_path / "other_data").exists()
+        combine_studies(tmp_path / "failed", [first, second])
+    assert not (tmp_path / "failed").exists() and not (tmp_path / "twice").exists()
 
 
 def test_a_model_without_jobs_in_a_period_is_left_out_of_its_claims_and_rankings(quick_study):

@@ -46,7 +46,7 @@ import json
 import math
 import shutil
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -375,74 +375,109 @@ def run_study(out_dir: str | Path, *, quick: bool = False, workers: int = 2, see
                         ray_address=ray_address, setup=functools.partial(load_dataset, str(data_path)))
     store_results(computed, results, functools.partial(job_path, out), out, workers=workers, ray_address=ray_address,
                   label="study")
-    return _write_tables(out, list(results.values()))
+    table, ladder = _tables(list(results.values()))
+    atomic_write(_table_writers(out, table, ladder))
+    return table
 
 
-def _write_tables(out: Path, results: list[dict[str, Any]]) -> pd.DataFrame:
-    """Write ``results.csv`` and ``results_by_budget.csv`` of the job ``results`` into ``out``; return the first."""
+def _tables(results: list[dict[str, Any]]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """``results.csv`` and ``results_by_budget.csv`` of the job ``results``, sorted."""
     table = pd.DataFrame([row for result in results for row in _result_rows(result)], columns=list(RESULT_COLUMNS))
     table = table.sort_values(["model", "period_months", "fold", "horizon_min"], ignore_index=True)
     ladder = pd.DataFrame([row for result in results for row in _ladder_rows(result)], columns=list(LADDER_COLUMNS))
     ladder = ladder.sort_values(["model", "period_months", "fold", "lbfgs_evaluations", "horizon_min"],
                                 ignore_index=True)
-    atomic_write({out / "results.csv": lambda temp: table.to_csv(temp, index=False),
-                  out / "results_by_budget.csv": lambda temp: ladder.to_csv(temp, index=False)})
-    return table
+    return table, ladder
+
+
+def _table_writers(out: Path, table: pd.DataFrame, ladder: pd.DataFrame) -> dict[Path, Callable[[Path], None]]:
+    return {out / "results.csv": lambda temp: table.to_csv(temp, index=False),
+            out / "results_by_budget.csv": lambda temp: ladder.to_csv(temp, index=False)}
+
+
+_JOB_KEYS = ("model", "period_months", "fold", "mae_k", "soc_mae", "training_s", "training", "study_config")
+_RUN_INFO_KEYS = ("wall_s", "jobs_computed", "workers", "executor")
+
+
+def _source_results(source: Path) -> dict[Path, dict[str, Any]]:
+    """The job results of the study directory ``source``, by file; a missing or damaged one is a ValueError."""
+    paths = sorted((source / "jobs").glob("*.json"))
+    if not paths:
+        raise ValueError(f"{source}: no job results in {source / 'jobs'}")
+    results = {}
+    for path in paths:
+        result = read_result(path)
+        missing = list(_JOB_KEYS) if result is None else [key for key in _JOB_KEYS if key not in result]
+        if missing:
+            raise ValueError(f"{path}: not a study job result (no {missing}); rerun that study before combining")
+        results[path] = result
+    return results
+
+
+def _source_run_info(source: Path) -> dict[str, Any]:
+    path = source / "run_info.json"
+    if not path.is_file():
+        raise ValueError(f"{path} is missing, so the wall time of that run is unknown")
+    run_info = json.loads(path.read_text(encoding="utf-8"))
+    missing = [key for key in _RUN_INFO_KEYS if key not in run_info]
+    if missing:
+        raise ValueError(f"{path}: no {missing}")
+    return run_info
 
 
 def _data_metadata(path: Path) -> dict[str, Any]:
+    """The metadata of the study data in ``path`` (seed, schedule, length, preset, weather)."""
     if not path.is_file():
         raise FileNotFoundError(f"no data.parquet in {path.parent}: not a study directory")
     return load_dataset(path).attrs["metadata"]
 
 
 def combine_studies(out_dir: str | Path, sources: Iterable[str | Path]) -> pd.DataFrame:
-    """Gather the jobs of several study directories of one budget into a new ``out_dir`` and return its results.
+    """Gather the jobs of several study directories of one budget into a new ``out_dir``; return its results table.
 
-    For a budget check that is not one grid (e.g. every model at 7 months and some models at every
-    period): run each part with :func:`run_study` into its own directory, then combine them and write
-    the report of ``out_dir``. The sources must hold the same data (the metadata of ``data.parquet``) and every
-    job the same ``study_config``; a job in two sources must be the same result. ``out_dir`` gets
-    ``data.parquet``, ``jobs/``, both result tables and a ``run_info.json`` whose ``wall_s`` and job
-    counts are the sums of the sources' (each source's own record is kept under ``runs``).
+    For a budget check that is not one grid (e.g. every model at 7 months and some models at the
+    other periods): run each part with :func:`run_study` into its own directory, then combine them
+    and write the report of ``out_dir``. The sources must hold the same data (the metadata of
+    ``data.parquet``), every job the same ``study_config``, each job one source only, and each source
+    its ``run_info.json``. ``out_dir`` (new or empty) gets ``data.parquet``, ``jobs/``, both result
+    tables and a ``run_info.json`` whose ``wall_s`` and ``jobs_computed`` are the sums of the sources'
+    (each source's record is kept under ``runs``); everything is checked before anything is written.
     """
     sources = [Path(source) for source in sources]
     if not sources:
         raise ValueError("sources must name at least one study directory, got none")
+    if len({source.resolve() for source in sources}) < len(sources):
+        raise ValueError(f"sources name one directory twice: {[str(source) for source in sources]}")
     out = Path(out_dir)
-    if (out / "jobs").is_dir() and any((out / "jobs").iterdir()):
-        raise ValueError(f"out_dir {out} already holds jobs; combine into a new directory")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ValueError(f"out_dir {out} exists and is not empty; combine into a new directory")
     data = _data_metadata(sources[0] / "data.parquet")
     for source in sources[1:]:
         if (other := _data_metadata(source / "data.parquet")) != data:
             raise ValueError(f"{source / 'data.parquet'}: metadata {other} differ from {sources[0] / 'data.parquet'}'s "
                              f"{data}; only studies of the same data combine")
-    jobs: dict[str, dict[str, Any]] = {}
-    config = None
+    jobs: dict[str, tuple[Path, dict[str, Any]]] = {}
     for source in sources:
-        for path in sorted((source / "jobs").glob("*.json")):
-            result = read_result(path)
-            if result is None:
-                raise ValueError(f"{path}: not a job result; rerun that study before combining")
-            config = result.get("study_config") if config is None else config
-            if result.get("study_config") != config:
-                raise ValueError(f"{path}: study_config {result.get('study_config')} differs from the first "
-                                 f"job's {config}; only results of one budget combine")
-            if jobs.setdefault(path.name, result) != result:
-                raise ValueError(f"{path}: a different result for {path.stem} is in an earlier source")
-    if not jobs:
-        raise ValueError(f"no job results in {[str(source) for source in sources]}")
-    runs = {str(source): json.loads((source / "run_info.json").read_text(encoding="utf-8"))
-            for source in sources if (source / "run_info.json").is_file()}
-    for name, result in jobs.items():
-        write_result(out / "jobs" / name, result)
-    writers: dict[Path, Any] = {out / "data.parquet": lambda temp: shutil.copyfile(sources[0] / "data.parquet", temp)}
-    if runs:
-        run_info = {"wall_s": sum(run["wall_s"] for run in runs.values()),
-                    "jobs_computed": sum(run["jobs_computed"] for run in runs.values()), "jobs": len(jobs),
-                    "workers": max(run["workers"] for run in runs.values()),
-                    "executor": " and ".join(sorted({run["executor"] for run in runs.values()})),
-                    "note": "the sum of the combined runs' wall times, each measured by the study runner", "runs": runs}
-        writers[out / "run_info.json"] = lambda temp: temp.write_text(json.dumps(run_info, indent=1), encoding="utf-8")
+        for path, result in _source_results(source).items():
+            first_path, first = next(iter(jobs.values()), (path, result))
+            if result["study_config"] != first["study_config"]:
+                raise ValueError(f"{path}: study_config {result['study_config']} differs from {first_path}'s "
+                                 f"{first['study_config']}; only results of one budget combine")
+            if path.name in jobs:
+                raise ValueError(f"{path}: job {path.stem} is also in {jobs[path.name][0]}; each job must come "
+                                 "from one source")
+            jobs[path.name] = (path, result)
+    runs = {str(source): _source_run_info(source) for source in sources}
+    table, ladder = _tables([result for _, result in jobs.values()])
+    run_info = {"wall_s": sum(run["wall_s"] for run in runs.values()),
+                "jobs_computed": sum(run["jobs_computed"] for run in runs.values()), "jobs": len(jobs),
+                "workers": max(run["workers"] for run in runs.values()),
+                "executor": " and ".join(sorted({run["executor"] for run in runs.values()})),
+                "note": "the sum of the combined runs' wall times, each measured by the study runner", "runs": runs}
+    writers: dict[Path, Callable[[Path], None]] = {
+        out / "data.parquet": lambda temp: shutil.copyfile(sources[0] / "data.parquet", temp),
+        out / "run_info.json": lambda temp: temp.write_text(json.dumps(run_info, indent=1), encoding="utf-8"),
+        **_table_writers(out, table, ladder),
+        **{out / "jobs" / name: functools.partial(write_result, result=result) for name, (_, result) in jobs.items()}}
     atomic_write(writers)
-    return _write_tables(out, list(jobs.values()))
+    return table

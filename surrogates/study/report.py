@@ -242,6 +242,7 @@ class _Study:
         self.longest = int(results["period_months"].max())
         self.shortest = int(results["period_months"].min())
         self.means = results.groupby(["model", "period_months", "horizon_min"])["mae_k"].mean()
+        self.model_periods = set(zip(results["model"], results["period_months"].astype(int)))
 
     @property
     def budgets(self) -> list[int]:
@@ -264,6 +265,10 @@ class _Study:
 
     def has(self, *models: str) -> bool:
         return all(model in set(self.results["model"]) for model in models)
+
+    def has_period(self, period: int, *models: str) -> bool:
+        """Whether each of ``models`` has results at ``period`` (a combined budget check may lack some)."""
+        return all((model, period) in self.model_periods for model in models)
 
     def regions(self, model: str = "phylstm_wf") -> dict[int, tuple[np.ndarray, np.ndarray]]:
         """Per horizon: (truth, predicted) (RoC, SoC) points of the longest period's folds, pooled."""
@@ -294,6 +299,8 @@ def _wilcoxon_rows(study: _Study) -> pd.DataFrame:
     for model_a, model_b, horizon, alternative, claim in tests:
         if study.has(model_a, model_b):
             test = paired_wilcoxon(study.results, model_a, model_b, horizon, alternative)
+            if test["n_pairs"] == 0:  # no period and fold in common: nothing to test
+                continue
             rows.append({"claim": claim, "horizon": HORIZON_LABELS[horizon], "pairs": test["n_pairs"],
                          "median a - b [K]": test["median_difference_k"], "test": alternative,
                          "p": test["p_value"]})
@@ -320,7 +327,7 @@ PAPER_MODELS = ("nn", "lstm", "phynn", "phylstm_wof", "phylstm_wf")
 def _ranking(study: _Study, period: int, horizon: int, models: tuple[str, ...] | None = None) -> list[str]:
     """``models`` of ``study`` (default: every L-BFGS-trained one) with jobs at ``period``, by mean MAE at ``period``
     and ``horizon``, best first."""
-    candidates = [m for m in (models or MODELS) if m != "greybox" and np.isfinite(study.mean_mae(m, period, horizon))]
+    candidates = [m for m in (models or MODELS) if m != "greybox" and study.has_period(period, m)]
     return sorted(candidates, key=lambda m: study.mean_mae(m, period, horizon))
 
 
@@ -370,7 +377,7 @@ def _error_claims(study: _Study, wilcoxon: pd.DataFrame) -> list[dict[str, str]]
                 "falls" if falls else f"{longest} months worse than 1",
                 f"{_fmt(first, '.4f')} K ({shortest} month) -> {_fmt(last, '.4f')} K ({longest} months)",
                 _finite_verdict((last < first) == falls, first, last))
-    if study.has("phylstm_wf"):
+    if study.has_period(longest, "phylstm_wf"):
         soc = [study.results[(study.results["model"] == "phylstm_wf") & (study.results["period_months"] == longest)
                              & (study.results["horizon_min"] == h)]["soc_mae"].mean() for h in HORIZONS_MIN]
         add(f"PhyLSTM_WF SoC MAE lower at 1 h than at 24 h and 5 days ({longest} months)", "lower",
@@ -528,9 +535,14 @@ def _budget_lines(study: _Study) -> list[str]:
 def _setup_lines(study: _Study) -> list[str]:
     config = study.jobs[0]["study_config"] if study.jobs else {}
     metadata = study.frame.attrs["metadata"]
+    periods = sorted(int(p) for p in study.results["period_months"].unique())
+    models = list(dict.fromkeys(study.results["model"]))
+    grid = f"{len(models)} models x training periods {periods} months"
+    if len(study.model_periods) < len(models) * len(periods):  # a combined budget check, not one grid
+        grid = "; ".join(f"{model} at {sorted(p for m, p in study.model_periods if m == model)} months"
+                         for model in models) + "; training periods"
     lines = [f"# Walk-forward study: {study.dir.name}", "",
-             f"{len(study.jobs)} jobs: {study.results['model'].nunique()} models x training periods "
-             f"{sorted(int(p) for p in study.results['period_months'].unique())} months of 30 days x "
+             f"{len(study.jobs)} jobs: {grid} of 30 days x "
              f"{study.results['fold'].nunique()} folds shifted by 30 days, each validated in free run on the "
              f"next 5 days against the noise-free truth. Data: preset `{study.preset}`, schedule "
              f"`{metadata.get('schedule')}`, noise sigma {metadata.get('noise_std_k')} K, seed {metadata.get('seed')}, "
@@ -556,10 +568,10 @@ def write_report(study_dir: str | Path) -> Path:
     _box_plots(study.results, figures / "mae_box_plots.png")
     _error_vs_period(study.results, figures / "mae_24h_vs_training_period.png")
     _loss_curves(study.jobs, figures / "training_loss.png")
-    trajectory_models = tuple(m for m in TRAJECTORY_MODELS if study.has(m))
+    trajectory_models = tuple(m for m in TRAJECTORY_MODELS if study.has_period(study.longest, m))
     if trajectory_models:
         _soc_mae_plot(study.results, figures / "soc_mae.png", trajectory_models)
-    regions = study.regions() if study.has("phylstm_wf") else {}
+    regions = study.regions() if study.has_period(study.longest, "phylstm_wf") else {}
     if regions:
         _flexibility_region(regions, figures / "flexibility_region.png", study.preset)
     wilcoxon = _wilcoxon_rows(study)
@@ -571,7 +583,7 @@ def write_report(study_dir: str | Path) -> Path:
               "physics residual (a factor 60); ours takes both in K/min, so our physics terms weigh what the "
               "paper meant, not what its code did.", ""]
     lines += _markdown(_claims(study, wilcoxon, regions))
-    if study.has(*PAPER_MODELS):
+    if study.has_period(study.longest, *PAPER_MODELS):
         lines += [f"## PhyLSTM_WF's rank, {study.longest}-month training", "",
                   "Among the paper's five models by mean MAE; p: one-sided Wilcoxon signed-rank test that "
                   "PhyLSTM_WF's per-fold errors are smaller, paired over all periods and folds.", ""]
