@@ -571,7 +571,7 @@ def write_report(study_dir: str | Path) -> Path:
     trajectory_models = tuple(m for m in TRAJECTORY_MODELS if study.has_period(study.longest, m))
     if trajectory_models:
         _soc_mae_plot(study.results, figures / "soc_mae.png", trajectory_models)
-    regions = study.regions() if study.has_period(study.longest, "phylstm_wf") else {}
+    regions = study.regions()  # empty without PhyLSTM_WF jobs at the longest period
     if regions:
         _flexibility_region(regions, figures / "flexibility_region.png", study.preset)
     wilcoxon = _wilcoxon_rows(study)
