@@ -30,6 +30,13 @@ what training relies on: every column of :data:`COLUMNS` present, every value a 
 ``time`` a naive timestamp on whole minutes, one row per minute (no gap, no duplicate, never
 backwards). A violation is a ValueError naming the file, the column and the first bad row (for
 CSV the file line as well).
+
+Segments (measured data with holes, e.g. from ``coolingtower import-log``): an optional int column
+``segment`` numbers stretches of consecutive minutes. Within a segment the rows are one per minute
+as above; from one segment to the next the number rises and time jumps forward (by any amount: that
+is the gap, where no minute exists). A file without the column is one segment, number 0.
+:func:`segment_bounds` gives the row span of each segment; every consumer (training windows,
+validation, study folds, env episodes) keeps its windows inside one span.
 """
 
 from __future__ import annotations
@@ -87,6 +94,8 @@ COLUMN_UNITS = {
     "basin_temp_noisy_c": "°C, basin_temp_c + Gaussian noise",
 }
 COLUMNS = tuple(COLUMN_UNITS)
+SEGMENT_COLUMN = "segment"
+"""Optional column: the number of the stretch of consecutive minutes a row belongs to (module docstring)."""
 
 ScheduleFn = Callable[[int, np.random.Generator, str | TowerPreset], np.ndarray]
 
@@ -345,10 +354,31 @@ def _checked_time(values: pd.Series, rows: _RowLabels) -> np.ndarray:
     return time
 
 
-def _check_minute_steps(time: np.ndarray, rows: _RowLabels) -> None:
-    """One row per minute: a step that is not +1 min is blamed on its later row."""
+def _checked_segments(values: pd.Series, rows: _RowLabels) -> np.ndarray:
+    """The ``segment`` column as int64: whole numbers >= 0 that never decrease."""
+    parsed = pd.to_numeric(values, errors="coerce").to_numpy(dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(parsed) | (parsed < 0) | (parsed != np.round(parsed)))
+    if bad.size:
+        text = values.iloc[bad[0]]
+        shown = repr(text) if isinstance(text, str) else str(text)
+        raise rows.error(SEGMENT_COLUMN, int(bad[0]), f"{shown} is not a segment number (an int >= 0)")
+    segments = parsed.astype(np.int64)
+    bad = np.flatnonzero(np.diff(segments) < 0)
+    if bad.size:
+        later = int(bad[0]) + 1
+        raise rows.error(SEGMENT_COLUMN, later, f"segment {segments[later]} follows segment {segments[later - 1]}; "
+                         "segment numbers must not decrease")
+    return segments
+
+
+def _check_minute_steps(time: np.ndarray, segments: np.ndarray | None, rows: _RowLabels) -> None:
+    """One row per minute within a segment, time forward across segments; a bad step is blamed on its later row."""
     steps = np.diff(time)
-    bad = np.flatnonzero(steps != np.timedelta64(1, "m"))
+    wrong = steps != np.timedelta64(1, "m")
+    if segments is not None:
+        new_segment = np.diff(segments) > 0
+        wrong = np.where(new_segment, steps <= np.timedelta64(0), wrong)
+    bad = np.flatnonzero(wrong)
     if not bad.size:
         return
     later = int(bad[0]) + 1
@@ -358,7 +388,8 @@ def _check_minute_steps(time: np.ndarray, rows: _RowLabels) -> None:
     elif step == np.timedelta64(0):
         problem = f"duplicated minute: {here} is also the time of the row before"
     else:
-        problem = f"gap in time: {here} is {step // np.timedelta64(1, 'm')} min after the row before ({before}), expected 1"
+        problem = (f"gap in time: {here} is {step // np.timedelta64(1, 'm')} min after the row before ({before}), "
+                   f"expected 1 (a gap needs a new number in the {SEGMENT_COLUMN!r} column)")
     raise rows.error("time", later, problem + "; rows must be consecutive minutes")
 
 
@@ -382,8 +413,24 @@ def _check_rows(frame: pd.DataFrame, rows: _RowLabels) -> pd.DataFrame:
             problem = ("missing or NaN" if pd.isna(text) or text == "" else
                        f"{float(text)} is not finite" if numeric else f"{text!r} is not a number")
             raise rows.error(column, int(bad[0]), f"{problem}, expected a finite number ({COLUMN_UNITS[column]}){more}")
-    _check_minute_steps(time, rows)
+    if SEGMENT_COLUMN in frame.columns:
+        segments = _checked_segments(frame[SEGMENT_COLUMN], rows)
+        _check_minute_steps(time, segments, rows)
+        return frame.assign(time=time, **{SEGMENT_COLUMN: segments})
+    _check_minute_steps(time, None, rows)
     return frame.assign(time=time)
+
+
+def segment_bounds(frame: pd.DataFrame) -> np.ndarray:
+    """Row spans [start, stop) of the frame's segments, int64 (n_segments, 2), in row order.
+
+    A frame without a ``segment`` column is one segment spanning every row.
+    """
+    if SEGMENT_COLUMN not in frame.columns:
+        return np.array([[0, len(frame)]], dtype=np.int64)
+    segments = frame[SEGMENT_COLUMN].to_numpy()
+    starts = np.flatnonzero(np.r_[True, segments[1:] != segments[:-1]]) if len(segments) else np.zeros(0, np.int64)
+    return np.stack([starts, np.r_[starts[1:], len(segments)]], axis=-1).astype(np.int64)
 
 
 def load_dataset(path: str | os.PathLike[str]) -> pd.DataFrame:

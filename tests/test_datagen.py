@@ -18,6 +18,7 @@ from coolingtower_env.datagen import (
     paper_schedule,
     rich_schedule,
     save_dataset,
+    segment_bounds,
 )
 
 YEAR = 525_600
@@ -355,6 +356,28 @@ BAD_ROWS = {
 }
 
 
+def _segmented(frame):
+    """Rows 0-6 as segment 0, rows 9-19 (two minutes missing) as segment 3."""
+    return pd.concat([frame.iloc[:7].assign(segment=0), frame.iloc[9:20].assign(segment=3)], ignore_index=True)
+
+
+BAD_ROWS.update({
+    "gap inside a segment": (lambda f: _drop_row(_segmented(f), 12),
+                             r"column 'time', file line 14 \(data row 13\): gap in time: .* expected 1 \(a gap needs "
+                             r"a new number in the 'segment' column\)",
+                             r"column 'time', row 13: gap in time"),
+    "segment number falling": (lambda f: _set(_segmented(f), 10, "segment", 1),
+                               r"column 'segment', file line 12 \(data row 11\): segment 1 follows segment 3",
+                               r"column 'segment', row 11: segment 1 follows segment 3"),
+    "segment not a whole number": (lambda f: _set(_segmented(f).astype({"segment": float}), 2, "segment", 0.5),
+                                   r"column 'segment', file line 4 \(data row 3\): '?0.5'? is not a segment number",
+                                   r"column 'segment', row 3: '?0.5'? is not a segment number"),
+    "time backwards across segments": (lambda f: _set(_segmented(f), 7, "time", f["time"].iloc[2]),
+                                       r"column 'time', file line 9 \(data row 8\): time goes backwards",
+                                       r"column 'time', row 8: time goes backwards"),
+})
+
+
 @pytest.mark.parametrize("suffix", [".csv", ".parquet"])
 @pytest.mark.parametrize("case", BAD_ROWS)
 def test_bad_rows_name_the_column_and_the_row(dataset, tmp_path, case, suffix):
@@ -369,6 +392,16 @@ def test_good_rows_load(dataset, tmp_path):
     frame = dataset.iloc[:20].assign(fan1_kw=0.0, dry_bulb_c=-12.5, site="A")
     loaded = load_dataset(save_dataset(frame, tmp_path / "odd.csv"))
     pd.testing.assert_frame_equal(loaded, frame, check_exact=True)
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_segments_load_across_their_gaps_and_give_their_row_spans(dataset, tmp_path, suffix):
+    frame = _segmented(dataset)
+    loaded = load_dataset(save_dataset(frame, tmp_path / f"segments{suffix}"))
+    pd.testing.assert_frame_equal(loaded, frame, check_exact=True)
+    assert loaded["segment"].dtype == np.int64
+    np.testing.assert_array_equal(segment_bounds(loaded), [[0, 7], [7, 18]])
+    np.testing.assert_array_equal(segment_bounds(dataset.iloc[:20]), [[0, 20]])  # no column: one segment
 
 
 # -- validation --------------------------------------------------------------------------
