@@ -445,8 +445,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         with warnings.catch_warnings():
-            # the commands' v0 defaults are chosen here, not by the user: Gymnasium's "a -v1 exists" is noise
-            warnings.filterwarnings("ignore", message=r".*CoolingTower\w*-v0 is out of date")
+            # the commands' versions are chosen here or by flags, not by gym.make calls of the user:
+            # Gymnasium's "a newer version exists" is noise
+            warnings.filterwarnings("ignore", message=r".*CoolingTower\w*-v\d+ is out of date")
             return args.handler(args)
     except (ValueError, TypeError, FileNotFoundError) as error:
         print(f"error: {error}", file=sys.stderr)

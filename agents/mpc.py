@@ -1,7 +1,7 @@
 """Model-predictive control on the truth model: the reference optimum of the baselines.
 
 At every control step the controller plans the fan powers of the next ``horizon_h`` hours
-(24 h by default) with perfect forecasts of weather and price (the env's own tables), by
+(24 h by default) with perfect forecasts of weather, price and process heat (the env's own tables), by
 maximising the env's own reward summed over the plan, simulated with the truth physics
 (:func:`coolingtower_env.physics.control_sequences_batch`, the same compiled step as the env).
 It applies the first step of the plan and re-plans at the next step (receding horizon).
@@ -28,6 +28,7 @@ from scipy.optimize import minimize
 
 from agents.baselines import control_spec
 from coolingtower_env import physics
+from coolingtower_env.task import PlantStep
 
 __all__ = ["ModelPredictiveControl"]
 
@@ -82,7 +83,7 @@ class ModelPredictiveControl:
         self.perturbation_kw = 0.01 * p_max if perturbation_kw is None else float(perturbation_kw)
         _check_positive("perturbation_kw", self.perturbation_kw)
         self._plan_kw: np.ndarray | None = None
-        self._out = np.empty((max(self.n_blocks + 1, 12), self.horizon_steps, 6))
+        self._out = np.empty((max(self.n_blocks + 1, 12), self.horizon_steps, physics.N_STEP_RESULTS))
         self.last_plan_reward = math.nan
 
     def reset(self) -> None:
@@ -101,7 +102,9 @@ class ModelPredictiveControl:
             physics.METHODS[task.method], task.params, task.preset.basin_temp_min_c,
             task.preset.basin_temp_min_c, task.preset.basin_temp_max_c, out)
         starts = minute + task.control_minutes * np.arange(self.horizon_steps)
-        outcome = task.step_outcome(np.broadcast_to(starts, out.shape[:2]), fan_kw, out[:, :, 3], out[:, :, 4])
+        plan = PlantStep(*np.moveaxis(out, -1, 0))
+        outcome = task.step_outcome(np.broadcast_to(starts, out.shape[:2]), fan_kw, plan.excess_ks, plan.violation_ks,
+                                    plan.excess_load_deviation)
         reward, _ = task.reward_fn(outcome)
         return np.asarray(reward).sum(axis=1)
 

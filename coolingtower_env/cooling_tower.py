@@ -15,7 +15,7 @@ from gymnasium.vector.vector_env import AutoresetMode
 
 from coolingtower_env import physics
 from coolingtower_env.autoreset import add_infos, parse_autoreset_mode, reset_mask_index
-from coolingtower_env.task import EpisodeWeather, TowerTask
+from coolingtower_env.task import EpisodeWeather, PlantStep, TowerTask
 
 
 class CoolingTowerEnv(gym.Env):
@@ -113,9 +113,6 @@ class CoolingTowerEnv(gym.Env):
         self.action_space = self.task.action_space
         self.observation_space = self.task.observation_space
         self.observation_names = self.task.observation_names
-        self._weather_arrays = (np.ascontiguousarray(self.task.weather.dry_bulb_c),
-                                np.ascontiguousarray(self.task.weather.hum_ratio),
-                                np.ascontiguousarray(self.task.weather.pressure_pa))
         self._minute = 0
         self._basin_temp_c = 0.0
         self._steps = 0
@@ -128,14 +125,12 @@ class CoolingTowerEnv(gym.Env):
         self._episode = self.task.episode_weather(minute, self.np_random)
         mid_w = 500.0 * self.task.preset.fan_power_max_kw
         if self._episode is None:
-            dry_bulb, hum_ratio, pressure = (array[minute] for array in self._weather_arrays)
+            dry_bulb, hum_ratio, pressure, heat = self.task.inlet_conditions(minute)
         else:
-            dry_bulb, hum_ratio, pressure = self._episode.inlet_weather(minute)
+            dry_bulb, hum_ratio, pressure, heat = self._episode.inlet_weather(minute)
         if temp is None:
-            temp = physics.steady_basin_temp_c(mid_w, mid_w, dry_bulb, hum_ratio, pressure,
-                                               self.task.process_heat_w, self.task.params)
-        rate = physics.basin_temp_rate_k_s(temp, mid_w, mid_w, dry_bulb, hum_ratio, pressure,
-                                           self.task.process_heat_w, self.task.params)
+            temp = physics.steady_basin_temp_c(mid_w, mid_w, dry_bulb, hum_ratio, pressure, heat, self.task.params)
+        rate = physics.basin_temp_rate_k_s(temp, mid_w, mid_w, dry_bulb, hum_ratio, pressure, heat, self.task.params)
         self._minute, self._basin_temp_c, self._steps = minute, temp, 0
         self._start_plant(minute, temp)
         self._history = [(minute, temp, np.nan, np.nan)] if self.render_mode else []
@@ -146,11 +141,13 @@ class CoolingTowerEnv(gym.Env):
         """The current minute's row of the episode's perturbed exogenous table; None: the year's."""
         return None if self._episode is None else self._episode.obs_table[self._episode.row(self._minute)]
 
-    def _weather_tables(self) -> tuple[np.ndarray, np.ndarray, int]:
-        """(inlet-air table, pressure [Pa], the current minute's row in them): the episode's or the year's."""
+    def _weather_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """(inlet-air table, pressure [Pa], process heat [W], the current minute's row in them): the
+        episode's or the year's."""
         if self._episode is None:
-            return self.task.air_table, self.task.pressure_pa, self._minute
-        return self._episode.air_table, self._episode.weather.pressure_pa, self._episode.row(self._minute)
+            return self.task.air_table, self.task.pressure_pa, self.task.process_heat_w, self._minute
+        episode = self._episode
+        return episode.air_table, episode.weather.pressure_pa, episode.process_heat_w, episode.row(self._minute)
 
     def step(self, action):
         fan_kw, clipped = self.task.fan_power_kw(action)
@@ -158,33 +155,30 @@ class CoolingTowerEnv(gym.Env):
         if self._episode is not None and self._steps >= task.episode_steps:
             raise gym.error.ResetNeeded("the episode was truncated and its perturbed weather (weather_variability) "
                                         "ends with it: call reset()")
-        temp, heat, flow, excess_ks, violation_ks, rate = self._advance_plant(fan_kw)
-        result = task.step_result(self._minute, fan_kw, bool(clipped), temp, heat, flow,
-                                  excess_ks, violation_ks, rate)
+        plant = self._advance_plant(fan_kw)
+        result = task.step_result(self._minute, fan_kw, bool(clipped), plant)
         self._minute += task.control_minutes
-        self._basin_temp_c = temp
+        self._basin_temp_c = plant.basin_temp_c
         self._steps += 1
         result.info["time"] = task.time_at(self._minute)
         if self.render_mode:
-            self._history.append((self._minute, temp, fan_kw[0], fan_kw[1]))
+            self._history.append((self._minute, plant.basin_temp_c, fan_kw[0], fan_kw[1]))
         truncated = self._steps >= task.episode_steps
-        return task.observe(self._minute, temp, rate, self._exogenous()), float(result.reward), False, truncated, \
-            result.info
+        observation = task.observe(self._minute, plant.basin_temp_c, plant.rate_k_s, self._exogenous())
+        return observation, float(result.reward), False, truncated, result.info
 
     def _start_plant(self, minute: int, basin_temp_c: float) -> None:
         """Hook for plants with internal state (the surrogate's model); the truth has none."""
 
-    def _advance_plant(self, fan_kw: np.ndarray) -> tuple[float, float, float, float, float, float]:
-        """One control interval with ``fan_kw`` held: (T_b [°C], mean Q_t [W], mean m_a [kg/s],
-        (T_b - T_ref)+ [K·s], band violation [K·s], dT_b/dt at the end [K/s]), as
-        :func:`coolingtower_env.physics.advance_control_step`."""
+    def _advance_plant(self, fan_kw: np.ndarray) -> PlantStep:
+        """One control interval with ``fan_kw`` held, as :func:`coolingtower_env.physics.advance_control_step`."""
         task = self.task
-        air_table, pressure_pa, row = self._weather_tables()
-        return physics.advance_control_step(
+        air_table, pressure_pa, process_heat_w, row = self._weather_tables()
+        return PlantStep(*physics.advance_control_step(
             self._basin_temp_c, fan_kw[0] * 1000.0, fan_kw[1] * 1000.0, air_table, pressure_pa,
-            row, task.n_physics_steps, task.physics_dt_s, task.process_heat_w,
+            row, task.n_physics_steps, task.physics_dt_s, process_heat_w,
             physics.METHODS[task.method], task.params, task.preset.basin_temp_min_c,
-            task.preset.basin_temp_min_c, task.preset.basin_temp_max_c)
+            task.preset.basin_temp_min_c, task.preset.basin_temp_max_c))
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -248,14 +242,11 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.observation_names = self.task.observation_names
-        self._weather_arrays = (np.ascontiguousarray(self.task.weather.dry_bulb_c),
-                                np.ascontiguousarray(self.task.weather.hum_ratio),
-                                np.ascontiguousarray(self.task.weather.pressure_pa))
         self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.num_envs)]
         self._minute = np.zeros(self.num_envs, dtype=np.int64)
         self._basin_temp_c = np.zeros(self.num_envs)
         self._steps = np.zeros(self.num_envs, dtype=np.int64)
-        self._out = np.empty((self.num_envs, 6))
+        self._out = np.empty((self.num_envs, physics.N_STEP_RESULTS))
         # a reset of some sub-envs (options["reset_mask"]) returns the others' last observations
         self._observations = np.zeros(self.observation_space.shape, dtype=self.observation_space.dtype)
         # episodes that ended in the last step: NEXT_STEP resets them in the next, DISABLED waits for reset()
@@ -263,7 +254,7 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         # with weather_variability: each sub-env's episode weather, stacked so that one kernel call reads
         # sub-env i's rows at i x window + (minute - first minute)
         self._episodes: list[EpisodeWeather | None] = [None] * self.num_envs
-        self._stacked: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._stacked: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._first_minute = np.zeros(self.num_envs, dtype=np.int64)
 
     def _reset_envs(self, index: np.ndarray, options: dict | None) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -273,10 +264,9 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         minute = np.array([start[0] for start in starts], dtype=np.int64)
         mid_w = np.full((len(index), 2), 500.0 * self.task.preset.fan_power_max_kw)
         if self.task.weather_variability is None:
-            dry_bulb, hum_ratio, pressure = (array[minute] for array in self._weather_arrays)
+            dry_bulb, hum_ratio, pressure, heat = self.task.inlet_conditions(minute)
         else:
-            dry_bulb, hum_ratio, pressure = self._start_episodes(index, minute)
-        heat = np.full(len(index), self.task.process_heat_w)
+            dry_bulb, hum_ratio, pressure, heat = self._start_episodes(index, minute)
         temp = physics.steady_basin_temp_batch(mid_w, dry_bulb, hum_ratio, pressure, heat, self.task.params)
         for j, (_, given) in enumerate(starts):
             if given is not None:
@@ -289,52 +279,55 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         infos = {"basin_temp_c": temp, "time": self.task.time_at(minute), "start_minute": minute}
         return self.task.observe(minute, temp, rate, self._exogenous(index)), infos
 
-    def _start_episodes(self, index: np.ndarray, minute: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _start_episodes(self, index: np.ndarray, minute: np.ndarray) -> tuple[np.ndarray, ...]:
         """Draw the perturbed weather of sub-envs ``index`` starting at ``minute`` (each from its own
-        generator, as the single env does) into the stacked tables; returns their start (T_db, W, p)."""
+        generator, as the single env does) into the stacked tables; returns their start (T_db, W, p, Q_p)."""
         episodes = [self.task.episode_weather(int(start), self._rngs[i]) for i, start in zip(index, minute)]
         if self._stacked is None:
             window = episodes[0].n_minutes
             self._stacked = (np.empty((self.num_envs, window, 2)), np.empty((self.num_envs, window)),
+                             np.empty((self.num_envs, window)),
                              np.empty((self.num_envs, window, episodes[0].obs_table.shape[1]), dtype=np.float32))
-        air, pressure, exogenous = self._stacked
-        start = np.empty((3, len(index)))
+        air, pressure, heat, exogenous = self._stacked
+        start = np.empty((4, len(index)))
         for j, (i, episode) in enumerate(zip(index, episodes)):
             self._episodes[i] = episode
             self._first_minute[i] = episode.first_minute
-            air[i], pressure[i], exogenous[i] = episode.air_table, episode.weather.pressure_pa, episode.obs_table
+            air[i], pressure[i], heat[i] = episode.air_table, episode.weather.pressure_pa, episode.process_heat_w
+            exogenous[i] = episode.obs_table
             start[:, j] = episode.inlet_weather(minute[j])
-        return start[0], start[1], start[2]
+        return start[0], start[1], start[2], start[3]
 
     def _exogenous(self, index: np.ndarray) -> np.ndarray | None:
         """Sub-envs ``index``' rows of their episodes' exogenous tables at their current minutes; None: the year's."""
         if self._stacked is None:
             return None
-        return self._stacked[2][index, self._minute[index] - self._first_minute[index]]
+        return self._stacked[3][index, self._minute[index] - self._first_minute[index]]
 
-    def _weather_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(inlet-air table, pressure [Pa], each sub-env's row in them now): the stacked episodes' or the year's."""
+    def _weather_tables(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(inlet-air table, pressure [Pa], process heat [W], each sub-env's row in them now): the stacked
+        episodes' or the year's."""
         if self._stacked is None:
-            return self.task.air_table, self.task.pressure_pa, self._minute
-        air, pressure, _ = self._stacked
+            return self.task.air_table, self.task.pressure_pa, self.task.process_heat_w, self._minute
+        air, pressure, heat, _ = self._stacked
         window = pressure.shape[1]
         rows = np.arange(self.num_envs) * window + (self._minute - self._first_minute)
-        return air.reshape(-1, 2), pressure.reshape(-1), rows
+        return air.reshape(-1, 2), pressure.reshape(-1), heat.reshape(-1), rows
 
     def _start_plants(self, index: np.ndarray, minute: np.ndarray, basin_temp_c: np.ndarray) -> None:
         """Hook for plants with internal state (the surrogate's model); the truth has none."""
 
-    def _advance_plants(self, fan_kw: np.ndarray) -> tuple[np.ndarray, ...]:
-        """:meth:`CoolingTowerEnv._advance_plant` for all sub-envs: six arrays of shape (num_envs,)."""
+    def _advance_plants(self, fan_kw: np.ndarray) -> PlantStep:
+        """:meth:`CoolingTowerEnv._advance_plant` for all sub-envs: arrays of shape (num_envs,)."""
         task = self.task
         out = self._out
-        air_table, pressure_pa, rows = self._weather_tables()
+        air_table, pressure_pa, process_heat_w, rows = self._weather_tables()
         physics.advance_control_step_batch(
             self._basin_temp_c, np.ascontiguousarray(fan_kw * 1000.0), air_table, pressure_pa, rows,
-            task.n_physics_steps, task.physics_dt_s, task.process_heat_w, physics.METHODS[task.method],
+            task.n_physics_steps, task.physics_dt_s, process_heat_w, physics.METHODS[task.method],
             task.params, task.preset.basin_temp_min_c, task.preset.basin_temp_min_c,
             task.preset.basin_temp_max_c, out)
-        return tuple(out[:, j].copy() for j in range(6))
+        return PlantStep(*(out[:, j].copy() for j in range(physics.N_STEP_RESULTS)))
 
     def _plant_infos(self, fan_kw: np.ndarray) -> dict[str, np.ndarray]:
         """Hook for a plant's own step infos (arrays over sub-envs, given the applied fans [kW]); the truth has none."""
@@ -368,17 +361,18 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
                 "reset them with reset(options={'reset_mask': mask}) before the next step")
         task = self.task
         fan_kw, clipped = task.fan_power_kw(actions, self.num_envs)
-        temp, heat, flow, excess_ks, violation_ks, rate = self._advance_plants(fan_kw)
-        result = task.step_result(self._minute, fan_kw, clipped, temp, heat, flow, excess_ks, violation_ks, rate)
+        plant = self._advance_plants(fan_kw)
+        result = task.step_result(self._minute, fan_kw, clipped, plant)
         self._minute += task.control_minutes
-        self._basin_temp_c[:] = temp
+        self._basin_temp_c[:] = plant.basin_temp_c
         self._steps += 1
         step_infos = {key: np.broadcast_to(value, (self.num_envs, *np.shape(value)[1:])).copy()
                       if np.ndim(value) else np.full(self.num_envs, value)
                       for key, value in result.info.items()}
         step_infos["time"] = task.time_at(self._minute)
         step_infos.update(self._plant_infos(fan_kw))
-        observations = task.observe(self._minute, temp, rate, self._exogenous(np.arange(self.num_envs)))
+        observations = task.observe(self._minute, plant.basin_temp_c, plant.rate_k_s,
+                                    self._exogenous(np.arange(self.num_envs)))
         rewards = np.array(result.reward, dtype=np.float64)
         terminations = np.zeros(self.num_envs, dtype=bool)
         truncations = self._steps >= task.episode_steps

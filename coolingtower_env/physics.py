@@ -267,17 +267,28 @@ def band_terms(basin_temp_c: float, reference_temp_c: float, band_low_c: float, 
             max(band_low_c - basin_temp_c, 0.0) + max(basin_temp_c - band_high_c, 0.0))
 
 
+N_STEP_RESULTS = 8
+"""Results of :func:`advance_control_step`: T_b [°C], mean Q_t [W], mean m_a [kg/s], ∫(T_b - T_ref)+ dt [K·s],
+∫ band violation dt [K·s], dT_b/dt at the end [K/s], mean Q_p [W], ∫(T_b - T_ref)+ (Q_p - Q_p,0) dt [K·s·W]."""
+
+
 @_jit
 def advance_control_step(basin_temp_c: float, fan1_w: float, fan2_w: float, air_table: np.ndarray,
                          pressure_pa: np.ndarray, start_minute: int, n_steps: int, dt_s: float,
-                         process_heat_w: float, method: int, params: np.ndarray, reference_temp_c: float,
+                         process_heat_w: np.ndarray, method: int, params: np.ndarray, reference_temp_c: float,
                          band_low_c: float, band_high_c: float
-                         ) -> tuple[float, float, float, float, float, float]:
+                         ) -> tuple[float, float, float, float, float, float, float, float]:
     """Advance one control interval of ``n_steps`` physics steps with the fans held.
 
-    Returns (T_b at the end [°C], mean Q_t [W], mean dry-air flow [kg/s],
-    integral of (T_b - reference)+ [K·s], integral of the band violation [K·s],
-    dT_b/dt at the end [K/s]). Integrals use the trapezoid rule over physics steps.
+    ``process_heat_w`` [W] is indexed like ``pressure_pa`` (one value per weather minute, held
+    within it). Returns the :data:`N_STEP_RESULTS` values: T_b at the end [°C], mean Q_t [W],
+    mean dry-air flow [kg/s], integral of (T_b - reference)+ [K·s], integral of the band violation
+    [K·s], dT_b/dt at the end [K/s], mean Q_p [W], and the integral of (T_b - reference)+ (Q_p -
+    Q_p,0) [K·s·W] with Q_p,0 the first minute's: with the plain integral it gives the load-weighted
+    ∫ Q_p (T_b - reference)+ dt = Q_p,0 x plain + this, exactly 0 and so the same bits as a
+    constant load's plain integral when the load does not move. Integrals use the trapezoid rule
+    over physics steps, each step weighted by its own Q_p; the means are Q_p,0 + sum of
+    deviations / n for the same reason.
     """
     n_minutes = pressure_pa.shape[0]
     fans = fan_term(fan1_w, fan2_w, params)
@@ -287,52 +298,62 @@ def advance_control_step(basin_temp_c: float, fan1_w: float, fan2_w: float, air_
     flow_sum = 0.0
     excess_ks = 0.0
     violation_ks = 0.0
+    load_deviation_sum = 0.0
+    excess_load_deviation = 0.0
+    first_load_w = process_heat_w[start]
     excess_prev, violation_prev = band_terms(temp, reference_temp_c, band_low_c, band_high_c)
     flow = 0.0
     minute = start
+    load_w = first_load_w
     for k in range(n_steps):
         minute = _weather_minute(start, k, dt_s, n_minutes)
+        load_w = process_heat_w[minute]
         flow = dry_air_flow_kg_s(fans, air_table[minute, 0], params)
-        temp, heat = physics_step(temp, flow, air_table[minute, 1], pressure_pa[minute], process_heat_w,
+        temp, heat = physics_step(temp, flow, air_table[minute, 1], pressure_pa[minute], load_w,
                                   dt_s, method, params)
         heat_sum += heat
         flow_sum += flow
         excess, violation = band_terms(temp, reference_temp_c, band_low_c, band_high_c)
-        excess_ks += 0.5 * (excess_prev + excess) * dt_s
+        step_excess_ks = 0.5 * (excess_prev + excess) * dt_s
+        excess_ks += step_excess_ks
         violation_ks += 0.5 * (violation_prev + violation) * dt_s
+        load_deviation_sum += load_w - first_load_w
+        excess_load_deviation += step_excess_ks * (load_w - first_load_w)
         excess_prev = excess
         violation_prev = violation
-    rate = (process_heat_w - heat_rejection_w(temp, flow, air_table[minute, 1], pressure_pa[minute],
-                                              process_heat_w, params)) / params[P_THERMAL_MASS]
-    return temp, heat_sum / n_steps, flow_sum / n_steps, excess_ks, violation_ks, rate
+    rate = (load_w - heat_rejection_w(temp, flow, air_table[minute, 1], pressure_pa[minute],
+                                      load_w, params)) / params[P_THERMAL_MASS]
+    return (temp, heat_sum / n_steps, flow_sum / n_steps, excess_ks, violation_ks, rate,
+            first_load_w + load_deviation_sum / n_steps, excess_load_deviation)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def advance_control_step_batch(basin_temp_c: np.ndarray, fan_w: np.ndarray, air_table: np.ndarray,
                                pressure_pa: np.ndarray, start_minute: np.ndarray, n_steps: int, dt_s: float,
-                               process_heat_w: float, method: int, params: np.ndarray,
+                               process_heat_w: np.ndarray, method: int, params: np.ndarray,
                                reference_temp_c: float, band_low_c: float, band_high_c: float,
                                out: np.ndarray) -> None:
-    """:func:`advance_control_step` for many towers; row b of ``out`` gets its six results."""
+    """:func:`advance_control_step` for many towers; row b of ``out`` gets its :data:`N_STEP_RESULTS` results."""
     for b in numba.prange(basin_temp_c.shape[0]):
         result = advance_control_step(basin_temp_c[b], fan_w[b, 0], fan_w[b, 1], air_table, pressure_pa,
                                       start_minute[b], n_steps, dt_s, process_heat_w, method, params,
                                       reference_temp_c, band_low_c, band_high_c)
-        for j in range(6):
+        for j in range(N_STEP_RESULTS):
             out[b, j] = result[j]
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def control_sequences_batch(basin_temp_c: float, fan_w: np.ndarray, air_table: np.ndarray,
                             pressure_pa: np.ndarray, start_minute: int, control_minutes: int, n_steps: int,
-                            dt_s: float, process_heat_w: float, method: int, params: np.ndarray,
+                            dt_s: float, process_heat_w: np.ndarray, method: int, params: np.ndarray,
                             reference_temp_c: float, band_low_c: float, band_high_c: float,
                             out: np.ndarray) -> None:
     """Candidate fan sequences from one state: ``fan_w`` (batch, steps, 2) [W] held per control step.
 
     Sequence b runs :func:`advance_control_step` step after step from ``basin_temp_c`` at minute
-    ``start_minute``; ``out[b, j]`` gets step j's six results. A model-predictive controller
-    evaluates a plan and its perturbations (finite-difference gradient) in one parallel call.
+    ``start_minute`` (with the known future load ``process_heat_w`` per weather minute); ``out[b, j]``
+    gets step j's :data:`N_STEP_RESULTS` results. A model-predictive controller evaluates a plan and
+    its perturbations (finite-difference gradient) in one parallel call.
     """
     for b in numba.prange(fan_w.shape[0]):
         temp = basin_temp_c
@@ -340,7 +361,7 @@ def control_sequences_batch(basin_temp_c: float, fan_w: np.ndarray, air_table: n
             result = advance_control_step(temp, fan_w[b, j, 0], fan_w[b, j, 1], air_table, pressure_pa,
                                           start_minute + j * control_minutes, n_steps, dt_s, process_heat_w,
                                           method, params, reference_temp_c, band_low_c, band_high_c)
-            for k in range(6):
+            for k in range(N_STEP_RESULTS):
                 out[b, j, k] = result[k]
             temp = result[0]
 

@@ -117,14 +117,6 @@ class TowerPreset:
         fan_area_m2 = math.pi * self.fan_diameter_m**2 / 4.0
         return 6.5 + self.eliminator_k + 2.0 * (self.frontal_area_m2 / fan_area_m2) ** 2
 
-    @property
-    def process_energy_coefficient_kw_k(self) -> float:
-        """k_proc: extra electric power of the served process per K of basin above T_b,min [kW/K].
-
-        0.0042/K x Q_p, about 2.5 %/K of a COP-5 chiller's electric power (SPEC §3).
-        """
-        return 0.0042 * self.process_heat_w / 1000.0
-
     def replace(self, **changes) -> "TowerPreset":
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)

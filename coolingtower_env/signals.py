@@ -20,7 +20,8 @@ Windows are half-open: 17:00 is peak, 21:00 is off-peak. Public holidays are not
 (they are priced as ordinary weekdays).
 
 Other price signals: :class:`ConstantPrice` and :class:`CsvPrice` (a measured or market
-series); :func:`make_price_signal` builds any of them from a configuration value.
+series, a :class:`CsvSeries`, which the process heat's CSV form shares); :func:`make_price_signal`
+builds any of them from a configuration value.
 
 Demand response: :class:`DemandResponseEvents` marks event minutes (a daily window by
 default, e.g. 17:00-19:00 on weekdays, or an explicit list) and gives the requested cap on
@@ -173,74 +174,86 @@ class ConstantPrice:
         return np.full(_time_ns(time).shape, float(self.eur_per_mwh))
 
 
-class CsvPrice:
-    """A price series read from a CSV file, held piecewise constant and repeated periodically.
+class CsvSeries:
+    """A series read from a CSV file, held piecewise constant and repeated periodically.
 
     Schema: a header row with at least the columns ``time`` (ISO 8601 naive local time, e.g.
-    ``2017-01-01 13:00`` or ``2017-01-01T13:00:00``; no UTC offset) and
-    ``price_eur_per_mwh`` (float, negative allowed); extra columns are ignored. Times must be
-    strictly increasing, any spacing.
+    ``2017-01-01 13:00`` or ``2017-01-01T13:00:00``; no UTC offset) and the value column
+    (float); extra columns are ignored. Times must be strictly increasing, any spacing.
 
-    Mapping onto a time axis: each row's price holds from its time until the next row's time
+    Mapping onto a time axis: each row's value holds from its time until the next row's time
     (zero-order hold, the convention of day-ahead market prices). The last row holds for as
     long as the interval before it, so the file covers the period
     ``period = last - first + (last - second_to_last)`` (one year for a full year of hourly
     rows); times outside ``[first, first + period)`` wrap around with that period, in both
-    directions. A single-row file is a constant price.
+    directions. A single-row file is a constant.
 
     Errors: :class:`ValueError` naming the file, the column and the row for a missing column,
     an empty file, a missing (NaN) or unparseable value, a UTC offset, or a time that is not
     after the previous row's. Rows are counted from 0 at the first data row (header excluded).
 
-    Attributes: ``path``; ``times`` (datetime64[ns]) and ``values`` [EUR/MWh] of the rows;
+    Attributes: ``path``; ``column``; ``times`` (datetime64[ns]) and ``values`` of the rows;
     ``period`` (timedelta64[ns]), the length of one repetition.
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], column: str, what: str) -> None:
         self.path = Path(path)
-        self.times, self.values = _read_price_csv(self.path)
+        self.column = column
+        self.times, self.values = _read_series_csv(self.path, column, what)
         t = self.times.view(np.int64)
         last_step = t[-1] - t[-2] if len(t) > 1 else 1
         self.period = np.timedelta64(int(t[-1] - t[0] + last_step), "ns")
         self._rel_ns = t - t[0]
 
     def __repr__(self) -> str:
-        return f"CsvPrice({str(self.path)!r}, rows={len(self.values)}, period={self.period})"
+        return f"{type(self).__name__}({str(self.path)!r}, rows={len(self.values)}, period={self.period})"
 
-    def prices(self, time: np.ndarray) -> np.ndarray:
-        """Price at each minute of ``time`` [EUR/MWh], float64, same shape (see class doc)."""
+    def values_at(self, time: np.ndarray) -> np.ndarray:
+        """The value at each minute of ``time``, float64, same shape (see the class doc)."""
         first = self.times[0].astype(np.int64)
         phase = np.mod(_time_ns(time) - first, self.period.astype(np.int64))
         idx = np.searchsorted(self._rel_ns, phase, side="right") - 1
         return self.values[idx]
 
 
-def _read_price_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """Validated (times datetime64[ns], prices float64) of a price CSV."""
-    where = f"price CSV {str(path)!r}"
+class CsvPrice(CsvSeries):
+    """A price series from a CSV file with the columns ``time`` and ``price_eur_per_mwh`` [EUR/MWh],
+    negative allowed; held and repeated as :class:`CsvSeries` says."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        super().__init__(path, PRICE_COLUMN, "price")
+
+    def prices(self, time: np.ndarray) -> np.ndarray:
+        """Price at each minute of ``time`` [EUR/MWh], float64, same shape (see class doc)."""
+        return self.values_at(time)
+
+
+def _read_series_csv(path: Path, value_column: str, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Validated (times datetime64[ns], values float64) of a ``time``/``value_column`` CSV."""
+    where = f"{what} CSV {str(path)!r}"
     # Read as text so that a NaN cell and an unparseable cell give different messages.
     try:
         df = pd.read_csv(path, dtype=str, skipinitialspace=True)
     except pd.errors.EmptyDataError:
         raise ValueError(f"{where}: empty file, expected a header row") from None
     df.columns = [str(c).strip() for c in df.columns]
-    for column in (TIME_COLUMN, PRICE_COLUMN):
+    for column in (TIME_COLUMN, value_column):
         if column not in df.columns:
             raise ValueError(f"{where}: missing column {column!r} (found {list(df.columns)})")
     if len(df) == 0:
         raise ValueError(f"{where}: no data rows")
     raw_time = df[TIME_COLUMN].str.strip()
-    raw_price = df[PRICE_COLUMN].str.strip()
+    raw_value = df[value_column].str.strip()
 
     def fail(column: str, row: int, problem: str) -> ValueError:
         return ValueError(f"{where}: column {column!r}, row {row}: {problem}")
 
-    for column, raw in ((TIME_COLUMN, raw_time), (PRICE_COLUMN, raw_price)):
+    for column, raw in ((TIME_COLUMN, raw_time), (value_column, raw_value)):
         missing = np.flatnonzero(raw.isna().to_numpy())
         if missing.size:
             raise fail(column, int(missing[0]), "missing value (NaN)")
 
-    # The axis is naive local time; silently converting offsets to UTC would shift prices.
+    # The axis is naive local time; silently converting offsets to UTC would shift the series.
     bad = np.flatnonzero(raw_time.str.contains(_UTC_OFFSET, regex=True).to_numpy())
     if bad.size:
         row = int(bad[0])
@@ -266,11 +279,11 @@ def _read_price_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
             "times must be strictly increasing",
         )
 
-    values = pd.to_numeric(raw_price, errors="coerce").to_numpy(dtype=np.float64)
+    values = pd.to_numeric(raw_value, errors="coerce").to_numpy(dtype=np.float64)
     bad = np.flatnonzero(~np.isfinite(values))
     if bad.size:
         row = int(bad[0])
-        raise fail(PRICE_COLUMN, row, f"{raw_price.iloc[row]!r} is not a finite number")
+        raise fail(value_column, row, f"{raw_value.iloc[row]!r} is not a finite number")
     return times, values
 
 

@@ -12,14 +12,18 @@ from __future__ import annotations
 import datetime as dt
 import functools
 import math
+import os
 from typing import Any, NamedTuple
 
 import numpy as np
+import pandas as pd
 from gymnasium import spaces
 
 from coolingtower_env.flexibility import rate_of_charge, state_of_charge
+from coolingtower_env.log_source import LogSource, covered_start_minutes, covers, describe_days, load_log_source
 from coolingtower_env.physics import METHODS
 from coolingtower_env.presets import TowerPreset, get_preset
+from coolingtower_env.process_heat import ProcessHeat, make_process_heat, process_energy_kw_k
 from coolingtower_env.rewards import StepOutcome, make_reward
 from coolingtower_env.signals import day_of_week, make_price_signal
 from coolingtower_env.simulation import inlet_air_table
@@ -44,8 +48,12 @@ OBSERVATION_V1_EXTRA_NAMES = (
 )
 """What observation v1 (the ``-v1`` ids) adds after v0's columns: perfect forecasts from the weather file
 (as the price forecasts are), the time to the next price change and the price then, and the weekday."""
+OBSERVATION_V2_EXTRA_NAMES = ("process_heat_mw", "process_heat_in_1h_mw", "process_heat_in_4h_mw")
+"""What observation v2 (the ``-v2`` ids) adds after v1's columns: the process heat Q_p now and its perfect
+forecasts (as the weather's are) [MW]."""
 OBSERVATION_VERSIONS: dict[str, tuple[str, ...]] = {
-    "v0": OBSERVATION_NAMES, "v1": OBSERVATION_NAMES + OBSERVATION_V1_EXTRA_NAMES}
+    "v0": OBSERVATION_NAMES, "v1": OBSERVATION_NAMES + OBSERVATION_V1_EXTRA_NAMES,
+    "v2": OBSERVATION_NAMES + OBSERVATION_V1_EXTRA_NAMES + OBSERVATION_V2_EXTRA_NAMES}
 _EXOGENOUS_BEFORE_STATE = 4  # observation columns 0-3 come from the table, 4-6 from the state
 BASIN_TEMP_RANGE_C = (-100.0, 150.0)
 RATE_OF_CHARGE_RANGE = (-1000.0, 1000.0)  # k x (-1667..1667) K/h: far beyond any tower here
@@ -75,6 +83,7 @@ _WEATHER_COLUMNS = {"v0": {0: ("dry_bulb_c", 0, 1.0), 1: ("rel_humidity", 0, 1.0
 _WEATHER_COLUMNS["v1"] = {**_WEATHER_COLUMNS["v0"],
                           9: ("dry_bulb_c", FORECAST_MINUTES[0], 1.0), 10: ("dry_bulb_c", FORECAST_MINUTES[1], 1.0),
                           11: ("wet_bulb_c", FORECAST_MINUTES[0], 1.0), 12: ("wet_bulb_c", FORECAST_MINUTES[1], 1.0)}
+_WEATHER_COLUMNS["v2"] = _WEATHER_COLUMNS["v1"]
 
 
 def _fill_weather_columns(table: np.ndarray, weather: Weather, observation: str, *, wrap: bool) -> None:
@@ -87,9 +96,11 @@ def _fill_weather_columns(table: np.ndarray, weather: Weather, observation: str,
 
 
 @functools.lru_cache(maxsize=8)
-def _exogenous_table(weather: Weather, price_signal, observation: str) -> tuple[np.ndarray, np.ndarray]:
+def _exogenous_table(weather: Weather, price_signal, observation: str,
+                     process_heat: ProcessHeat | None) -> tuple[np.ndarray, np.ndarray]:
     """Per minute: the float32 observation columns of version ``observation`` that do not depend on
-    the state, and the float64 price [EUR/MWh] charged in that minute."""
+    the state, and the float64 price [EUR/MWh] charged in that minute. ``process_heat``: v2's load
+    columns (None for v0 and v1, which have none, so that their tables are shared whatever the load)."""
     price = np.ascontiguousarray(price_signal.prices(weather.time), dtype=np.float64)
     if price.shape != (len(weather),) or not np.all(np.isfinite(price)):
         raise ValueError(f"price signal {price_signal!r} must give one finite price per weather minute")
@@ -97,9 +108,12 @@ def _exogenous_table(weather: Weather, price_signal, observation: str) -> tuple[
     minutes = np.arange(len(weather))
     price_ahead = [price[(minutes + lead) % len(weather)] for lead in FORECAST_MINUTES]
     other = [np.sin(angle), np.cos(angle), price, *price_ahead]  # columns 4-8
-    if observation == "v1":
+    if observation in ("v1", "v2"):
         weekday = day_of_week(weather.time.astype("datetime64[D]").astype(np.int64))
         other += [*_next_price_change(price), weekday, weekday >= 5]  # columns 13-16
+    if observation == "v2":
+        load_mw = process_heat.table_w / 1e6
+        other += [load_mw[(minutes + lead) % len(weather)] for lead in (0, *FORECAST_MINUTES)]  # columns 17-19
     n_weather = len(_WEATHER_COLUMNS[observation])
     table = np.empty((len(weather), n_weather + len(other)), dtype=np.float32)
     other_columns = [column for column in range(table.shape[1]) if column not in _WEATHER_COLUMNS[observation]]
@@ -119,18 +133,38 @@ def _day_index(weather: Weather, when, field: str) -> int:
     return minute // MINUTES_PER_DAY
 
 
+def _day_index_or_none(weather: Weather, when, field: str) -> int | None:
+    """:func:`_day_index`, or None for a valid date outside the weather's span."""
+    try:
+        stamp = np.datetime64(pd.Timestamp(when).floor("D").to_datetime64(), "ns")
+    except (ValueError, TypeError) as error:
+        raise ValueError(f"{field}: cannot interpret {when!r} as a time ({error})") from None
+    if not weather.time[0] <= stamp <= weather.time[-1]:
+        return None
+    return _day_index(weather, stamp, field)
+
+
+def _describe_spans(weather: Weather, spans: np.ndarray) -> str:
+    """Grid-minute spans as 'start to end' times."""
+    text = [" to ".join(np.datetime_as_string(weather.time[0] + np.array([begin, end]) * np.timedelta64(1, "m"),
+                                              unit="m")) for begin, end in spans]
+    return ", ".join(text)
+
+
 EPISODE_HISTORY_MINUTES = 240
 """A perturbed episode window starts this long before the episode (a surrogate's warm-up reads it)."""
 
 
 class EpisodeWeather(NamedTuple):
     """One episode's perturbed weather (``weather_variability``): minutes ``first_minute`` (a weather
-    minute index, may be negative: it wraps) onwards, long enough for the episode and its forecasts."""
+    minute index, may be negative: it wraps) onwards, long enough for the episode and its forecasts,
+    with the task's process heat of those minutes [W] (not perturbed)."""
 
     first_minute: int
     weather: Weather
     air_table: np.ndarray
     obs_table: np.ndarray
+    process_heat_w: np.ndarray
 
     @property
     def n_minutes(self) -> int:
@@ -141,10 +175,33 @@ class EpisodeWeather(NamedTuple):
         """Row(s) of weather minute index/indices ``minute`` in the window's tables."""
         return minute - self.first_minute
 
-    def inlet_weather(self, minute: int) -> tuple[float, float, float]:
-        """(dry bulb [°C], humidity ratio [kg/kg_da], pressure [Pa]) at weather minute ``minute``."""
+    def inlet_weather(self, minute: int) -> tuple[float, float, float, float]:
+        """(dry bulb [°C], humidity ratio [kg/kg_da], pressure [Pa], process heat [W]) at weather minute ``minute``."""
         row = self.row(minute)
-        return self.weather.dry_bulb_c[row], self.weather.hum_ratio[row], self.weather.pressure_pa[row]
+        return (self.weather.dry_bulb_c[row], self.weather.hum_ratio[row], self.weather.pressure_pa[row],
+                self.process_heat_w[row])
+
+
+class PlantStep(NamedTuple):
+    """What a plant did over one control step (floats, or arrays over sub-envs), in the order of
+    :func:`coolingtower_env.physics.advance_control_step`'s results."""
+
+    basin_temp_c: Any
+    """T_b at the step's end [°C]."""
+    heat_rejection_w: Any
+    """Step-mean Q_t [W]."""
+    air_flow_kg_s: Any
+    """Step-mean dry-air flow [kg/s]."""
+    excess_ks: Any
+    """∫(T_b - T_b,min)+ dt [K·s]."""
+    violation_ks: Any
+    """∫ distance of T_b outside the band dt [K·s]."""
+    rate_k_s: Any
+    """dT_b/dt at the step's end [K/s]."""
+    process_heat_w: Any
+    """Step-mean Q_p [W]."""
+    excess_load_deviation: Any
+    """∫(T_b - T_b,min)+ (Q_p - Q_p at the step's first minute) dt [K·s·W]: 0 for a constant load."""
 
 
 class StepResult(NamedTuple):
@@ -166,14 +223,23 @@ class TowerTask:
         physics_dt_s: integration step [s].
         episode_days: episode length [days]; a whole number of control steps.
         method: "rk4" or "euler".
-        process_heat_w: constant process heat Q_p [W]; None = preset's.
-        exclude_dates: days never drawn as random starts (e.g. evaluation days).
-        start_dates: the days random starts are drawn from (default: every weather day).
+        process_heat: the process heat Q_p [W]: None (the preset's constant), a number, a CSV path
+            (``time``, ``process_heat_w``), an array with one value per weather minute or a Series on
+            the minute grid (:mod:`coolingtower_env.process_heat`).
+        plant_log: a dataset file of a plant's log (``coolingtower import-log``): its weather and its
+            process heat replace ``weather`` and ``process_heat`` (give neither), and episodes start only
+            at midnights from which one segment of the log covers the whole episode
+            (:mod:`coolingtower_env.log_source`).
+        exclude_dates: days never drawn as random starts (e.g. evaluation days); with ``plant_log``,
+            dates outside the log are ignored (they are never starts anyway).
+        start_dates: the days random starts are drawn from (default: every weather day; with
+            ``plant_log`` every day the log covers).
         discrete: False (a Box in kW), True or "multi" (``MultiDiscrete([n_levels] * n_fans)`` over the
             preset's fan levels) or "flat" (one ``Discrete(n_levels ** n_fans)`` index, what SB3's DQN takes:
             index = level of fan 1 x n_levels + level of fan 2, ``numpy.ravel_multi_index`` order).
-        observation: the observation version, "v0" (12 columns) or "v1" (20: v0's and
-            :data:`OBSERVATION_V1_EXTRA_NAMES`); the ``-v1`` env ids set "v1".
+        observation: the observation version, "v0" (12 columns), "v1" (20: v0's and
+            :data:`OBSERVATION_V1_EXTRA_NAMES`) or "v2" (23: v1's and :data:`OBSERVATION_V2_EXTRA_NAMES`,
+            the process heat); the ``-v1`` and ``-v2`` env ids set them.
         weather_variability: None, or a :class:`~coolingtower_env.weather_variability.WeatherVariability`
             (or a dict of its fields): every episode runs in its own seeded Ornstein-Uhlenbeck perturbation
             of the weather (dry bulb and dew point), which the observations and the plant both see.
@@ -182,13 +248,21 @@ class TowerTask:
     def __init__(self, preset: str | TowerPreset = "paper", weather: Weather | str | None = None,
                  price=None, reward="cost", control_interval_s: float = 900.0,
                  physics_dt_s: float = 60.0, episode_days: float = 1.0, method: str = "rk4",
-                 process_heat_w: float | None = None, exclude_dates=(), start_dates=None,
-                 discrete: bool | str = False, observation: str = "v0",
+                 process_heat=None, plant_log: str | os.PathLike[str] | None = None, exclude_dates=(),
+                 start_dates=None, discrete: bool | str = False, observation: str = "v0",
                  weather_variability: WeatherVariability | dict | None = None) -> None:
         if not isinstance(observation, str) or observation not in OBSERVATION_VERSIONS:
             raise ValueError(f"observation must be one of {list(OBSERVATION_VERSIONS)}, got {observation!r}")
         self.preset = get_preset(preset)
-        self.weather = weather if isinstance(weather, Weather) else load_weather(weather)
+        if plant_log is not None:
+            if weather is not None or process_heat is not None:
+                raise ValueError("plant_log supplies the weather and the process heat: give neither weather= "
+                                 f"nor process_heat= with it (got weather={weather!r}, process_heat={process_heat!r})")
+            self.log: LogSource | None = load_log_source(plant_log)
+            self.weather, process_heat = self.log.weather, self.log.process_heat_w
+        else:
+            self.log = None
+            self.weather = weather if isinstance(weather, Weather) else load_weather(weather)
         self.price_signal = make_price_signal(price)
         self.reward_fn = make_reward(reward)
         if method not in METHODS:
@@ -212,19 +286,20 @@ class TowerTask:
         if abs(self.episode_steps * self.control_interval_s - episode_days * 86400.0) > 1e-6:
             raise ValueError(f"episode_days ({episode_days}) must be a whole number of control intervals "
                              f"({self.control_interval_s} s)")
-        heat = self.preset.process_heat_w if process_heat_w is None else process_heat_w
-        if not (isinstance(heat, (int, float)) and math.isfinite(heat) and heat >= 0):
-            raise ValueError(f"process_heat_w must be a finite number >= 0, got {process_heat_w!r}")
-        self.process_heat_w = float(heat)
+        self.process_heat = make_process_heat(process_heat, self.weather, self.preset)
+        self.process_heat_w = self.process_heat.table_w
+        """Q_p per weather minute [W] (read-only), indexed like ``pressure_pa``."""
         self.params = self.preset.as_vector()
         self.air_table = inlet_air_table(self.weather, self.preset)
         self.pressure_pa = np.ascontiguousarray(self.weather.pressure_pa, dtype=np.float64)
         self.interval_h = self.control_interval_s / 3600.0
-        self.process_energy_kw_k = 0.0042 * self.process_heat_w / 1000.0
+        self.process_energy_kw_k = process_energy_kw_k(self.process_heat_w)
+        """k_proc per weather minute [kW/K]."""
 
         self.observation_version = observation
         self.weather_variability = make_weather_variability(weather_variability)
-        self.obs_table, self.price = _exogenous_table(self.weather, self.price_signal, observation)
+        self.obs_table, self.price = _exogenous_table(self.weather, self.price_signal, observation,
+                                                      self.process_heat if observation == "v2" else None)
         self.start_minutes = self._allowed_start_minutes(start_dates, exclude_dates)
         if self.reward_fn.uses_demand_response:
             self.dr_cap_kw = np.where(self.reward_fn.events.active(self.weather.time),
@@ -263,19 +338,39 @@ class TowerTask:
                price_low, price_low, price_low]
         high = [70, 1, 120, 70, BASIN_TEMP_RANGE_C[1], soc_range[1], RATE_OF_CHARGE_RANGE[1], 1, 1,
                 price_high, price_high, price_high]
-        if self.observation_version == "v1":
+        if self.observation_version in ("v1", "v2"):
             low += [-70, -70, -70, -70, 0, price_low, 0, 0]
             high += [70, 70, 70, 70, PRICE_CHANGE_HORIZON_H, price_high, 6, 1]
+        if self.observation_version == "v2":
+            load_high_mw = max(float(self.process_heat_w.max()) / 1e6, 1e-6)  # a load of 0 still spans a range
+            low += [0.0] * 3
+            high += [load_high_mw] * 3
         return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
 
     # -- starts -------------------------------------------------------------------------------
     def _allowed_start_minutes(self, start_dates, exclude_dates) -> np.ndarray:
-        n_days = len(self.weather) // MINUTES_PER_DAY
+        if self.log is None:
+            allowed = set(range(len(self.weather) // MINUTES_PER_DAY))
+            excluded = {_day_index(self.weather, when, "exclude_dates") for when in exclude_dates}
+        else:
+            covered = covered_start_minutes(self.log, self.episode_minutes)
+            if not len(covered):
+                raise ValueError(f"plant_log {self.log.path}: no segment covers a whole episode of "
+                                 f"{self.episode_minutes / MINUTES_PER_DAY:g} day(s) from a midnight; segments: "
+                                 f"{_describe_spans(self.weather, self.log.segment_minutes)}")
+            allowed = set((covered // MINUTES_PER_DAY).tolist())
+            excluded = {day for day in (_day_index_or_none(self.weather, when, "exclude_dates")
+                                        for when in exclude_dates) if day is not None}
         if start_dates is None:
-            days = set(range(n_days))
+            days = allowed
         else:
             days = {_day_index(self.weather, when, "start_dates") for when in start_dates}
-        days -= {_day_index(self.weather, when, "exclude_dates") for when in exclude_dates}
+            if days - allowed:
+                outside = self.time_at(np.array(sorted(days - allowed)) * MINUTES_PER_DAY)
+                raise ValueError(f"start_dates: {np.datetime_as_string(outside, unit='D').tolist()} not covered "
+                                 f"by one segment of the log for a whole episode; covered days: "
+                                 f"{describe_days(self.weather, np.array(sorted(allowed)) * MINUTES_PER_DAY)}")
+        days -= excluded
         if not days:
             raise ValueError("no start dates left: start_dates minus exclude_dates is empty")
         return np.array(sorted(days), dtype=np.int64) * MINUTES_PER_DAY
@@ -304,6 +399,10 @@ class TowerTask:
                 raise ValueError(f"options['start']: {error}") from None
         else:
             raise TypeError(f"options['start'] must be a minute index or a date/datetime, got {start!r}")
+        if self.log is not None and not covers(self.log, minute, self.episode_minutes):
+            raise ValueError(f"options['start']: {np.datetime_as_string(self.time_at(minute), unit='m')} is not the "
+                             f"start of a whole episode inside one segment of the log {self.log.path}; days it "
+                             f"covers: {describe_days(self.weather, covered_start_minutes(self.log, self.episode_minutes))}")
         temp = options.get("basin_temp_c")
         if temp is not None:
             if not (isinstance(temp, (int, float, np.floating)) and math.isfinite(temp)
@@ -369,9 +468,17 @@ class TowerTask:
         first = start_minute - EPISODE_HISTORY_MINUTES
         n_minutes = EPISODE_HISTORY_MINUTES + self.episode_minutes + FORECAST_MINUTES[-1] + 1
         window = self.weather_variability.perturbed_window(self.weather, first, n_minutes, rng)
-        obs_table = self.obs_table[(first + np.arange(n_minutes)) % len(self.weather)]  # prices and time as the year's
+        rows = (first + np.arange(n_minutes)) % len(self.weather)
+        obs_table = self.obs_table[rows]  # prices, load and time as the year's
         _fill_weather_columns(obs_table, window, self.observation_version, wrap=False)
-        return EpisodeWeather(first, window, inlet_air_table(window, self.preset), obs_table)
+        return EpisodeWeather(first, window, inlet_air_table(window, self.preset), obs_table, self.process_heat_w[rows])
+
+    def inlet_conditions(self, minute):
+        """(dry bulb [°C], humidity ratio [kg/kg_da], pressure [Pa], process heat [W]) at weather minute
+        index/indices ``minute`` (the year's weather, not an episode's perturbed one)."""
+        weather = self.weather
+        return weather.dry_bulb_c[minute], weather.hum_ratio[minute], weather.pressure_pa[minute], \
+            self.process_heat_w[minute]
 
     # -- observations -------------------------------------------------------------------------
     def observe(self, minute, basin_temp_c, rate_k_s, exogenous: np.ndarray | None = None) -> np.ndarray:
@@ -387,35 +494,39 @@ class TowerTask:
                                rows[..., _EXOGENOUS_BEFORE_STATE:]], axis=-1)
 
     # -- rewards ------------------------------------------------------------------------------
-    def step_outcome(self, start_minute, fan_kw: np.ndarray, excess_ks, violation_ks) -> StepOutcome:
+    def step_outcome(self, start_minute, fan_kw: np.ndarray, excess_ks, violation_ks,
+                     excess_load_deviation) -> StepOutcome:
         """The reward's inputs for control step(s) that began at ``start_minute`` (any leading shape):
         ``fan_kw`` [kW] has a last axis over fans, ``excess_ks`` = ∫(T_b - T_ref)+ dt and
-        ``violation_ks`` = ∫ band violation dt over the step [K·s]."""
+        ``violation_ks`` = ∫ band violation dt over the step [K·s], ``excess_load_deviation`` as
+        :attr:`PlantStep.excess_load_deviation`. The process energy is ∫ k_proc(t) (T_b - T_ref)+ dt with
+        each minute's own load: k_proc of the first minute x ``excess_ks`` plus k_proc of the deviation."""
         minute = np.asarray(start_minute) % len(self.weather)
         total_kw = fan_kw.sum(axis=-1)
         return StepOutcome(
             fan_power_kw=total_kw,
             fan_energy_kwh=total_kw * self.interval_h,
-            process_energy_kwh=self.process_energy_kw_k * excess_ks / 3600.0,
+            process_energy_kwh=(self.process_energy_kw_k[minute] * excess_ks / 3600.0
+                                + process_energy_kw_k(excess_load_deviation) / 3600.0),
             violation_kh=violation_ks / 3600.0,
             price_eur_per_mwh=self.price[minute],
             dr_cap_kw=self.dr_cap_kw[minute] if self.dr_cap_kw is not None else np.inf,
             interval_h=self.interval_h,
         )
 
-    def step_result(self, start_minute, fan_kw: np.ndarray, clipped, basin_temp_c, heat_w, air_flow_kg_s,
-                    excess_ks, violation_ks, rate_k_s) -> StepResult:
+    def step_result(self, start_minute, fan_kw: np.ndarray, clipped, plant: PlantStep) -> StepResult:
         """Reward and info of a control step that began at ``start_minute`` (scalar or per env)."""
-        outcome = self.step_outcome(start_minute, fan_kw, excess_ks, violation_ks)
+        outcome = self.step_outcome(start_minute, fan_kw, plant.excess_ks, plant.violation_ks,
+                                    plant.excess_load_deviation)
         reward, terms = self.reward_fn(outcome)
         info = {
             "fan_power_kw": fan_kw,
             "action_clipped": clipped,
-            "air_flow_kg_s": air_flow_kg_s,
-            "heat_rejection_w": heat_w,
-            "process_heat_w": self.process_heat_w,
-            "basin_temp_c": basin_temp_c,
-            "basin_temp_rate_k_per_h": rate_k_s * 3600.0,
+            "air_flow_kg_s": plant.air_flow_kg_s,
+            "heat_rejection_w": plant.heat_rejection_w,
+            "process_heat_w": plant.process_heat_w,
+            "basin_temp_c": plant.basin_temp_c,
+            "basin_temp_rate_k_per_h": plant.rate_k_s * 3600.0,
             "price_eur_per_mwh": outcome.price_eur_per_mwh,
             "fan_energy_kwh": outcome.fan_energy_kwh,
             "process_energy_kwh": outcome.process_energy_kwh,

@@ -45,9 +45,9 @@ import numpy as np
 from coolingtower_env import physics
 from coolingtower_env.cooling_tower import CoolingTowerEnv, CoolingTowerVectorEnv
 from coolingtower_env.presets import P_THERMAL_MASS
-from coolingtower_env.task import EPISODE_HISTORY_MINUTES, EpisodeWeather, TowerTask
+from coolingtower_env.task import EPISODE_HISTORY_MINUTES, EpisodeWeather, PlantStep, TowerTask
 from surrogates.checkpoint import load
-from surrogates.features import cached_weather_columns, column_features, weather_columns
+from surrogates.features import INPUT_SETS, cached_weather_columns, column_features, weather_columns
 from surrogates.lstm_kernel import kernel_scales, kernel_weights, lstm_minute
 from surrogates.models import RecurrentSurrogate
 
@@ -68,12 +68,17 @@ def bundled_checkpoint_path() -> Path:
     return Path(str(resources.files("surrogates") / "checkpoints" / BUNDLED_CHECKPOINT))
 
 
+ENV_INPUT_SETS = ("weather", "weather_load")
+"""The input sets a surrogate env can drive: the weather-aware ones (the env has their features every minute)."""
+
+
 def load_env_model(model_path: ModelPath | None, task: TowerTask,
-                   input_set: str = "weather") -> RecurrentSurrogate:
+                   input_set: str | None = None) -> RecurrentSurrogate:
     """Load a checkpoint for a surrogate env on ``task``, refusing one that does not fit it.
 
     The model must be recurrent (it is stepped minute by minute), trained for the task's preset
-    (same physical constants, hence the same action range) and on ``input_set``.
+    (same physical constants, hence the same action range), on ``input_set`` (None: any of
+    :data:`ENV_INPUT_SETS`), and, when the task's process heat moves, on an input set with Q_p.
     """
     path = bundled_checkpoint_path() if model_path is None else Path(model_path)
     model = load(path)
@@ -88,9 +93,13 @@ def load_env_model(model_path: ModelPath | None, task: TowerTask,
     if model.preset != task.preset:
         raise ValueError(f"{path}: the model was trained on preset {model.preset.name!r}, the env uses "
                          f"preset {task.preset.name!r} with other constants; train a model for this preset")
-    if model.input_set != input_set:
-        raise ValueError(f"{path}: the model uses input set {model.input_set!r}, the env is configured for "
-                         f"input_set={input_set!r}")
+    if (model.input_set not in ENV_INPUT_SETS) if input_set is None else (model.input_set != input_set):
+        wanted = f"one of {list(ENV_INPUT_SETS)}" if input_set is None else f"input_set={input_set!r}"
+        raise ValueError(f"{path}: the model uses input set {model.input_set!r}, the env is configured for {wanted}")
+    if task.process_heat.constant_w is None and "process_heat_w" not in INPUT_SETS[model.input_set]:
+        raise ValueError(f"{path}: the env's process heat moves ({task.process_heat!r}) but the model's input set "
+                         f"{model.input_set!r} has no process heat: it cannot follow the load; train one on "
+                         f"input set 'weather_load'")
     return model
 
 
@@ -118,7 +127,7 @@ def _model_paths(model_path: ModelPath | Sequence[ModelPath] | None) -> list[Pat
 
 
 def load_env_models(model_path: ModelPath | Sequence[ModelPath] | None, task: TowerTask,
-                    input_set: str = "weather") -> tuple[RecurrentSurrogate, ...]:
+                    input_set: str | None = None) -> tuple[RecurrentSurrogate, ...]:
     """The members of a surrogate env's ensemble (one model unless ``model_path`` is a sequence).
 
     Each must pass :func:`load_env_model`; members after the first must also have its kind, hidden
@@ -128,7 +137,7 @@ def load_env_models(model_path: ModelPath | Sequence[ModelPath] | None, task: To
     models = tuple(load_env_model(path, task, input_set) for path in paths)
     first = models[0]
     for path, model in zip(paths[1:], models[1:]):
-        for field in ("hidden_units", "activation", "history_minutes"):
+        for field in ("hidden_units", "activation", "history_minutes", "input_set"):
             if getattr(model, field) != getattr(first, field):
                 raise ValueError(f"{path}: ensemble member has {field}={getattr(model, field)!r}, the first member "
                                  f"({paths[0]}) has {getattr(first, field)!r}")
@@ -188,10 +197,11 @@ def _warm_up_batch(state: np.ndarray, features: np.ndarray, temp_c: np.ndarray, 
 
 def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: np.ndarray, features: np.ndarray,
                    weights: tuple, feedback: bool, sigmoid: bool, scales: np.ndarray, fan_w: np.ndarray,
-                   air_table: np.ndarray, minute: np.ndarray, params: np.ndarray, process_heat_w: float,
+                   air_table: np.ndarray, minute: np.ndarray, params: np.ndarray, process_heat_w: np.ndarray,
                    reference_temp_c: float, band_low_c: float, band_high_c: float, weather_flags: np.ndarray,
                    basin_range_c: np.ndarray, out: np.ndarray, flags: np.ndarray, spread_k: np.ndarray) -> None:
-    """One control interval per tower in free run; ``out[b]`` as physics.advance_control_step's six.
+    """One control interval per tower in free run; ``out[b]`` as physics.advance_control_step's results
+    (``process_heat_w`` [W] indexed like ``air_table``, its load sums computed the same way).
 
     Every member m advances its own T_b (``member_temp_c[b, m]``, fed back to itself); the tower's
     T_b is the members' mean at each minute end. ``flags[b]``: the :data:`_KERNEL_FLAGS` bits of the
@@ -217,6 +227,9 @@ def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: n
         flow_sum = 0.0
         excess_ks = 0.0
         violation_ks = 0.0
+        first_load_w = process_heat_w[minute[b] % n_weather]
+        load_deviation_sum = 0.0
+        excess_load_deviation = 0.0
         bits = 0
         excess_prev, violation_prev = physics.band_terms(prev, reference_temp_c, band_low_c, band_high_c)
         for k in range(n_minutes):
@@ -228,17 +241,24 @@ def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: n
             if prev < basin_range_c[0] or prev > basin_range_c[1]:
                 bits |= _BASIN_TEMP_FLAG
             excess, violation = physics.band_terms(prev, reference_temp_c, band_low_c, band_high_c)
-            excess_ks += 30.0 * (excess_prev + excess)
+            step_excess_ks = 30.0 * (excess_prev + excess)
+            excess_ks += step_excess_ks
             violation_ks += 30.0 * (violation_prev + violation)
+            load_deviation = process_heat_w[weather_minute] - first_load_w
+            load_deviation_sum += load_deviation
+            excess_load_deviation += step_excess_ks * load_deviation
             excess_prev = excess
             violation_prev = violation
         interval_s = 60.0 * n_minutes
+        mean_load_w = first_load_w + load_deviation_sum / n_minutes
         out[b, 0] = prev
-        out[b, 1] = process_heat_w - params[P_THERMAL_MASS] * (prev - temp0) / interval_s
+        out[b, 1] = mean_load_w - params[P_THERMAL_MASS] * (prev - temp0) / interval_s
         out[b, 2] = flow_sum / n_minutes
         out[b, 3] = excess_ks
         out[b, 4] = violation_ks
         out[b, 5] = (prev - last_prev) / 60.0
+        out[b, 6] = mean_load_w
+        out[b, 7] = excess_load_deviation
         flags[b] = bits
         squares = 0.0
         for m in range(n_members):
@@ -282,14 +302,14 @@ class SurrogatePlant:
         self.member_temp_c = np.zeros((num_envs, len(self.models)))
         self.feature_mean = np.stack([np.asarray(model.normalization.feature_mean) for model in self.models])
         self.feature_std = np.stack([np.asarray(model.normalization.feature_std) for model in self.models])
-        self.out = np.empty((num_envs, 6))
+        self.out = np.empty((num_envs, physics.N_STEP_RESULTS))
         self.flags = np.zeros(num_envs, dtype=np.int64)
         self.spread_k = np.zeros(num_envs)
         self.training_ranges = training_ranges(self.models)
         self.flag_bounds = {name: flag_bounds(bounds) for name, bounds in self.training_ranges.items()}
         self.basin_range_c = np.array(self.flag_bounds["basin_temp"])
         self.weather_flags = self._weather_flags(task.weather)
-        self.columns = cached_weather_columns(task.weather)
+        self.columns = {**cached_weather_columns(task.weather), "process_heat_w": task.process_heat_w}
         if task.weather_variability is not None and self.model.history_minutes > EPISODE_HISTORY_MINUTES:
             raise ValueError(f"the model's history ({self.model.history_minutes} min) is longer than an episode "
                              f"window's ({EPISODE_HISTORY_MINUTES} min): weather_variability cannot warm it up")
@@ -310,11 +330,12 @@ class SurrogatePlant:
         """Towers ``index`` run in these perturbed episode windows (the task's ``weather_variability``) from now on."""
         if self._stacked is None:
             towers, window = len(self._first_minute), episodes[0].n_minutes
-            self._stacked = ({name: np.empty((towers, window)) for name in weather_columns(episodes[0].weather)},
+            self._stacked = ({name: np.empty((towers, window)) for name in self.columns},
                              np.empty((towers, window, 2)), np.empty((towers, window), dtype=np.int64))
         columns, air, flags = self._stacked
         for i, episode in zip(index, episodes):
-            for name, values in weather_columns(episode.weather).items():
+            episode_columns = {**weather_columns(episode.weather), "process_heat_w": episode.process_heat_w}
+            for name, values in episode_columns.items():
                 columns[name][i] = values
             air[i], flags[i] = episode.air_table, self._weather_flags(episode.weather)
             self._first_minute[i] = episode.first_minute
@@ -352,20 +373,20 @@ class SurrogatePlant:
         self.state[index] = state
         self.member_temp_c[index] = temp[:, None]
 
-    def advance(self, basin_temp_c: np.ndarray, fan_kw: np.ndarray, minute: np.ndarray) -> tuple[np.ndarray, ...]:
-        """One control interval for all towers: six arrays as the truth's advance_control_step_batch
-        (the ensemble mean's); the step's flags and spread are kept for :meth:`infos`."""
+    def advance(self, basin_temp_c: np.ndarray, fan_kw: np.ndarray, minute: np.ndarray) -> PlantStep:
+        """One control interval for all towers, as the truth's advance_control_step_batch (the ensemble
+        mean's); the step's flags and spread are kept for :meth:`infos`."""
         task = self.task
         towers = np.arange(len(minute))
         features = self._features(fan_kw, towers, minute, task.control_minutes)
-        _, air_table, weather_flags, rows = self._tables(towers, np.asarray(minute, dtype=np.int64))
+        columns, air_table, weather_flags, rows = self._tables(towers, np.asarray(minute, dtype=np.int64))
         _KERNELS[len(minute) >= PARALLEL_MIN_TOWERS][1](
             self.state, self.member_temp_c, np.asarray(basin_temp_c, dtype=np.float64), features, self.weights,
             self.model.feedback, self.sigmoid, self.scales, np.ascontiguousarray(fan_kw * 1000.0), air_table,
-            rows, task.params, task.process_heat_w, task.preset.basin_temp_min_c,
+            rows, task.params, columns["process_heat_w"], task.preset.basin_temp_min_c,
             task.preset.basin_temp_min_c, task.preset.basin_temp_max_c, weather_flags, self.basin_range_c,
             self.out, self.flags, self.spread_k)
-        return tuple(self.out[:, j].copy() for j in range(6))
+        return PlantStep(*(self.out[:, j].copy() for j in range(physics.N_STEP_RESULTS)))
 
     def outside_training_range(self, fan_kw: np.ndarray) -> np.ndarray:
         """Per tower: is any fan power [kW] outside the members' training range (with :data:`RANGE_MARGIN`)?"""
@@ -419,12 +440,14 @@ class CoolingTowerSurrogateEnv(CoolingTowerEnv):
     Args:
         model_path: a checkpoint from ``coolingtower train-surrogate``, a sequence of them (an
             ensemble) or None = the bundled PhyLSTM_WF.
-        input_set: the input set the env expects of the model ("weather": weather-aware).
+        input_set: the input set the env expects of the model; None (default) takes the model's if the
+            env can drive it (:data:`ENV_INPUT_SETS`: "weather", or "weather_load", which also reads the
+            process heat and is needed when ``process_heat`` moves).
         render_mode, **task_kwargs: as CoolingTower-v0 (``preset``, ``weather``, ``price``, ...).
     """
 
     def __init__(self, render_mode: str | None = None, model_path: ModelPath | Sequence[ModelPath] | None = None,
-                 input_set: str = "weather", **task_kwargs: Any) -> None:
+                 input_set: str | None = None, **task_kwargs: Any) -> None:
         super().__init__(render_mode=render_mode, **task_kwargs)
         self.models = load_env_models(model_path, self.task, input_set)
         self.model = self.models[0]
@@ -435,9 +458,9 @@ class CoolingTowerSurrogateEnv(CoolingTowerEnv):
             self.plant.set_episodes(np.array([0]), [self._episode])
         self.plant.start(np.array([0]), np.array([minute]), np.array([basin_temp_c]))
 
-    def _advance_plant(self, fan_kw: np.ndarray) -> tuple[float, ...]:
+    def _advance_plant(self, fan_kw: np.ndarray) -> PlantStep:
         results = self.plant.advance(np.array([self._basin_temp_c]), fan_kw[None, :], np.array([self._minute]))
-        return tuple(float(value[0]) for value in results)
+        return PlantStep(*(float(value[0]) for value in results))
 
     def step(self, action):
         obs, reward, terminated, truncated, info = super().step(action)
@@ -462,7 +485,7 @@ class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
     """
 
     def __init__(self, num_envs: int = 1, model_path: ModelPath | Sequence[ModelPath] | None = None,
-                 input_set: str = "weather", **kwargs: Any) -> None:
+                 input_set: str | None = None, **kwargs: Any) -> None:
         super().__init__(num_envs=num_envs, **kwargs)
         self.models = load_env_models(model_path, self.task, input_set)
         self.model = self.models[0]
@@ -473,7 +496,7 @@ class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
             self.plant.set_episodes(index, [self._episodes[i] for i in index])
         self.plant.start(index, minute, basin_temp_c)
 
-    def _advance_plants(self, fan_kw: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _advance_plants(self, fan_kw: np.ndarray) -> PlantStep:
         return self.plant.advance(self._basin_temp_c, fan_kw, self._minute)
 
     def _plant_infos(self, fan_kw: np.ndarray) -> dict[str, np.ndarray]:

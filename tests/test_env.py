@@ -244,8 +244,7 @@ class _RunawayPlant(coolingtower_env.CoolingTowerEnv):
         self.temp_c, self.rate_k_s = temp_c, rate_k_s
 
     def _advance_plant(self, fan_kw):
-        _, heat, flow, excess_ks, violation_ks, _ = super()._advance_plant(fan_kw)
-        return self.temp_c, heat, flow, excess_ks, violation_ks, self.rate_k_s
+        return super()._advance_plant(fan_kw)._replace(basin_temp_c=self.temp_c, rate_k_s=self.rate_k_s)
 
 
 @pytest.mark.parametrize("temp_c, rate_k_s, clipped_temp_c, clipped_roc", [
@@ -338,4 +337,4 @@ def test_package_preset_env_runs():
     for _ in range(10):
         obs, reward, *_ = env.step(env.action_space.sample())
     assert np.all(np.isfinite(obs)) and np.isfinite(reward)
-    assert env.unwrapped.task.process_heat_w == PRESETS["package"].process_heat_w
+    assert np.all(env.unwrapped.task.process_heat_w == PRESETS["package"].process_heat_w)

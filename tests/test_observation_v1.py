@@ -99,7 +99,7 @@ def test_v1_checkers_pass_with_only_the_documented_warning():
         assert len(caught) == 1 and ACTION_SPACE_ADVICE in caught[0], (checker, caught)
 
 
-@pytest.mark.parametrize("observation", ["v2", "", None, 1])
+@pytest.mark.parametrize("observation", ["v3", "", None, 1])
 def test_unknown_observation_version_is_a_clear_error(observation):
-    with pytest.raises(ValueError, match=r"observation must be one of \['v0', 'v1'\], got"):
+    with pytest.raises(ValueError, match=r"observation must be one of \['v0', 'v1', 'v2'\], got"):
         TowerTask(observation=observation)

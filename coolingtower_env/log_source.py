@@ -1,0 +1,106 @@
+"""A plant's log as an env's weather and load: ``gym.make("CoolingTower-v2", plant_log="data/plant.parquet")``.
+
+The log is a dataset in the schema of :mod:`coolingtower_env.datagen` (what ``coolingtower import-log``
+writes), usually in segments with gaps between them. The env runs on a contiguous minute grid that
+spans the log:
+
+- it starts at the midnight one day before the log's first day and ends one day after its last
+  minute, so that every episode's history (a surrogate's warm-up) and forecasts (observation v1/v2,
+  up to 4 h ahead) read minutes of the grid, never a wrap to its other end;
+- the minutes the log has carry its weather (dry bulb, dew point, RH, humidity ratio, pressure, wet
+  bulb as logged) and its process heat;
+- the other minutes (gaps, and the padding) hold the nearest logged minute's values (the last one
+  before, or at the grid's start the first one after). No plant ever runs there: an episode lies
+  inside one segment. Only a forecast that looks past a segment's end, or a surrogate's warm-up
+  before its start, reads held values.
+
+:class:`LogSource` also gives the minutes each segment covers, from which the task allows only episode
+starts whose whole episode lies inside one segment.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pandas as pd
+
+from coolingtower_env.datagen import WEATHER_COLUMNS, load_dataset, segment_bounds
+from coolingtower_env.weather import Weather
+
+__all__ = ["LogSource", "covered_start_minutes", "covers", "describe_days", "load_log_source"]
+
+MINUTES_PER_DAY = 1440
+_MINUTE = np.timedelta64(1, "m")
+_DAY = np.timedelta64(1, "D")
+
+
+class LogSource(NamedTuple):
+    """A log on the env's minute grid (module docstring).
+
+    weather: the grid's weather; process_heat_w: Q_p per grid minute [W] (float64); segment_minutes:
+    int64 (n, 2) grid-minute spans [start, stop) of the log's segments; path: the log file.
+    """
+
+    weather: Weather
+    process_heat_w: np.ndarray
+    segment_minutes: np.ndarray
+    path: str
+
+
+@functools.lru_cache(maxsize=4)
+def _load_cached(path: str, _mtime_ns: int, _size: int) -> LogSource:
+    """Read and lay out one log; the unused mtime/size arguments make an edited file miss the cache."""
+    frame = load_dataset(path)
+    time = frame["time"].to_numpy(dtype="datetime64[ns]")
+    first = time[0].astype("datetime64[D]") - _DAY
+    last = time[-1].astype("datetime64[D]") + 2 * _DAY
+    grid = np.arange(first, last, _MINUTE).astype("datetime64[ns]")
+    minute = ((time - first) // _MINUTE).astype(np.int64)
+    columns = [*WEATHER_COLUMNS, "process_heat_w"]
+    held = (pd.DataFrame(frame[columns].to_numpy(dtype=np.float64), columns=columns, index=minute)
+            .reindex(np.arange(len(grid))).ffill().bfill())
+    weather = Weather(time=grid, source=f"plant log {path}", **{name: held[name].to_numpy() for name in WEATHER_COLUMNS})
+    spans = segment_bounds(frame)
+    segment_minutes = np.stack([minute[spans[:, 0]], minute[spans[:, 1] - 1] + 1], axis=-1)
+    return LogSource(weather, held["process_heat_w"].to_numpy(), segment_minutes, path)
+
+
+def load_log_source(path: str | os.PathLike[str]) -> LogSource:
+    """The :class:`LogSource` of a dataset file (cached per process, keyed on path, mtime and size)."""
+    resolved = str(Path(path).expanduser().resolve())
+    if not os.path.isfile(resolved):
+        raise FileNotFoundError(f"plant_log: file not found: {path}")
+    stat = os.stat(resolved)
+    return _load_cached(resolved, stat.st_mtime_ns, stat.st_size)
+
+
+def covered_start_minutes(source: LogSource, episode_minutes: int) -> np.ndarray:
+    """Grid minutes of the midnights from which a whole episode of ``episode_minutes`` lies in one segment."""
+    starts = []
+    for begin, end in source.segment_minutes:
+        first_midnight = -(-begin // MINUTES_PER_DAY) * MINUTES_PER_DAY
+        starts.append(np.arange(first_midnight, end - episode_minutes + 1, MINUTES_PER_DAY))
+    return np.concatenate(starts).astype(np.int64) if starts else np.zeros(0, np.int64)
+
+
+def covers(source: LogSource, start_minute: int, episode_minutes: int) -> bool:
+    """Whether one segment holds the minutes [start, start + episode_minutes)."""
+    spans = source.segment_minutes
+    return bool(np.any((spans[:, 0] <= start_minute) & (start_minute + episode_minutes <= spans[:, 1])))
+
+
+def describe_days(weather: Weather, start_minutes: np.ndarray) -> str:
+    """Start days as runs of consecutive dates, e.g. '2017-03-02 to 2017-03-09, 2017-03-12'."""
+    if len(start_minutes) == 0:
+        return "none"
+    days = (weather.time[0].astype("datetime64[D]") + start_minutes // MINUTES_PER_DAY).astype("datetime64[D]")
+    breaks = np.flatnonzero(np.diff(days) != _DAY) + 1
+    runs = []
+    for run in np.split(days, breaks):
+        first, last = np.datetime_as_string(run[[0, -1]], unit="D")
+        runs.append(first if len(run) == 1 else f"{first} to {last}")
+    return ", ".join(runs)
