@@ -75,7 +75,7 @@ def _checked(values: np.ndarray, form: str, weather: Weather) -> np.ndarray:
     if bad.size:
         minute = int(bad[0])
         raise ValueError(f"process_heat ({form}) must be finite and >= 0 W at every minute; minute {minute} "
-                         f"({np.datetime_as_string(weather.time[minute], unit='m')}) has {values[minute]!r}")
+                         f"({np.datetime_as_string(weather.time[minute], unit='m')}) has {float(values[minute])!r}")
     return values
 
 
