@@ -20,11 +20,13 @@ def _simulate(args: argparse.Namespace) -> int:
 
     began = time.perf_counter()
     frame = generate_dataset(schedule=args.schedule, days=args.days, seed=args.seed, preset=args.preset,
-                             weather=args.weather, start=args.start, noise_std_k=args.noise_std_k)
+                             weather=args.weather, start=args.start, noise_std_k=args.noise_std_k,
+                             load_profile=args.load_profile)
     simulated = time.perf_counter() - began
     path = save_dataset(frame, args.out)
     temp = frame["basin_temp_c"]
-    print(f"wrote {len(frame):,} minutes ({args.schedule} schedule, preset {args.preset}, seed {args.seed}) "
+    load = "" if args.load_profile is None else f", {args.load_profile} load profile"
+    print(f"wrote {len(frame):,} minutes ({args.schedule} schedule, preset {args.preset}{load}, seed {args.seed}) "
           f"to {path}")
     print(f"basin temperature {temp.min():.2f} .. {temp.max():.2f} °C (mean {temp.mean():.2f}); "
           f"simulated in {simulated:.2f} s, total {time.perf_counter() - began:.2f} s")
@@ -403,6 +405,9 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--start", default="2017-01-01", help="first minute (date or datetime)")
     simulate.add_argument("--weather", default=None, help="TMY3/EPW/CSV weather file (default: Greensboro TMY3)")
     simulate.add_argument("--noise-std-k", type=float, default=0.05, help="sigma of the T_b noise [K]")
+    simulate.add_argument("--load-profile", default=None,
+                          help="a moving process heat scaled to the preset's Q_p: chiller (weekday and weekend "
+                               "daily shapes + smooth noise, coolingtower_env/loads.py); default: constant Q_p")
     simulate.set_defaults(handler=_simulate)
 
     evaluate = commands.add_parser("evaluate", help="run baselines on the truth env; print KPIs, save CSV and PNG")

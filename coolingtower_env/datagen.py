@@ -55,7 +55,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from coolingtower_env import physics
+from coolingtower_env import loads, physics
 from coolingtower_env.files import atomic_write
 from coolingtower_env.presets import TowerPreset, get_preset
 from coolingtower_env.simulation import simulate
@@ -191,7 +191,8 @@ def _start_index(start: int | TimeLike, weather: Weather) -> int:
 def generate_dataset(*, schedule: str = "paper", days: float = 365, seed: int = 0,
                      preset: str | TowerPreset = "paper", weather: Weather | str | os.PathLike[str] | None = None,
                      start: int | TimeLike = 0, noise_std_k: float = 0.05,
-                     process_heat_w: float | np.ndarray | None = None) -> pd.DataFrame:
+                     process_heat_w: float | np.ndarray | None = None,
+                     load_profile: str | None = None) -> pd.DataFrame:
     """Simulate one row per minute of fan schedule, weather and basin temperature.
 
     Args:
@@ -205,6 +206,8 @@ def generate_dataset(*, schedule: str = "paper", days: float = 365, seed: int = 
         start: first minute, a weather index or a time on the weather's grid.
         noise_std_k: standard deviation of the Gaussian noise on T_b [K] (0 = none).
         process_heat_w: Q_p [W]: None for the preset's constant, a scalar, or one value per minute.
+        load_profile: instead of ``process_heat_w``, a moving load of :mod:`coolingtower_env.loads`
+            (e.g. "chiller") scaled to the preset's Q_p, its noise from a third child stream of ``seed``.
 
     Returns:
         A DataFrame with the columns of :data:`COLUMN_UNITS` (row convention in the module
@@ -221,6 +224,13 @@ def generate_dataset(*, schedule: str = "paper", days: float = 365, seed: int = 
     tower = get_preset(preset)
     weather = weather if isinstance(weather, Weather) else load_weather(weather)
     first = _start_index(start, weather)
+    # spawn(3) begins with the two children spawn(2) gave: the schedule and the noise stay as they were.
+    schedule_rng, noise_rng, load_rng = np.random.default_rng(int(seed)).spawn(3)
+    time = weather.time[first] + np.arange(n_minutes).astype("timedelta64[m]")
+    if load_profile is not None:
+        if process_heat_w is not None:
+            raise ValueError("give process_heat_w or load_profile, not both")
+        process_heat_w = loads.load_profile(time, load_profile, scale_w=tower.process_heat_w, rng=load_rng)
     heat = np.asarray(tower.process_heat_w if process_heat_w is None else process_heat_w, dtype=np.float64)
     if heat.ndim == 0:
         heat = np.full(n_minutes, float(heat))
@@ -230,7 +240,6 @@ def generate_dataset(*, schedule: str = "paper", days: float = 365, seed: int = 
         bad = int(np.argmin(np.isfinite(heat)))
         raise ValueError(f"process_heat_w must be finite [W], got {heat[bad]!r} at minute {bad}")
 
-    schedule_rng, noise_rng = np.random.default_rng(int(seed)).spawn(2)
     fans = SCHEDULES[schedule](n_minutes, schedule_rng, tower)
     # The steady state of the first minute, as simulate's default; computed here to record it.
     basin_temp0_c = physics.steady_basin_temp_c(fans[0, 0] * 1000.0, fans[0, 1] * 1000.0,
@@ -241,7 +250,7 @@ def generate_dataset(*, schedule: str = "paper", days: float = 365, seed: int = 
     noisy = truth + noise_std_k * noise_rng.standard_normal(n_minutes)
 
     index = (first + np.arange(n_minutes)) % len(weather)  # the weather year repeats
-    columns = {"time": weather.time[first] + np.arange(n_minutes).astype("timedelta64[m]"),
+    columns = {"time": time,
                "fan1_kw": fans[:, 0], "fan2_kw": fans[:, 1], "process_heat_w": heat}
     columns.update({name: getattr(weather, name)[index] for name in WEATHER_COLUMNS})
     columns.update(basin_temp_c=truth, basin_temp_noisy_c=noisy)
@@ -268,6 +277,8 @@ def generate_dataset(*, schedule: str = "paper", days: float = 365, seed: int = 
         "coolingtower_version": coolingtower_env.__version__,
         "units": dict(COLUMN_UNITS),
     }
+    if load_profile is not None:
+        frame.attrs["metadata"]["load_profile"] = load_profile
     return frame
 
 
@@ -287,6 +298,15 @@ def save_dataset(df: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
 
     Writes are atomic (temp file + os.replace). Returns the path written.
     """
+    atomic_write(dataset_writers(df, path))
+    return Path(path)
+
+
+def dataset_writers(df: pd.DataFrame, path: str | os.PathLike[str]) -> dict[Path, Callable[[Path], None]]:
+    """What :func:`save_dataset` writes, as :func:`atomic_write` writers, to go out with other files at once.
+
+    The checks (suffix, JSON-serialisable metadata) run here, before anything is written.
+    """
     path = Path(path)
     suffix = _suffix(path)
     metadata = df.attrs.get("metadata")
@@ -304,11 +324,9 @@ def save_dataset(df: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     if suffix == ".parquet":
         table = pa.Table.from_pandas(frame, preserve_index=False)
         table = table.replace_schema_metadata({**table.schema.metadata, METADATA_KEY: text.encode("utf-8")})
-        atomic_write({path: lambda temp: pq.write_table(table, temp)})
-    else:
-        atomic_write({_sidecar(path): lambda temp: temp.write_text(text, encoding="utf-8"),
-                       path: lambda temp: frame.to_csv(temp, index=False)})
-    return path
+        return {path: lambda temp: pq.write_table(table, temp)}
+    return {_sidecar(path): lambda temp: temp.write_text(text, encoding="utf-8"),
+            path: lambda temp: frame.to_csv(temp, index=False)}
 
 
 def _parse_metadata(text: bytes | str, where: str) -> dict:
