@@ -205,6 +205,12 @@ def wet_bulb_from_hum_ratio_scalar(temp_c: float, hum_ratio: float, pressure_pa:
     return mid
 
 
+@_jit
+def standard_atm_pressure_pa_scalar(elevation_m: float) -> float:
+    """Pressure of the ASHRAE standard atmosphere [Pa] at an elevation above sea level [m] (eq. 3)."""
+    return 101_325.0 * (1.0 - 2.25577e-05 * elevation_m) ** 5.2559
+
+
 def _ufunc(scalar_function, n_args: int, target: str = "cpu"):
     """The numpy ufunc (float64 in, float64 out) of a compiled scalar function, same source."""
     signature = "float64(" + ", ".join(["float64"] * n_args) + ")"
@@ -227,6 +233,7 @@ _UFUNCS = {
     "moist_air_density": (moist_air_density_scalar, 3, "cpu"),
     "dew_point_from_hum_ratio": (dew_point_from_hum_ratio_scalar, 3, "cpu"),
     "hum_ratio_from_wet_bulb": (hum_ratio_from_wet_bulb_scalar, 3, "cpu"),
+    "standard_atm_pressure_pa": (standard_atm_pressure_pa_scalar, 1, "cpu"),
     # the iterative solve is the one cost of loading a year of weather: spread it over the cores
     "wet_bulb_from_hum_ratio": (wet_bulb_from_hum_ratio_scalar, 3, "parallel"),
 }

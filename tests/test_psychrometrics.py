@@ -105,3 +105,11 @@ def test_saturated_enthalpy_slope_equals_a_central_difference(states):
             difference = (psy.sat_air_enthalpy_scalar(t + step_k, p)
                           - psy.sat_air_enthalpy_scalar(t - step_k, p)) / (2 * step_k)
             assert slope == pytest.approx(difference, rel=1e-6)
+
+
+def test_standard_atmosphere_pressure_from_elevation():
+    """ASHRAE eq. 3, the pressure import-log uses for a site without a barometer, from -400 m to 5 km."""
+    elevation = np.random.default_rng(3).uniform(-400.0, 5000.0, 1000)
+    assert max_relative_error(psy.standard_atm_pressure_pa(elevation),
+                              oracle(psychrolib.GetStandardAtmPressure, elevation)) <= 1e-12
+    assert psy.standard_atm_pressure_pa(0.0) == 101_325.0
