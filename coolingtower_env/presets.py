@@ -2,7 +2,9 @@
 
 ``PRESETS["paper"]`` is the 33 MW industrial tower of Lahariya et al. (2022) with the
 constants of the authors' published simulator; ``PRESETS["package"]`` is a small
-packaged tower (40 kW) with a Braun effectiveness-NTU heat exchange. The numba kernels
+packaged tower (40 kW) with a Braun effectiveness-NTU heat exchange; ``PRESETS["synthetic_plant"]``
+is the "foreign" plant of :mod:`coolingtower_env.synthetic_plant` (a chiller plant's tower, constants
+below), the known answer that log import and calibration are tested against. The numba kernels
 receive a preset as a flat float64 vector (:meth:`TowerPreset.as_vector`); the
 ``P_*`` indices below name its entries.
 """
@@ -170,6 +172,18 @@ def _paper_natural_flow_kg_s() -> float:
 
 
 PAPER_LEVELS_KW = (0.0, 100.0, 150.0, 200.0, 250.0)
+# The synthetic plant: a two-cell tower rejecting a chiller plant's ~2 MW (2.0 MW nominal Q_p; the
+# "chiller" load profile moves it between ~0.4 and ~2.3 MW), two 11 kW fans.
+SYNTHETIC_PLANT_WATER_FLOW_KG_S = 85.0
+"""Condenser-water flow [kg/s]: a 5.6 K (10 °F) range at 2 MW, the usual chiller design (~3 gpm/ton)."""
+SYNTHETIC_PLANT_AIR_FLOW_KG_S = 80.0
+"""Dry air of both fans at 11 kW each and the CTI design density [kg/s]: ~35 m³/s per fan at ~150 Pa
+and a fan-motor efficiency ~0.5 (P = dp V / eta ~ 10 kW); L/G = 85/80 ~ 1.1 at design."""
+SYNTHETIC_PLANT_VOLUME_M3 = 50.0
+"""Basin (~30 m³) and condenser-water circuit (~20 m³) [m³]: time constants 18-22 min with both fans
+running, ~50 min with the fans off (free convection only)."""
+# NTU = 1.6 (m_w/m_a)^0.4 (c = 1.6, n = -0.6, inside Braun's range of fitted towers): ~1.6 at design,
+# effectiveness ~0.6; the free-convection floor is 10 % of the design air flow (as "package").
 
 PRESETS: dict[str, TowerPreset] = {
     "paper": TowerPreset(
@@ -203,6 +217,22 @@ PRESETS: dict[str, TowerPreset] = {
         design_air_density_kg_m3=_design_density_kg_m3(),
         water_flow_kg_s=2.05,
         ntu_c=1.534,
+        ntu_n=-0.6,
+    ),
+    "synthetic_plant": TowerPreset(
+        name="synthetic_plant",
+        basin_volume_m3=SYNTHETIC_PLANT_VOLUME_M3,
+        process_heat_w=2.0e6,
+        fan_power_max_kw=11.0,
+        fan_levels_kw=tuple(11.0 * level / 250.0 for level in PAPER_LEVELS_KW),
+        airflow_model="design_point",
+        natural_air_flow_kg_s=0.1 * SYNTHETIC_PLANT_AIR_FLOW_KG_S,
+        heat_rejection="effectiveness_ntu",
+        design_air_flow_kg_s=SYNTHETIC_PLANT_AIR_FLOW_KG_S,
+        design_fan_power_kw=11.0,
+        design_air_density_kg_m3=_design_density_kg_m3(),
+        water_flow_kg_s=SYNTHETIC_PLANT_WATER_FLOW_KG_S,
+        ntu_c=1.6,
         ntu_n=-0.6,
     ),
 }
