@@ -2,6 +2,7 @@
 
     coolingtower simulate --schedule paper --days 365 --seed 0 --out data/paper_2017.parquet
     coolingtower evaluate --baseline thermostat,constant-mid --start 2017-07-01 --days 7 --out runs/demo
+    coolingtower import-log plant.csv --map plant.toml --out data/plant.parquet
 """
 
 from __future__ import annotations
@@ -376,6 +377,32 @@ def add_surrogate_commands(commands) -> None:
     closed.set_defaults(handler=_closed_loop)
 
 
+def _import_log(args: argparse.Namespace) -> int:
+    from coolingtower_env.datagen import save_dataset
+    from coolingtower_env.plant_log import format_summary, import_log
+
+    began = time.perf_counter()
+    frame = import_log(args.log, args.map, max_gap_min=args.max_gap, preset=args.preset)
+    path = save_dataset(frame, args.out)
+    print(format_summary(frame.attrs["metadata"]["import_summary"]))
+    print(f"wrote {len(frame):,} minutes in {frame['segment'].iloc[-1] + 1} segment(s) to {path} "
+          f"({time.perf_counter() - began:.1f} s)")
+    return 0
+
+
+def add_plant_log_commands(commands) -> None:
+    """The ``import-log`` subcommand (a plant's BMS log as a dataset)."""
+    log = commands.add_parser("import-log", help="a plant's BMS log (CSV) and its map file (TOML) to a dataset "
+                                                 "with segments; prints the import summary")
+    log.add_argument("log", help="the log, a CSV export")
+    log.add_argument("--map", required=True, help="map file: column and unit per quantity (coolingtower_env/log_map.py)")
+    log.add_argument("--out", required=True, help="dataset file, .parquet or .csv")
+    log.add_argument("--max-gap", type=float, default=20.0,
+                     help="a step between samples longer than this starts a new segment [min] (default 20)")
+    log.add_argument("--preset", default=None, help="the plant's tower preset, kept in the metadata (default: none)")
+    log.set_defaults(handler=_import_log)
+
+
 def _add_trust_pickle(command) -> None:
     command.add_argument("--trust-pickle", action="store_true",
                          help="load agents whose files only unpickling reads (rl_zoo3 runs), which runs any code "
@@ -430,6 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_train_agent_command(commands)
     add_surrogate_commands(commands)
     add_benchmark_command(commands)
+    add_plant_log_commands(commands)
     study = commands.add_parser("study", help="the paper's walk-forward study of all models (resumable, parallel)")
     study.add_argument("--out", default="runs/study", help="output directory (a finished job is not recomputed)")
     study.add_argument("--quick", action="store_true", help="tiny grid and budgets: minutes, for tests")
