@@ -390,8 +390,18 @@ def _import_log(args: argparse.Namespace) -> int:
     return 0
 
 
+def _synthetic_plant(args: argparse.Namespace) -> int:
+    from coolingtower_env.synthetic_plant import write_synthetic_plant
+
+    paths = write_synthetic_plant(args.out, seed=args.seed, days=args.days, start=args.start)
+    print(f"wrote the synthetic plant's BMS log {paths['log']}, its map file {paths['map']} and the hidden minute "
+          f"truth {paths['truth']}")
+    print(f"import it: coolingtower import-log {paths['log']} --map {paths['map']} --out data/plant.parquet")
+    return 0
+
+
 def add_plant_log_commands(commands) -> None:
-    """The ``import-log`` subcommand (a plant's BMS log as a dataset)."""
+    """The ``import-log`` and ``synthetic-plant`` subcommands (a plant's BMS log as a dataset)."""
     log = commands.add_parser("import-log", help="a plant's BMS log (CSV) and its map file (TOML) to a dataset "
                                                  "with segments; prints the import summary")
     log.add_argument("log", help="the log, a CSV export")
@@ -401,6 +411,14 @@ def add_plant_log_commands(commands) -> None:
                      help="a step between samples longer than this starts a new segment [min] (default 20)")
     log.add_argument("--preset", default=None, help="the plant's tower preset, kept in the metadata (default: none)")
     log.set_defaults(handler=_import_log)
+
+    plant = commands.add_parser("synthetic-plant", help="simulate the synthetic foreign plant and write its BMS log, "
+                                                        "map file and hidden minute truth")
+    plant.add_argument("--out", required=True, help="output directory")
+    plant.add_argument("--seed", type=int, default=0)
+    plant.add_argument("--days", type=int, default=92, help="span [days] (default 92, at least 10)")
+    plant.add_argument("--start", default="2017-06-01", help="first day (default 2017-06-01)")
+    plant.set_defaults(handler=_synthetic_plant)
 
 
 def _add_trust_pickle(command) -> None:
