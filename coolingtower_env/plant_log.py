@@ -252,8 +252,6 @@ class _Samples:
     """The kept rows: standard time [ns] and every quantity in our units."""
 
     time_ns: np.ndarray
-    rows: np.ndarray
-    """Their row numbers in the log (for messages)."""
     dry_bulb_c: np.ndarray
     dew_point_c: np.ndarray
     pressure_pa: np.ndarray
@@ -302,7 +300,7 @@ def _samples(log: _Log, time_ns: np.ndarray, values: dict[str, np.ndarray], kept
                  "max_abs_difference_k": float(abs(difference[worst])) if difference.size else None,
                  "max_at_file_line": int(log.lines[rows[present][worst]]) if difference.size else None,
                  "sign": "log minus ours"}
-    return _Samples(time_ns=time_ns[rows], rows=rows, dry_bulb_c=dry_bulb,
+    return _Samples(time_ns=time_ns[rows], dry_bulb_c=dry_bulb,
                     dew_point_c=psy.dew_point_from_hum_ratio(dry_bulb, hum_ratio, pressure), pressure_pa=pressure,
                     fan_kw=fans, process_heat_w=heat, basin_temp_c=kept_values(log_map.basin_temp),
                     wet_bulb_check=check)

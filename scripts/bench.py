@@ -3,6 +3,7 @@
     python scripts/bench.py                  # full run (about two minutes)
     python scripts/bench.py --quick          # fewer repetitions
     python scripts/bench.py --only training  # just the training section
+    python scripts/bench.py --only import    # just the plant-log import (speed and round trip)
 
 Prints steps per second of CoolingTower-v0 (15-min control, 60 s RK4 physics) in a single
 env and in the native vector env (1024 and 4096 envs, SAME_STEP autoreset as SB3 uses it), of
@@ -27,6 +28,12 @@ time, measured), and the best timed repetition counts. Times are the CPU time of
 thread that does all the work (torch, MKL and the numba kernels run in it), which is the wall
 time on an idle machine and is less disturbed than wall time when other jobs share the cores.
 Adam is also timed with the reference engine (``unroll_engine="autograd"``). One torch thread.
+
+Import section: a year of the synthetic plant's 5-minute BMS log (``coolingtower synthetic-plant --days
+365``, ~104,000 rows) through ``import_log`` and ``save_dataset`` (what ``coolingtower import-log`` does),
+best of 3 after a warm-up, next to ``pandas.read_csv`` of the same file; target: at most 10 s. Then the
+round trip of the default synthetic plant (92 days; 14 with ``--quick``): MAE and largest error per column
+of the imported minutes against the minute truth.
 """
 
 from __future__ import annotations
@@ -49,6 +56,7 @@ import torch  # noqa: E402  (after coolingtower_env: spinning OpenMP threads slo
 from coolingtower_env import load_weather, simulate
 from coolingtower_env.datagen import generate_dataset, save_dataset
 from coolingtower_env.files import atomic_write_text
+from coolingtower_env.synthetic_plant import DEFAULT_DAYS
 from surrogates.surrogate_env import bundled_checkpoint_path
 
 TARGETS = {"single_env_steps_per_s": 20_000, "vector_4096_env_steps_per_s": 500_000, "year_simulation_s": 2.0,
@@ -248,6 +256,54 @@ def print_training(timings: dict[str, float]) -> bool:
     return met
 
 
+def log_import_timings(repeats: int) -> dict[str, float]:
+    """A year of 5-minute synthetic-plant log rows through import_log + save_dataset, next to pandas.read_csv of it."""
+    import pandas as pd
+
+    from coolingtower_env.plant_log import import_log
+    from coolingtower_env.synthetic_plant import write_synthetic_plant
+
+    with tempfile.TemporaryDirectory() as directory:
+        paths = write_synthetic_plant(directory, seed=0, days=365, start="2017-01-01")
+        out = Path(directory) / "plant.parquet"
+        rows = len(pd.read_csv(paths["log"]))
+        import_seconds, read_seconds = math.inf, math.inf
+        for round_ in range(repeats + 1):  # round 0 warms numba's caches up
+            start = time.perf_counter()
+            pd.read_csv(paths["log"])
+            read = time.perf_counter() - start
+            start = time.perf_counter()
+            save_dataset(import_log(paths["log"], paths["map"]), out)
+            imported = time.perf_counter() - start
+            if round_:
+                read_seconds, import_seconds = min(read_seconds, read), min(import_seconds, imported)
+    return {"log_rows": rows, "year_log_import_s": import_seconds, "year_log_read_csv_s": read_seconds}
+
+
+def print_log_import(timings: dict[str, float], round_trip_days: int) -> None:
+    """The import row and the round trip of the synthetic plant (default 92 days) against its minute truth."""
+    from coolingtower_env.plant_log import import_log
+    from coolingtower_env.synthetic_plant import round_trip_errors, synthetic_plant
+
+    seconds, reference = timings["year_log_import_s"], timings["year_log_read_csv_s"]
+    print(f"\nplant log import: a year of 5-minute rows ({timings['log_rows']:,}) through import_log + save_dataset "
+          f"{seconds:.2f} s (target <= 10 s: {'met' if seconds <= 10 else 'NOT met'}); pandas.read_csv of the same "
+          f"file {reference:.2f} s (ratio {seconds / reference:.1f}x)")
+    with tempfile.TemporaryDirectory() as directory:
+        plant = synthetic_plant(seed=0, days=round_trip_days)
+        log, map_file = Path(directory) / "plant_log.csv", Path(directory) / "plant_map.toml"
+        plant.log.to_csv(log, index=False)
+        map_file.write_text(plant.map_toml, encoding="utf-8")
+        imported = import_log(log, map_file)
+    errors = round_trip_errors(plant.truth, imported)
+    print(f"round trip of the synthetic plant ({round_trip_days} days, seed 0), {len(imported):,} imported minutes "
+          "against the "
+          "minute truth (basin: the noise-free truth; the log has 0.1 K noise):")
+    print(f"{'column':16s} {'MAE':>12s} {'max':>12s}")
+    for column, row in errors.iterrows():
+        print(f"{column:16s} {row['mae']:12.4g} {row['max']:12.4g}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="fewer steps and repetitions")
@@ -256,17 +312,21 @@ def main() -> None:
                         help="checkpoint for CoolingTowerSurrogate-v0 (default: the bundled PhyLSTM_WF)")
     parser.add_argument("--ensemble-size", type=int, default=3,
                         help="members of the surrogate-ensemble row (the checkpoint repeated; default 3)")
-    parser.add_argument("--only", choices=("envs", "training"), default=None, help="run one section only")
+    parser.add_argument("--only", choices=("envs", "training", "import"), default=None, help="run one section only")
     args = parser.parse_args()
     if args.ensemble_size < 2:
         parser.error(f"--ensemble-size must be >= 2, got {args.ensemble_size}")
     torch.set_num_threads(1)
     results: dict[str, float] = {}
-    if args.only != "training":
+    if args.only in (None, "envs"):
         results.update(env_rates(args))
-    if args.only != "envs":
+    if args.only in (None, "training"):
         timings = training_timings(1 if args.quick else 7)
         print_training(timings)
+        results.update(timings)
+    if args.only in (None, "import"):
+        timings = log_import_timings(1 if args.quick else 3)
+        print_log_import(timings, 14 if args.quick else DEFAULT_DAYS)
         results.update(timings)
     if args.json:
         atomic_write_text(args.json, json.dumps(results, indent=2))

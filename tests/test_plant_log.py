@@ -299,6 +299,12 @@ BAD_INPUT = {
                                  ["log.csv", "column 'oat' (dry_bulb), file line 32", "impossible air temperature"]),
     "negative power": (_set(40, "load", -5.0), None,
                        ["log.csv", "column 'load' (process_heat.sum[0]), file line 42", "impossible power"]),
+    "negative heat from flow x dT": (lambda log: log.assign(flow=10.0, cwr=log["basin"] + np.where(log.index == 9, -1.0, 5.0)),
+                                     ('sum = [{ column = "load", unit = "kW" }]',
+                                      'flow = { column = "flow", unit = "kg/s" }\nreturn_temp = { column = "cwr", unit = "°C" }\n'
+                                      'supply_temp = { column = "basin", unit = "°C" }'),
+                                     ["log.csv", "column 'cwr' (process_heat.return_temp), file line 11",
+                                      "a negative process heat"]),
     "negative fan power": (_set(41, "fan2", -0.1), None, ["log.csv", "column 'fan2' (fan2), file line 43", "power"]),
     "an empty column": (lambda log: log.assign(rh=""), None,
                         ["log.csv", "column 'rh' (rel_humidity)", "the column is empty"]),

@@ -60,6 +60,8 @@ def test_bench_quick_measures_every_rate(tmp_path):
     assert training | {"plain_loop_ms"} <= set(results)
     assert all(math.isfinite(results[key]) and results[key] > 0 for key in training | {"plain_loop_ms"}), results
     assert "surrogate training" in printed and "vs plain loop" in printed
+    assert results["log_rows"] > 100_000 and all(results[key] > 0 for key in ("year_log_import_s", "year_log_read_csv_s"))
+    assert "plant log import: a year of 5-minute rows" in printed and "round trip of the synthetic plant" in printed
 
 
 def test_task_check_quick_compares_every_controller(tmp_path):

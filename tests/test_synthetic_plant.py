@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -60,6 +61,11 @@ def _constant_weather(dry_bulb_c: float, hum_ratio: float):
     time = np.datetime64("2017-07-01T00:00") + np.arange(10).astype("timedelta64[m]")
     dew = psy.dew_point_from_hum_ratio(np.full(10, dry_bulb_c), hum_ratio, 101_325.0)
     return Weather.from_dew_point(time, np.full(10, dry_bulb_c), dew, np.full(10, 101_325.0), source="constant")
+
+
+def test_the_readme_shows_the_map_file_it_writes():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    assert f"```toml\n{MAP_TOML}```" in readme
 
 
 def test_the_log_is_exported_as_documented(plant):
