@@ -373,3 +373,15 @@ def test_error_messages_name_the_data_row_and_the_file_line_with_blank_lines(tmp
     log_path.write_text("\n".join([lines[0], "", *lines[1:6], "", *lines[6:]]) + "\n")  # two blank lines
     with pytest.raises(ValueError, match=re.escape("file line 16 (data row 13)")):
         import_log(log_path, map_path)
+
+
+def test_a_semicolon_log_with_its_own_missing_marker(tmp_path):
+    log = base_log().astype({"basin": object})
+    log.loc[7, "basin"] = "offline"
+    map_text = BASE_MAP + '\n[csv]\ndelimiter = ";"\nmissing = ["offline"]\n'
+    log_path, map_path = tmp_path / "log.csv", tmp_path / "map.toml"
+    log.to_csv(log_path, index=False, sep=";")
+    map_path.write_text(map_text, encoding="utf-8")
+    frame = import_log(log_path, map_path)
+    assert frame.attrs["metadata"]["import_summary"]["refused_by_reason"] == {"missing value": 1}
+    assert len(frame) == 480
