@@ -150,3 +150,17 @@ def test_the_same_seed_gives_the_same_files_and_days_are_checked(plant, tmp_path
     assert main(["synthetic-plant", "--out", str(tmp_path / "short"), "--days", "9"]) == 2
     assert "days must be a whole number of days >= 10" in capsys.readouterr().err
     assert not (tmp_path / "short").exists()
+
+
+def test_the_imported_log_is_an_envs_weather_and_load(plant):
+    """What import-log writes is what ``plant_log=`` reads: the env starts inside a segment on the log's values."""
+    import gymnasium as gym
+
+    env = gym.make("CoolingTower-v2", plant_log=plant["dir"] / "plant.parquet", preset="synthetic_plant")
+    obs, _ = env.reset(options={"start": "2017-06-02"})
+    row = plant["imported"].set_index("time").loc[pd.Timestamp("2017-06-02")]
+    names = env.unwrapped.observation_names
+    assert obs[names.index("dry_bulb_c")] == np.float32(row["dry_bulb_c"])
+    assert obs[names.index("process_heat_mw")] == np.float32(row["process_heat_w"] / 1e6)
+    with pytest.raises(ValueError, match="inside one segment"):
+        env.reset(options={"start": "2017-06-08"})  # in the 3-day gap
