@@ -71,10 +71,10 @@ MAP_TOML = f"""\
 [time]
 column = "Timestamp"
 format = "%Y-%m-%d %H:%M:%S"
-timezone = "{WALL_CLOCK}"   # the BMS clock, with daylight saving; our data is standard time (UTC-9)
+timezone = "{WALL_CLOCK}"       # the BMS clock, with daylight saving; our data is standard time (UTC-9)
 
 [site]
-elevation_m = {SAND_POINT_ELEVATION_M:g}                     # no barometer: the standard atmosphere at 7 m
+elevation_m = {SAND_POINT_ELEVATION_M:g}                      # no barometer: the standard atmosphere at 7 m
 
 [dry_bulb]
 column = "OAT_K"
