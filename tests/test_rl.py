@@ -480,7 +480,7 @@ def test_a_v1_run_evaluates_on_the_v1_truth_and_loads_with_its_observation(tmp_p
     with pytest.raises(ValueError, match=r"observation must be finite with shape \(20,\) \(trained on CoolingTower-v1\), "
                                          r"got shape \(12,\)"):
         run_controller(gym.make(ENV_ID), agent, start="2017-07-11", days=0.25)
-    with pytest.raises(ValueError, match="env version must be one of v0, v1; got 'v9'"):
+    with pytest.raises(ValueError, match="env version must be one of v0, v1, v2; got 'v9'"):
         rl.train_agent(out=tmp_path, env_version="v9", timesteps=96)
 
 
