@@ -29,6 +29,7 @@ from agents.baselines import REFERENCE_BASELINE, BASELINES, Controller, control_
 from agents.kpi import EpisodeLog, kpi_table, kpis
 from coolingtower_env.task import OBSERVATION_VERSIONS
 from coolingtower_env.files import atomic_write, atomic_write_text
+from coolingtower_env.info import info_datetime
 
 __all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "env_id", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
            "save_episode_figure", "steps_per_day"]
@@ -100,7 +101,7 @@ def run_controller(env: Any, controller: Controller, *, start: Any, days: float 
         options["basin_temp_c"] = basin_temp_c
     began = time_module.perf_counter()
     obs, info = env.reset(seed=seed, options=options)
-    log = EpisodeLog(start_time=np.datetime64(info["time"]) if "time" in info else None,
+    log = EpisodeLog(start_time=info_datetime(info["time"]) if "time" in info else None,
                      start_basin_temp_c=float(info.get("basin_temp_c", math.nan)), name=name)
     controller.reset()
     for step in range(total):
@@ -110,7 +111,8 @@ def run_controller(env: Any, controller: Controller, *, start: Any, days: float 
         obs, reward, terminated, truncated, info = env.step(to_env_action(spec, fan_kw))
         log.record_step(obs, reward, info, soc_index, roc_index)
         if (terminated or truncated) and step + 1 < total:
-            obs, info = env.reset(options={"start": info["time"], "basin_temp_c": float(info["basin_temp_c"])})
+            obs, info = env.reset(options={"start": info_datetime(info["time"]),
+                                            "basin_temp_c": float(info["basin_temp_c"])})
     log.compute_time_s = time_module.perf_counter() - began
     return log
 

@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from coolingtower_env.info import info_datetime
+
 __all__ = ["EpisodeLog", "KPI_UNITS", "RECORD_FIELDS", "TRUST_FIELDS", "kpi_table", "kpis", "markdown_table",
            "ratios_to_reference"]
 
@@ -97,7 +99,7 @@ class EpisodeLog:
         :data:`TRUST_FIELDS` the info has)."""
         fan = np.asarray(info["fan_power_kw"], dtype=np.float64).reshape(-1)
         obs = np.asarray(obs).reshape(-1)
-        self.append(time=np.datetime64(info["time"]), basin_temp_c=float(info["basin_temp_c"]),
+        self.append(time=info_datetime(info["time"]), basin_temp_c=float(info["basin_temp_c"]),
                     fan1_kw=float(fan[0]), fan2_kw=float(fan[1]) if len(fan) > 1 else 0.0,
                     price_eur_per_mwh=float(info["price_eur_per_mwh"]), reward=float(reward),
                     fan_energy_kwh=float(info["fan_energy_kwh"]),

@@ -28,6 +28,7 @@ from scipy.optimize import minimize
 
 from agents.baselines import control_spec
 from coolingtower_env import physics
+from coolingtower_env.info import info_datetime
 from coolingtower_env.task import PlantStep
 
 __all__ = ["ModelPredictiveControl"]
@@ -151,7 +152,7 @@ class ModelPredictiveControl:
     def _minute(self, info: dict) -> int:
         if "time" not in info:
             raise ValueError("ModelPredictiveControl needs info['time'] (the env's current time) to forecast")
-        time = np.datetime64(info["time"], "m")
+        time = info_datetime(info["time"])
         minute = int((time - self.task.weather.time[0].astype("datetime64[m]")) // np.timedelta64(1, "m"))
         return minute % len(self.task.weather)
 

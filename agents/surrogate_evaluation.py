@@ -34,6 +34,7 @@ from agents.evaluation import ENV_IDS
 from agents.kpi import EpisodeLog, kpis, markdown_table
 from coolingtower_env.datagen import SCHEDULES
 from coolingtower_env.files import atomic_write
+from coolingtower_env.info import info_datetime
 
 __all__ = ["COMPARED_KPIS", "HORIZONS_H", "OPEN_LOOP_SEQUENCES", "compare_runs", "evaluate_surrogate", "random_days", "summary_table"]
 
@@ -68,7 +69,7 @@ def _run(env: Any, start: str, actions_kw: np.ndarray | None, controller: Contro
     spec = control_spec(env)
     soc, roc = spec.index("state_of_charge"), spec.index("rate_of_charge")
     obs, info = env.reset(options={"start": start})
-    log = EpisodeLog(start_time=np.datetime64(info["time"]), start_basin_temp_c=float(info["basin_temp_c"]),
+    log = EpisodeLog(start_time=info_datetime(info["time"]), start_basin_temp_c=float(info["basin_temp_c"]),
                      name=name)
     applied = np.empty((n_steps, spec.n_fans))
     if controller is not None:

@@ -19,13 +19,14 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import gymnasium as gym  # noqa: E402
 
 from coolingtower_env.cooling_tower import CoolingTowerEnv, CoolingTowerVectorEnv  # noqa: E402
+from coolingtower_env.info import info_datetime  # noqa: E402
 from coolingtower_env.presets import PRESETS, TowerPreset, get_preset  # noqa: E402
 from coolingtower_env.simulation import Trajectory, simulate  # noqa: E402
 from coolingtower_env.task import OBSERVATION_VERSIONS  # noqa: E402
 from coolingtower_env.weather import Weather, load_weather  # noqa: E402
 
-__all__ = ["PRESETS", "TowerPreset", "Trajectory", "Weather", "get_preset", "load_weather", "simulate",
-           "CoolingTowerEnv", "CoolingTowerVectorEnv"]
+__all__ = ["PRESETS", "TowerPreset", "Trajectory", "Weather", "get_preset", "info_datetime", "load_weather",
+           "simulate", "CoolingTowerEnv", "CoolingTowerVectorEnv"]
 __version__ = "0.1.0"
 
 

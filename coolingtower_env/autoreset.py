@@ -43,13 +43,6 @@ def reset_mask_index(reset_mask: Any, num_envs: int) -> np.ndarray:
     return np.flatnonzero(reset_mask)
 
 
-def _blank(value: np.ndarray, num_envs: int) -> np.ndarray:
-    """The array of a key no sub-env has set yet: zeros as SyncVectorEnv's, NaT for timestamps
-    (SyncVectorEnv's None in its object array), None for objects."""
-    fill: Any = {"M": np.datetime64("NaT"), "O": None}.get(value.dtype.kind, 0)
-    return np.full((num_envs, *value.shape[1:]), fill, dtype=value.dtype)
-
-
 def add_infos(infos: dict[str, Any], values: Mapping[str, np.ndarray], index: np.ndarray,
               num_envs: int) -> dict[str, Any]:
     """Merge the infos of the sub-envs ``index`` (sorted, unique) into ``infos`` and return it.
@@ -68,7 +61,7 @@ def add_infos(infos: dict[str, Any], values: Mapping[str, np.ndarray], index: np
             infos[key], infos[f"_{key}"] = value, np.ones(num_envs, dtype=bool)
             continue
         if key not in infos:
-            infos[key], infos[f"_{key}"] = _blank(value, num_envs), np.zeros(num_envs, dtype=bool)
+            infos[key], infos[f"_{key}"] = np.zeros((num_envs, *value.shape[1:]), value.dtype), np.zeros(num_envs, dtype=bool)
         infos[key][index] = value if len(value) == len(index) else value[index]
         infos[f"_{key}"][index] = True
     return infos

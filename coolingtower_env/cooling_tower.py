@@ -15,6 +15,7 @@ from gymnasium.vector.vector_env import AutoresetMode
 
 from coolingtower_env import physics
 from coolingtower_env.autoreset import add_infos, parse_autoreset_mode, reset_mask_index
+from coolingtower_env.info import single_env_info
 from coolingtower_env.task import EpisodeWeather, PlantStep, TowerTask
 
 
@@ -40,7 +41,7 @@ class CoolingTowerEnv(gym.Env):
     |---|---|---|---|
     | 0 | dry_bulb_c | °C | [-70, 70] |
     | 1 | rel_humidity | - | [0, 1] |
-    | 2 | pressure_kpa | kPa | [30, 120] |
+    | 2 | pressure_kpa | kPa | [0, 120] |
     | 3 | wet_bulb_c | °C | [-70, 70] |
     | 4 | basin_temp_c | °C | [-100, 150] |
     | 5 | state_of_charge | - | k (T_b - T_b,min), [0, 16.2] inside the band |
@@ -114,6 +115,7 @@ class CoolingTowerEnv(gym.Env):
         self.observation_space = self.task.observation_space
         self.observation_names = self.task.observation_names
         self._minute = 0
+        self._start_minute = 0
         self._basin_temp_c = 0.0
         self._steps = 0
         self._episode: EpisodeWeather | None = None
@@ -131,10 +133,11 @@ class CoolingTowerEnv(gym.Env):
         if temp is None:
             temp = physics.steady_basin_temp_c(mid_w, mid_w, dry_bulb, hum_ratio, pressure, heat, self.task.params)
         rate = physics.basin_temp_rate_k_s(temp, mid_w, mid_w, dry_bulb, hum_ratio, pressure, heat, self.task.params)
-        self._minute, self._basin_temp_c, self._steps = minute, temp, 0
+        self._minute, self._start_minute, self._basin_temp_c, self._steps = minute, minute, temp, 0
         self._start_plant(minute, temp)
         self._history = [(minute, temp, np.nan, np.nan)] if self.render_mode else []
-        info = {"basin_temp_c": temp, "time": self.task.time_at(minute), "start_minute": minute}
+        info = single_env_info({**self.task.reset_info(minute, temp, rate),
+                                **{key: value[0] for key, value in self._plant_reset_infos(1).items()}})
         return self.task.observe(minute, temp, rate, self._exogenous()), info
 
     def _exogenous(self) -> np.ndarray | None:
@@ -156,19 +159,29 @@ class CoolingTowerEnv(gym.Env):
             raise gym.error.ResetNeeded("the episode was truncated and its perturbed weather (weather_variability) "
                                         "ends with it: call reset()")
         plant = self._advance_plant(fan_kw)
-        result = task.step_result(self._minute, fan_kw, bool(clipped), plant)
+        result = task.step_result(self._minute, fan_kw, bool(clipped), plant, self._start_minute)
+        info = single_env_info({**result.info, **{key: value[0] for key, value
+                                                  in self._plant_infos(fan_kw[None, :]).items()}})
         self._minute += task.control_minutes
         self._basin_temp_c = plant.basin_temp_c
         self._steps += 1
-        result.info["time"] = task.time_at(self._minute)
         if self.render_mode:
             self._history.append((self._minute, plant.basin_temp_c, fan_kw[0], fan_kw[1]))
         truncated = self._steps >= task.episode_steps
         observation = task.observe(self._minute, plant.basin_temp_c, plant.rate_k_s, self._exogenous())
-        return observation, float(result.reward), False, truncated, result.info
+        return observation, float(result.reward), False, truncated, info
 
     def _start_plant(self, minute: int, basin_temp_c: float) -> None:
         """Hook for plants with internal state (the surrogate's model); the truth has none."""
+
+    def _plant_infos(self, fan_kw: np.ndarray) -> dict[str, np.ndarray]:
+        """Hook for a plant's own step infos, arrays of length 1 (applied fans ``fan_kw`` [kW], shape
+        (1, n_fans)); the truth has none."""
+        return {}
+
+    def _plant_reset_infos(self, count: int) -> dict[str, np.ndarray]:
+        """Hook for a plant's own infos at a reset of ``count`` towers (the keys of :meth:`_plant_infos`)."""
+        return {}
 
     def _advance_plant(self, fan_kw: np.ndarray) -> PlantStep:
         """One control interval with ``fan_kw`` held, as :func:`coolingtower_env.physics.advance_control_step`."""
@@ -244,6 +257,7 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         self.observation_names = self.task.observation_names
         self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.num_envs)]
         self._minute = np.zeros(self.num_envs, dtype=np.int64)
+        self._start_minute = np.zeros(self.num_envs, dtype=np.int64)
         self._basin_temp_c = np.zeros(self.num_envs)
         self._steps = np.zeros(self.num_envs, dtype=np.int64)
         self._out = np.empty((self.num_envs, physics.N_STEP_RESULTS))
@@ -275,8 +289,9 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
                                                      hum_ratio[j], pressure[j], heat[j], self.task.params)
                          for j in range(len(index))])
         self._minute[index], self._basin_temp_c[index], self._steps[index] = minute, temp, 0
+        self._start_minute[index] = minute
         self._start_plants(index, minute, temp)
-        infos = {"basin_temp_c": temp, "time": self.task.time_at(minute), "start_minute": minute}
+        infos = {**self.task.reset_info(minute, temp, rate), **self._plant_reset_infos(len(index))}
         return self.task.observe(minute, temp, rate, self._exogenous(index)), infos
 
     def _start_episodes(self, index: np.ndarray, minute: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -333,6 +348,10 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         """Hook for a plant's own step infos (arrays over sub-envs, given the applied fans [kW]); the truth has none."""
         return {}
 
+    def _plant_reset_infos(self, count: int) -> dict[str, np.ndarray]:
+        """Hook for a plant's own infos at a reset of ``count`` sub-envs (the keys of :meth:`_plant_infos`)."""
+        return {}
+
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         if seed is None or isinstance(seed, (int, np.integer)):
             super().reset(seed=None if seed is None else int(seed))
@@ -362,14 +381,13 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
         task = self.task
         fan_kw, clipped = task.fan_power_kw(actions, self.num_envs)
         plant = self._advance_plants(fan_kw)
-        result = task.step_result(self._minute, fan_kw, clipped, plant)
+        result = task.step_result(self._minute, fan_kw, clipped, plant, self._start_minute.copy())
         self._minute += task.control_minutes
         self._basin_temp_c[:] = plant.basin_temp_c
         self._steps += 1
         step_infos = {key: np.broadcast_to(value, (self.num_envs, *np.shape(value)[1:])).copy()
                       if np.ndim(value) else np.full(self.num_envs, value)
                       for key, value in result.info.items()}
-        step_infos["time"] = task.time_at(self._minute)
         step_infos.update(self._plant_infos(fan_kw))
         observations = task.observe(self._minute, plant.basin_temp_c, plant.rate_k_s,
                                     self._exogenous(np.arange(self.num_envs)))

@@ -20,6 +20,7 @@ import pandas as pd
 from gymnasium import spaces
 
 from coolingtower_env.flexibility import rate_of_charge, state_of_charge
+from coolingtower_env.info import epoch_minutes
 from coolingtower_env.log_source import LogSource, covered_start_minutes, covers, describe_days, load_log_source
 from coolingtower_env.physics import METHODS
 from coolingtower_env.presets import TowerPreset, get_preset
@@ -301,12 +302,18 @@ class TowerTask:
         self.obs_table, self.price = _exogenous_table(self.weather, self.price_signal, observation,
                                                       self.process_heat if observation == "v2" else None)
         self.start_minutes = self._allowed_start_minutes(start_dates, exclude_dates)
+        self.epoch_minutes = epoch_minutes(self.weather.time)
+        """Per weather minute: ``info["time"]``, int64 minutes since the Unix epoch."""
         if self.reward_fn.uses_demand_response:
             self.dr_cap_kw = np.where(self.reward_fn.events.active(self.weather.time),
                                       self.reward_fn.events.cap_fraction(self.weather.time)
                                       * self.preset.n_fans * self.preset.fan_power_max_kw, np.inf)
         else:
             self.dr_cap_kw = None
+        nothing_done = StepOutcome(fan_power_kw=0.0, fan_energy_kwh=0.0, process_energy_kwh=0.0, violation_kh=0.0,
+                                   price_eur_per_mwh=0.0, dr_cap_kw=np.inf, interval_h=self.interval_h)
+        self._reward_term_names = tuple(self.reward_fn(nothing_done)[1])
+        """The reward's ``terms`` keys, which every info carries (0 at reset)."""
 
         if discrete not in DISCRETE_FORMS:
             raise ValueError(f"discrete must be one of {DISCRETE_FORMS}, got {discrete!r}")
@@ -330,11 +337,15 @@ class TowerTask:
 
     # -- spaces -------------------------------------------------------------------------------
     def _observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Physical bounds; the price columns span [min(0, lowest price), highest price] of the signal."""
+        """Physical bounds; the price columns span [min(0, lowest price), highest price] of the signal.
+
+        Every column's range holds 0: TorchRL's vectorised Gymnasium envs fill the final observation of the
+        sub-envs that did not end with zeros and check them against this Box (its check_env_specs), so a
+        range without 0 (pressure once began at 30 kPa) fails there although no observation is outside it."""
         soc_range = state_of_charge(np.array(BASIN_TEMP_RANGE_C), self.preset)
         price_low = min(float(self.price.min()), 0.0)
         price_high = max(float(self.price.max()), price_low + 1.0)  # a constant price still spans a range
-        low = [-70, 0, 30, -70, BASIN_TEMP_RANGE_C[0], soc_range[0], RATE_OF_CHARGE_RANGE[0], -1, -1,
+        low = [-70, 0, 0, -70, BASIN_TEMP_RANGE_C[0], soc_range[0], RATE_OF_CHARGE_RANGE[0], -1, -1,
                price_low, price_low, price_low]
         high = [70, 1, 120, 70, BASIN_TEMP_RANGE_C[1], soc_range[1], RATE_OF_CHARGE_RANGE[1], 1, 1,
                 price_high, price_high, price_high]
@@ -514,12 +525,16 @@ class TowerTask:
             interval_h=self.interval_h,
         )
 
-    def step_result(self, start_minute, fan_kw: np.ndarray, clipped, plant: PlantStep) -> StepResult:
-        """Reward and info of a control step that began at ``start_minute`` (scalar or per env)."""
+    def step_result(self, start_minute, fan_kw: np.ndarray, clipped, plant: PlantStep,
+                    episode_start_minute) -> StepResult:
+        """Reward and info of a control step that began at ``start_minute`` (scalar or per env) in the
+        episode that began at ``episode_start_minute``; the info's keys are :meth:`reset_info`'s."""
         outcome = self.step_outcome(start_minute, fan_kw, plant.excess_ks, plant.violation_ks,
                                     plant.excess_load_deviation)
         reward, terms = self.reward_fn(outcome)
         info = {
+            "time": self.info_time(np.asarray(start_minute) + self.control_minutes),
+            "start_minute": episode_start_minute,
             "fan_power_kw": fan_kw,
             "action_clipped": clipped,
             "air_flow_kg_s": plant.air_flow_kg_s,
@@ -535,6 +550,31 @@ class TowerTask:
             **terms,
         }
         return StepResult(reward, info)
+
+    def reset_info(self, start_minute, basin_temp_c, rate_k_s) -> dict[str, Any]:
+        """The info of a reset at ``start_minute`` with T_b0 [°C] and dT_b/dt [K/s] (scalars, or arrays
+        over sub-envs): a step info's keys (:meth:`step_result`), with ``time`` and ``start_minute`` the
+        start's, T_b and its rate the start state's, and every quantity of a step (fans, flows, heat,
+        price, energies, cost, violation, reward terms, ``action_clipped``) 0 or False: no step was done."""
+        shape = np.shape(start_minute)
+        zero, false = np.zeros(shape)[()], np.zeros(shape, dtype=bool)[()]
+        info = {
+            "time": self.info_time(start_minute),
+            "start_minute": np.asarray(start_minute, dtype=np.int64)[()],
+            "fan_power_kw": np.zeros((*shape, self.preset.n_fans)),
+            "action_clipped": false,
+            **{key: zero for key in ("air_flow_kg_s", "heat_rejection_w", "process_heat_w")},
+            "basin_temp_c": np.asarray(basin_temp_c, dtype=np.float64)[()],
+            "basin_temp_rate_k_per_h": np.asarray(rate_k_s, dtype=np.float64)[()] * 3600.0,
+            **{key: zero for key in ("price_eur_per_mwh", "fan_energy_kwh", "process_energy_kwh", "cost_eur",
+                                     "violation_kh", *self._reward_term_names)},
+        }
+        return {key: value.copy() if isinstance(value, np.ndarray) else value for key, value in info.items()}
+
+    def info_time(self, minute) -> np.ndarray:
+        """``info["time"]`` of minute index/indices: int64 minutes since the Unix epoch (wrapping around
+        the weather year, as :meth:`time_at`)."""
+        return self.epoch_minutes[np.asarray(minute) % len(self.weather)]
 
     def time_at(self, minute) -> np.ndarray:
         """Timestamp(s) of minute index/indices (wrapping around the weather year)."""

@@ -399,12 +399,34 @@ class SurrogatePlant:
         per :data:`TRUST_RANGES` quantity, and ``surrogate_spread_k`` [K]."""
         each = {"fans": self.outside_training_range(fan_kw),
                 **{name: (self.flags & bit) != 0 for name, bit in _KERNEL_FLAGS.items()}}
-        return {"outside_training_range": np.logical_or.reduce(list(each.values())),
-                **{f"outside_training_range_{name}": flag for name, flag in each.items()},
-                "surrogate_spread_k": self.spread_k.copy()}
+        return _trust_infos(each, self.spread_k.copy())
+
+    def reset_infos(self, count: int) -> dict[str, np.ndarray]:
+        """The keys of :meth:`infos` at a reset of ``count`` towers: no flag (no step was done) and no spread
+        (every member starts from the same T_b0)."""
+        return _trust_infos({name: np.zeros(count, dtype=bool) for name in TRUST_RANGES}, np.zeros(count))
 
 
-class CoolingTowerSurrogateEnv(CoolingTowerEnv):
+def _trust_infos(each: dict[str, np.ndarray], spread_k: np.ndarray) -> dict[str, np.ndarray]:
+    """The trust-signal infos from the per-quantity flags ``each`` and the members' spread [K]."""
+    return {"outside_training_range": np.logical_or.reduce(list(each.values())),
+            **{f"outside_training_range_{name}": flag for name, flag in each.items()},
+            "surrogate_spread_k": spread_k}
+
+
+class _TrustInfos:
+    """The env hooks that add the plant's trust signal to every info, at steps and at resets."""
+
+    plant: SurrogatePlant
+
+    def _plant_infos(self, fan_kw: np.ndarray) -> dict[str, np.ndarray]:
+        return self.plant.infos(fan_kw)
+
+    def _plant_reset_infos(self, count: int) -> dict[str, np.ndarray]:
+        return self.plant.reset_infos(count)
+
+
+class CoolingTowerSurrogateEnv(_TrustInfos, CoolingTowerEnv):
     """CoolingTower-v0 with the basin temperature predicted by a trained PhyLSTM_WF (or an ensemble).
 
     Spaces, observation table (index, name, unit, range), reward, starting state and episode end
@@ -462,13 +484,8 @@ class CoolingTowerSurrogateEnv(CoolingTowerEnv):
         results = self.plant.advance(np.array([self._basin_temp_c]), fan_kw[None, :], np.array([self._minute]))
         return PlantStep(*(float(value[0]) for value in results))
 
-    def step(self, action):
-        obs, reward, terminated, truncated, info = super().step(action)
-        info.update({key: value[0].item() for key, value in self.plant.infos(info["fan_power_kw"][None, :]).items()})
-        return obs, reward, terminated, truncated, info
 
-
-class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
+class CoolingTowerSurrogateVectorEnv(_TrustInfos, CoolingTowerVectorEnv):
     """``num_envs`` surrogate towers advanced by one compiled call per control step.
 
     Sub-env i seeded with ``seed + i`` reproduces :class:`CoolingTowerSurrogateEnv` seeded with
@@ -498,6 +515,3 @@ class CoolingTowerSurrogateVectorEnv(CoolingTowerVectorEnv):
 
     def _advance_plants(self, fan_kw: np.ndarray) -> PlantStep:
         return self.plant.advance(self._basin_temp_c, fan_kw, self._minute)
-
-    def _plant_infos(self, fan_kw: np.ndarray) -> dict[str, np.ndarray]:
-        return self.plant.infos(fan_kw)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import coolingtower_env  # noqa: F401  (registers the ids)
-from coolingtower_env import PRESETS, physics
+from coolingtower_env import PRESETS, info_datetime, physics
 from coolingtower_env.rewards import CostReward, DemandResponseReward, FanEnergyReward
 from coolingtower_env.task import OBSERVATION_NAMES
 from helpers import ACTION_SPACE_ADVICE, checker_warnings
@@ -75,7 +75,7 @@ def test_random_starts_are_seeded_and_respect_exclusions():
 def test_fixed_start_options():
     env = make()
     obs, info = env.reset(options={"start": "2017-07-01 06:00"})
-    assert info["time"] == np.datetime64("2017-07-01T06:00")
+    assert info_datetime(info["time"]) == np.datetime64("2017-07-01T06:00")
     assert info["start_minute"] == 181 * 1440 + 360
     _, info = env.reset(options={"start": 100, "basin_temp_c": 20.0})
     assert info["start_minute"] == 100 and info["basin_temp_c"] == 20.0
@@ -91,7 +91,7 @@ def test_step_advances_time_and_reports_physics():
     env = make()
     env.reset(options={"start": "2017-07-01"})
     obs, reward, terminated, truncated, info = env.step(np.array([200.0, 100.0], dtype=np.float32))
-    assert info["time"] == np.datetime64("2017-07-01T00:15")
+    assert info_datetime(info["time"]) == np.datetime64("2017-07-01T00:15")
     assert not terminated and not truncated
     assert info["fan_power_kw"].tolist() == [200.0, 100.0]
     assert info["fan_energy_kwh"] == pytest.approx(300.0 * 0.25)
@@ -232,7 +232,7 @@ def test_the_price_paid_is_the_one_observed_at_the_step_start():
         assert info["violation_kh"] == 0.0 and reward == pytest.approx(-info["cost_eur"], rel=1e-12)
         vector_obs, _, _, _, infos = vector.step(np.stack([action, action]))
         assert np.all(infos["price_eur_per_mwh"] == paid)
-    assert obs[9] == 180.0 and info["time"] == np.datetime64("2017-07-03T17:20")
+    assert obs[9] == 180.0 and info_datetime(info["time"]) == np.datetime64("2017-07-03T17:20")
 
 
 class _RunawayPlant(coolingtower_env.CoolingTowerEnv):

@@ -10,6 +10,7 @@ from gymnasium.vector import AutoresetMode
 
 import coolingtower_env  # noqa: F401  (registers the ids)
 from agents.evaluation import EVALUATION_DAYS
+from coolingtower_env import info_datetime
 from coolingtower_env.datagen import WEATHER_COLUMNS, generate_dataset, save_dataset
 
 DAY = 1440
@@ -34,7 +35,7 @@ COVERED = ["2017-03-01", "2017-03-02", "2017-03-04", "2017-03-05", "2017-03-06"]
 def test_random_episodes_start_at_the_covered_midnights_only(log_path):
     path, _ = log_path
     env = gym.make("CoolingTower-v2", plant_log=str(path))
-    starts = {str(np.datetime64(env.reset(seed=seed)[1]["time"], "D")) for seed in range(60)}
+    starts = {str(info_datetime(env.reset(seed=seed)[1]["time"]).astype("datetime64[D]")) for seed in range(60)}
     assert starts == set(COVERED)
 
 
@@ -62,7 +63,7 @@ def test_an_episode_follows_the_log_and_v2_sees_its_load(log_path):
     assert obs[22] == np.float32(frame["process_heat_w"].iloc[row + 240] / 1e6)
     for _ in range(96):
         obs, _, _, truncated, info = env.step(np.array([120.0, 80.0], dtype=np.float32))
-    assert truncated and info["time"] == np.datetime64("2017-03-05T00:00")
+    assert truncated and info_datetime(info["time"]) == np.datetime64("2017-03-05T00:00")
     assert info["process_heat_w"] == pytest.approx(frame["process_heat_w"].iloc[row + 96 * 15 - 15: row + 96 * 15].mean(),
                                                     rel=1e-12)
 
@@ -88,7 +89,7 @@ def test_starts_the_log_does_not_cover_are_refused_with_the_covered_days(log_pat
 def test_dates_outside_the_log_are_not_starts_anyway(log_path):
     path, _ = log_path
     env = gym.make("CoolingTower-v2", plant_log=str(path), exclude_dates=[*EVALUATION_DAYS, "2017-03-05"])
-    assert sorted({str(np.datetime64(env.reset(seed=seed)[1]["time"], "D")) for seed in range(40)}) == [
+    assert sorted({str(info_datetime(env.reset(seed=seed)[1]["time"]).astype("datetime64[D]")) for seed in range(40)}) == [
         day for day in COVERED if day != "2017-03-05"]
 
 

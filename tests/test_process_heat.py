@@ -12,7 +12,7 @@ from scipy.integrate import solve_ivp
 
 import coolingtower_env
 from agents.mpc import ModelPredictiveControl
-from coolingtower_env import PRESETS, physics
+from coolingtower_env import PRESETS, info_datetime, physics
 from coolingtower_env.process_heat import ProcessHeat, make_process_heat
 from coolingtower_env.task import OBSERVATION_VERSIONS, TowerTask
 
@@ -218,7 +218,7 @@ def test_v2_is_v1_with_the_load_now_and_its_forecasts(weather):
     obs2, rewards2, infos2 = run(v2, actions, seed=5)
     assert obs2.shape[1] == 23 and obs1.tobytes() == obs2[:, :20].tobytes()
     assert rewards1.tobytes() == rewards2.tobytes()
-    time = np.array([info["time"] for info in infos2[:97]])  # the first episode: reset, then 96 steps
+    time = info_datetime(np.array([info["time"] for info in infos2[:97]]))  # the first episode: reset, then 96 steps
     index = ((time - weather.time[0]) // np.timedelta64(1, "m")).astype(int)
     for column, lead in zip(range(20, 23), (0, 60, 240)):
         expected = np.float32(load[(index + lead) % len(weather)] / 1e6)

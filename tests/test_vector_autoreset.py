@@ -37,9 +37,8 @@ def make_sync(env_id: str, autoreset_mode: AutoresetMode = AutoresetMode.NEXT_ST
 def assert_bit_equal(actual: Any, expected: Any, where: str = "") -> None:
     """``actual`` (native env) is ``expected`` (SyncVectorEnv) to the bit, through dicts and lists.
 
-    SyncVectorEnv keeps ``final_obs`` and the ``time`` info in object arrays (None where a sub-env
-    has no entry); the native env has the same ``final_obs`` and ``time`` as a datetime64 array
-    with NaT for None. Everything else must have the same dtype, shape and bytes.
+    Both keep ``final_obs`` in an object array (None where a sub-env has no entry); everything else
+    must have the same dtype, shape and bytes.
     """
     if isinstance(expected, dict):
         assert isinstance(actual, dict) and actual.keys() == expected.keys(), (where, sorted(actual), sorted(expected))
@@ -53,7 +52,7 @@ def assert_bit_equal(actual: Any, expected: Any, where: str = "") -> None:
         assert len(actual) == len(expected), where
         for i, (item, expected_item) in enumerate(zip(actual, expected)):
             if expected_item is None:
-                assert item is None if actual.dtype == object else np.isnat(item), f"{where}[{i}]"
+                assert item is None, f"{where}[{i}]"
             else:
                 assert_bit_equal(item, expected_item, f"{where}[{i}]")
     else:
@@ -117,14 +116,15 @@ def test_next_step_spends_a_step_on_the_reset_and_ignores_its_action():
         vector = make_native(TRUTH)
         vector.reset(seed=4)
         for _ in range(24):
-            final_obs, _, _, truncated, _ = vector.step(np.full((N_ENVS, 2), 150.0, dtype=np.float32))
+            final_obs, _, _, truncated, step_infos = vector.step(np.full((N_ENVS, 2), 150.0, dtype=np.float32))
         assert truncated.all()
         results.append(vector.step(np.full((N_ENVS, 2), reset_step_action_kw, dtype=np.float32)))
     assert_bit_equal(results[0], results[1])  # the action of the reset step changes nothing
     obs, rewards, terminated, truncated, infos = results[0]
     assert not (terminated.any() or truncated.any()) and np.all(rewards == 0.0)
     assert not np.array_equal(obs, final_obs)
-    assert sorted(infos) == ["_basin_temp_c", "_start_minute", "_time", "basin_temp_c", "start_minute", "time"]
+    # the reset's infos: a step's keys, nothing applied yet
+    assert infos.keys() == step_infos.keys() and np.all(infos["fan_power_kw"] == 0.0)
     fresh = make_native(TRUTH)
     fresh.reset(seed=4)
     # the autoreset is each sub-env's second reset since the seed: the same start as a second reset()
