@@ -14,9 +14,11 @@ the same dtype and shape. Hence:
 - every step's info carries ``start_minute``, the episode's start (a weather minute index), as the
   reset's does, so that a step alone says which episode it belongs to.
 
-The single env's scalars are numpy float64, int64 or Python bool (:func:`single_env_info`): the
-dtypes a vector env's arrays have, so that SyncVectorEnv stacks them into the same arrays and a tensor
-library infers the same spec from a reset and from a step.
+The single env's scalars are numpy float64 and int64 scalars and 0-d numpy bool arrays
+(:func:`single_env_info`): the dtypes a vector env's arrays have, so that SyncVectorEnv stacks them into
+the same arrays and a tensor library infers the same spec from a reset and from a step. A flag is a 0-d
+array because both scalar forms fail a client: SyncVectorEnv stacks ``np.bool_`` (not a ``np.number``)
+into an object array, and TorchRL reads an info value's ``dtype``, which a Python bool lacks.
 """
 
 from __future__ import annotations
@@ -48,9 +50,9 @@ def info_datetime(time: Any) -> np.ndarray | np.datetime64:
 
 
 def _scalar(value: Any) -> Any:
-    """A single env's info value in its fixed type: bool, int64, float64, or a float64/bool array."""
+    """A single env's info value in its fixed type: a 0-d bool array, int64, float64, or an array as given."""
     if isinstance(value, (bool, np.bool_)):
-        return bool(value)
+        return np.array(value, dtype=bool)
     if isinstance(value, (int, np.integer)):
         return np.int64(value)
     if isinstance(value, (float, np.floating)):
@@ -59,5 +61,5 @@ def _scalar(value: Any) -> Any:
 
 
 def single_env_info(info: Mapping[str, Any]) -> dict[str, Any]:
-    """``info`` with every scalar in its fixed type (Python bool, numpy int64 or float64; arrays as given)."""
+    """``info`` with every scalar in its fixed type (0-d bool array, numpy int64 or float64; arrays as given)."""
     return {key: _scalar(value) for key, value in info.items()}

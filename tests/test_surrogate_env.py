@@ -65,7 +65,9 @@ def test_same_spaces_names_and_start_observation_as_the_truth(model_path):
         obs_truth, info_truth = truth.reset(seed=7, options=options)
         obs_surrogate, info_surrogate = surrogate.reset(seed=7, options=options)
         np.testing.assert_array_equal(obs_truth, obs_surrogate)
-        assert info_truth.keys() == info_surrogate.keys()
+        # the truth's keys and the trust signal's, at reset as at every step
+        assert set(info_truth) <= set(info_surrogate) and set(info_surrogate) - set(info_truth) == set(TRUST_KEYS)
+        assert not any(info_surrogate[key] for key in TRUST_KEYS)
     action = np.array([100.0, 200.0], dtype=np.float32)
     _, _, _, _, info_truth = truth.step(action)
     _, _, _, _, info_surrogate = surrogate.step(action)
@@ -93,15 +95,16 @@ def test_deterministic_and_vector_equals_single_envs_bit_for_bit(request, n_envs
     vector = gym.make_vec(SURROGATE, num_envs=n_envs, vectorization_mode="vector_entry_point", model_path=model_path,
                           autoreset_mode=AutoresetMode.SAME_STEP)  # the single envs below reset within the step
     obs_v, _ = vector.reset(seed=10)
-    trajectory_v, trust_v, masks_v = [obs_v], [], []
+    trajectory_v, trust_v = [obs_v], []
     for action in actions:
         obs_v, reward_v, _, truncated_v, infos = vector.step(action)
         trajectory_v.append(np.concatenate([obs_v, reward_v[:, None]], axis=1))
-        # a sub-env whose episode ended has the reset's infos (no trust keys; none at all if all ended)
-        trust_v.append(np.stack([infos.get(key, np.zeros(n_envs)).astype(np.float64) for key in TRUST_KEYS], axis=1))
-        masks_v.append(infos.get("_surrogate_spread_k", np.zeros(n_envs, dtype=bool)))
-    trust_v, masks_v = np.array(trust_v), np.array(masks_v)
-    assert (members > 1) == bool((trust_v[masks_v][:, -1] > 0).all())
+        # a sub-env whose episode ended has the reset's infos at the top and the step's in final_info
+        ended = infos.get("_final_info", np.zeros(n_envs, dtype=bool))
+        trust_v.append(np.stack([np.where(ended, infos["final_info"][key] if ended.any() else 0, infos[key])
+                                 .astype(np.float64) for key in TRUST_KEYS], axis=1))
+    trust_v = np.array(trust_v)
+    assert (members > 1) == bool((trust_v[..., -1] > 0).all())
     for i in sorted({0, 1, n_envs - 1}):
         runs, trusts = [], []
         for _ in range(2):  # twice: the same seed gives the same bits
@@ -120,7 +123,7 @@ def test_deterministic_and_vector_equals_single_envs_bit_for_bit(request, n_envs
         np.testing.assert_array_equal(runs[0], runs[1])
         np.testing.assert_array_equal(trusts[0], trusts[1])
         np.testing.assert_array_equal(runs[0], np.array([step[i] for step in trajectory_v[1:]]))
-        np.testing.assert_array_equal(trusts[0][masks_v[:, i]], trust_v[masks_v[:, i], i])
+        np.testing.assert_array_equal(trusts[0], trust_v[:, i])
 
 
 def test_mismatched_checkpoints_are_refused(tmp_path):
@@ -150,9 +153,10 @@ def test_actions_outside_the_training_range_are_flagged(tmp_path):
                                                    "hum_ratio": None, "pressure": None}
     env.reset(seed=0)
     inside = env.step(np.array([150.0, 250.0], dtype=np.float32))[4]  # 250 kW: within the margin
-    assert inside["outside_training_range"] is False and inside["outside_training_range_fans"] is False
+    assert not inside["outside_training_range"] and not inside["outside_training_range_fans"]
+    assert inside["outside_training_range"].dtype == bool and inside["outside_training_range"].shape == ()
     outside = env.step(np.array([99.8, 250.0], dtype=np.float32))[4]  # 0.2 kW below: beyond the 0.15 kW margin
-    assert outside["outside_training_range"] is True and outside["outside_training_range_fans"] is True
+    assert outside["outside_training_range"] and outside["outside_training_range_fans"]
     assert not any(outside[f"outside_training_range_{name}"] for name in TRUST_RANGES if name != "fans")
     vector = gym.make_vec(SURROGATE, num_envs=2, vectorization_mode="vector_entry_point", model_path=path)
     vector.reset(seed=0)
