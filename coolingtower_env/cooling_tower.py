@@ -96,6 +96,21 @@ class CoolingTowerEnv(gym.Env):
     ``terminated`` is always False. The env truncates after ``episode_days`` (default 1 day = 96
     steps); the episode length follows ``control_interval_s`` instead of a fixed TimeLimit.
 
+    ## Info
+    The same keys at reset and after every step, each a number, a flag or a fixed-shape array, so that
+    generic clients (TorchRL, skrl, Gymnasium's vector envs) infer one spec from any of them
+    (:mod:`coolingtower_env.info` says why each choice):
+
+    - ``time`` (int64): the current minute, in minutes since the Unix epoch;
+      :func:`coolingtower_env.info_datetime` gives its ``datetime64[m]``. ``start_minute`` (int64): the
+      episode's start as a weather minute index.
+    - the step's ``fan_power_kw`` (applied, per fan), ``action_clipped``, ``air_flow_kg_s``,
+      ``heat_rejection_w`` and ``process_heat_w`` (step means), ``price_eur_per_mwh`` (paid),
+      ``fan_energy_kwh``, ``process_energy_kwh``, ``cost_eur``, ``violation_kh`` and the reward's terms:
+      0 (False) at reset, where nothing was applied yet.
+    - ``basin_temp_c`` and ``basin_temp_rate_k_per_h``: T_b and dT_b/dt now, unclipped (at reset the start
+      state's, the rate at mid fan power).
+
     ## Arguments
     See :class:`coolingtower_env.task.TowerTask` for ``preset``, ``weather``, ``price``, ``reward``,
     ``control_interval_s``, ``physics_dt_s``, ``episode_days``, ``method``, ``process_heat_w``,
@@ -229,9 +244,9 @@ class CoolingTowerVectorEnv(gym.vector.VectorEnv):
       ``reset(options={"reset_mask": mask})`` before the next step (else ``ResetNeeded``).
 
     ``infos`` are laid out as SyncVectorEnv's: one array over sub-envs per key and a bool mask
-    ``infos["_<key>"]`` of the sub-envs that have it (the others hold zero). ``time`` is a
-    datetime64 array (NaT where masked) where SyncVectorEnv has an object array of the same
-    datetime64 values. Actions of sub-envs being reset are ignored but still checked.
+    ``infos["_<key>"]`` of the sub-envs that have it (the others hold zero). Every key is in every
+    info (the single env's layout), so in NEXT_STEP and SAME_STEP every mask is all True.
+    Actions of sub-envs being reset are ignored but still checked.
 
     Args:
         num_envs: number of sub-envs (towers).

@@ -433,7 +433,7 @@ class CoolingTowerSurrogateEnv(_TrustInfos, CoolingTowerEnv):
     are exactly those of :class:`coolingtower_env.cooling_tower.CoolingTowerEnv`; the start
     history of the model and the per-step bookkeeping are in this module's docstring.
 
-    ## Trust signal (step ``info``, besides the truth's keys)
+    ## Trust signal (``info``, besides the truth's keys; at reset every flag False and the spread 0)
     - ``outside_training_range`` (bool): any of the five flags below.
     - ``outside_training_range_fans`` (bool): a fan power of the action is outside the training
       data's fan range.
