@@ -179,7 +179,7 @@ def test_a_weather_input_outside_the_training_range_at_any_minute_flags_the_step
         env = gym.make(SURROGATE, model_path=path)
         env.reset(options={"start": start})
         info = env.step(np.array([100.0, 100.0], dtype=np.float32))[4]
-        assert info[f"outside_training_range_{name}"] is expected and info["outside_training_range"] is expected
+        assert bool(info[f"outside_training_range_{name}"]) is expected and bool(info["outside_training_range"]) is expected
         assert not any(info[f"outside_training_range_{other}"] for other in TRUST_RANGES if other != name)
         vector = gym.make_vec(SURROGATE, num_envs=2, vectorization_mode="vector_entry_point", model_path=path)
         vector.reset(options={"start": start})
