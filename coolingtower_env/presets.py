@@ -12,12 +12,17 @@ receive a preset as a flat float64 vector (:meth:`TowerPreset.as_vector`); the
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
-from typing import Literal
+import numbers
+import os
+from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 
 from coolingtower_env import psychrometrics as psy
+from coolingtower_env.files import atomic_write
 
 WATER_SPECIFIC_HEAT_J_KG_K = 4186.0
 WATER_DENSITY_KG_M3 = 997.0
@@ -238,10 +243,102 @@ PRESETS: dict[str, TowerPreset] = {
 }
 
 
-def get_preset(preset: str | TowerPreset) -> TowerPreset:
-    """Resolve a preset name or pass a :class:`TowerPreset` through."""
+def get_preset(preset: str | os.PathLike[str] | TowerPreset) -> TowerPreset:
+    """Resolve a preset name or a preset file (a str ending in .json or a PathLike: :func:`load_preset`),
+    or pass a :class:`TowerPreset` through."""
     if isinstance(preset, TowerPreset):
         return preset
+    if isinstance(preset, os.PathLike) or (isinstance(preset, str) and preset.lower().endswith(PRESET_FILE_SUFFIX)):
+        return load_preset(preset)
     if isinstance(preset, str) and preset in PRESETS:
         return PRESETS[preset]
-    raise ValueError(f"preset must be one of {sorted(PRESETS)} or a TowerPreset, got {preset!r}")
+    raise ValueError(f"preset must be one of {sorted(PRESETS)}, a preset file (.json) or a TowerPreset, got {preset!r}")
+
+
+# -- preset files: a tower's constants as JSON (e.g. a calibration's result) ----------------------
+
+PRESET_FILE_SUFFIX = ".json"
+_TEXT_FIELDS = ("name", "airflow_model", "heat_rejection")
+
+
+def preset_to_fields(preset: TowerPreset) -> dict[str, Any]:
+    """A preset as a JSON-ready dict: ``dataclasses.asdict`` with tuples as lists (inverse: :func:`preset_from_fields`)."""
+    return {key: list(value) if isinstance(value, tuple) else value for key, value in dataclasses.asdict(preset).items()}
+
+
+def _field_value(name: str, value: Any, source: str) -> Any:
+    """``value`` of field ``name`` as TowerPreset takes it; ValueError naming ``source`` and the field if its type is wrong."""
+    def real(item: Any) -> bool:
+        return isinstance(item, numbers.Real) and not isinstance(item, bool) and math.isfinite(item)
+
+    if name in _TEXT_FIELDS:
+        if not isinstance(value, str):
+            raise ValueError(f"{source}: field {name!r} must be a string, got {value!r}")
+        return value
+    if name == "n_fans":
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+            raise ValueError(f"{source}: field 'n_fans' must be an int, got {value!r}")
+        return int(value)
+    if name == "fan_levels_kw":
+        if not isinstance(value, (list, tuple)) or not all(real(item) for item in value):
+            raise ValueError(f"{source}: field 'fan_levels_kw' must be a list of finite numbers [kW], got {value!r}")
+        return tuple(float(item) for item in value)
+    if not real(value):
+        raise ValueError(f"{source}: field {name!r} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def preset_from_fields(fields: Any, *, source: str = "preset fields", complete: bool = True) -> TowerPreset:
+    """A :class:`TowerPreset` from :func:`preset_to_fields` output, checked field by field.
+
+    ``complete``: every field must be present (a preset file); False lets absent fields take the
+    dataclass defaults (metadata of older files). An unknown or missing field, a value of the
+    wrong type or a non-physical one (``TowerPreset.__post_init__``) is a ValueError naming
+    ``source`` and the field. Returns the shared ``PRESETS`` instance when the fields equal a named preset.
+    """
+    if not isinstance(fields, dict):
+        raise ValueError(f"{source}: a preset must be a JSON object of TowerPreset fields, got {type(fields).__name__}")
+    names = [field.name for field in dataclasses.fields(TowerPreset)]
+    unknown = sorted(set(fields) - set(names))
+    if unknown:
+        raise ValueError(f"{source}: unknown preset fields {unknown}; a preset has {names}")
+    missing = [name for name in names if name not in fields]
+    required = [field.name for field in dataclasses.fields(TowerPreset) if field.default is dataclasses.MISSING]
+    if missing and (complete or set(missing) & set(required)):
+        raise ValueError(f"{source}: preset field(s) {missing if complete else sorted(set(missing) & set(required))} "
+                         "missing")
+    values = {name: _field_value(name, value, source) for name, value in fields.items()}
+    try:
+        preset = TowerPreset(**values)
+    except ValueError as error:
+        raise ValueError(f"{source}: {error}") from None
+    return PRESETS[preset.name] if PRESETS.get(preset.name) == preset else preset
+
+
+def _preset_path(path: str | os.PathLike[str]) -> Path:
+    path = Path(path)
+    if path.suffix.lower() != PRESET_FILE_SUFFIX:
+        raise ValueError(f"{path}: a preset file must end in {PRESET_FILE_SUFFIX}")
+    return path
+
+
+def save_preset(preset: TowerPreset, path: str | os.PathLike[str]) -> Path:
+    """Write ``preset`` as a JSON preset file (atomically); returns the path. :func:`load_preset` reads it."""
+    if not isinstance(preset, TowerPreset):
+        raise TypeError(f"preset must be a TowerPreset, got {type(preset).__name__}")
+    path = _preset_path(path)
+    text = json.dumps(preset_to_fields(preset), indent=2, allow_nan=False) + "\n"
+    atomic_write({path: lambda temp: temp.write_text(text, encoding="utf-8")})
+    return path
+
+
+def load_preset(path: str | os.PathLike[str]) -> TowerPreset:
+    """The :class:`TowerPreset` of a JSON preset file (every field present, each checked: :func:`preset_from_fields`)."""
+    path = _preset_path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"preset file not found: {path}")
+    try:
+        fields = json.loads(path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{path}: not a JSON preset file: {error}") from None
+    return preset_from_fields(fields, source=str(path))

@@ -39,7 +39,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from coolingtower_env.presets import PRESETS, TowerPreset, get_preset
+from coolingtower_env.presets import TowerPreset, get_preset, preset_to_fields
+from coolingtower_env.presets import preset_from_fields as _preset_from_fields  # the name here is the lenient one
 from coolingtower_env.weather import Weather
 from surrogates.features import INPUT_SETS, check_input_set, weather_features
 from surrogates.lstm_autograd import TwoLayerUnroll, UnrollSpec
@@ -118,27 +119,14 @@ class Normalization:
 
 def preset_fields(preset: TowerPreset) -> dict[str, Any]:
     """A preset as a JSON-ready dict (inverse: :func:`preset_from_fields`)."""
-    return {key: list(value) if isinstance(value, tuple) else value
-            for key, value in dataclasses.asdict(preset).items()}
+    return preset_to_fields(preset)
 
 
 def preset_from_fields(fields: dict[str, Any]) -> TowerPreset:
-    """Rebuild a :class:`TowerPreset` from :func:`preset_fields` output (validated by the dataclass).
-
-    Returns the shared ``PRESETS`` instance when the fields equal a named preset.
+    """Rebuild a :class:`TowerPreset` from :func:`preset_fields` output (metadata of a checkpoint or dataset;
+    absent fields take their defaults). Returns the shared ``PRESETS`` instance when the fields equal a named preset.
     """
-    if not isinstance(fields, dict):
-        raise ValueError(f"preset fields must be a JSON object, got {type(fields).__name__}")
-    known = {field.name for field in dataclasses.fields(TowerPreset)}
-    unknown = sorted(set(fields) - known)
-    if unknown:
-        raise ValueError(f"unknown preset fields {unknown}")
-    values = {key: tuple(value) if isinstance(value, list) else value for key, value in fields.items()}
-    try:
-        preset = TowerPreset(**values)
-    except TypeError as error:
-        raise ValueError(f"bad preset fields: {error}") from error
-    return PRESETS[preset.name] if PRESETS.get(preset.name) == preset else preset
+    return _preset_from_fields(fields, source="preset fields", complete=False)
 
 
 # ----------------------------------------------------------------------------------------------
