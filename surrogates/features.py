@@ -7,6 +7,8 @@ Input sets (one row per minute k, all values those held during minute k, see
   the paper's three inputs (§V-B).
 - ``"weather"``: the paper's three plus dry bulb T_db [°C], humidity ratio W [kg/kg_da],
   pressure p [Pa] and sin/cos of the time of day (continuous across midnight, unlike the hour).
+- ``"weather_load"``: ``"weather"``'s eight plus the process heat Q_p [W] of the minute, for a
+  load that moves. Q_p is not weather: callers pass it per minute (:func:`column_features`).
 
 Features are returned in physical units; the models z-score them with statistics stored
 with the model. Physics inputs (what H of the residual needs) are a separate array, see
@@ -22,10 +24,14 @@ import pandas as pd
 
 from coolingtower_env.weather import Weather
 
+LOAD_FEATURE = "process_heat_w"
+"""The feature of Q_p [W], also the dataset column it is read from."""
+_WEATHER_SET = ("fan1_kw", "fan2_kw", "hour_of_day", "dry_bulb_c", "hum_ratio", "pressure_pa", "sin_time_of_day",
+                "cos_time_of_day")
 INPUT_SETS: dict[str, tuple[str, ...]] = {
     "paper": ("fan1_kw", "fan2_kw", "hour_of_day"),
-    "weather": ("fan1_kw", "fan2_kw", "hour_of_day", "dry_bulb_c", "hum_ratio", "pressure_pa",
-                "sin_time_of_day", "cos_time_of_day"),
+    "weather": _WEATHER_SET,
+    "weather_load": (*_WEATHER_SET, LOAD_FEATURE),
 }
 PHYSICS_COLUMNS = ("fan1_kw", "fan2_kw", "dry_bulb_c", "hum_ratio", "pressure_pa", "process_heat_w")
 """Per-minute inputs of H(T_b, W; beta), in this order (columns of :func:`frame_physics_inputs`)."""
@@ -61,10 +67,19 @@ cached_weather_columns = functools.lru_cache(maxsize=8)(weather_columns)
 """:func:`weather_columns` computed once per weather (a year's)."""
 
 
+def uses_load(input_set: str) -> bool:
+    """True if the input set has Q_p as a feature (a model that follows a moving load)."""
+    return LOAD_FEATURE in INPUT_SETS[check_input_set(input_set)]
+
+
 def column_features(fan_power_kw: np.ndarray, columns: dict[str, np.ndarray], row: np.ndarray,
-                    input_set: str) -> np.ndarray:
+                    input_set: str, process_heat_w: np.ndarray | None = None) -> np.ndarray:
     """Features [physical units] for fans (..., 2) [kW] at rows ``row`` (...) of :func:`weather_columns`
-    (or a stack of them); returns (..., n_features)."""
+    (or a stack of them); returns (..., n_features).
+
+    Q_p [W] of an input set with the load: ``process_heat_w`` (...) per element of ``row``, else a
+    ``"process_heat_w"`` entry of ``columns`` indexed by ``row`` like the weather.
+    """
     check_input_set(input_set)
     fans = np.asarray(fan_power_kw, dtype=np.float64)
     if fans.shape[-1:] != (2,) or fans.shape[:-1] != np.shape(row):
@@ -72,17 +87,26 @@ def column_features(fan_power_kw: np.ndarray, columns: dict[str, np.ndarray], ro
                          f"got {fans.shape}")
     features = {name: values[row] for name, values in columns.items()}
     features.update(fan1_kw=fans[..., 0], fan2_kw=fans[..., 1])
+    if process_heat_w is not None:
+        heat = np.asarray(process_heat_w, dtype=np.float64)
+        if heat.shape != np.shape(row):
+            raise ValueError(f"process_heat_w must have shape {np.shape(row)} to match minute_index [W], "
+                             f"got {heat.shape}")
+        features[LOAD_FEATURE] = heat
+    elif uses_load(input_set) and LOAD_FEATURE not in features:
+        raise ValueError(f"input set {input_set!r} needs the process heat {LOAD_FEATURE!r} [W] of every minute")
     return _stack(features, input_set)
 
 
 def weather_features(fan_power_kw: np.ndarray, weather: Weather, minute_index: np.ndarray,
-                     input_set: str) -> np.ndarray:
+                     input_set: str, process_heat_w: np.ndarray | None = None) -> np.ndarray:
     """Features [physical units] for fans (..., 2) [kW] at weather minutes ``minute_index`` (...).
 
-    ``minute_index`` wraps around the weather year (as datagen does); returns (..., n_features).
+    ``minute_index`` wraps around the weather year (as datagen does); ``process_heat_w`` (...) [W]:
+    Q_p of each minute, needed by an input set with the load; returns (..., n_features).
     """
     return column_features(fan_power_kw, cached_weather_columns(weather), np.asarray(minute_index) % len(weather),
-                           input_set)
+                           input_set, process_heat_w)
 
 
 def _minute_of_day(frame: pd.DataFrame) -> np.ndarray:
@@ -94,8 +118,9 @@ def frame_features(frame: pd.DataFrame, input_set: str) -> np.ndarray:
     """Features [physical units] of every row of a dataset frame, shape (n_rows, n_features)."""
     check_input_set(input_set)
     columns = _time_columns(_minute_of_day(frame))
-    columns.update({name: frame[name].to_numpy() for name in ("fan1_kw", "fan2_kw", "dry_bulb_c", "hum_ratio",
-                                                              "pressure_pa")})
+    names = ("fan1_kw", "fan2_kw", "dry_bulb_c", "hum_ratio", "pressure_pa") + ((LOAD_FEATURE,) if uses_load(input_set)
+                                                                             else ())
+    columns.update({name: frame[name].to_numpy() for name in names})
     return _stack(columns, input_set)
 
 

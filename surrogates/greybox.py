@@ -41,6 +41,7 @@ import torch
 from scipy.optimize import least_squares
 
 from coolingtower_env import physics
+from coolingtower_env.datagen import segment_bounds
 from coolingtower_env.presets import (
     P_FLOW_COEF,
     P_NATURAL_FLOW,
@@ -54,6 +55,7 @@ from coolingtower_env.presets import (
 from coolingtower_env.simulation import inlet_air_table
 from coolingtower_env.weather import Weather
 from surrogates.models import rollout_inputs
+from surrogates.segments import describe, segment_of
 
 __all__ = ["BOUNDS", "GreyBox", "INITIAL_GUESS", "PARAMETER_UNITS", "parameter_names"]
 
@@ -146,9 +148,10 @@ class GreyBox:
 
         Args:
             frame: consecutive minute rows with columns :data:`DATA_COLUMNS` (inputs held during
-                the minute, ``basin_temp_noisy_c`` [°C] measured at its end).
+                the minute, ``basin_temp_noisy_c`` [°C] measured at its end); with a ``segment``
+                column, consecutive within each segment (:mod:`surrogates.segments`).
             segment_minutes: length of each free-run segment [min]; each starts from the
-                measured T_b of the row before it.
+                measured T_b of the row before it, and none crosses a gap between data segments.
             verbose: passed to scipy.optimize.least_squares (0, 1 or 2).
             initial: start of the fit (name -> value); default :data:`INITIAL_GUESS`.
 
@@ -230,13 +233,18 @@ class GreyBox:
             raise ValueError(f"frame.attrs['metadata']['dt_s'] must be {DT_S} s (minute rows), "
                              f"got {metadata['dt_s']!r}")
         data["first_time"] = data["last_time"] = None
+        data["bounds"] = bounds = segment_bounds(frame)
+        if (bounds[:, 1] - bounds[:, 0]).max() < MIN_FIT_ROWS:
+            raise ValueError(f"frame has no segment of at least {MIN_FIT_ROWS} minutes to fit on: {describe(bounds)}")
         if "time" in frame.columns:
             times = pd.to_datetime(frame["time"]).to_numpy()
             steps = np.diff(times)
-            if np.any(steps != np.timedelta64(1, "m")):
-                bad = int(np.argmax(steps != np.timedelta64(1, "m")))
-                raise ValueError(f"frame['time'] must advance by 1 minute per row; rows {bad} -> {bad + 1} "
-                                 f"advance by {steps[bad]}")
+            wrong = steps != np.timedelta64(1, "m")
+            wrong[bounds[1:, 0] - 1] = False  # a new segment may start after a gap
+            if np.any(wrong):
+                bad = int(np.argmax(wrong))
+                raise ValueError(f"frame['time'] must advance by 1 minute per row within a segment; rows {bad} -> "
+                                 f"{bad + 1} advance by {steps[bad]}")
             data["first_time"] = str(np.datetime_as_string(times[0], unit="m"))
             data["last_time"] = str(np.datetime_as_string(times[-1], unit="m"))
         return data
@@ -244,7 +252,8 @@ class GreyBox:
     # ------------------------------------------------------------------ rollout
     def rollout(self, fan_power_kw: np.ndarray, weather: Weather, start: int | np.ndarray, horizon: int,
                 history: np.ndarray, *, history_fan_power_kw: np.ndarray | None = None,
-                process_heat_w: float | np.ndarray | None = None) -> np.ndarray:
+                process_heat_w: float | np.ndarray | None = None,
+                history_process_heat_w: float | np.ndarray | None = None) -> np.ndarray:
         """Free-run prediction of T_b [°C] at the end of each of ``horizon`` minutes.
 
         Args:
@@ -257,6 +266,8 @@ class GreyBox:
             history_fan_power_kw: fans of the history minutes [kW], (K, 2) or (batch, K, 2);
                 checked for the shared contract, not needed by the ODE.
             process_heat_w: Q_p [W]: None for the preset's, a scalar, or (horizon,) / (batch, horizon).
+            history_process_heat_w: Q_p of the history minutes [W]; checked for the shared contract,
+                not needed by the ODE.
 
         Unbatched arguments broadcast against batched ones
         (:func:`surrogates.models.rollout_inputs`).
@@ -267,7 +278,7 @@ class GreyBox:
         values = self._fitted_values()
         # the validation and broadcasting shared with the neural models, so the contract is one
         inputs = rollout_inputs(fan_power_kw, weather, start, horizon, history, history_fan_power_kw,
-                                process_heat_w)
+                                process_heat_w, history_process_heat_w=history_process_heat_w)
         k = inputs.history_minutes
         fan_w = np.ascontiguousarray(inputs.fan_power_kw[:, k:] * 1000.0)
         batch = fan_w.shape[0]
@@ -342,13 +353,15 @@ class _SegmentProblem:
     """Residuals simulated - measured over the segments of one dataset, for least_squares."""
 
     def __init__(self, data: dict[str, Any], segment_minutes: int, model: GreyBox):
-        n_rows = data["n_rows"]
-        anchors = np.arange(0, n_rows - 1, segment_minutes)
+        # shooting segments inside each data segment (one for a frame without gaps), never across a gap
+        bounds = data["bounds"]
+        anchors = np.concatenate([np.arange(start, stop - 1, segment_minutes) for start, stop in bounds])
         self.n_segments = int(anchors.size)
         rows = anchors[:, None] + 1 + np.arange(segment_minutes)
-        self.mask = rows < n_rows
-        # the last segment is padded with its final row; the padded minutes are masked out
-        rows = np.minimum(rows, n_rows - 1)
+        stops = bounds[segment_of(bounds, anchors), 1][:, None]
+        self.mask = rows < stops
+        # the last shooting segment of a data segment is padded with its final row; the padded minutes are masked out
+        rows = np.minimum(rows, stops - 1)
         fans_w = np.stack([data["fan1_kw"], data["fan2_kw"]], axis=1) * 1000.0
         self.fan_w = np.ascontiguousarray(fans_w[rows])
         self.heat = np.ascontiguousarray(data["process_heat_w"][rows])

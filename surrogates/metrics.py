@@ -13,9 +13,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from coolingtower_env.datagen import SEGMENT_COLUMN, segment_bounds
 from coolingtower_env.flexibility import state_of_charge
 from coolingtower_env.presets import TowerPreset
 from coolingtower_env.weather import Weather, load_weather
+from surrogates.segments import describe, inside_one_segment, segment_of, segment_weather, weather_in_rows
 
 HORIZONS_MIN = (60, 1440, 7200)
 """Short, intermediate and long horizon of the paper [min]."""
@@ -68,13 +70,19 @@ class Evaluation:
 
 def evaluate_on_frame(model: Any, frame: pd.DataFrame, start_rows: Any, horizon: int, *,
                       weather: Weather | None = None, preset: str | TowerPreset | None = None,
-                      horizons_min: tuple[int, ...] = HORIZONS_MIN) -> Evaluation:
+                      horizons_min: tuple[int, ...] = HORIZONS_MIN, skip_crossing: bool = False) -> Evaluation:
     """Free-run ``model`` (anything with the ``rollout`` contract) from rows of a dataset frame.
 
     For each start row r the history is the frame's noisy T_b of rows r-K..r-1 (K = the model's
-    ``history_minutes``, 60 when it has none or 0) with those rows' fans, the inputs are rows
+    ``history_minutes``, 60 when it has none or 0) with those rows' fans and Q_p, the inputs are rows
     r..r+horizon-1 (fans and Q_p), and the truth their noise-free T_b. The weather minute of row r
     is ``metadata["start_index"] + r`` (wrapped); ``weather`` defaults to the frame's weather source.
+
+    A frame with segments gives its own weather, from the rows of each start's segment
+    (:mod:`surrogates.segments`; ``weather`` must be None), and so does a frame whose metadata name
+    no weather file (measured data) when ``weather`` is None. Rows r-K..r+horizon-1 must lie inside one segment: a start whose history and horizon
+    cross a gap is a ValueError, or with ``skip_crossing`` left out (``Evaluation.start_rows`` has
+    the starts kept; none left is a ValueError).
     """
     if isinstance(horizon, bool) or not isinstance(horizon, numbers.Integral) or horizon < 1:
         raise ValueError(f"horizon must be a positive int [min], got {horizon!r}")
@@ -82,23 +90,55 @@ def evaluate_on_frame(model: Any, frame: pd.DataFrame, start_rows: Any, horizon:
     if not np.issubdtype(rows.dtype, np.integer) or rows.ndim != 1:
         raise TypeError(f"start_rows must be ints, got {start_rows!r}")
     k_hist = getattr(model, "history_minutes", 0) or DEFAULT_HISTORY_MINUTES
-    if np.any(rows < k_hist) or np.any(rows + horizon > len(frame)):
-        raise ValueError(f"start_rows must lie in [{k_hist}, {len(frame) - horizon}] for a {k_hist}-minute "
-                         f"history and a {horizon}-minute horizon in a {len(frame)}-row frame, got {rows.tolist()}")
+    rows = _inside_segments(frame, rows, k_hist, horizon, skip_crossing)
     metadata = frame.attrs.get("metadata", {})
-    if weather is None:
-        weather = load_weather(metadata.get("weather_source"))
     fans = frame[["fan1_kw", "fan2_kw"]].to_numpy(dtype=np.float64)
     measured = frame["basin_temp_noisy_c"].to_numpy(dtype=np.float64)
     truth_all = frame["basin_temp_c"].to_numpy(dtype=np.float64)
     heat = frame["process_heat_w"].to_numpy(dtype=np.float64)
     ahead = rows[:, None] + np.arange(horizon)
     behind = rows[:, None] + np.arange(-k_hist, 0)
-    starts = (int(metadata.get("start_index", 0)) + rows) % len(weather)
-    predicted = model.rollout(fans[ahead], weather, starts, horizon, measured[behind],
-                              history_fan_power_kw=fans[behind], process_heat_w=heat[ahead])
+
+    def rollout(pick: Any, where: Weather, starts: np.ndarray) -> np.ndarray:
+        return model.rollout(fans[ahead[pick]], where, starts, horizon, measured[behind[pick]],
+                             history_fan_power_kw=fans[behind[pick]], process_heat_w=heat[ahead[pick]],
+                             history_process_heat_w=heat[behind[pick]])
+
+    if SEGMENT_COLUMN in frame.columns and weather is not None:
+        raise ValueError("weather must be None for a frame with segments: its weather is in its rows")
+    if weather is None and weather_in_rows(frame):
+        bounds = segment_bounds(frame)
+        segment = segment_of(bounds, rows)
+        predicted = np.empty((len(rows), horizon))
+        for index in np.unique(segment):
+            pick = segment == index
+            first, stop = bounds[index]
+            predicted[pick] = rollout(pick, segment_weather(frame, first, stop), rows[pick] - first)
+    else:
+        if weather is None:
+            weather = load_weather(metadata.get("weather_source"))
+        predicted = rollout(slice(None), weather, (int(metadata.get("start_index", 0)) + rows) % len(weather))
     truth = truth_all[ahead]
     error = absolute_error(predicted, truth)
     tower = preset if preset is not None else getattr(model, "preset", "paper")
     return Evaluation(start_rows=rows, predicted_c=predicted, truth_c=truth, abs_error_k=error,
                       mae_k=horizon_mae(error, horizons_min), soc_mae=soc_mae(predicted, truth, tower))
+
+
+def _inside_segments(frame: pd.DataFrame, rows: np.ndarray, k_hist: int, horizon: int, skip: bool) -> np.ndarray:
+    """The start rows whose rows r-K..r+horizon-1 lie in one segment: all of them, else a ValueError
+    (``skip``: those that do; none is a ValueError)."""
+    bounds = segment_bounds(frame)
+    fits = inside_one_segment(bounds, rows - k_hist, rows + horizon)
+    if skip and fits.any():
+        return rows[fits]
+    if fits.all():
+        return rows
+    if len(bounds) == 1:
+        raise ValueError(f"start_rows must lie in [{k_hist}, {len(frame) - horizon}] for a {k_hist}-minute "
+                         f"history and a {horizon}-minute horizon in a {len(frame)}-row frame, got {rows.tolist()}")
+    bad = int(rows[np.argmin(fits)])
+    first, stop = bounds[max(int(segment_of(bounds, bad)), 0)]
+    raise ValueError(f"start row {bad}: its {k_hist}-minute history and {horizon}-minute horizon (rows "
+                     f"{bad - k_hist}-{bad + horizon - 1}) cross a gap: its segment spans rows {first}-{stop - 1} "
+                     f"({describe(bounds)}){'; no start fits' if skip else ''}")

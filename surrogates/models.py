@@ -42,7 +42,7 @@ from torch import nn
 from coolingtower_env.presets import TowerPreset, get_preset, preset_to_fields
 from coolingtower_env.presets import preset_from_fields as _preset_from_fields  # the name here is the lenient one
 from coolingtower_env.weather import Weather
-from surrogates.features import INPUT_SETS, check_input_set, weather_features
+from surrogates.features import INPUT_SETS, check_input_set, uses_load, weather_features
 from surrogates.lstm_autograd import TwoLayerUnroll, UnrollSpec
 from surrogates.lstm_kernel import kernel_scales, kernel_weights, rollout_batch
 
@@ -87,13 +87,18 @@ class Normalization:
                 raise ValueError(f"Normalization.{name} must be positive, got {entries!r}")
 
     @classmethod
-    def fit(cls, features: np.ndarray, basin_temp_c: np.ndarray) -> Normalization:
+    def fit(cls, features: np.ndarray, basin_temp_c: np.ndarray, segment_bounds: np.ndarray | None = None
+            ) -> Normalization:
         """Statistics of (n, n_features) features and the (n,) measured T_b [°C] of one training range.
 
-        A constant feature (e.g. fixed fans in a tiny data set) gets std 1 so it maps to 0, not inf.
+        ``segment_bounds`` (n_segments, 2): row spans of its segments (default: one); the one-minute
+        changes are taken inside each, never across a gap. A constant feature (e.g. fixed fans in a
+        tiny data set) gets std 1 so it maps to 0, not inf.
         """
         std = features.std(axis=0)
-        increment_std = float(np.std(np.diff(basin_temp_c))) if basin_temp_c.size > 1 else 0.0
+        spans = [(0, basin_temp_c.size)] if segment_bounds is None else segment_bounds
+        increments = np.concatenate([np.diff(basin_temp_c[start:stop]) for start, stop in spans])
+        increment_std = float(np.std(increments)) if increments.size else 0.0
         return cls(feature_mean=tuple(float(v) for v in features.mean(axis=0)),
                    feature_std=tuple(float(v) if v > 1e-9 else 1.0 for v in std),
                    basin_temp_mean_c=float(basin_temp_c.mean()),
@@ -139,7 +144,9 @@ class RolloutInputs:
 
     fan_power_kw (B, K + h, 2): history fans then predicted fans [kW]; minute_index (B, K + h):
     weather minute of each (wrapped); history_c (B, K): measured T_b [°C]; process_heat_w
-    (B, h) or None [W]; single: the caller passed one rollout (return (h,) instead of (1, h)).
+    (B, h) or None [W]; history_process_heat_w (B, K) [W]: Q_p of the history minutes (given, or
+    the first predicted minute's held), None when process_heat_w is; single: the caller passed one
+    rollout (return (h,) instead of (1, h)).
     """
 
     fan_power_kw: np.ndarray
@@ -147,6 +154,7 @@ class RolloutInputs:
     history_c: np.ndarray
     process_heat_w: np.ndarray | None
     single: bool
+    history_process_heat_w: np.ndarray | None = None
 
     @property
     def history_minutes(self) -> int:
@@ -173,7 +181,7 @@ def _fan_powers_kw(name: str, value: Any, minutes: int) -> np.ndarray:
 
 def rollout_inputs(fan_power_kw: Any, weather: Weather, start: Any, horizon: int, history: Any,
                    history_fan_power_kw: Any = None, process_heat_w: Any = None,
-                   history_minutes: int | None = None) -> RolloutInputs:
+                   history_minutes: int | None = None, history_process_heat_w: Any = None) -> RolloutInputs:
     """Check and batch the arguments of ``rollout`` (see :meth:`SurrogateModel.rollout`).
 
     Unbatched arguments broadcast against batched ones; ``history_minutes`` (None: any
@@ -203,8 +211,13 @@ def rollout_inputs(fan_power_kw: Any, weather: Weather, start: Any, horizon: int
     heat = None if process_heat_w is None else _finite("process_heat_w", process_heat_w)
     if heat is not None and heat.ndim > 2:
         raise ValueError(f"process_heat_w must be a scalar, (horizon,) or (batch, horizon) [W], got {heat.shape}")
+    hist_heat = None if history_process_heat_w is None else _finite("history_process_heat_w", history_process_heat_w)
+    if hist_heat is not None and (heat is None or hist_heat.ndim > 2):
+        raise ValueError("history_process_heat_w must be a scalar, (K,) or (batch, K) [W], given with process_heat_w; "
+                         f"got shape {hist_heat.shape}{'' if heat is not None else ' without process_heat_w'}")
     batched = [s[0] for s in (starts.shape, fans.shape[:-2], hist.shape[:-1], hist_fans.shape[:-2],
-                              () if heat is None or heat.ndim < 2 else heat.shape[:1]) if len(s)]
+                              () if heat is None or heat.ndim < 2 else heat.shape[:1],
+                              () if hist_heat is None or hist_heat.ndim < 2 else hist_heat.shape[:1]) if len(s)]
     if len(set(batched)) > 1:
         raise ValueError(f"batched rollout arguments disagree on the batch size: {sorted(set(batched))}")
     batch = batched[0] if batched else 1
@@ -212,13 +225,20 @@ def rollout_inputs(fan_power_kw: Any, weather: Weather, start: Any, horizon: int
                               axis=1)
     minutes = np.broadcast_to(starts, (batch,))[:, None] + np.arange(-k, horizon)
     if heat is not None:
-        try:
-            heat = np.array(np.broadcast_to(heat, (batch, horizon)))
-        except ValueError:
-            raise ValueError(f"process_heat_w must broadcast to ({batch}, {horizon}) [W], got {heat.shape}") from None
+        heat = _broadcast_heat("process_heat_w", heat, batch, horizon)
+        # the first predicted minute's Q_p held, as the fans are
+        hist_heat = (np.repeat(heat[:, :1], k, axis=1) if hist_heat is None
+                     else _broadcast_heat("history_process_heat_w", hist_heat, batch, k))
     return RolloutInputs(fan_power_kw=all_fans, minute_index=minutes % len(weather),
                          history_c=np.array(np.broadcast_to(hist, (batch, k))), process_heat_w=heat,
-                         single=not batched)
+                         single=not batched, history_process_heat_w=hist_heat)
+
+
+def _broadcast_heat(name: str, heat: np.ndarray, batch: int, minutes: int) -> np.ndarray:
+    try:
+        return np.array(np.broadcast_to(heat, (batch, minutes)))
+    except ValueError:
+        raise ValueError(f"{name} must broadcast to ({batch}, {minutes}) [W], got {heat.shape}") from None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -336,7 +356,8 @@ class SurrogateModel(nn.Module):
         return model
 
     def rollout(self, fan_power_kw: Any, weather: Weather, start: Any, horizon: int, history: Any, *,
-                history_fan_power_kw: Any = None, process_heat_w: Any = None) -> np.ndarray:
+                history_fan_power_kw: Any = None, process_heat_w: Any = None,
+                history_process_heat_w: Any = None) -> np.ndarray:
         """Free-run prediction of T_b [°C] at the end of each of ``horizon`` minutes.
 
         Args:
@@ -349,15 +370,22 @@ class SurrogateModel(nn.Module):
                 and accept any K).
             history_fan_power_kw: fans during those K minutes [kW], (K, 2) or (batch, K, 2);
                 default: the first predicted minute's fans held.
-            process_heat_w: Q_p [W]; accepted for the shared contract and checked, but not a model
-                input (the networks learn the training data's Q_p).
+            process_heat_w: Q_p of each predicted minute [W], a scalar, (horizon,) or (batch, horizon);
+                None: the preset's constant. A model input of the input set "weather_load" only;
+                the others check it and learn the training data's Q_p.
+            history_process_heat_w: Q_p of the history minutes [W], (K,) or (batch, K); default:
+                the first predicted minute's held.
 
         Returns:
             (horizon,) or (batch, horizon) T_b [°C]; predictions are fed back (free run).
         """
+        if uses_load(self.input_set) and process_heat_w is None:
+            process_heat_w = self.preset.process_heat_w
         inputs = rollout_inputs(fan_power_kw, weather, start, horizon, history, history_fan_power_kw,
-                                process_heat_w, self.history_minutes or None)
-        features = weather_features(inputs.fan_power_kw, weather, inputs.minute_index, self.input_set)
+                                process_heat_w, self.history_minutes or None, history_process_heat_w)
+        heat = (np.concatenate([inputs.history_process_heat_w, inputs.process_heat_w], axis=1)
+                if uses_load(self.input_set) else None)
+        features = weather_features(inputs.fan_power_kw, weather, inputs.minute_index, self.input_set, heat)
         mean, std = self.normalization.feature_mean, self.normalization.feature_std
         normalized = (features - np.asarray(mean)) / np.asarray(std)
         out = self._rollout_normalized(normalized, inputs.history_c)

@@ -9,7 +9,8 @@ the minute grid (see :func:`physics_residual_k_per_min`): f_k = (T_hat_k - T_pre
 minus the truth's mean rate over that minute from T_prev_k, both in K/min. The published code
 compared a per-minute difference with a per-second rate (a factor 60); here both sides are K/min.
 
-Samples are windows of consecutive minutes of the training frame: for the recurrent models
+Samples are windows of consecutive minutes of the training frame, each inside one segment (a
+frame with a ``segment`` column, :mod:`surrogates.segments`; without it the frame is one): for the recurrent models
 K = 60 warm-up minutes from a zero state (measured T_b fed back to PhyLSTM_WF) plus a predicted
 segment of ``segment_minutes``, the loss on the segment only (the mode :meth:`rollout` predicts
 in); for NN/PhyNN one lead minute (the "previous" prediction of the residual) plus the segment.
@@ -36,9 +37,11 @@ import pandas as pd
 import torch
 from tqdm.auto import tqdm
 
+from coolingtower_env.datagen import SEGMENT_COLUMN, segment_bounds
 from coolingtower_env.presets import TowerPreset
 from surrogates import torch_physics
 from surrogates.features import frame_features, frame_physics_inputs
+from surrogates.segments import describe, window_starts
 from surrogates.models import (
     Normalization,
     UNROLL_ENGINES,
@@ -236,6 +239,8 @@ class WindowData:
         self.physics_inputs = torch.as_tensor(frame_physics_inputs(frame), dtype=torch.float64)
         params = _physics_params(preset)
         self.air_inputs = air_inputs(self.physics_inputs, params)
+        # (at a segment's first row this "previous" value is the last of the segment before; no window
+        # uses it: windows start inside a segment and the residual skips their lead minutes)
         measured_prev = torch.cat([self.measured_c[:1], self.measured_c[:-1]])
         # Teacher-forced PhyLSTM_WF gets the measured previous T_b, so its residual's physics
         # part depends on data only: computed once here instead of 4 H calls per loss evaluation.
@@ -276,11 +281,26 @@ def window_loss(model: SurrogateModel, windows: dict[str, torch.Tensor], lead: i
     return loss, float(data_mse.detach()), float(physics_mse.detach())
 
 
-def _window_starts(rng: np.random.Generator, n_minutes: int, length: int, count: int, replace: bool) -> np.ndarray:
-    n_starts = n_minutes - length + 1
-    if n_starts < 1:
-        raise ValueError(f"training data has {n_minutes} minutes, fewer than one window of {length}")
-    return np.sort(rng.choice(n_starts, size=count, replace=replace or count > n_starts))
+class _WindowStarts:
+    """The rows where a training window of a given length may start: inside one segment (:mod:`surrogates.segments`)."""
+
+    def __init__(self, frame: pd.DataFrame) -> None:
+        self.bounds = segment_bounds(frame)
+        self._by_length: dict[int, np.ndarray] = {}
+
+    def draw(self, rng: np.random.Generator, length: int, count: int, replace: bool) -> np.ndarray:
+        """``count`` sorted start rows of windows of ``length`` minutes, drawn uniformly over the possible ones."""
+        if length not in self._by_length:
+            self._by_length[length] = window_starts(self.bounds, length)
+        starts = self._by_length[length]
+        if starts.size == 0:
+            n_minutes = int(self.bounds[-1, 1]) if len(self.bounds) else 0
+            if len(self.bounds) == 1:
+                raise ValueError(f"training data has {n_minutes} minutes, fewer than one window of {length}")
+            raise ValueError(f"every segment of the training data is shorter than one window of {length} minutes "
+                             f"(warm-up/lead + segment_minutes): {describe(self.bounds)}")
+        # for one segment the starts are arange(n_starts): the draw is the row itself
+        return np.sort(starts[rng.choice(starts.size, size=count, replace=replace or count > starts.size)])
 
 
 def _free_run_horizon(iteration: int, config: TrainingConfig) -> int:
@@ -334,6 +354,7 @@ def train_model(model: SurrogateModel, frame: pd.DataFrame, config: TrainingConf
     device = torch.device(config.device)
     model.to(device)
     data = WindowData(frame, model.input_set, model.preset, device)
+    window_rows = _WindowStarts(frame)
     params = _physics_params(model.preset).to(device)
     rng = np.random.default_rng(config.seed)
     result = TrainingResult([], [], [], [])
@@ -354,7 +375,7 @@ def train_model(model: SurrogateModel, frame: pd.DataFrame, config: TrainingConf
     started = time.perf_counter()
     for iteration in range(config.adam_iterations):
         segment = _free_run_horizon(iteration, config) if free_run else config.segment_minutes
-        starts = _window_starts(rng, data.n_minutes, lead + segment, config.batch_windows, replace=True)
+        starts = window_rows.draw(rng, lead + segment, config.batch_windows, replace=True)
         loss, data_mse, physics_mse = window_loss(model, data.gather(starts, lead + segment), lead, free_run,
                                                   config, params)
         adam.zero_grad(set_to_none=True)
@@ -368,8 +389,7 @@ def train_model(model: SurrogateModel, frame: pd.DataFrame, config: TrainingConf
 
     if config.lbfgs_max_evaluations:
         length = lead + config.segment_minutes
-        windows = data.gather(_window_starts(rng, data.n_minutes, length, config.lbfgs_windows, replace=False),
-                              length)
+        windows = data.gather(window_rows.draw(rng, length, config.lbfgs_windows, replace=False), length)
         lbfgs = torch.optim.LBFGS(model.parameters(), lr=1.0, max_iter=config.lbfgs_max_evaluations,
                                   max_eval=config.lbfgs_max_evaluations, tolerance_grad=config.lbfgs_tolerance_grad,
                                   tolerance_change=config.lbfgs_tolerance_change,
@@ -416,8 +436,9 @@ def _data_range(frame: pd.DataFrame) -> dict[str, Any]:
     :data:`TRAINING_RANGE_COLUMNS` and the generator's description (schedule, seed, ...) if any."""
     time_column = frame["time"].to_numpy()
     metadata = frame.attrs.get("metadata", {})
+    segments = {"n_segments": len(segment_bounds(frame))} if SEGMENT_COLUMN in frame.columns else {}
     return {"first_minute": str(np.datetime_as_string(time_column[0], unit="m")),
-            "last_minute": str(np.datetime_as_string(time_column[-1], unit="m")), "n_minutes": len(frame),
+            "last_minute": str(np.datetime_as_string(time_column[-1], unit="m")), "n_minutes": len(frame), **segments,
             # the surrogate env flags steps outside these ranges (the model was not trained there)
             **{key: [float(frame[list(columns)].to_numpy().min()), float(frame[list(columns)].to_numpy().max())]
                for key, columns in TRAINING_RANGE_COLUMNS.items()},
@@ -435,7 +456,8 @@ def fit(kind: str, frame: pd.DataFrame, *, input_set: str = "weather", config: T
     range, the configuration and the timings for the checkpoint.
     """
     features = frame_features(frame, input_set)
-    normalization = Normalization.fit(features, frame["basin_temp_noisy_c"].to_numpy(dtype=np.float64))
+    normalization = Normalization.fit(features, frame["basin_temp_noisy_c"].to_numpy(dtype=np.float64),
+                                      segment_bounds(frame))
     model = make_model(kind, input_set, normalization, _preset_of(frame, preset),
                        seed=config.seed if model_seed is None else model_seed, **hyperparameters)
     result = train_model(model, frame, config)

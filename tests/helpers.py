@@ -119,3 +119,32 @@ def tiny_ensemble(out_dir: Path, members: int = 3):
         model, _ = fit("PhyLSTM_WF", frame, config=dataclasses.replace(TINY_TRAINING, seed=seed))
         paths.append(save(model, Path(out_dir) / f"member{seed}.safetensors"))
     return frame, paths
+
+
+LOG_SPANS = ((0, 2600), (2900, 4700), (4900, 7200))
+"""Rows [start, stop) of a 5-day simulation that :func:`plant_log` keeps as its three segments (gaps of 5 h and
+3 h 20 min); the last (2300 minutes) holds three 24-h runs of the held-out protocol."""
+
+
+def moving_load_w(n_minutes: int) -> np.ndarray:
+    """A process heat that moves with the hour [W]: 32 MW +- 7 MW, one sine period per day."""
+    return 32e6 + 7e6 * np.sin(2.0 * np.pi * np.arange(n_minutes) / 1440.0)
+
+
+def plant_log(spans=LOG_SPANS, *, seed: int = 11, preset: Any = "paper", start: str = "2017-05-01"):
+    """(log, simulation, kept rows): a tiny measured log with holes, as ``import-log`` would write one.
+
+    The truth (``generate_dataset``, rich schedule, 0.05 K noise, :func:`moving_load_w`) is cut to
+    the row ``spans`` of the simulation, numbered as segments 0, 1, ...; the measured T_b is in both
+    T_b columns and the metadata has no preset, schedule, seed or weather file (the weather is in the rows).
+    """
+    simulation = generate_dataset(schedule="rich", days=spans[-1][1] / 1440, seed=seed, preset=preset, start=start,
+                                  process_heat_w=moving_load_w(spans[-1][1]))
+    kept = np.concatenate([np.arange(first, stop) for first, stop in spans])
+    log = simulation.iloc[kept].reset_index(drop=True)
+    log["segment"] = np.repeat(np.arange(len(spans)), [stop - first for first, stop in spans])
+    log["basin_temp_c"] = log["basin_temp_noisy_c"]
+    keys = ("dt_s", "row_convention", "units", "coolingtower_version")
+    log.attrs["metadata"] = {**{key: simulation.attrs["metadata"][key] for key in keys}, "source": "plant_log",
+                             "segments": [{"segment": i, "minutes": stop - first} for i, (first, stop) in enumerate(spans)]}
+    return log, simulation, kept

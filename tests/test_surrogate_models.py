@@ -51,8 +51,9 @@ def test_frame_features_equal_weather_features(frame, weather):
     for input_set in INPUT_SETS:
         fans = frame[["fan1_kw", "fan2_kw"]].to_numpy()
         minutes = START_INDEX + np.arange(len(frame))
+        heat = frame["process_heat_w"].to_numpy()
         np.testing.assert_allclose(frame_features(frame, input_set),
-                                   weather_features(fans, weather, minutes, input_set), rtol=0, atol=1e-12)
+                                   weather_features(fans, weather, minutes, input_set, heat), rtol=0, atol=1e-12)
     hour = frame_features(frame, "paper")[:, 2]
     assert hour.min() >= 0.0 and hour.max() < 24.0 and hour[60] - hour[0] == pytest.approx(1.0)
 
@@ -182,8 +183,9 @@ def test_evaluate_on_frame_uses_noisy_history_and_noise_free_truth(frame, weathe
         history_minutes = 60
 
         def rollout(self, fan_power_kw, weather, start, horizon, history, *, history_fan_power_kw=None,
-                    process_heat_w=None):
+                    process_heat_w=None, history_process_heat_w=None):
             assert history_fan_power_kw.shape == (2, 60, 2) and process_heat_w.shape == (2, horizon)
+            assert history_process_heat_w.shape == (2, 60)
             np.testing.assert_array_equal(start, (START_INDEX + np.array([60, 500])) % len(weather))
             return np.repeat(history[:, -1:], horizon, axis=1)
 

@@ -52,11 +52,12 @@ from typing import Any
 
 import pandas as pd
 
-from coolingtower_env.datagen import generate_dataset, load_dataset, save_dataset
+from coolingtower_env.datagen import generate_dataset, load_dataset, save_dataset, segment_bounds
 from coolingtower_env.files import atomic_write
 from coolingtower_env.jobs import read_result, run_jobs, store_results, write_result
 from surrogates.greybox import GreyBox
 from surrogates.metrics import HORIZONS_MIN, evaluate_on_frame, soc_mae
+from surrogates.segments import describe, inside_one_segment
 from surrogates.training import TrainingConfig, fit
 from surrogates.workflows import MODEL_NAMES
 
@@ -209,6 +210,13 @@ def compute_job(job: StudyJob, frame: pd.DataFrame, config: TrainingConfig) -> d
     if len(frame) < stop + VALIDATION_MINUTES:
         raise ValueError(f"frame has {len(frame)} rows, fewer than job {job.name} needs "
                          f"({stop + VALIDATION_MINUTES}: training up to row {stop} + {VALIDATION_MINUTES} validation)")
+    # training windows stay inside the segments of the training rows (fit does that); the validation
+    # run and its history must lie in one segment
+    bounds = segment_bounds(frame)
+    if not inside_one_segment(bounds, stop - HISTORY_MINUTES, stop + VALIDATION_MINUTES):
+        raise ValueError(f"job {job.name}: its validation rows {stop - HISTORY_MINUTES}-{stop + VALIDATION_MINUTES - 1} "
+                         f"({HISTORY_MINUTES} history + {VALIDATION_MINUTES} minutes) cross a gap between segments "
+                         f"of the frame ({describe(bounds)})")
     metadata = frame.attrs["metadata"]
     train = frame.iloc[start:stop].reset_index(drop=True)
     # the weather/time index of row 0 moves with the window
