@@ -162,6 +162,8 @@ def add_train_agent_command(commands) -> None:
 # here so that building the parser does not import torch.
 SURROGATE_MODELS = {"nn": "NN", "lstm": "LSTM", "phynn": "PhyNN", "phylstm_wof": "PhyLSTM_WOF",
                     "phylstm_wf": "PhyLSTM_WF", "greybox": "GreyBox"}
+INPUT_SETS = ("paper", "weather", "weather_load")
+"""The names of surrogates.features.INPUT_SETS (a test checks), for the same reason."""
 TRAINING_OPTIONS = ("adam_iterations", "lbfgs_max_evaluations", "learning_rate", "l2_lambda", "physics_weight",
                     "batch_windows", "lbfgs_windows", "segment_minutes", "training_mode")
 
@@ -179,14 +181,35 @@ def _train_surrogate(args: argparse.Namespace) -> int:
     summary = train_surrogate(args.model, out_dir=args.out, data=args.data, simulate=args.simulate,
                               schedule=args.schedule, months=args.months, start=args.start, data_seed=args.data_seed,
                               input_set=args.inputs, preset=args.preset, validate_days=args.validate_days,
-                              config=config)
+                              validate_from=args.validate_from, config=config)
     print(f"trained {summary['model']} on {summary['data']['train_minutes']:,} minutes in "
           f"{summary['training_seconds']:.1f} s -> {Path(args.out) / 'model.safetensors'}")
+    print(f"physics preset {summary['physics_preset']['name']!r} ({summary['physics_preset']['source']})")
+    days = 5.0 if args.validate_days is None else args.validate_days
     for schedule, result in summary["validation"].items():
         maes = ", ".join(f"{key[4:-2]} {value:.3f} K" for key, value in result.items() if key.startswith("mae_"))
-        print(f"free-run MAE on the next {args.validate_days:g} days, {schedule} schedule: {maes}; "
-              f"SoC MAE {result['soc_mae']:.3f}")
+        print(f"free-run MAE on the next {days:g} days, {schedule} schedule: {maes}; SoC MAE {result['soc_mae']:.3f}")
+    if "held_out" in summary:
+        _print_held_out(summary["held_out"])
     return 0
+
+
+def _print_held_out(report: dict) -> None:
+    """The held-out table of train-surrogate: the model and the baselines under the shared protocol."""
+    protocol, errors = report["protocol"], report["errors"]
+    first = next(iter(errors.values()))
+    print(f"held out {report['from']} to {report['to']} ({report['minutes']:,} minutes, segments "
+          f"{', '.join(map(str, report['segments']))}); free runs from {protocol['history_minutes']} measured minutes: "
+          f"{first['runs']} of {protocol['run_minutes'] // 60} h every {protocol['every_minutes'] // 60} h, and one over "
+          f"each of {first['segments']} segment(s); MAE against the measured T_b [K] (n/a: no run fits):")
+
+    def cell(value: float | None) -> str:
+        return "n/a" if value is None else f"{value:.3f}"
+
+    print(f"  {'model':<18} {'1 h':>7} {'24 h':>7} {'segment':>8}")
+    for name, result in errors.items():
+        print(f"  {name:<18} {cell(result['mae_60min_k']):>7} {cell(result['mae_1440min_k']):>7} "
+              f"{cell(result['mae_segment_k']):>8}")
 
 
 def _predict(args: argparse.Namespace) -> int:
@@ -309,17 +332,26 @@ def add_surrogate_commands(commands) -> None:
     """The ``train-surrogate``, ``predict`` and ``evaluate-surrogate`` subcommands."""
     train = commands.add_parser("train-surrogate", help="train an identified model (default PhyLSTM_WF) on truth data")
     train.add_argument("--model", default="phylstm_wf", choices=list(SURROGATE_MODELS))
-    train.add_argument("--inputs", default="weather", choices=["paper", "weather"], help="input set")
+    train.add_argument("--inputs", default="weather", choices=list(INPUT_SETS),
+                       help="input set: paper, weather (default) or weather_load (weather + process heat)")
     source = train.add_mutually_exclusive_group(required=True)
     source.add_argument("--data", help="dataset file from `coolingtower simulate` (.parquet or .csv)")
     source.add_argument("--simulate", action="store_true", help="simulate the training data with the truth")
     train.add_argument("--schedule", default="rich", choices=["paper", "rich"], help="with --simulate (default rich)")
-    train.add_argument("--months", type=float, default=7.0, help="training months of 30 days (default 7)")
+    train.add_argument("--months", type=float, default=None,
+                       help="training months of 30 days (default 7; not for data held out by time)")
     train.add_argument("--start", default="2017-01-01", help="with --simulate: first minute")
     train.add_argument("--data-seed", type=int, default=0, help="with --simulate: schedule and noise seed")
-    train.add_argument("--preset", default="paper", help="with --simulate: tower preset")
-    train.add_argument("--validate-days", type=float, default=5.0,
-                       help="free-run validation on the days after the training window (default 5)")
+    train.add_argument("--preset", default=None,
+                       help="tower preset (a name or a preset .json file): the tower of --simulate (default paper), "
+                            "and with --data the physics residual's instead of the data's metadata")
+    train.add_argument("--validate-days", type=float, default=None,
+                       help="free-run validation on the days after the training window (default 5; not for data "
+                            "held out by time)")
+    train.add_argument("--validate-from", default=None, metavar="DATE",
+                       help="with --data: hold out the rows from DATE on (default for data with segments: the last "
+                            "segments, 20 %% of the minutes) and report the held-out free runs next to persistence "
+                            "and a static regression")
     train.add_argument("--mode", dest="training_mode", choices=["teacher_forcing", "free_run"],
                        help="PhyLSTM_WF: teacher forcing (the paper's, default) or free-run rollout loss")
     for name in TRAINING_OPTIONS[:-1]:

@@ -8,6 +8,13 @@ Training data come from a dataset file (``--data``) or are simulated on the fly 
 (``--simulate``). The first ``months`` x 30 days train the model; when the data go on, the next
 ``validate_days`` (default 5) validate it in free run against the noise-free truth, under the
 training schedule and under the other schedule (paper / rich) simulated for the same days.
+
+Data with segments (a plant log from ``import-log``), or any data file with ``--validate-from``, are
+held out by time instead (:mod:`surrogates.held_out`), and the held-out report puts the model next
+to the baselines of :mod:`surrogates.baselines`:
+
+    coolingtower train-surrogate --model phylstm_wf --data data/plant.parquet \
+        --preset runs/plant/calibration/preset.json --out runs/plant/phylstm_wf
 """
 
 from __future__ import annotations
@@ -21,12 +28,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from coolingtower_env.datagen import SCHEDULES, generate_dataset, load_dataset
+from coolingtower_env.datagen import SCHEDULES, SEGMENT_COLUMN, generate_dataset, load_dataset, segment_bounds
 from coolingtower_env.files import atomic_write
+from coolingtower_env.presets import TowerPreset, get_preset
+from surrogates.baselines import Persistence, StaticRegression
 from surrogates.checkpoint import load, save
 from surrogates.greybox import GreyBox
+from surrogates.held_out import PROTOCOL, held_out_errors, split_by_time, with_segments
 from surrogates.metrics import HORIZONS_MIN, Evaluation, evaluate_on_frame
-from surrogates.models import KINDS
+from surrogates.models import KINDS, preset_from_fields
 from surrogates.training import TrainingConfig, fit
 
 __all__ = ["MODEL_NAMES", "predict_period", "save_prediction_figure", "train_surrogate"]
@@ -78,46 +88,99 @@ def _validation_frames(frame: pd.DataFrame, train_rows: int, validate_minutes: i
     return frames
 
 
+def _physics_preset(preset: str | Path | TowerPreset | None, metadata: dict[str, Any]) -> tuple[TowerPreset, str]:
+    """(the physics residual's preset, where it came from): ``preset`` if given (name, preset file or
+    TowerPreset), else the data's ``preset_fields``, else the paper tower."""
+    if preset is not None:
+        return get_preset(preset), f"given: {preset if isinstance(preset, (str, Path)) else get_preset(preset).name}"
+    if metadata.get("preset_fields"):
+        return preset_from_fields(metadata["preset_fields"]), "the data's metadata (preset_fields)"
+    return get_preset("paper"), "default: the paper tower (neither a preset nor the data's metadata give one)"
+
+
+def _fit_model(kind: str, frame: pd.DataFrame, tower: TowerPreset, input_set: str, config: TrainingConfig,
+               preset_given: bool) -> tuple[Any, Any]:
+    """(trained model, loss history or None for GreyBox) on ``frame`` with the physics of ``tower``."""
+    if kind != "GreyBox":
+        return fit(kind, frame, input_set=input_set, config=config, preset=tower)
+    if preset_given:  # the given preset overrides the data's on purpose: GreyBox's guard against a mix-up steps aside
+        frame = frame.copy(deep=False)
+        frame.attrs["metadata"] = {key: value for key, value in frame.attrs["metadata"].items() if key != "preset"}
+    return GreyBox(tower).fit(frame), None
+
+
+def _check_number(name: str, value: Any, positive: bool) -> None:
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool) and (value > 0 if positive else value >= 0)):
+        raise ValueError(f"{name} must be a {'positive ' if positive else ''}number{'' if positive else ' >= 0'}, "
+                         f"got {value!r}")
+
+
 def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | None = None,
-                    simulate: bool = False, schedule: str = "rich", months: float = 7.0,
+                    simulate: bool = False, schedule: str = "rich", months: float | None = None,
                     start: str = "2017-01-01", data_seed: int = 0, input_set: str = "weather",
-                    preset: str = "paper", validate_days: float = 5.0,
-                    config: TrainingConfig = TrainingConfig()) -> dict[str, Any]:
+                    preset: str | Path | TowerPreset | None = None, validate_days: float | None = None,
+                    validate_from: Any = None, config: TrainingConfig = TrainingConfig()) -> dict[str, Any]:
     """Train ``model_name`` (a key of :data:`MODEL_NAMES`) and write it to ``out_dir``.
 
+    Two ways to validate:
+
+    - data without segments (and ``--simulate``): the first ``months`` (default 7) x 30 days train,
+      the next ``validate_days`` (default 5) validate in free run (module docstring);
+    - data with segments (a log), or any data with ``validate_from``: held out by time
+      (:mod:`surrogates.held_out`): every row before ``validate_from`` (default: before the last
+      segments, 20 % of the minutes) trains, windows inside segments; the held-out rows get the
+      protocol's free runs, for the model and for the baselines (:mod:`surrogates.baselines`,
+      the regression fitted on the training rows). ``months`` and ``validate_days`` do not apply.
+
+    ``preset`` (a name, a preset file or a TowerPreset) is the tower of ``simulate`` and, when
+    given, the physics of the residual (and GreyBox's structure) over the data's ``preset_fields``;
+    the summary says which was used (``physics_preset``).
+
     Writes ``model.safetensors``, ``loss.csv`` (one row per optimiser step; not for GreyBox),
-    ``validation_<schedule>.csv`` (per-minute free run) and ``summary.json`` (data, config,
-    timings, validation MAE per horizon), all in one atomic write at the end: a failed run
-    (bad data, an error in validation) writes nothing. Returns the summary.
+    ``validation_<schedule>.csv`` or ``validation_held_out.csv`` (per-minute free runs) and
+    ``summary.json`` (data, config, timings, validation MAEs), all in one atomic write at the end: a
+    failed run (bad data, an error in validation) writes nothing. Returns the summary.
     """
     if model_name not in MODEL_NAMES:
         raise ValueError(f"model must be one of {sorted(MODEL_NAMES)}, got {model_name!r}")
     if (data is None) == (not simulate):
         raise ValueError("give exactly one of data (a dataset file) and simulate=True")
-    if not (isinstance(months, (int, float)) and months > 0):
-        raise ValueError(f"months must be a positive number of 30-day months, got {months!r}")
-    if not (isinstance(validate_days, (int, float)) and validate_days >= 0):
-        raise ValueError(f"validate_days must be a number >= 0, got {validate_days!r}")
-    train_rows = round(months * MONTH_DAYS * 1440)
-    validate_minutes = round(validate_days * 1440)
+    for name, value, positive in (("months", months, True), ("validate_days", validate_days, False)):
+        if value is not None:
+            _check_number(name, value, positive)
     if simulate:
-        frame = generate_dataset(schedule=schedule, days=(train_rows + validate_minutes) / 1440.0, seed=data_seed,
-                                 preset=preset, start=start)
+        if validate_from is not None:
+            raise ValueError("validate_from needs a data file (data=...): simulated data validate on the days after "
+                             "training (validate_days)")
+        frame = None
     else:
         frame = load_dataset(data)
-        if len(frame) < train_rows:
+    held_out = frame is not None and (SEGMENT_COLUMN in frame.columns or validate_from is not None)
+    if held_out:
+        given = [name for name, value in (("months", months), ("validate_days", validate_days)) if value is not None]
+        if given:
+            raise ValueError(f"{data}: {' and '.join(given)} do not apply to data held out by time (segments or "
+                             "validate_from): every row before the held-out part trains")
+        train_frame, held_frame = split_by_time(with_segments(frame), validate_from)
+        train_rows, validate_minutes = len(train_frame), 0
+    else:
+        months = 7.0 if months is None else months
+        train_rows = round(months * MONTH_DAYS * 1440)
+        validate_minutes = round((5.0 if validate_days is None else validate_days) * 1440)
+        if frame is None:
+            frame = generate_dataset(schedule=schedule, days=(train_rows + validate_minutes) / 1440.0,
+                                     seed=data_seed, preset="paper" if preset is None else preset, start=start)
+        elif len(frame) < train_rows:
             raise ValueError(f"{data}: {len(frame)} minutes of data, fewer than months={months} "
                              f"({train_rows} minutes)")
-    validate_minutes = min(validate_minutes, len(frame) - train_rows)
-    train_frame = frame.iloc[:train_rows].reset_index(drop=True)
-    train_frame.attrs["metadata"] = frame.attrs["metadata"]
+        validate_minutes = min(validate_minutes, len(frame) - train_rows)
+        train_frame = frame.iloc[:train_rows].reset_index(drop=True)
+        train_frame.attrs["metadata"] = frame.attrs["metadata"]
+    tower, tower_source = _physics_preset(preset, train_frame.attrs["metadata"])
 
     began = time.perf_counter()
     kind = MODEL_NAMES[model_name]
-    if kind == "GreyBox":
-        model, history = GreyBox(train_frame.attrs["metadata"]["preset"]).fit(train_frame), None
-    else:
-        model, history = fit(kind, train_frame, input_set=input_set, config=config)
+    model, history = _fit_model(kind, train_frame, tower, input_set, config, preset_given=preset is not None)
     training_s = time.perf_counter() - began
 
     # Every file goes into one atomic_write at the end: a run that fails (in validation, on a full
@@ -126,6 +189,7 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
     writers: dict[Path, Any] = {}
     summary: dict[str, Any] = {"model": kind, "input_set": None if kind == "GreyBox" else input_set,
                                "data": train_frame.attrs["metadata"] | {"train_minutes": train_rows},
+                               "physics_preset": {"name": tower.name, "source": tower_source},
                                "config": None if kind == "GreyBox" else dataclasses.asdict(config),
                                "training_seconds": training_s, "validation": {}}
     summary["data"].pop("preset_fields", None)
@@ -134,6 +198,9 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
         losses = pd.DataFrame({"phase": history.phase, "loss": history.loss, "data_mse_k2": history.data_mse_k2,
                                "physics_mse_k2_per_min2": history.physics_mse_k2_per_min2})
         writers[out / "loss.csv"] = lambda temp: losses.to_csv(temp, index_label="step")
+    if held_out:
+        summary["held_out"], table = _held_out_report(kind, model, train_frame, held_frame)
+        writers[out / "validation_held_out.csv"] = lambda temp: table.to_csv(temp, index=False)
     if validate_minutes >= 1:
         for name, window in _validation_frames(frame, train_rows, validate_minutes).items():
             evaluation = evaluate_on_frame(model, window, [HISTORY_MINUTES], validate_minutes,
@@ -148,6 +215,27 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
     writers[out / "summary.json"] = lambda temp: temp.write_text(text, encoding="utf-8")
     atomic_write(writers)
     return summary
+
+
+def _held_out_report(kind: str, model: Any, train_frame: pd.DataFrame, held_frame: pd.DataFrame
+                     ) -> tuple[dict[str, Any], pd.DataFrame]:
+    """The held-out part and the protocol's errors of the model and of the baselines (fitted on
+    ``train_frame``), and the per-minute whole-segment runs of all of them."""
+    candidates = {kind: model, "persistence": Persistence(), "static_regression": StaticRegression.fit(train_frame)}
+    errors, table = {}, None
+    for name, candidate in candidates.items():
+        errors[name], runs = held_out_errors(candidate, held_frame)
+        if table is None:
+            table = runs.rename(columns={"basin_temp_predicted_c": f"{name}_c"})
+        else:
+            table[f"{name}_c"] = runs["basin_temp_predicted_c"].to_numpy()
+    bounds = segment_bounds(held_frame)
+    time_column = held_frame["time"].to_numpy()
+    report = {"from": str(np.datetime_as_string(time_column[0], unit="m")),
+              "to": str(np.datetime_as_string(time_column[-1], unit="m")), "minutes": len(held_frame),
+              "segments": [int(held_frame[SEGMENT_COLUMN].iloc[first]) for first, _ in bounds],
+              "protocol": PROTOCOL, "errors": errors}
+    return report, table
 
 
 def save_prediction_figure(table: pd.DataFrame, path: str | Path, title: str) -> Path:

@@ -76,10 +76,12 @@ def test_console_script_is_installed():
 
 
 def test_cli_model_names_are_the_model_kinds():
-    from agents.cli import SURROGATE_MODELS
+    from agents.cli import INPUT_SETS, SURROGATE_MODELS
+    from surrogates.features import INPUT_SETS as FEATURE_SETS
     from surrogates.workflows import MODEL_NAMES
 
     assert SURROGATE_MODELS == MODEL_NAMES
+    assert INPUT_SETS == tuple(FEATURE_SETS)
 
 
 def test_train_surrogate_predict_and_evaluate_surrogate(tmp_path, capsys):
