@@ -18,16 +18,25 @@ import pandas as pd
 from coolingtower_env.datagen import SEGMENT_COLUMN, WEATHER_COLUMNS
 from coolingtower_env.weather import Weather
 
-__all__ = ["describe", "free_run_starts", "inside_one_segment", "segment_of", "segment_weather", "weather_in_rows", "window_starts"]
+__all__ = ["describe", "free_run_starts", "inside_one_segment", "segment_of", "segment_weather", "weather_in_rows",
+           "window_counts", "window_start_rows"]
 
 
-def window_starts(bounds: np.ndarray, length: int) -> np.ndarray:
-    """Every row at which ``length`` consecutive rows [min] lie inside one segment of ``bounds``, ascending (int64).
+def window_counts(bounds: np.ndarray, length: int) -> np.ndarray:
+    """Per segment of ``bounds``: how many windows of ``length`` consecutive rows [min] start inside it (int64)."""
+    return np.maximum(bounds[:, 1] - bounds[:, 0] - length + 1, 0)
 
-    For one segment of n rows this is ``arange(n - length + 1)``.
+
+def window_start_rows(bounds: np.ndarray, length: int, index: np.ndarray) -> np.ndarray:
+    """Rows of the windows number ``index`` (0 <= index < ``window_counts(...).sum()``) in the ascending list of
+    every row where ``length`` consecutive rows lie inside one segment; for one segment the row is the index.
+
+    The list is not built: a year of minutes has ~5e5 starts per window length.
     """
-    parts = [np.arange(start, stop - length + 1, dtype=np.int64) for start, stop in bounds if stop - start >= length]
-    return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+    counts = window_counts(bounds, length)
+    ends = np.cumsum(counts)
+    segment = np.searchsorted(ends, index, side="right")
+    return bounds[segment, 0] + index - (ends[segment] - counts[segment])
 
 
 def segment_of(bounds: np.ndarray, rows: np.ndarray) -> np.ndarray:

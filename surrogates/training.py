@@ -41,7 +41,7 @@ from coolingtower_env.datagen import SEGMENT_COLUMN, segment_bounds
 from coolingtower_env.presets import TowerPreset
 from surrogates import torch_physics
 from surrogates.features import frame_features, frame_physics_inputs
-from surrogates.segments import describe, window_starts
+from surrogates.segments import describe, window_counts, window_start_rows
 from surrogates.models import (
     Normalization,
     UNROLL_ENGINES,
@@ -286,21 +286,19 @@ class _WindowStarts:
 
     def __init__(self, frame: pd.DataFrame) -> None:
         self.bounds = segment_bounds(frame)
-        self._by_length: dict[int, np.ndarray] = {}
 
     def draw(self, rng: np.random.Generator, length: int, count: int, replace: bool) -> np.ndarray:
         """``count`` sorted start rows of windows of ``length`` minutes, drawn uniformly over the possible ones."""
-        if length not in self._by_length:
-            self._by_length[length] = window_starts(self.bounds, length)
-        starts = self._by_length[length]
-        if starts.size == 0:
-            n_minutes = int(self.bounds[-1, 1]) if len(self.bounds) else 0
+        n_starts = int(window_counts(self.bounds, length).sum())
+        if n_starts < 1:
             if len(self.bounds) == 1:
-                raise ValueError(f"training data has {n_minutes} minutes, fewer than one window of {length}")
+                raise ValueError(f"training data has {int(self.bounds[0, 1])} minutes, fewer than one window of "
+                                 f"{length}")
             raise ValueError(f"every segment of the training data is shorter than one window of {length} minutes "
                              f"(warm-up/lead + segment_minutes): {describe(self.bounds)}")
-        # for one segment the starts are arange(n_starts): the draw is the row itself
-        return np.sort(starts[rng.choice(starts.size, size=count, replace=replace or count > starts.size)])
+        # for one segment the row is the number drawn: the draw of before segments existed
+        picks = rng.choice(n_starts, size=count, replace=replace or count > n_starts)
+        return np.sort(window_start_rows(self.bounds, length, picks))
 
 
 def _free_run_horizon(iteration: int, config: TrainingConfig) -> int:

@@ -13,7 +13,8 @@ from helpers import TINY_TRAINING, plant_log
 from surrogates.greybox import GreyBox
 from surrogates.metrics import evaluate_on_frame
 from surrogates.models import Normalization
-from surrogates.segments import free_run_starts, inside_one_segment, segment_weather, window_starts
+from surrogates.segments import (free_run_starts, inside_one_segment, segment_weather, window_counts,
+                                 window_start_rows)
 from surrogates.study.grid import StudyJob, compute_job
 from surrogates.training import WindowData, _WindowStarts, fit
 
@@ -34,8 +35,9 @@ def _brute_force_starts(bounds, length):
 def test_window_and_run_starts_lie_inside_one_segment():
     bounds = np.array([[0, 10], [10, 13], [13, 30]])
     for length in (1, 3, 4, 17, 18):
-        assert window_starts(bounds, length).tolist() == _brute_force_starts(bounds, length)
-    assert window_starts(np.array([[0, 7]]), 3).tolist() == list(range(5))
+        every = np.arange(window_counts(bounds, length).sum())
+        assert window_start_rows(bounds, length, every).tolist() == _brute_force_starts(bounds, length)
+    assert window_start_rows(np.array([[0, 7]]), 3, np.arange(5)).tolist() == list(range(5))
     # history 2, runs of 5 every 4 minutes: [0, 10) holds 2 (6 + 5 > 10), [10, 13) none, [13, 30) 15, 19, 23
     assert free_run_starts(bounds, 2, 5, 4).tolist() == [2, 15, 19, 23]
     assert inside_one_segment(bounds, np.array([0, 8, 13]), np.array([10, 12, 30])).tolist() == [True, False, True]
