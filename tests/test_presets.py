@@ -75,3 +75,24 @@ def test_a_preset_that_json_cannot_hold_is_not_written_and_the_old_file_stays(tm
     with pytest.raises(ValueError, match="Out of range float values are not JSON compliant"):
         save_preset(PRESETS["paper"].replace(ntu_n=math.nan), path)
     assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["preset.json"]
+
+
+def test_the_envs_and_simulate_take_a_preset_file(tmp_path):
+    import gymnasium as gym
+    import numpy as np
+
+    import coolingtower_env  # noqa: F401 (registers the ids)
+    from agents.cli import main
+    from coolingtower_env.datagen import load_dataset
+
+    custom = PRESETS["paper"].replace(name="my_plant", basin_volume_m3=500.0, range_k=7.0)
+    path = save_preset(custom, tmp_path / "preset.json")
+    by_file, by_object = (gym.make("CoolingTower-v0", preset=preset) for preset in (str(path), custom))
+    assert by_file.unwrapped.task.preset == custom
+    np.testing.assert_array_equal(by_file.reset(options={"start": "2017-04-02"})[0],
+                                  by_object.reset(options={"start": "2017-04-02"})[0])
+    action = np.array([120.0, 60.0], dtype=np.float32)
+    np.testing.assert_array_equal(by_file.step(action)[0], by_object.step(action)[0])
+    data = tmp_path / "data.parquet"
+    assert main(["simulate", "--days", "0.1", "--preset", str(path), "--out", str(data)]) == 0
+    assert load_dataset(data).attrs["metadata"]["preset_fields"] == preset_to_fields(custom)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 
+import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
@@ -137,6 +138,21 @@ def test_train_surrogate_on_the_log_with_its_preset_for_every_kind(files, tmp_pa
     assert len(table) == HELD_OUT - 60
     if kind != "GreyBox":
         assert trained.input_set == "weather_load" and trained.training_info["data"]["n_segments"] == 2
+
+
+def test_a_load_model_trained_on_the_log_drives_the_surrogate_env_on_that_log(files, tmp_path):
+    """train-surrogate --inputs weather_load gives a checkpoint that the surrogate env of the log (a moving load) takes."""
+    data, preset = files
+    out = tmp_path / "wf"
+    assert main(["train-surrogate", "--model", "phylstm_wf", "--data", str(data), "--preset", str(preset),
+                 "--inputs", "weather_load", *TINY, "--out", str(out)]) == 0
+    env = gym.make("CoolingTowerSurrogate-v2", model_path=out / "model.safetensors", plant_log=str(data), preset=PLANT)
+    obs, _ = env.reset(seed=0)
+    first = obs[env.unwrapped.observation_names.index("basin_temp_c")]
+    for _ in range(4):
+        obs, reward, _, _, info = env.step(np.array([100.0, 100.0], dtype=np.float32))
+        assert np.all(np.isfinite(obs)) and np.isfinite(reward)
+    assert info["basin_temp_c"] != first, "the model moves the basin"
 
 
 def test_the_physics_preset_comes_from_the_flag_else_the_metadata_else_the_paper(files, tmp_path, capsys):
