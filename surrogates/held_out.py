@@ -92,12 +92,13 @@ def split_by_time(frame: pd.DataFrame, validate_from: Any = None) -> tuple[pd.Da
 
 
 def held_out_errors(model: Any, frame: pd.DataFrame) -> tuple[dict[str, Any], pd.DataFrame]:
-    """The protocol's MAEs [K] of ``model`` (the ``rollout`` contract) on held-out rows with segments,
-    and the per-minute table of its whole-segment runs (time, segment, measured and predicted T_b [°C]).
+    """The protocol's MAEs [K] of ``model`` (the ``rollout`` contract) on held-out rows (without a
+    ``segment`` column: one segment, its weather from its rows), and the per-minute table of its whole-segment runs (time, segment, measured and predicted T_b [°C]).
 
     Returns ``{"runs": n, "mae_60min_k", "mae_1440min_k" (None without a run), "segments": m,
     "mae_segment_k"}``; a held-out part without a segment longer than the history is a ValueError.
     """
+    frame = with_segments(frame)
     bounds = segment_bounds(frame)
     errors: dict[str, Any] = {}
     starts = free_run_starts(bounds, HISTORY_MINUTES, RUN_MINUTES, EVERY_MINUTES)

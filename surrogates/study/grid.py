@@ -5,7 +5,9 @@ once. For a training period of p months (30 days each) fold f trains on rows
 [30 f days, 30 f + 30 p days) and validates in free run on the next 5 days (7200 minutes),
 starting at the row right after the training window with the 60 rows before it as history;
 errors are against the noise-free truth. Folds are identical for every model, so the models
-are compared on the same windows.
+are compared on the same windows. On a frame with segments (:mod:`surrogates.segments`) the
+training windows stay inside them, and a fold whose validation run (with its 60 history rows)
+crosses a gap is a ValueError before anything is trained.
 
 The result of every job (model, period, fold) is written to
 ``<out_dir>/jobs/<model>_<p>m_fold<f>.json`` (atomically, by the parent process) as soon as the
