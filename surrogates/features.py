@@ -118,9 +118,8 @@ def frame_features(frame: pd.DataFrame, input_set: str) -> np.ndarray:
     """Features [physical units] of every row of a dataset frame, shape (n_rows, n_features)."""
     check_input_set(input_set)
     columns = _time_columns(_minute_of_day(frame))
-    names = ("fan1_kw", "fan2_kw", "dry_bulb_c", "hum_ratio", "pressure_pa") + ((LOAD_FEATURE,) if uses_load(input_set)
-                                                                             else ())
-    columns.update({name: frame[name].to_numpy() for name in names})
+    names = ["fan1_kw", "fan2_kw", "dry_bulb_c", "hum_ratio", "pressure_pa"]
+    columns.update({name: frame[name].to_numpy() for name in names + ([LOAD_FEATURE] if uses_load(input_set) else [])})
     return _stack(columns, input_set)
 
 

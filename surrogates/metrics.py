@@ -80,9 +80,9 @@ def evaluate_on_frame(model: Any, frame: pd.DataFrame, start_rows: Any, horizon:
 
     A frame with segments gives its own weather, from the rows of each start's segment
     (:mod:`surrogates.segments`; ``weather`` must be None), and so does a frame whose metadata name
-    no weather file (measured data) when ``weather`` is None. Rows r-K..r+horizon-1 must lie inside one segment: a start whose history and horizon
-    cross a gap is a ValueError, or with ``skip_crossing`` left out (``Evaluation.start_rows`` has
-    the starts kept; none left is a ValueError).
+    no weather file (measured data) when ``weather`` is None. Rows r-K..r+horizon-1 must lie inside
+    one segment: a start whose history and horizon cross a gap is a ValueError, or left out with
+    ``skip_crossing`` (``Evaluation.start_rows`` has the starts kept; none left is a ValueError).
     """
     if isinstance(horizon, bool) or not isinstance(horizon, numbers.Integral) or horizon < 1:
         raise ValueError(f"horizon must be a positive int [min], got {horizon!r}")

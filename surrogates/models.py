@@ -212,9 +212,11 @@ def rollout_inputs(fan_power_kw: Any, weather: Weather, start: Any, horizon: int
     if heat is not None and heat.ndim > 2:
         raise ValueError(f"process_heat_w must be a scalar, (horizon,) or (batch, horizon) [W], got {heat.shape}")
     hist_heat = None if history_process_heat_w is None else _finite("history_process_heat_w", history_process_heat_w)
-    if hist_heat is not None and (heat is None or hist_heat.ndim > 2):
-        raise ValueError("history_process_heat_w must be a scalar, (K,) or (batch, K) [W], given with process_heat_w; "
-                         f"got shape {hist_heat.shape}{'' if heat is not None else ' without process_heat_w'}")
+    if hist_heat is not None and heat is None:
+        raise ValueError("history_process_heat_w [W] was given without process_heat_w: give the load of the "
+                         "predicted minutes too")
+    if hist_heat is not None and hist_heat.ndim > 2:
+        raise ValueError(f"history_process_heat_w must be a scalar, (K,) or (batch, K) [W], got {hist_heat.shape}")
     batched = [s[0] for s in (starts.shape, fans.shape[:-2], hist.shape[:-1], hist_fans.shape[:-2],
                               () if heat is None or heat.ndim < 2 else heat.shape[:1],
                               () if hist_heat is None or hist_heat.ndim < 2 else hist_heat.shape[:1]) if len(s)]

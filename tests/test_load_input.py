@@ -87,7 +87,7 @@ def test_a_load_model_follows_the_given_load_and_the_others_ignore_it(models, fr
 
 def test_history_load_without_the_load_is_refused(models, frame, weather):
     weather_only = fit("NN", frame, input_set="weather", config=TINY_TRAINING)[0]
-    with pytest.raises(ValueError, match="history_process_heat_w .* without process_heat_w"):
+    with pytest.raises(ValueError, match="history_process_heat_w .W. was given without process_heat_w"):
         weather_only.rollout(np.ones((5, 2)), weather, 100, 5, np.full(60, 30.0), history_process_heat_w=1e6)
     with pytest.raises(ValueError, match=r"history_process_heat_w must broadcast to \(1, 60\)"):
         models["LSTM"].rollout(np.ones((5, 2)), weather, 100, 5, np.full(60, 30.0), process_heat_w=1e6,
