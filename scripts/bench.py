@@ -189,7 +189,7 @@ def training_timings(repeats: int) -> dict[str, float]:
     """Milliseconds per L-BFGS evaluation (1024 windows) and Adam iteration (128 windows) per model and mode."""
     from surrogates.features import frame_features
     from surrogates.models import HISTORY_MINUTES, Normalization, make_model
-    from surrogates.training import TrainingConfig, WindowData, _physics_params, _window_starts, window_loss
+    from surrogates.training import TrainingConfig, WindowData, _physics_params, _WindowStarts, window_loss
 
     torch.set_num_threads(1)
     frame = generate_dataset(schedule="paper", days=30, seed=0)
@@ -202,9 +202,9 @@ def training_timings(repeats: int) -> dict[str, float]:
         lead = HISTORY_MINUTES if model.recurrent else 1
         data = WindowData(frame, "weather", model.preset)
         params = _physics_params(model.preset)
-        rng = np.random.default_rng(0)
-        lbfgs_windows = data.gather(_window_starts(rng, data.n_minutes, lead + 60, 1024, False), lead + 60)
-        adam_windows = data.gather(_window_starts(rng, data.n_minutes, lead + 60, 128, True), lead + 60)
+        rng, starts = np.random.default_rng(0), _WindowStarts(frame)
+        lbfgs_windows = data.gather(starts.draw(rng, lead + 60, 1024, False), lead + 60)
+        adam_windows = data.gather(starts.draw(rng, lead + 60, 128, True), lead + 60)
         free_run = mode == "free_run"
         optimizer = torch.optim.Adam(model.parameters(), lr=1e-9)  # timing only: keep the weights
 
