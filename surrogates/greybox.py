@@ -1,29 +1,43 @@
 """GreyBox: the tower ODE with a few physical unknowns fitted to measured basin temperatures.
 
 The structure and the known constants (psychrometrics, fan law, process heat, water flow,
-NTU exponent, ...) come from a :class:`~coolingtower_env.presets.TowerPreset`; three scalar
+NTU exponent, ...) come from a :class:`~coolingtower_env.presets.TowerPreset`; a few scalar
 unknowns come from data. They scale or replace entries of the preset vector that the numba
-kernels of :mod:`coolingtower_env.physics` integrate, so a fit or a rollout costs one compiled
-batch simulation:
+kernels of :mod:`coolingtower_env.physics` integrate (or correct the metered load), so a fit or a
+rollout costs one compiled batch simulation. The unknowns (:data:`UNKNOWNS`):
 
 - ``airflow_scale`` [-]: multiplies the fan-law coefficient and the natural-draft flow
   (``P_FLOW_COEF``, ``P_NATURAL_FLOW``): the true dry-air flow over the preset's.
+- ``natural_flow_scale`` [-]: multiplies the free-convection floor (``P_NATURAL_FLOW``) in place of
+  ``airflow_scale``, which otherwise scales it too.
 - ``range_k`` [K] ("saturated_hot_water" towers): the hot-water range dT_range; the air leaves
   saturated at T_b + dT_range (``P_RANGE``).
-- ``ntu_c`` [-] ("effectiveness_ntu" towers): c in NTU = c (m_w / m_a)^(1 + n) (``P_NTU_C``).
+- ``ntu_c`` [-] and ``ntu_n`` [-] ("effectiveness_ntu" towers): c and n in NTU = c (m_w / m_a)^(1 + n)
+  (``P_NTU_C``, ``P_NTU_N``).
 - ``thermal_mass_scale`` [-]: multiplies C = rho_w V_w c_w (``P_THERMAL_MASS``): the water
   really taking part in the basin balance over the preset's volume.
+- ``load_scale`` [-] and ``load_offset_fraction`` [-]: a biased load meter, Q_p,true = scale x
+  Q_p,metered + fraction x the preset's ``process_heat_w`` (the design load).
+
+The default set (:func:`parameter_names`) is the first three that fit the preset's mode: airflow,
+range or c, thermal mass. :func:`calibration_names` is the set ``coolingtower calibrate`` fits
+(:mod:`surrogates.calibration`). :meth:`GreyBox.fitted_preset` folds fitted values into a preset.
 
 Fit (:meth:`GreyBox.fit`): scipy.optimize.least_squares (trust-region reflective, bounds) on the
-FREE-RUN simulation error of the measured ``basin_temp_noisy_c``, in log-parameter space so
-that the three unknowns are on one scale. The data are cut into segments (default one day):
-each is simulated from the measured T_b just before it, with predictions fed back, and every
-predicted minute gives a residual simulated - measured. One free run over months would make
-the residuals of late minutes depend on everything before them (a badly conditioned, nearly
-chaotic objective); daily segments (a simple multiple shooting with the segment starts pinned
-to the measurements) keep each residual a smooth function of the unknowns over ~50 time
-constants, which is still a long-horizon error. The fit starts from a generic guess
+FREE-RUN simulation error of the measured ``basin_temp_noisy_c``, in log-parameter space for the
+positive unknowns (so that they are on one scale) and linear for ``ntu_n`` and the load offset. The
+data are cut into segments (default one day): each is simulated from the measured T_b just before
+it, with predictions fed back, and every predicted minute gives a residual simulated - measured. One
+free run over months would make the residuals of late minutes depend on everything before them (a
+badly conditioned, nearly chaotic objective); daily segments (a simple multiple shooting with the
+segment starts pinned to the measurements) keep each residual a smooth function of the unknowns over
+~50 time constants, which is still a long-horizon error. The fit starts from a generic guess
 (:data:`INITIAL_GUESS`: nominal flow and mass, a 6 K range, c = 1), not from the truth.
+
+Standard errors (``fit_report``): the Gauss-Newton covariance s² (JᵀJ)⁻¹ at the solution, with s²
+the residual variance. Free-run residuals are autocorrelated (one minute's error carries into the
+next), which that formula ignores; ``std_error`` inflates it by the AR(1) factor (1 + rho) / (1 - rho)
+of the residuals' lag-1 autocorrelation rho within segments (``std_error_iid`` is the plain one).
 """
 
 from __future__ import annotations
@@ -46,6 +60,7 @@ from coolingtower_env.presets import (
     P_FLOW_COEF,
     P_NATURAL_FLOW,
     P_NTU_C,
+    P_NTU_N,
     P_RANGE,
     P_THERMAL_MASS,
     PRESETS,
@@ -57,7 +72,8 @@ from coolingtower_env.weather import Weather
 from surrogates.models import rollout_inputs
 from surrogates.segments import describe, segment_of
 
-__all__ = ["BOUNDS", "GreyBox", "INITIAL_GUESS", "PARAMETER_UNITS", "parameter_names"]
+__all__ = ["BOUNDS", "GreyBox", "INITIAL_GUESS", "PARAMETER_UNITS", "UNKNOWNS", "calibration_names",
+           "parameter_names"]
 
 DT_S = 60.0
 """Row spacing of the data and physics step of the rollout [s]."""
@@ -66,22 +82,67 @@ MIN_FIT_ROWS = 61
 CHECKPOINT_VERSION = 1
 _DIVERGED_RESIDUAL_K = 1e3  # stands in for a non-finite simulation so least_squares can back off
 
-PARAMETER_UNITS = {"airflow_scale": "-", "range_k": "K", "ntu_c": "-", "thermal_mass_scale": "-"}
-INITIAL_GUESS = {"airflow_scale": 1.0, "range_k": 6.0, "ntu_c": 1.0, "thermal_mass_scale": 1.0}
-"""Generic start of the fit: the preset's nominal air flow and water mass, a 6 K range, c = 1
-(not the "paper" range of 9 K nor the "package" c of 1.534)."""
-BOUNDS = {"airflow_scale": (0.05, 20.0), "range_k": (0.5, 30.0), "ntu_c": (0.05, 20.0),
-          "thermal_mass_scale": (0.05, 20.0)}
+
+
+@dataclasses.dataclass(frozen=True)
+class Unknown:
+    """One unknown: its unit, fit bounds, generic start, and whether it is fitted as ln(value)."""
+
+    unit: str
+    bounds: tuple[float, float]
+    initial: float
+    log: bool = True
+    mode: str | None = None
+    """The heat-rejection mode it belongs to (None: any)."""
+
+
+UNKNOWNS = {
+    "airflow_scale": Unknown("-", (0.05, 20.0), 1.0),
+    "natural_flow_scale": Unknown("-", (0.01, 20.0), 1.0),
+    "range_k": Unknown("K", (0.5, 30.0), 6.0, mode="saturated_hot_water"),
+    "ntu_c": Unknown("-", (0.05, 20.0), 1.0, mode="effectiveness_ntu"),
+    "ntu_n": Unknown("-", (-1.5, 0.5), -0.5, log=False, mode="effectiveness_ntu"),
+    "thermal_mass_scale": Unknown("-", (0.05, 20.0), 1.0),
+    "load_scale": Unknown("-", (0.5, 2.0), 1.0),
+    "load_offset_fraction": Unknown("-", (-0.5, 0.5), 0.0, log=False),
+}
+"""Every unknown a GreyBox can fit (module docstring); bounds are physically plausible, the starts generic."""
+PARAMETER_UNITS = {name: unknown.unit for name, unknown in UNKNOWNS.items()}
+INITIAL_GUESS = {name: unknown.initial for name, unknown in UNKNOWNS.items()}
+"""Generic start of the fit: the preset's nominal air flow and water mass, a 6 K range, c = 1, n = -0.5
+(not the "paper" range of 9 K nor the "package" c of 1.534), the metered load."""
+BOUNDS = {name: unknown.bounds for name, unknown in UNKNOWNS.items()}
 """Physically plausible (lower, upper) of each unknown."""
 DATA_COLUMNS = ("fan1_kw", "fan2_kw", "process_heat_w", "dry_bulb_c", "hum_ratio", "pressure_pa",
                 "basin_temp_noisy_c")
 
 
 def parameter_names(preset: str | TowerPreset) -> tuple[str, ...]:
-    """The unknowns of a grey box on ``preset``: the second depends on its heat-rejection mode."""
+    """The default unknowns of a grey box on ``preset``: the second depends on its heat-rejection mode."""
     tower = get_preset(preset)
     middle = "range_k" if tower.heat_rejection == "saturated_hot_water" else "ntu_c"
     return ("airflow_scale", middle, "thermal_mass_scale")
+
+
+def calibration_names(preset: str | TowerPreset, fit_load: bool = False) -> tuple[str, ...]:
+    """The unknowns of a calibration on ``preset``: air flow, free-convection floor, range or NTU c and n,
+    thermal mass, and with ``fit_load`` the load meter's scale and offset."""
+    tower = get_preset(preset)
+    exchange = ("range_k",) if tower.heat_rejection == "saturated_hot_water" else ("ntu_c", "ntu_n")
+    load = ("load_scale", "load_offset_fraction") if fit_load else ()
+    return ("airflow_scale", "natural_flow_scale", *exchange, "thermal_mass_scale", *load)
+
+
+def _checked_names(names: Any, preset: TowerPreset) -> tuple[str, ...]:
+    names = tuple(names)
+    unknown = [name for name in names if name not in UNKNOWNS]
+    if unknown or not names or len(set(names)) != len(names):
+        raise ValueError(f"unknowns must be distinct names of {sorted(UNKNOWNS)}, got {list(names)}")
+    wrong_mode = [name for name in names if UNKNOWNS[name].mode not in (None, preset.heat_rejection)]
+    if wrong_mode:
+        raise ValueError(f"unknowns {wrong_mode} do not apply to preset {preset.name!r}, whose heat rejection is "
+                         f"{preset.heat_rejection!r}")
+    return names
 
 
 def _positive_int(name: str, value: Any, minimum: int = 1) -> int:
@@ -91,17 +152,19 @@ def _positive_int(name: str, value: Any, minimum: int = 1) -> int:
 
 
 class GreyBox:
-    """The tower ODE of ``preset`` with unknowns :func:`parameter_names` fitted to data.
+    """The tower ODE of ``preset`` with unknowns fitted to data.
 
     Args:
-        preset: preset name or :class:`TowerPreset` giving the structure and known constants.
+        preset: preset name, file or :class:`TowerPreset` giving the structure and known constants.
         parameters: known values of the unknowns (name -> value), e.g. to roll out a given
             model; None until :meth:`fit`.
+        unknowns: the names of the unknowns (keys of :data:`UNKNOWNS`); None: :func:`parameter_names`.
     """
 
-    def __init__(self, preset: str | TowerPreset = "paper", *, parameters: Mapping[str, float] | None = None):
+    def __init__(self, preset: str | TowerPreset = "paper", *, parameters: Mapping[str, float] | None = None,
+                 unknowns: tuple[str, ...] | None = None):
         self.preset = get_preset(preset)
-        self.names = parameter_names(self.preset)
+        self.names = parameter_names(self.preset) if unknowns is None else _checked_names(unknowns, self.preset)
         self._values: np.ndarray | None = None
         self.cost: float | None = None
         self.nfev: int | None = None
@@ -117,8 +180,9 @@ class GreyBox:
                              f"{self.preset.name!r} ({self.preset.heat_rejection}), got {sorted(values)}")
         out = np.array([float(values[name]) for name in self.names])
         for name, value in zip(self.names, out):
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{field}[{name!r}] must be a positive finite number, got {value!r}")
+            if not (math.isfinite(value) and (value > 0 or not UNKNOWNS[name].log)):
+                kind = "a positive finite" if UNKNOWNS[name].log else "a finite"
+                raise ValueError(f"{field}[{name!r}] must be {kind} number, got {value!r}")
         return out
 
     @property
@@ -133,13 +197,52 @@ class GreyBox:
 
     def params_vector(self, values: np.ndarray | None = None) -> np.ndarray:
         """The preset vector (``TowerPreset.as_vector``) with the unknowns applied."""
-        airflow, middle, mass = self._fitted_values() if values is None else values
+        value = dict(zip(self.names, self._fitted_values() if values is None else values))
         vector = self.preset.as_vector()
+        airflow = value.get("airflow_scale", 1.0)
         vector[P_FLOW_COEF] *= airflow
-        vector[P_NATURAL_FLOW] *= airflow
-        vector[P_RANGE if self.names[1] == "range_k" else P_NTU_C] = middle
-        vector[P_THERMAL_MASS] *= mass
+        # the floor follows the air flow unless it is an unknown of its own
+        vector[P_NATURAL_FLOW] *= value["natural_flow_scale"] if "natural_flow_scale" in value else airflow
+        for name, entry in (("range_k", P_RANGE), ("ntu_c", P_NTU_C), ("ntu_n", P_NTU_N)):
+            if name in value:
+                vector[entry] = value[name]
+        vector[P_THERMAL_MASS] *= value.get("thermal_mass_scale", 1.0)
         return vector
+
+    def process_heat(self, metered_w: np.ndarray, values: np.ndarray | None = None) -> np.ndarray:
+        """The process heat [W] the ODE sees for a metered one: the load unknowns applied (if any)."""
+        value = dict(zip(self.names, self._fitted_values() if values is None else values))
+        if "load_scale" not in value and "load_offset_fraction" not in value:
+            return metered_w
+        offset_w = value.get("load_offset_fraction", 0.0) * self.preset.process_heat_w
+        return np.ascontiguousarray(np.maximum(value.get("load_scale", 1.0) * metered_w + offset_w, 0.0))
+
+    def fitted_preset(self, name: str | None = None) -> TowerPreset:
+        """The preset with the fitted air flow, free-convection floor, range or NTU constants and water
+        volume folded into its fields (the load unknowns are not tower constants and stay out).
+
+        Air flow: "design_point" presets scale ``design_air_flow_kg_s``; "fan_law" presets scale
+        ``fan_efficiency`` by the cube (the flow goes with its cube root). The floor scales with the air
+        flow, or by ``natural_flow_scale`` when that is an unknown.
+        """
+        value = self.parameters
+        tower = self.preset
+        airflow = value.get("airflow_scale", 1.0)
+        changes: dict[str, Any] = {
+            "basin_volume_m3": tower.basin_volume_m3 * value.get("thermal_mass_scale", 1.0),
+            "natural_air_flow_kg_s": tower.natural_air_flow_kg_s * value.get("natural_flow_scale", airflow)}
+        if tower.airflow_model == "design_point":
+            changes["design_air_flow_kg_s"] = tower.design_air_flow_kg_s * airflow
+        else:
+            changes["fan_efficiency"] = tower.fan_efficiency * airflow**3
+        changes.update({key: value[key] for key in ("range_k", "ntu_c", "ntu_n") if key in value})
+        return tower.replace(name=tower.name if name is None else name, **changes)
+
+    def _to_fit_space(self, values: np.ndarray) -> np.ndarray:
+        return np.array([math.log(v) if UNKNOWNS[name].log else v for name, v in zip(self.names, values)])
+
+    def _from_fit_space(self, x: np.ndarray) -> np.ndarray:
+        return np.array([math.exp(v) if UNKNOWNS[name].log else v for name, v in zip(self.names, x)])
 
     # ------------------------------------------------------------------ fit
     def fit(self, frame: pd.DataFrame, *, segment_minutes: int = 1440, verbose: int = 0,
@@ -166,26 +269,41 @@ class GreyBox:
             {name: INITIAL_GUESS[name] for name in self.names} if initial is None else initial, "initial")
         data = self._fit_data(frame)
         problem = _SegmentProblem(data, segment_minutes, self)
-        lower = np.log([BOUNDS[name][0] for name in self.names])
-        upper = np.log([BOUNDS[name][1] for name in self.names])
         for name, value in zip(self.names, start_values):
             if not BOUNDS[name][0] <= value <= BOUNDS[name][1]:
                 raise ValueError(f"initial[{name!r}] = {value!r} lies outside the fit bounds {BOUNDS[name]}")
-        x0 = np.log(start_values)
+        lower = self._to_fit_space(np.array([BOUNDS[name][0] for name in self.names]))
+        upper = self._to_fit_space(np.array([BOUNDS[name][1] for name in self.names]))
+        x0 = self._to_fit_space(start_values)
         began = time.perf_counter()
         result = least_squares(problem.residuals, x0, bounds=(lower, upper), method="trf", x_scale=1.0,
                                xtol=1e-10, ftol=1e-10, gtol=1e-10, verbose=verbose)
         seconds = time.perf_counter() - began
-        self._values = np.exp(result.x)
+        self._values = self._from_fit_space(result.x)
         self.cost = float(result.cost)
         self.nfev = int(result.nfev)
         n_res = result.fun.size
         dof = max(n_res - len(self.names), 1)
-        # Gauss-Newton covariance in log space: its diagonal is the variance of ln(value)
+        # Gauss-Newton covariance in fit space: for a log unknown its diagonal is the variance of ln(value)
         covariance = np.linalg.pinv(result.jac.T @ result.jac) * (2.0 * result.cost / dof)
+        fit_std = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+        rho = problem.lag1_autocorrelation(result.fun)
+        inflation = math.sqrt((1.0 + rho) / (1.0 - rho)) if rho < 1.0 else math.inf
+        # a log unknown's std of ln(value) is its relative std; delta method: std(value) = value x std(ln value)
+        std_iid = np.array([value * std if UNKNOWNS[name].log else std
+                            for name, value, std in zip(self.names, self._values, fit_std)])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            correlation = covariance / np.outer(fit_std, fit_std)
+        at_bound = [name for name, x, low, high in zip(self.names, result.x, lower, upper)
+                    if min(x - low, high - x) <= 1e-6 * max(1.0, abs(high - low))]
         self.fit_report = {
             "parameters": self.parameters,
-            "relative_std": dict(zip(self.names, map(float, np.sqrt(np.clip(np.diag(covariance), 0.0, None))))),
+            "relative_std": dict(zip(self.names, map(float, np.abs(std_iid / self._values)))),
+            "std_error": dict(zip(self.names, map(float, std_iid * inflation))),
+            "std_error_iid": dict(zip(self.names, map(float, std_iid))),
+            "residual_lag1_autocorrelation": float(rho),
+            "correlation": {name: dict(zip(self.names, map(float, row))) for name, row in zip(self.names, correlation)},
+            "at_bound": at_bound,
             "initial": dict(zip(self.names, map(float, start_values))),
             "cost": self.cost,
             "rmse_k": float(math.sqrt(2.0 * result.cost / n_res)),
@@ -285,7 +403,7 @@ class GreyBox:
         if inputs.process_heat_w is None:
             heat = np.full((batch, horizon), self.preset.process_heat_w)
         else:
-            heat = inputs.process_heat_w
+            heat = self.process_heat(np.ascontiguousarray(inputs.process_heat_w, dtype=np.float64), values)
         out = np.empty((batch, horizon))
         scratch_heat = np.empty((batch, horizon))
         scratch_flow = np.empty((batch, horizon))
@@ -333,15 +451,18 @@ class GreyBox:
             raise ValueError(f"checkpoint metadata['preset_fields'] does not describe a TowerPreset: {error}") from None
         if preset.name in PRESETS and PRESETS[preset.name] == preset:
             preset = PRESETS[preset.name]
-        names = list(parameter_names(preset))
-        if metadata.get("parameter_names") != names:
-            raise ValueError(f"checkpoint metadata['parameter_names'] must be {names} for a "
-                             f"{preset.heat_rejection} preset, got {metadata.get('parameter_names')!r}")
+        names = metadata.get("parameter_names")
+        try:
+            names = list(_checked_names(names if isinstance(names, list) else (), preset))
+        except ValueError as error:
+            raise ValueError(f"checkpoint metadata['parameter_names'] {metadata.get('parameter_names')!r}: "
+                             f"{error}") from None
         tensor = tensors.get("parameters") if isinstance(tensors, Mapping) else None
         if not isinstance(tensor, torch.Tensor) or tuple(tensor.shape) != (len(names),):
             shape = tuple(tensor.shape) if isinstance(tensor, torch.Tensor) else type(tensor).__name__
             raise ValueError(f"checkpoint tensor 'parameters' must have shape ({len(names)},), got {shape}")
-        model = cls(preset, parameters=dict(zip(names, tensor.detach().to(torch.float64).tolist())))
+        model = cls(preset, parameters=dict(zip(names, tensor.detach().to(torch.float64).tolist())),
+                    unknowns=tuple(names))
         model.fit_report = metadata.get("fit_report")
         if isinstance(model.fit_report, Mapping):
             model.cost = model.fit_report.get("cost")
@@ -377,11 +498,23 @@ class _SegmentProblem:
         self._scratch_heat = np.empty(shape)
         self._scratch_flow = np.empty(shape)
 
-    def residuals(self, log_values: np.ndarray) -> np.ndarray:
-        """Simulated - measured T_b [K] of every predicted minute, for ln(unknowns) = ``log_values``."""
-        params = self.model.params_vector(np.exp(log_values))
-        physics.simulate_batch(self.temp0, self.fan_w, self.air_table, self.pressure, self.starts, self.heat, DT_S,
+    def residuals(self, fit_values: np.ndarray) -> np.ndarray:
+        """Simulated - measured T_b [K] of every predicted minute, for the unknowns in fit space (ln(value)
+        for the log unknowns)."""
+        values = self.model._from_fit_space(fit_values)
+        params = self.model.params_vector(values)
+        heat = self.model.process_heat(self.heat, values)
+        physics.simulate_batch(self.temp0, self.fan_w, self.air_table, self.pressure, self.starts, heat, DT_S,
                                physics.METHOD_RK4, params, self._out, self._scratch_heat, self._scratch_flow)
         residual = self._out[self.mask] - self.measured
         residual[~np.isfinite(residual)] = _DIVERGED_RESIDUAL_K
         return residual
+
+    def lag1_autocorrelation(self, residual: np.ndarray) -> float:
+        """The lag-1 autocorrelation of :meth:`residuals`' output, over minute pairs of one shooting segment."""
+        grid = np.zeros(self.mask.shape)
+        grid[self.mask] = residual
+        pairs = self.mask[:, 1:] & self.mask[:, :-1]
+        products = (grid[:, 1:] * grid[:, :-1])[pairs]
+        energy = float(np.sum(residual**2))
+        return float(products.sum() * residual.size / (pairs.sum() * energy)) if energy > 0 and pairs.any() else 0.0
