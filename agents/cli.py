@@ -3,6 +3,7 @@
     coolingtower simulate --schedule paper --days 365 --seed 0 --out data/paper_2017.parquet
     coolingtower evaluate --baseline thermostat,constant-mid --start 2017-07-01 --days 7 --out runs/demo
     coolingtower import-log plant.csv --map plant.toml --out data/plant.parquet
+    coolingtower calibrate --data data/plant.parquet --rated-fan-kw 11 --out runs/plant/calibration
 """
 
 from __future__ import annotations
@@ -432,8 +433,35 @@ def _synthetic_plant(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibrate(args: argparse.Namespace) -> int:
+    from surrogates.calibration import calibrate_file
+
+    began = time.perf_counter()
+    report = calibrate_file(args.data, args.out, rated_fan_kw=args.rated_fan_kw,
+                            design_load_w=None if args.design_load_kw is None else 1000.0 * args.design_load_kw,
+                            water_flow_kg_s=args.water_flow_kg_s, heat_rejection=args.heat_rejection,
+                            fit_load=args.fit_load, validate_from=args.validate_from,
+                            stretch_minutes=round(60 * args.stretch_hours), name=args.name)
+    print(f"calibrated {args.data} in {time.perf_counter() - began:.0f} s (fit {report['fit']['seconds']:.0f} s, "
+          f"{report['fit']['nfev']} evaluations, rmse {report['fit']['rmse_k']:.3f} K on "
+          f"{report['fit']['segment_minutes'] // 60} h stretches)")
+    for field, entry in report["fitted"].items():
+        note = "" if entry["identifiable"] else f"   NOT identifiable: {entry['why_not']}"
+        print(f"  {field:24s} {entry['value']:10.4g} ± {entry['std_error']:.2g}  (start {entry['initial']:.4g}){note}")
+    for pair in report["correlated_pairs"]:
+        print(f"  {pair['pair'][0]} and {pair['pair'][1]} trade off (correlation {pair['correlation']:+.3f})")
+    for part in ("train", "held_out"):
+        mae = report[f"mae_{part}"]
+        hour, day = (f"{mae[key]:.3f} K" if mae[key] is not None else "n/a" for key in ("mae_60min_k", "mae_1440min_k"))
+        print(f"free-run MAE, {part.replace('_', '-')} ({mae['runs']} runs of 24 h, {mae['segments']} segment(s)): "
+              f"1 h {hour}, 24 h {day}, segment {mae['mae_segment_k']:.3f} K")
+    print(f"wrote preset.json, calibration.json, held_out.csv and calibration.png to {args.out}")
+    return 0
+
+
 def add_plant_log_commands(commands) -> None:
-    """The ``import-log`` and ``synthetic-plant`` subcommands (a plant's BMS log as a dataset)."""
+    """The ``import-log``, ``synthetic-plant`` and ``calibrate`` subcommands (a plant's BMS log as a dataset,
+    and its white box)."""
     log = commands.add_parser("import-log", help="a plant's BMS log (CSV) and its map file (TOML) to a dataset "
                                                  "with segments; prints the import summary")
     log.add_argument("log", help="the log, a CSV export")
@@ -451,6 +479,25 @@ def add_plant_log_commands(commands) -> None:
     plant.add_argument("--days", type=int, default=92, help="span [days] (default 92, at least 10)")
     plant.add_argument("--start", default="2017-06-01", help="first day (default 2017-06-01)")
     plant.set_defaults(handler=_synthetic_plant)
+
+    calibrate = commands.add_parser("calibrate", help="fit a tower preset to a plant's log by free-run error "
+                                                      "(preset.json for every env, simulate and training)")
+    calibrate.add_argument("--data", required=True, help="dataset with segments (coolingtower import-log)")
+    calibrate.add_argument("--rated-fan-kw", type=float, required=True, help="each fan's rated electric power [kW]")
+    calibrate.add_argument("--design-load-kw", type=float, default=None,
+                           help="design heat load [kW] (default: the log's 99th percentile)")
+    calibrate.add_argument("--water-flow-kg-s", type=float, default=None,
+                           help="circulating water flow [kg/s] (default: design load / (c_w x 5.6 K))")
+    calibrate.add_argument("--heat-rejection", default="effectiveness_ntu",
+                           choices=["effectiveness_ntu", "saturated_hot_water"])
+    calibrate.add_argument("--fit-load", action="store_true", help="also fit a scale and offset of the load meter")
+    calibrate.add_argument("--validate-from", default=None, metavar="DATE",
+                           help="hold the rows from DATE out (default: the last whole segments, >= 20 %% of minutes)")
+    calibrate.add_argument("--stretch-hours", type=float, default=6.0,
+                           help="free-run stretches of the fit, each restarted from the measured T_b (default 6)")
+    calibrate.add_argument("--name", default="calibrated", help="the fitted preset's name (default calibrated)")
+    calibrate.add_argument("--out", required=True, help="output directory")
+    calibrate.set_defaults(handler=_calibrate)
 
 
 def _add_trust_pickle(command) -> None:
