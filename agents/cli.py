@@ -257,18 +257,24 @@ def _int_list(option: str, text: str) -> list[int]:
 
 
 def _closed_loop(args: argparse.Namespace) -> int:
-    from agents.closed_loop import (CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS, closed_loop_totals, run_closed_loop,
-                                    totals_table, write_report)
+    from agents.closed_loop import (CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS, closed_loop_totals, log_days,
+                                    run_closed_loop, totals_table, write_report)
     from agents.evaluation import EVALUATION_DAYS
 
-    days = ([day.strip() for day in args.days.split(",") if day.strip()] if args.days
-            else list(QUICK_DAYS if args.quick else EVALUATION_DAYS))
+    env_kwargs = {key: value for key, value in (("weather", args.weather), ("plant_log", args.plant_log),
+                                                ("preset", args.preset)) if value}
+    if args.days:
+        days = [day.strip() for day in args.days.split(",") if day.strip()]
+    elif args.plant_log:
+        days = log_days(args.plant_log, quick=args.quick)
+    else:
+        days = list(QUICK_DAYS if args.quick else EVALUATION_DAYS)
     controllers = ([name.strip() for name in args.controllers.split(",") if name.strip()] if args.controllers
                    else list(CONTROLLERS))
-    env_kwargs = {"weather": args.weather} if args.weather else {}
+    version = args.env_version or ("v2" if args.plant_log else "v0")
     result = run_closed_loop(controllers=controllers, agents=_load_agents(args.agent, args.trust_pickle), days=days,
                              model_path=args.model[0] if args.model and len(args.model) == 1 else args.model,
-                             env_kwargs=env_kwargs,
+                             env_kwargs=env_kwargs, env_version=version,
                              mpc_kwargs=QUICK_MPC_KWARGS if args.quick else None)
     summary = write_report(result, args.out, worst_count=args.worst)
     print(f"closed loop, truth vs surrogate, {len(days)} day(s); totals:")
@@ -405,6 +411,12 @@ def add_surrogate_commands(commands) -> None:
                         help="surrogate checkpoint (default: the bundled PhyLSTM_WF); repeat it for an ensemble, "
                              "whose spread the report relates to the error")
     closed.add_argument("--weather", default=None, help="TMY3/EPW/CSV weather of both envs (default: Greensboro TMY3)")
+    closed.add_argument("--plant-log", default=None,
+                        help="run both envs on a plant's log (coolingtower import-log): its weather and load; default "
+                             "days: those the log's last segment covers (--quick: its first 2)")
+    closed.add_argument("--preset", default=None, help="both envs' tower: a preset name or file (e.g. a calibration's "
+                                                       "preset.json; default paper)")
+    closed.add_argument("--env-version", default=None, help="v0, v1 or v2 (default v0; v2 with --plant-log)")
     closed.add_argument("--worst", type=int, default=4, help="overlay figures of the N worst controller-days (default 4)")
     _add_trust_pickle(closed)
     closed.set_defaults(handler=_closed_loop)

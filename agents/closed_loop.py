@@ -56,13 +56,13 @@ from scipy.stats import kendalltau
 
 import coolingtower_env  # noqa: F401  (registers the env ids)
 from agents.baselines import BASELINES, ConstantPower, Controller, make_baseline
-from agents.evaluation import ENV_IDS, EVALUATION_DAYS, run_on_days, save_comparison_figure
+from agents.evaluation import EVALUATION_DAYS, env_id, run_on_days, save_comparison_figure
 from agents.kpi import EpisodeLog, markdown_table
 from agents.surrogate_evaluation import COMPARED_KPIS, compare_runs
 from coolingtower_env.files import atomic_write
 
 __all__ = ["CONTROLLERS", "ClosedLoopResult", "QUICK_DAYS", "QUICK_MPC_KWARGS", "RANKING_KPIS", "closed_loop_totals",
-           "make_controller", "ranking_agreement", "run_closed_loop", "spread_error_correlation", "spread_errors",
+           "log_days", "make_controller", "ranking_agreement", "run_closed_loop", "spread_error_correlation", "spread_errors",
            "totals_table", "write_report"]
 
 CONTROLLERS = ("constant-0.1", "constant-0.2", "constant-0.3", "constant-0.5", "thermostat", "wet-bulb-approach",
@@ -118,7 +118,7 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
                     days: Iterable[str] = EVALUATION_DAYS,
                     model_path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None = None,
                     env_kwargs: Mapping[str, Any] | None = None,
-                    mpc_kwargs: Mapping[str, Any] | None = None) -> ClosedLoopResult:
+                    mpc_kwargs: Mapping[str, Any] | None = None, env_version: str = "v0") -> ClosedLoopResult:
     """Run every controller for one day from each of ``days`` on the truth and on the surrogate env.
 
     Args:
@@ -126,8 +126,9 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
         agents: further controllers by name (e.g. :func:`agents.rl.load_agent`), the same object on both envs.
         days: start days (midnights) of the one-day runs.
         model_path: the surrogate's checkpoint, a list of them (an ensemble), or None = the bundled PhyLSTM_WF.
-        env_kwargs: keyword arguments of both envs (``weather``, ``price``, ...).
+        env_kwargs: keyword arguments of both envs (``weather``, ``price``, ``plant_log``, ``preset``, ...).
         mpc_kwargs: constructor arguments of the MPC.
+        env_version: the envs' observation version (:data:`agents.evaluation.ENV_VERSIONS`).
     """
     days = [str(day) for day in days]
     if not days:
@@ -140,8 +141,8 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
     if repeated:
         raise ValueError(f"controller names must be unique, got {repeated} more than once")
     kwargs = dict(env_kwargs or {})
-    envs = {"truth": gym.make(ENV_IDS["truth"], **kwargs),
-            "surrogate": gym.make(ENV_IDS["surrogate"], model_path=model_path, **kwargs)}
+    envs = {"truth": gym.make(env_id("truth", env_version), **kwargs),
+            "surrogate": gym.make(env_id("surrogate", env_version), model_path=model_path, **kwargs)}
     try:
         task = envs["truth"].unwrapped.task
         members = len(envs["surrogate"].unwrapped.models)
@@ -164,9 +165,24 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
             env.close()
     model = ("bundled" if model_path is None else str(model_path) if isinstance(model_path, (str, os.PathLike))
              else [str(path) for path in model_path])
-    config = {"days": days, "controllers": names, "model": model, "ensemble_members": members,
+    config = {"days": days, "controllers": names, "model": model, "ensemble_members": members, "env_version": env_version,
               "env_kwargs": {key: str(value) for key, value in kwargs.items()}, "mpc_kwargs": dict(mpc_kwargs or {})}
     return ClosedLoopResult(per_day=pd.DataFrame(rows), logs=logs, preset=task.preset, config=config)
+
+
+def log_days(plant_log: str | os.PathLike[str], quick: bool = False) -> list[str]:
+    """The closed-loop days of a plant's log: the midnights from which its last segment (the one
+    train-surrogate and calibrate hold out by default) covers a whole day; with ``quick`` the first two."""
+    from coolingtower_env.log_source import covered_start_minutes, load_log_source
+
+    source = load_log_source(plant_log)
+    last_begin, last_end = source.segment_minutes[-1]
+    starts = covered_start_minutes(source, 1440)
+    starts = starts[(starts >= last_begin) & (starts < last_end)]
+    if not len(starts):
+        raise ValueError(f"plant_log {plant_log}: its last segment covers no whole day; give --days")
+    days = np.datetime_as_string(source.weather.time[starts], unit="D").tolist()
+    return days[:2] if quick else days
 
 
 def _relative(diff: pd.Series, truth: pd.Series) -> pd.Series:
