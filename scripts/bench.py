@@ -11,7 +11,10 @@ CoolingTowerSurrogate-v0 (single, 1024, and 1024 with an ensemble of ``--ensembl
 the checkpoint repeated: the cost does not depend on the weights) next to the truth, the time to
 simulate a year of minutes, the time to generate and write a year's dataset, and CartPole-v1
 (single and its 64-env vector env) as the reference, with ratios and the targets of the truth-env
-issue. Numba compilation is excluded (everything is warmed up first).
+issue. The surrogate rows are ratios to the truth's single env or 1024-env vector env, with the
+targets of issue 28 (:data:`SURROGATE_RATIO_TARGETS`). The env runs take turns, best of the
+repetitions each, so that a change of the machine's load hits truth and surrogate alike. Numba
+compilation is excluded (everything is warmed up first).
 
 The two autoreset modes are compared over simulated days of 4096 envs, the episode ends included
 (where the modes differ): SAME_STEP's 96 steps a day, the last resetting every sub-env, against
@@ -45,6 +48,7 @@ import math
 import platform
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -68,12 +72,25 @@ STEPS_PER_DAY = 96
 SAME_STEP = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
 
-def best_rate(run, repeats: int) -> float:
-    """The best of ``repeats`` runs of ``run() -> (count, seconds)``, as count per second."""
-    return max(count / seconds for count, seconds in (run() for _ in range(repeats)))
+SURROGATE_RATIO_TARGETS = {"surrogate_single_steps_per_s": ("single_env_steps_per_s", 0.8),
+                           "surrogate_vector_1024_env_steps_per_s": ("vector_1024_env_steps_per_s", 1.0),
+                           "surrogate_ensemble_vector_1024_env_steps_per_s": ("vector_1024_env_steps_per_s", 0.5)}
+"""Surrogate rate -> (the truth's rate it is compared with, the least ratio): issue 28's targets."""
 
 
-def single_env_rate(env_id: str, n_steps: int, repeats: int, **kwargs) -> float:
+def interleaved_best_rates(runs: dict[str, Callable[[], tuple[int, float]]], repeats: int) -> dict[str, float]:
+    """Per name the best of ``repeats`` runs of ``run() -> (count, seconds)``, as count per second; the
+    runs take turns, so that a change of the machine's load hits every one alike."""
+    best = dict.fromkeys(runs, 0.0)
+    for _ in range(repeats):
+        for name, run in runs.items():
+            count, seconds = run()
+            best[name] = max(best[name], count / seconds)
+    return best
+
+
+def single_env_run(env_id: str, n_steps: int, **kwargs) -> Callable[[], tuple[int, float]]:
+    """A warmed-up timed run of ``n_steps`` random actions in a single env: () -> (steps, seconds)."""
     env = gym.make(env_id, **kwargs)
     env.reset(seed=0)
     env.action_space.seed(0)
@@ -88,10 +105,11 @@ def single_env_rate(env_id: str, n_steps: int, repeats: int, **kwargs) -> float:
         return n_steps, time.perf_counter() - start
 
     run()
-    return best_rate(run, repeats)
+    return run
 
 
-def vector_env_rate(env_id: str, num_envs: int, n_steps: int, repeats: int, **kwargs) -> float:
+def vector_env_run(env_id: str, num_envs: int, n_steps: int, **kwargs) -> Callable[[], tuple[int, float]]:
+    """A warmed-up timed run of ``n_steps`` random actions in a native vector env: () -> (env-steps, seconds)."""
     vector = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **kwargs)
     vector.reset(seed=0)
     vector.action_space.seed(0)
@@ -104,7 +122,7 @@ def vector_env_rate(env_id: str, num_envs: int, n_steps: int, repeats: int, **kw
         return n_steps * num_envs, time.perf_counter() - start
 
     run()
-    return best_rate(run, repeats)
+    return run
 
 
 def autoreset_day_rates(num_envs: int, days: int) -> dict[AutoresetMode, float]:
@@ -339,24 +357,23 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
     repeats = 2 if args.quick else 5
     steps = 5_000 if args.quick else 20_000
 
-    results = {
-        "single_env_steps_per_s": single_env_rate("CoolingTower-v0", steps, repeats),
-        "cartpole_single_steps_per_s": single_env_rate("CartPole-v1", steps, repeats),
-        "vector_1024_env_steps_per_s": vector_env_rate("CoolingTower-v0", 1024, 20 if args.quick else 50, repeats,
-                                                       **SAME_STEP),
-        "vector_4096_env_steps_per_s": vector_env_rate("CoolingTower-v0", 4096, 10 if args.quick else 25, repeats,
-                                                       **SAME_STEP),
-        "cartpole_vector_64_env_steps_per_s": vector_env_rate("CartPole-v1", 64, steps // 10, repeats),
-        "year_simulation_s": year_simulation_seconds(repeats),
-        "dataset_year_s": dataset_year_seconds(repeats),
-        "surrogate_single_steps_per_s": single_env_rate("CoolingTowerSurrogate-v0", steps // 4, repeats, **surrogate),
-        "surrogate_vector_1024_env_steps_per_s": vector_env_rate("CoolingTowerSurrogate-v0", 1024,
-                                                                 10 if args.quick else 25, repeats,
-                                                                 **surrogate, **SAME_STEP),
-        "surrogate_ensemble_vector_1024_env_steps_per_s": vector_env_rate("CoolingTowerSurrogate-v0", 1024,
-                                                                          10 if args.quick else 25, repeats,
-                                                                          **ensemble, **SAME_STEP),
-    }
+    vector_steps = 10 if args.quick else 25
+    results = interleaved_best_rates({
+        "single_env_steps_per_s": single_env_run("CoolingTower-v0", steps),
+        "cartpole_single_steps_per_s": single_env_run("CartPole-v1", steps),
+        "vector_1024_env_steps_per_s": vector_env_run("CoolingTower-v0", 1024, 2 * vector_steps, **SAME_STEP),
+        "vector_4096_env_steps_per_s": vector_env_run("CoolingTower-v0", 4096, vector_steps, **SAME_STEP),
+        "cartpole_vector_64_env_steps_per_s": vector_env_run("CartPole-v1", 64, steps // 10),
+        "surrogate_single_steps_per_s": single_env_run("CoolingTowerSurrogate-v0", steps // 4, **surrogate),
+        "surrogate_vector_1024_env_steps_per_s": vector_env_run("CoolingTowerSurrogate-v0", 1024, vector_steps,
+                                                                **surrogate, **SAME_STEP),
+        "surrogate_ensemble_vector_1024_env_steps_per_s": vector_env_run("CoolingTowerSurrogate-v0", 1024,
+                                                                         vector_steps, **ensemble, **SAME_STEP),
+    }, repeats)
+    results["year_simulation_s"] = year_simulation_seconds(repeats)
+    results["dataset_year_s"] = dataset_year_seconds(repeats)
+    for key, (truth_key, _) in SURROGATE_RATIO_TARGETS.items():
+        results[f"{key}_vs_truth"] = results[key] / results[truth_key]
     day_rates = autoreset_day_rates(4096, days=repeats)
     results["vector_4096_day_same_step_env_steps_per_s"] = day_rates[AutoresetMode.SAME_STEP]
     results["vector_4096_day_next_step_env_steps_per_s"] = day_rates[AutoresetMode.NEXT_STEP]
@@ -377,7 +394,7 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
         ("Surrogate vector 1024 [env-steps/s]", "surrogate_vector_1024_env_steps_per_s",
          "vector_1024_env_steps_per_s"),
         (f"Surrogate vector 1024, {args.ensemble_size}-member ensemble",
-         "surrogate_ensemble_vector_1024_env_steps_per_s", "surrogate_vector_1024_env_steps_per_s"),
+         "surrogate_ensemble_vector_1024_env_steps_per_s", "vector_1024_env_steps_per_s"),
         ("CoolingTower vector 4096, a day, SAME_STEP", "vector_4096_day_same_step_env_steps_per_s", None),
         ("CoolingTower vector 4096, a day, NEXT_STEP", "vector_4096_day_next_step_env_steps_per_s",
          "vector_4096_day_same_step_env_steps_per_s"),
@@ -388,6 +405,7 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
     for label, key, reference in rows:
         ratio = f"{results[key] / results[reference]:.3f}x" if reference else ""
         target = f">= {TARGETS[key]:,}" if key in TARGETS else ""
+        target = f">= {SURROGATE_RATIO_TARGETS[key][1]:.1f}x" if key in SURROGATE_RATIO_TARGETS else target
         print(f"{label:44s} {results[key]:14,.0f} {ratio:>12s} {target:>10s}")
     print(f"{'year of minutes, one tower (simulate) [s]':44s} {results['year_simulation_s']:14.3f} "
           f"{'':>12s} {'<= 2.0':>10s}")
@@ -403,9 +421,11 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
     print(f"{'NEXT_STEP / SAME_STEP rate, 4096 envs, a day':44s} {results['next_step_vs_same_step_4096']:14.3f} "
           f"{'':>12s} {'>= 0.95':>10s}")
     print("references: CoolingTower rows vs CartPole-v1 (single) or its 64-env vector env; surrogate rows vs "
-          "the truth's same configuration; NEXT_STEP vs SAME_STEP")
+          "the truth's single or 1024-env vector env (its targets: issue 28); NEXT_STEP vs SAME_STEP")
     met = {key: (results[key] <= target if key in LOWER_IS_BETTER else results[key] >= target)
            for key, target in TARGETS.items()}
+    met.update({f"{key}_vs_truth": results[f"{key}_vs_truth"] >= least
+                for key, (_, least) in SURROGATE_RATIO_TARGETS.items()})
     print("targets met: " + ", ".join(f"{key}={'yes' if ok else 'NO'}" for key, ok in met.items()))
     return results
 

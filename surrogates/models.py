@@ -48,8 +48,6 @@ from surrogates.lstm_kernel import kernel_scales, kernel_weights, rollout_batch
 HISTORY_MINUTES = 60
 """K: warm-up (history) length and truncated-BPTT window of the recurrent models [min]."""
 HIDDEN_UNITS = 16
-TORCH_ROLLOUT_MIN_BATCH = 16
-"""From this many rollouts on, batched torch steps beat the compiled per-row kernel (measured here)."""
 ACTIVATIONS = ("sigmoid", "tanh")
 UNROLL_ENGINES = ("fused", "fused_torch", "autograd")
 """Ways :meth:`RecurrentSurrogate.unroll` computes the training forward and its gradient."""
@@ -585,30 +583,10 @@ class RecurrentSurrogate(SurrogateModel):
         return temps[1:].t(), prev.t()
 
     def _rollout_normalized(self, features: np.ndarray, history_c: np.ndarray) -> np.ndarray:
-        if features.shape[0] >= TORCH_ROLLOUT_MIN_BATCH:
-            return self._rollout_torch(features, history_c)
         out = np.empty((features.shape[0], features.shape[1] - history_c.shape[1]))
         rollout_batch(np.ascontiguousarray(features), np.ascontiguousarray(history_c), kernel_weights(self),
                       self.feedback, self.activation == "sigmoid", kernel_scales(self), out)
         return out
-
-    def _rollout_torch(self, features: np.ndarray, history_c: np.ndarray) -> np.ndarray:
-        """The same rollout with batched torch steps (faster than the kernel for many rollouts)."""
-        k_hist = history_c.shape[1]
-        with torch.inference_mode():
-            projected = self._project(torch.as_tensor(features, dtype=torch.float32))
-            history = torch.as_tensor(history_c, dtype=torch.float32)
-            out = torch.empty(features.shape[0], features.shape[1] - k_hist)
-            state = self.initial_state(features.shape[0])
-            prev = history[:, 0]
-            for k in range(features.shape[1]):
-                if 1 <= k <= k_hist:
-                    prev = history[:, k - 1]
-                temp, state = self._step_projected(state, projected[:, k], prev if self.feedback else None)
-                if k >= k_hist:
-                    out[:, k - k_hist] = temp
-                    prev = temp
-        return out.double().numpy()
 
 
 class LSTM(RecurrentSurrogate):

@@ -26,8 +26,9 @@ models (``model_path=[...]``) reports the spread of its members' T_b (``surrogat
 keys and meaning in :class:`CoolingTowerSurrogateEnv`. A checkpoint whose preset, input set or
 action range does not fit the env is refused (ValueError naming both sides).
 
-Everything per tower runs in one compiled kernel (``prange`` over towers, float64), so a vector
-env of N towers gives the same bits as N single envs, and one call advances all of them.
+Everything per tower runs in one compiled kernel (float64, ``prange`` over blocks of towers whose
+LSTM arithmetic is vectorised across the towers, :mod:`surrogates.lstm_kernel`), so a vector env
+of N towers gives the same bits as N single envs, and one call advances all of them.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from coolingtower_env.presets import P_THERMAL_MASS
 from coolingtower_env.task import EPISODE_HISTORY_MINUTES, EpisodeWeather, PlantStep, TowerTask
 from surrogates.checkpoint import load
 from surrogates.features import INPUT_SETS, cached_weather_columns, column_features, weather_columns
-from surrogates.lstm_kernel import kernel_scales, kernel_weights, lstm_minute
+from surrogates.lstm_kernel import block_towers, free_run_block, kernel_scales, kernel_weights, n_blocks
 from surrogates.models import RecurrentSurrogate
 
 __all__ = ["BUNDLED_CHECKPOINT", "RANGE_MARGIN", "TRUST_RANGES", "CoolingTowerSurrogateEnv",
@@ -184,15 +185,19 @@ def _warm_up_batch(state: np.ndarray, features: np.ndarray, temp_c: np.ndarray, 
                    sigmoid: bool, scales: np.ndarray) -> None:
     """Run each tower's members' LSTMs from a zero state over its history, feeding back the held T_b.
 
-    state (B, M, 4, U); features (M, B, K, F) z-scored per member; scales (M, 3).
+    state (M, 4, U, B); features (M, B, K, F) z-scored per member; scales (M, 3).
     """
-    for b in numba.prange(state.shape[0]):
-        gates = np.empty(state.shape[3] * 4)
-        for m in range(state.shape[1]):
-            state[b, m] = 0.0
-            member = _member(weights, m)
-            for k in range(features.shape[2]):
-                lstm_minute(features[m, b, k], temp_c[b], state[b, m], gates, member, feedback, sigmoid, scales[m])
+    n_members, _, units, n_towers = state.shape
+    for block in numba.prange(n_blocks(n_towers)):
+        first, lanes = block_towers(block, n_towers)
+        held = np.empty((features.shape[2] - 1, lanes))
+        held[:] = temp_c[first:first + lanes]
+        path = np.empty((features.shape[2], lanes))
+        for m in range(n_members):
+            block_state = np.zeros((4, units, lanes))
+            free_run_block(features[m], first, temp_c[first:first + lanes], held, block_state, _member(weights, m),
+                           feedback, sigmoid, scales[m], path)
+            state[m, :, :, first:first + lanes] = block_state
 
 
 def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: np.ndarray, features: np.ndarray,
@@ -210,16 +215,21 @@ def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: n
     """
     n_members, n_minutes = features.shape[0], features.shape[2]
     n_weather = air_table.shape[0]
-    for b in numba.prange(state.shape[0]):
-        gates = np.empty(state.shape[3] * 4)
-        path_sum = np.zeros(n_minutes)  # sum over the members of T_b at each minute end
-        for m in range(n_members):  # members outermost: each one's weights are unpacked once per step
-            member = _member(weights, m)
-            temp = member_temp_c[b, m]
-            for k in range(n_minutes):
-                temp = lstm_minute(features[m, b, k], temp, state[b, m], gates, member, feedback, sigmoid, scales[m])
-                path_sum[k] += temp
-            member_temp_c[b, m] = temp
+    n_towers = state.shape[3]
+    path_sums = np.zeros((n_towers, n_minutes))  # per tower, the sum over the members of T_b at each minute end
+    no_forcing = np.empty((0, 1))
+    for block in numba.prange(n_blocks(n_towers)):
+        first, lanes = block_towers(block, n_towers)
+        path = np.empty((n_minutes, lanes))
+        for m in range(n_members):
+            block_state = np.ascontiguousarray(state[m, :, :, first:first + lanes])
+            free_run_block(features[m], first, np.ascontiguousarray(member_temp_c[first:first + lanes, m]), no_forcing,
+                           block_state, _member(weights, m), feedback, sigmoid, scales[m], path)
+            state[m, :, :, first:first + lanes] = block_state
+            path_sums[first:first + lanes] += path.T
+            member_temp_c[first:first + lanes, m] = path[n_minutes - 1]
+    for b in numba.prange(n_towers):
+        path_sum = path_sums[b]
         fans = physics.fan_term(fan_w[b, 0], fan_w[b, 1], params)
         temp0 = basin_temp_c[b]
         prev = temp0
@@ -298,7 +308,7 @@ class SurrogatePlant:
         self.weights = tuple(np.ascontiguousarray(np.stack(arrays)) for arrays in zip(*members))
         self.scales = np.stack([kernel_scales(model) for model in self.models])
         self.sigmoid = self.model.activation == "sigmoid"
-        self.state = np.zeros((num_envs, len(self.models), 4, self.model.hidden_units))
+        self.state = np.zeros((len(self.models), 4, self.model.hidden_units, num_envs))  # towers innermost: the kernel's lanes
         self.member_temp_c = np.zeros((num_envs, len(self.models)))
         self.feature_mean = np.stack([np.asarray(model.normalization.feature_mean) for model in self.models])
         self.feature_std = np.stack([np.asarray(model.normalization.feature_std) for model in self.models])
@@ -366,11 +376,11 @@ class SurrogatePlant:
         history = self.model.history_minutes
         mid_kw = np.full((len(index), 2), 0.5 * self.task.preset.fan_power_max_kw)
         features = self._features(mid_kw, np.asarray(index), np.asarray(minute, dtype=np.int64) - history, history)
-        state = np.zeros((len(index), *self.state.shape[1:]))
+        state = np.zeros((*self.state.shape[:-1], len(index)))
         temp = np.asarray(basin_temp_c, dtype=np.float64)
         _KERNELS[len(index) >= PARALLEL_MIN_TOWERS][0](state, features, temp, self.weights, self.model.feedback,
                                                       self.sigmoid, self.scales)
-        self.state[index] = state
+        self.state[..., index] = state
         self.member_temp_c[index] = temp[:, None]
 
     def advance(self, basin_temp_c: np.ndarray, fan_kw: np.ndarray, minute: np.ndarray) -> PlantStep:

@@ -98,7 +98,7 @@ def test_rollout_equals_torch_free_run_of_steps(kind, frame, weather, rng):
 @pytest.mark.parametrize("kind", KINDS)
 def test_batched_rollout_equals_per_start(kind, frame, weather, rng):
     model = _model(kind, frame)
-    batch = 20  # above TORCH_ROLLOUT_MIN_BATCH: the batched torch path against the per-row kernel
+    batch = 20  # blocks of the compiled kernel (NN, PhyNN: a batched torch forward) against one row at a time
     starts = rng.integers(0, len(weather), size=batch)
     fans, history, hist_fans = _fans(rng, batch, 25), rng.uniform(20, 35, (batch, 60)), _fans(rng, batch, 60)
     together = model.rollout(fans, weather, starts, 25, history, history_fan_power_kw=hist_fans)
