@@ -22,10 +22,12 @@ both the warm-up length and the truncated-BPTT window length of the paper's "rec
 time steps". :meth:`RecurrentSurrogate.step` is the one-minute interface of the batched
 surrogate env; :meth:`SurrogateModel.rollout` is the free-run prediction API shared with GreyBox.
 
-Speed (PhyLSTM_WF, one core of the 2-core dev machine): one rollout runs in a compiled float64
-kernel at ~1.4 µs per predicted minute; from ``TORCH_ROLLOUT_MIN_BATCH`` rollouts on, batched
-torch steps take over (1024 x 1440 minutes in ~1.4 s, ~1e6 minutes/s); :meth:`step` on 1024
-towers costs ~0.3 ms (~3e6 tower-minutes/s).
+Speed: rollouts of any batch size run in the compiled float64 kernel of
+:mod:`surrogates.lstm_kernel`, the one the surrogate env steps (blocks of 32 rollouts vectorised
+across the rows, the blocks threaded). Measured on the 2-core dev machine at load 10-15 (CPU
+time): one rollout ~10 µs per minute, 1024 x 1440 minutes ~2.1 µs per rollout-minute, as fast
+as the batched float32 torch steps it replaced; :meth:`step` (torch) on 1024 towers costs
+~0.3 ms (~3e6 tower-minutes/s, on an idle machine).
 """
 
 from __future__ import annotations
@@ -433,7 +435,7 @@ class RecurrentSurrogate(SurrogateModel):
 
     The cell is written out (not ``nn.LSTM``) so that the paper's sigmoid cell activation is
     possible and so the same arithmetic serves training (:meth:`unroll`), the env
-    (:meth:`step`) and, with exported weights, the compiled one-rollout kernel. Gate order
+    (:meth:`step`) and, with exported weights, the compiled kernel of rollouts and envs. Gate order
     (input, forget, cell, output) as PyTorch.
 
     dT_b/dt for the physics residual is a one-minute finite difference [K/min]: for
