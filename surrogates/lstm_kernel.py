@@ -154,7 +154,8 @@ def _cell(gates: np.ndarray, h: np.ndarray, c: np.ndarray, sigmoid: bool) -> Non
                 h[j, t] = _sigmoid(gates[3 * units + j, t]) * _sigmoid(c[j, t])
         else:
             for t in range(lanes):
-                c[j, t] = _sigmoid(gates[units + j, t]) * c[j, t] + _sigmoid(gates[j, t]) * _tanh(gates[2 * units + j, t])
+                c[j, t] = _sigmoid(gates[units + j, t]) * c[j, t] \
+                    + _sigmoid(gates[j, t]) * _tanh(gates[2 * units + j, t])
                 h[j, t] = _sigmoid(gates[3 * units + j, t]) * _tanh(c[j, t])
 
 
@@ -211,7 +212,8 @@ def n_blocks(n_towers: int) -> int:
 
 @numba.njit(**_KERNEL)
 def free_run_block(features: np.ndarray, first: int, prev0_c: np.ndarray, forced_c: np.ndarray, state: np.ndarray,
-                   weights: KernelWeights, feedback: bool, sigmoid: bool, scales: np.ndarray, out_c: np.ndarray) -> None:
+                   weights: KernelWeights, feedback: bool, sigmoid: bool, scales: np.ndarray,
+                   out_c: np.ndarray) -> None:
     """Run towers ``first`` .. ``first + L`` over every minute of ``features``; out_c (minutes, L) gets T_b [°C].
 
     features (towers, minutes, F) z-scored; state (4, U, L), advanced in place. The feedback input

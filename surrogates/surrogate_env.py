@@ -308,7 +308,8 @@ class SurrogatePlant:
         self.weights = tuple(np.ascontiguousarray(np.stack(arrays)) for arrays in zip(*members))
         self.scales = np.stack([kernel_scales(model) for model in self.models])
         self.sigmoid = self.model.activation == "sigmoid"
-        self.state = np.zeros((len(self.models), 4, self.model.hidden_units, num_envs))  # towers innermost: the kernel's lanes
+        # towers innermost: the kernel's SIMD lanes
+        self.state = np.zeros((len(self.models), 4, self.model.hidden_units, num_envs))
         self.member_temp_c = np.zeros((num_envs, len(self.models)))
         self.feature_mean = np.stack([np.asarray(model.normalization.feature_mean) for model in self.models])
         self.feature_std = np.stack([np.asarray(model.normalization.feature_std) for model in self.models])
