@@ -22,10 +22,12 @@ both the warm-up length and the truncated-BPTT window length of the paper's "rec
 time steps". :meth:`RecurrentSurrogate.step` is the one-minute interface of the batched
 surrogate env; :meth:`SurrogateModel.rollout` is the free-run prediction API shared with GreyBox.
 
-Speed (PhyLSTM_WF, one core of the 2-core dev machine): one rollout runs in a compiled float64
-kernel at ~1.4 µs per predicted minute; from ``TORCH_ROLLOUT_MIN_BATCH`` rollouts on, batched
-torch steps take over (1024 x 1440 minutes in ~1.4 s, ~1e6 minutes/s); :meth:`step` on 1024
-towers costs ~0.3 ms (~3e6 tower-minutes/s).
+Speed: rollouts of any batch size run in the compiled float64 kernel of
+:mod:`surrogates.lstm_kernel`, the one the surrogate env steps (blocks of 32 rollouts vectorised
+across the rows, the blocks threaded). Measured on the 2-core dev machine at load 10-15 (CPU
+time): one rollout ~10 µs per minute, 1024 x 1440 minutes ~2.1 µs per rollout-minute, as fast
+as the batched float32 torch steps it replaced; :meth:`step` (torch) on 1024 towers costs
+~0.3 ms (~3e6 tower-minutes/s, on an idle machine).
 """
 
 from __future__ import annotations
@@ -49,8 +51,6 @@ from surrogates.lstm_kernel import kernel_scales, kernel_weights, rollout_batch
 HISTORY_MINUTES = 60
 """K: warm-up (history) length and truncated-BPTT window of the recurrent models [min]."""
 HIDDEN_UNITS = 16
-TORCH_ROLLOUT_MIN_BATCH = 16
-"""From this many rollouts on, batched torch steps beat the compiled per-row kernel (measured here)."""
 ACTIVATIONS = ("sigmoid", "tanh")
 UNROLL_ENGINES = ("fused", "fused_torch", "autograd")
 """Ways :meth:`RecurrentSurrogate.unroll` computes the training forward and its gradient."""
@@ -453,7 +453,7 @@ class RecurrentSurrogate(SurrogateModel):
 
     The cell is written out (not ``nn.LSTM``) so that the paper's sigmoid cell activation is
     possible and so the same arithmetic serves training (:meth:`unroll`), the env
-    (:meth:`step`) and, with exported weights, the compiled one-rollout kernel. Gate order
+    (:meth:`step`) and, with exported weights, the compiled kernel of rollouts and envs. Gate order
     (input, forget, cell, output) as PyTorch.
 
     dT_b/dt for the physics residual is a one-minute finite difference [K/min]: for
@@ -603,30 +603,10 @@ class RecurrentSurrogate(SurrogateModel):
         return temps[1:].t(), prev.t()
 
     def _rollout_normalized(self, features: np.ndarray, history_c: np.ndarray) -> np.ndarray:
-        if features.shape[0] >= TORCH_ROLLOUT_MIN_BATCH:
-            return self._rollout_torch(features, history_c)
         out = np.empty((features.shape[0], features.shape[1] - history_c.shape[1]))
         rollout_batch(np.ascontiguousarray(features), np.ascontiguousarray(history_c), kernel_weights(self),
                       self.feedback, self.activation == "sigmoid", kernel_scales(self), out)
         return out
-
-    def _rollout_torch(self, features: np.ndarray, history_c: np.ndarray) -> np.ndarray:
-        """The same rollout with batched torch steps (faster than the kernel for many rollouts)."""
-        k_hist = history_c.shape[1]
-        with torch.inference_mode():
-            projected = self._project(torch.as_tensor(features, dtype=torch.float32))
-            history = torch.as_tensor(history_c, dtype=torch.float32)
-            out = torch.empty(features.shape[0], features.shape[1] - k_hist)
-            state = self.initial_state(features.shape[0])
-            prev = history[:, 0]
-            for k in range(features.shape[1]):
-                if 1 <= k <= k_hist:
-                    prev = history[:, k - 1]
-                temp, state = self._step_projected(state, projected[:, k], prev if self.feedback else None)
-                if k >= k_hist:
-                    out[:, k - k_hist] = temp
-                    prev = temp
-        return out.double().numpy()
 
 
 class LSTM(RecurrentSurrogate):
