@@ -93,8 +93,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, Ve
 
 from agents.evaluation import ENV_IDS, ENV_VERSIONS, EVALUATION_DAYS, env_id as versioned_env_id
 from agents.run_files import TRUST_HINT, load_model, load_normalization, normalization_writers, sidecar_path
+from coolingtower_env import REGISTERED_ENV_IDS
 from coolingtower_env.files import atomic_write, atomic_write_text
-from coolingtower_env.sb3 import SB3VecEnv  # importing coolingtower_env registers its env ids
+from coolingtower_env.sb3 import SB3VecEnv
 
 __all__ = ["ALGOS", "DEFAULT_EVAL_DAYS", "DEFAULT_HYPERPARAMS", "ENV_IDS", "AgentController",
            "load_agent", "train_agent", "zoo_hyperparams"]
@@ -562,6 +563,15 @@ def _latest_run(root: Path) -> Path:
     return max(models, key=lambda model: model.stat().st_mtime_ns).parent
 
 
+def _run_env_id(value: Any, args_path: Path) -> str:
+    """The run's env id; ValueError unless it is one coolingtower_env registers (gym.make would import the
+    ``module`` of a ``"module:Id"`` string, and the id also names the run's files)."""
+    if not isinstance(value, str) or value not in REGISTERED_ENV_IDS:
+        raise ValueError(f"{args_path}: env {value!r} is not a CoolingTower env id; a run may name only the ids "
+                         f"coolingtower_env registers: {', '.join(REGISTERED_ENV_IDS)}")
+    return value
+
+
 def _policy_env(env_id: str, config: Mapping[str, Any], config_path: Path) -> gym.Env:
     """The run's env as its policy saw it: the config's ``env_kwargs``, actions rescaled as its ``env_wrapper`` says."""
     wrappers = config.get("env_wrapper") or []
@@ -612,6 +622,9 @@ def load_agent(path: str | os.PathLike[str], name: str | None = None, *, trust_p
         trust_pickle: load the zip and ``vecnormalize.pkl`` as SB3 does, unpickling them, which runs any
             code they hold: only for runs from people you trust. Needed for runs without the JSON
             sidecars (``rl_zoo3 train``'s); without it such a run is a ValueError that says so.
+
+    The run's env id (``args.yml``) must be one of :data:`coolingtower_env.REGISTERED_ENV_IDS`, with or
+    without ``trust_pickle``; anything else is a ValueError before any file but the YAML is read.
     """
     path = Path(path)
     if (path / "logs").is_dir():
@@ -625,7 +638,7 @@ def load_agent(path: str | os.PathLike[str], name: str | None = None, *, trust_p
                          f"found {len(params_dirs)} (is this a run directory of train-agent or rl_zoo3?)")
     params_dir = params_dirs[0]
     args, config = _read_yaml(params_dir / "args.yml"), _read_yaml(params_dir / "config.yml")
-    env_id = str(args.get("env", params_dir.name))
+    env_id = _run_env_id(args.get("env", params_dir.name), params_dir / "args.yml")
     algo = _check_choice(f"algo in {params_dir / 'args.yml'}", args.get("algo"), tuple(ALGOS))
     model_path = path if path.suffix == ".zip" else run_dir / f"{env_id}.zip"
     if not model_path.is_file():

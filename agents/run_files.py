@@ -8,9 +8,12 @@ whole. Runs get shared, so a file from someone else must not run code here:
 - :func:`load_model` reads the zip once, rebuilds every ``":serialized:"`` field from what the
   run's config says (the algorithm and policy, the spaces of its env, the constructor arguments)
   and hands them to SB3 as ``custom_objects``, which SB3 then uses instead of unpickling; a
-  field it cannot rebuild is refused. SB3 (>= 2.3, pyproject's floor) reads the weights
+  field it cannot rebuild is refused. ``env`` is always replaced by None: SB3 would pass a plain
+  string there to ``gym.make``, whose ``"module:Id"`` form imports ``module``. SB3 reads the weights
   (``policy.pth``, the optimisers, ``pytorch_variables.pth``) with ``torch.load(weights_only=True)``,
-  which builds only tensors and plain containers; a ``.pth`` with anything else is refused.
+  which builds only tensors and plain containers; a ``.pth`` with anything else is refused. That
+  holds from the versions in :data:`SAFE_LOADING_FLOORS` on (pyproject's floors), and
+  :func:`load_model` checks the installed ones first.
 - :func:`normalization_writers` saves a VecNormalize as SB3's pickle (what rl-zoo3's tools read)
   and next to it a JSON sidecar of the same stem (``vecnormalize.json``): format, format_version,
   norm_obs, norm_reward, clip_obs, clip_reward, gamma, epsilon, and the running ``mean``, ``var``,
@@ -24,6 +27,7 @@ ValueError naming the opt-in (:data:`TRUST_HINT`), which :func:`agents.rl.load_a
 
 from __future__ import annotations
 
+import importlib.metadata
 import inspect
 import io
 import json
@@ -36,12 +40,13 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from packaging.version import Version
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-__all__ = ["SIDECAR_FORMAT", "SIDECAR_VERSION", "TRUST_HINT", "load_model", "load_normalization",
-           "normalization_writers", "sidecar_path"]
+__all__ = ["SAFE_LOADING_FLOORS", "SIDECAR_FORMAT", "SIDECAR_VERSION", "TRUST_HINT", "check_loader_versions",
+           "load_model", "load_normalization", "normalization_writers", "sidecar_path"]
 
 SIDECAR_FORMAT = "coolingtower-vecnormalize"
 SIDECAR_VERSION = 1
@@ -54,6 +59,22 @@ TRUST_HINT = ("unpickling it runs any code the file holds: only for a run from s
 _TRAINING_STATE = frozenset({"_last_obs", "_last_episode_starts", "_last_original_obs", "ep_info_buffer",
                              "ep_success_buffer", "lr_schedule", "exploration_schedule"})
 _ALWAYS_REBUILT = ("policy_class", "observation_space", "action_space")  # in every zip, replaced even if plain
+
+SAFE_LOADING_FLOORS: dict[str, str] = {"stable-baselines3": "2.8", "torch": "2.6"}
+"""The lowest versions with which reading a model zip's weights builds nothing but tensors (pyproject's
+floors): SB3 loads the ``.pth`` entries with ``weights_only=True`` in 2.3.0-2.3.1 and from 2.8.0 on
+(2.3.2-2.7.1 use ``weights_only=False``, SB3's changelog), and torch's ``weights_only`` loader could
+still run code before 2.6 (CVE-2025-32434)."""
+
+
+def check_loader_versions() -> None:
+    """ImportError naming the package, its version and the floor if an installed SB3 or torch is below
+    :data:`SAFE_LOADING_FLOORS`."""
+    for package, floor in SAFE_LOADING_FLOORS.items():
+        installed = importlib.metadata.version(package)
+        if Version(installed) < Version(floor):
+            raise ImportError(f"{package} {installed} is installed; loading an agent run without running code from "
+                              f"it needs {package} >= {floor} (pip install '{package}>={floor}')")
 
 
 def sidecar_path(pickle_path: Path) -> Path:
@@ -91,6 +112,7 @@ def _custom_objects(path: Path, data: Mapping[str, Any], algorithm: type[BaseAlg
                          f"{algorithm.__name__}'s {sorted(algorithm.policy_aliases)}; {TRUST_HINT}")
     objects: dict[str, Any] = dict(zip(_ALWAYS_REBUILT, (algorithm.policy_aliases[policy], observation_space,
                                                        action_space)))
+    objects["env"] = None  # SB3 would make a stored env, and a plain "module:Id" string imports module
     parameters = inspect.signature(algorithm).parameters
     for field, item in data.items():
         # the test SB3's json_to_data applies before it unpickles a field
@@ -123,6 +145,7 @@ def load_model(path: Path, algorithm: type[BaseAlgorithm], *, observation_space:
         observation_space, action_space: the spaces of the env the policy was trained on.
         constructor_kwargs: the arguments the run's config passed to ``algorithm`` (``policy`` included).
     """
+    check_loader_versions()
     raw = path.read_bytes()  # read once: the bytes checked here are the bytes SB3 loads
     objects = _custom_objects(path, _read_data(path, raw), algorithm, observation_space, action_space,
                               constructor_kwargs)

@@ -25,25 +25,30 @@ from coolingtower_env.simulation import Trajectory, simulate  # noqa: E402
 from coolingtower_env.task import OBSERVATION_VERSIONS  # noqa: E402
 from coolingtower_env.weather import Weather, load_weather  # noqa: E402
 
-__all__ = ["PRESETS", "TowerPreset", "Trajectory", "Weather", "get_preset", "info_datetime", "load_weather",
-           "simulate", "CoolingTowerEnv", "CoolingTowerVectorEnv"]
+__all__ = ["PRESETS", "REGISTERED_ENV_IDS", "TowerPreset", "Trajectory", "Weather", "get_preset", "info_datetime",
+           "load_weather", "simulate", "CoolingTowerEnv", "CoolingTowerVectorEnv"]
 __version__ = "0.1.0"
 
 
-def _register() -> None:
+def _register() -> tuple[str, ...]:
+    """Register every id (an id already in Gymnasium's registry is kept) and return them all."""
     truth = ("coolingtower_env.cooling_tower:CoolingTowerEnv", "coolingtower_env.cooling_tower:CoolingTowerVectorEnv")
     # A string entry point: coolingtower_env never imports surrogates (which builds on it).
     surrogate = ("surrogates.surrogate_env:CoolingTowerSurrogateEnv",
                  "surrogates.surrogate_env:CoolingTowerSurrogateVectorEnv")
+    ids = []
     for version in OBSERVATION_VERSIONS:
         observation = {} if version == "v0" else {"observation": version}
         for name, (entry, vector_entry), kwargs in (("CoolingTower", truth, {}),
                                                      ("CoolingTowerDiscrete", truth, {"discrete": True}),
                                                      ("CoolingTowerSurrogate", surrogate, {})):
             env_id = f"{name}-{version}"
+            ids.append(env_id)
             if env_id not in gym.registry:
                 gym.register(env_id, entry_point=entry, vector_entry_point=vector_entry,
                              kwargs={**kwargs, **observation}, disable_env_checker=False)
+    return tuple(ids)
 
 
-_register()
+REGISTERED_ENV_IDS = _register()
+"""Every Gymnasium id this package registers (all envs, all versions): the ids a shared agent run may name."""

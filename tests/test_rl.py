@@ -4,6 +4,7 @@ and loading that runs no code from the run's files."""
 from __future__ import annotations
 
 import base64
+import importlib.metadata
 import io
 import json
 import pickle
@@ -22,12 +23,14 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from packaging.requirements import Requirement
+from packaging.version import Version
 from tqdm import TqdmExperimentalWarning
 
 import agents.rl as rl
 from agents.cli import main
 from agents.evaluation import ENV_VERSIONS, EVALUATION_DAYS, env_id, evaluate_on_days, run_controller
-from agents.run_files import sidecar_path
+from agents.run_files import SAFE_LOADING_FLOORS, sidecar_path
 from helpers import assert_acted_in_range, run_recorded
 
 ENV_ID = "CoolingTower-v0"
@@ -431,6 +434,96 @@ def test_a_pth_entry_holding_more_than_tensors_is_refused(run_copy, tmp_path, en
     with pytest.raises(ValueError, match=re.escape(f"{model}: a .pth entry holds more than tensors")):
         rl.load_agent(model)
     assert not marker.exists()
+    torch.load(io.BytesIO(buffer.getvalue()), weights_only=False)
+    assert marker.exists(), "a loader without weights_only runs it, so the payload of this test is live"
+
+
+def test_loading_refuses_an_sb3_or_torch_below_its_safe_floor(run_copy, tmp_path, monkeypatch):
+    """Checked before the zip is read: the crafted .pth here would otherwise be torch's ValueError."""
+    marker = tmp_path / "ran"
+    buffer = io.BytesIO()
+    torch.save({"weight": _Touch(marker)}, buffer)
+    _rewrite_zip(run_copy / f"{ENV_ID}.zip", **{"policy.pth": buffer.getvalue()})
+    installed = importlib.metadata.version
+    for package, old in (("stable-baselines3", "2.7.1"), ("torch", "2.5.1")):
+        monkeypatch.setattr(importlib.metadata, "version", lambda name: old if name == package else installed(name))
+        floor = SAFE_LOADING_FLOORS[package]
+        with pytest.raises(ImportError, match=re.escape(f"{package} {old} is installed; loading an agent run without "
+                                                        f"running code from it needs {package} >= {floor}")):
+            rl.load_agent(run_copy)
+        monkeypatch.undo()
+    assert not marker.exists()
+
+
+# the first versions that load a zip's weights with weights_only=True (SB3 2.8.0; sb3-contrib and rl_zoo3 2.8.0
+# require it) and whose weights_only loader runs no code (torch 2.6.0, CVE-2025-32434)
+SAFE_VERSIONS = {"stable-baselines3": "2.8.0", "sb3-contrib": "2.8.0", "torch": "2.6.0", "rl-zoo3": "2.8.0"}
+
+
+def test_pyproject_floors_are_the_safe_versions_or_above():
+    import tomllib
+
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+    requirements = [Requirement(line) for line in
+                    project["dependencies"] + [line for extra in project["optional-dependencies"].values()
+                                               for line in extra]]
+    floors = {}
+    for requirement in requirements:
+        name = requirement.name.lower().replace("_", "-")
+        if name in SAFE_VERSIONS:
+            lows = [Version(spec.version) for spec in requirement.specifier if spec.operator in (">=", "==", "~=")]
+            assert lows, f"pyproject.toml: {requirement} has no lower bound"
+            floors[name] = min(lows)
+    assert floors.keys() == SAFE_VERSIONS.keys(), f"pyproject.toml names {sorted(floors)}"
+    for name, safe in SAFE_VERSIONS.items():
+        assert floors[name] >= Version(safe), f"pyproject.toml allows {name} {floors[name]}, below {safe}"
+    for name, floor in SAFE_LOADING_FLOORS.items():  # what load time checks: the same floors
+        assert Version(floor) == floors[name] and Version(floor) >= Version(SAFE_VERSIONS[name]), name
+
+
+@pytest.fixture
+def trace_module(tmp_path, monkeypatch):
+    """(name, marker): an importable module that leaves ``marker`` behind when it is imported."""
+    name, marker = f"trace_{tmp_path.name}", tmp_path / "imported"
+    (tmp_path / f"{name}.py").write_text(f"from pathlib import Path\nPath({str(marker)!r}).touch()\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield name, marker
+    sys.modules.pop(name, None)
+
+
+@pytest.mark.parametrize("env", ["{module}:Evil-v0", "CartPole-v1", 7])
+def test_a_run_whose_args_name_another_env_is_refused(run_copy, trace_module, env):
+    module, marker = trace_module
+    env = env.format(module=module) if isinstance(env, str) else env
+    args_path = run_copy / ENV_ID / "args.yml"
+    args = yaml.safe_load(args_path.read_text())
+    args_path.write_text(yaml.safe_dump({**args, "env": env}))
+    for trust in (False, True):
+        with pytest.raises(ValueError, match=re.escape(f"{args_path}: env {env!r} is not a CoolingTower env id")
+                           + ".*CoolingTowerSurrogate-v1"):
+            rl.load_agent(run_copy, trust_pickle=trust)
+    assert not marker.exists() and module not in sys.modules
+    with pytest.raises(gym.error.Error):
+        gym.make(f"{module}:Evil-v0")
+    assert marker.exists(), "gym.make imports the module of a 'module:Id', so the payload of this test is live"
+
+
+@pytest.mark.parametrize("stored", ["string", "pickle"])
+def test_an_env_stored_in_the_zip_is_never_made(run_copy, tmp_path, truth_env, trace_module, stored):
+    module, marker = trace_module
+    model = run_copy / f"{ENV_ID}.zip"
+    env = f"{module}:Evil-v0" if stored == "string" else _serialized(marker)
+    _rewrite_zip(model, data=json.dumps({**_zip_data(model), "env": env}).encode())
+    controller = rl.load_agent(run_copy)
+    obs, info = truth_env.reset(options={"start": "2017-07-11"})
+    assert controller.act(obs, info).shape == (2,) and controller.model.get_env() is None
+    assert not marker.exists() and module not in sys.modules
+    if stored == "string":  # SB3's own load makes the stored env: gym.make imports the module
+        with pytest.raises(gym.error.Error):
+            rl.load_agent(run_copy, trust_pickle=True)
+    else:
+        rl.load_agent(run_copy, trust_pickle=True)
+    assert marker.exists(), "the opt-in makes or unpickles the stored env, so the payload of this test is live"
 
 
 @pytest.mark.parametrize("edit, message", [
