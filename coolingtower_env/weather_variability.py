@@ -15,7 +15,16 @@ is as physical as any loaded weather.
 
 Each process has stationary standard deviation ``sigma`` and correlation time ``tau_h``; it starts in
 its stationary law and is advanced exactly per hour, x[k+1] = a x[k] + sigma sqrt(1 - a²) N(0, 1) with
-a = exp(-1 h / tau), then interpolated linearly to minutes (:func:`ou_offsets`).
+a = exp(-1 h / tau), then blended to minutes (:func:`ou_offsets`). A plain linear interpolation
+between the hours would shrink the std in between, at mid-hour to sqrt((1 + a) / 2) sigma: 0.83
+sigma for tau = 1 h, 0.99 sigma for 24 h (measured on 100,000-hour paths: 0.826 and 0.990 of the
+hourly std), so the blend is divided by its own std: every minute has std sigma.
+
+Clipping the dew point at the dry bulb dries the air on average: the dew-point depression grows by
+E[max(0, y - d)] for an unperturbed depression d, over the Greensboro year +0.011 K at sigma_y =
+0.5 K, +0.036 K at 1 K and +0.126 K at 2 K (against a mean depression of 6.24 K; 3.1, 5.4 and 9.7 %
+of the minutes are clipped). A draw of the offsets is kept as it is: no offset can keep the air
+unsaturated without this bias.
 """
 
 from __future__ import annotations
@@ -38,8 +47,9 @@ _MINUTE = np.timedelta64(1, "m")
 def ou_offsets(n_minutes: int, sigma: float, tau_h: float, rng: np.random.Generator) -> np.ndarray:
     """One stationary Ornstein-Uhlenbeck path (std ``sigma``, correlation time ``tau_h`` hours) over
     ``n_minutes`` minutes, float64: sampled every 60 minutes from the first (the step of TMY3 and EPW
-    weather) and interpolated linearly in between, as the weather itself is (minute-wise white-noise
-    steps would add a jitter that weather has not). Zeros if ``sigma`` is 0 (drawing nothing)."""
+    weather) and blended linearly in between, as the weather itself is (minute-wise white-noise
+    steps would add a jitter that weather has not), the blend scaled to std ``sigma`` at every minute.
+    Zeros if ``sigma`` is 0 (drawing nothing)."""
     if sigma == 0.0:
         return np.zeros(n_minutes)
     n_hours = -(-n_minutes // 60) + 1
@@ -47,7 +57,11 @@ def ou_offsets(n_minutes: int, sigma: float, tau_h: float, rng: np.random.Genera
     drive = sigma * math.sqrt(1.0 - decay * decay) * rng.standard_normal(n_hours)
     drive[0] *= 1.0 / math.sqrt(1.0 - decay * decay)  # the first sample from the stationary law N(0, sigma²)
     hourly = lfilter([1.0], [1.0, -decay], drive)  # hourly[k] = decay hourly[k-1] + drive[k]
-    return np.interp(np.arange(n_minutes) / 60.0, np.arange(n_hours), hourly)
+    hour, weight = np.divmod(np.arange(n_minutes), 60)
+    weight = weight / 60.0
+    # (1 - w) x_k + w x_k+1 has variance sigma² ((1 - w)² + w² + 2 w (1 - w) decay)
+    spread = np.sqrt((1.0 - weight) ** 2 + weight ** 2 + 2.0 * weight * (1.0 - weight) * decay)
+    return ((1.0 - weight) * hourly[hour] + weight * hourly[hour + 1]) / spread
 
 
 @dataclasses.dataclass(frozen=True)

@@ -20,22 +20,42 @@ def test_ou_offsets_have_the_stationary_spread_and_correlation_time():
     lag = 12 * 60  # one correlation time: correlation e^-1
     assert np.corrcoef(path[:-lag], path[lag:])[0, 1] == pytest.approx(math.exp(-1.0), abs=0.03)
     assert np.array_equal(path, ou_offsets(6_000_000, 2.0, 12.0, np.random.default_rng(0)))
-    kinks = np.abs(np.diff(path[:6000], 2)) > 1e-12  # hourly samples, linear in between: kinks on the hour only
-    assert kinks.any() and np.all(np.flatnonzero(kinks) % 60 == 59)
+    # smooth like the weather: a blend of hourly samples (minute-wise OU steps would have a std of
+    # sigma sqrt(2 / (tau in minutes)) = 0.105 K here)
+    assert np.diff(path).std() < 0.02
+    # the full std between the hourly samples too (tau = 1 h: a plain linear interpolation has 0.83 sigma at mid-hour)
+    by_minute_of_hour = ou_offsets(6_000_000, 2.0, 1.0, np.random.default_rng(3)).reshape(-1, 60)
+    np.testing.assert_allclose(by_minute_of_hour.std(axis=0), 2.0, rtol=0.02)
     rng = np.random.default_rng(1)
     state = rng.bit_generator.state
     assert not ou_offsets(50, 0.0, 12.0, rng).any() and rng.bit_generator.state == state  # draws nothing
 
 
+def test_ou_offsets_start_in_the_stationary_law():
+    """Every path, from its first minute, has the stationary spread (a start at 0 drawn on with the
+    hourly drive would have sigma sqrt(1 - a²) = 0.39 sigma at tau = 12 h)."""
+    rng = np.random.default_rng(5)
+    starts = np.array([ou_offsets(121, 2.0, 12.0, rng)[[0, 30, 60, 120]] for _ in range(4000)])
+    np.testing.assert_allclose(starts.std(axis=0), 2.0, rtol=0.05)
+
+
 def test_a_perturbed_window_stays_physical_and_zero_spread_is_the_weather_itself(weather):
-    window = WeatherVariability(5.0, 5.0, 6.0).perturbed_window(weather, -300, 3000, np.random.default_rng(2))
-    assert len(window) == 3000 and window.time[0] == weather.time[-300]
+    """Dry bulb by x (sigma 4 K), dew point by x + y (y: sigma 1 K): unequal sigmas, so that swapping
+    them, or a dew point that does not move with the dry bulb, shows."""
+    n_minutes = 30_000
+    window = WeatherVariability(4.0, 1.0, 6.0).perturbed_window(weather, -300, n_minutes, np.random.default_rng(2))
+    assert len(window) == n_minutes and window.time[0] == weather.time[-300]
     assert np.all(window.dew_point_c <= window.dry_bulb_c) and np.all(window.rel_humidity <= 1.0)
     assert np.all(window.rel_humidity > 0.0)
-    index = np.arange(-300, 2700) % len(weather)
+    index = (np.arange(n_minutes) - 300) % len(weather)
     offset = window.dry_bulb_c - weather.dry_bulb_c[index]
-    assert 1.0 < offset.std() < 10.0 and np.abs(np.diff(offset)).max() < 0.2  # K per minute: no jitter
-    same = WeatherVariability(0.0, 0.0).perturbed_window(weather, -300, 3000, np.random.default_rng(2))
+    assert 3.0 < offset.std() < 5.0 and np.abs(np.diff(offset)).max() < 0.2  # K per minute: no jitter
+    dew_offset = window.dew_point_c - weather.dew_point_c[index]
+    free = window.dew_point_c < window.dry_bulb_c  # not clipped at the dry bulb
+    own = dew_offset[free] - offset[free]
+    assert free.mean() > 0.8 and own.std() < 1.2 and offset.std() > 3.0 * own.std()
+    assert np.corrcoef(offset[free], dew_offset[free])[0, 1] > 0.95  # the dew point moves with the dry bulb
+    same = WeatherVariability(0.0, 0.0).perturbed_window(weather, -300, n_minutes, np.random.default_rng(2))
     for name in ("dry_bulb_c", "dew_point_c", "hum_ratio", "rel_humidity", "wet_bulb_c", "pressure_pa"):
         np.testing.assert_allclose(getattr(same, name), getattr(weather, name)[index], rtol=1e-12, atol=1e-12,
                                    err_msg=name)
@@ -72,8 +92,13 @@ def test_each_episode_draws_its_own_seeded_weather_and_the_plant_sees_it(env_id)
     assert first[7:12].tolist() == base[7:12].tolist() and first[16:].tolist() == base[16:].tolist()
     assert first[4] != base[4]
     perturbed_run = [env.step([150.0, 150.0])[1] for _ in range(8)]
-    plain_run = [plain.step([150.0, 150.0])[1] for _ in range(8)]
-    assert perturbed_run != plain_run  # the plant ran in the perturbed weather
+    # the plant ran in the perturbed weather: from the same T_b, the basin moves otherwise than in the year's
+    same_start = {**options, "basin_temp_c": float(base[4])}
+    env.reset(seed=1, options=same_start)
+    plain.reset(options=same_start)
+    basin_perturbed = [env.step([150.0, 150.0])[0][4] for _ in range(8)]
+    basin_plain = [plain.step([150.0, 150.0])[0][4] for _ in range(8)]
+    assert np.abs(np.subtract(basin_perturbed, basin_plain)).min() > 1e-3, (basin_perturbed, basin_plain)
     again, _ = env.reset(seed=1, options=options)
     assert np.array_equal(again, first) and [env.step([150.0, 150.0])[1] for _ in range(8)] == perturbed_run
     other, _ = env.reset(seed=2, options=options)
