@@ -63,15 +63,24 @@ def test_outputs_and_gradients_equal_the_autograd_reference(kind, free_run, acti
         torch.testing.assert_close(fused[2][name], grad, rtol=0, atol=2e-5 * scale, msg=name)
 
 
-def test_free_run_feeds_back_its_predictions():
-    """Teacher forcing and free run differ after the first predicted minute, and only there."""
+@pytest.mark.parametrize("engine", ("autograd", *FAST_ENGINES))
+def test_free_run_feeds_back_its_predictions(engine):
+    """A free run is teacher forcing on its own predictions: given the free run's T_b as the measured one
+    after the warm-up, teacher forcing gives the free run's outputs. It differs from teacher forcing on
+    the measured T_b after the first predicted minute, and only there."""
     model = make_model("PhyLSTM_WF", "weather", NORMALIZATION, "paper", seed=3)
     features, measured = _random_windows(torch.Generator().manual_seed(1), batch=4, minutes=30)
+    warmup = 10
     with torch.no_grad():
-        forced, _ = model.unroll(features, measured, 10)
-        free, previous = model.unroll(features, measured, 10, free_run=True)
+        # a strong weight on the fed-back T_b, so that what is fed back shows in the outputs (at the random
+        # initial weight a measured T_b fed instead of the prediction moves them by only ~1e-5 K)
+        model.weight_in1[model.n_features:] *= 30.0
+        forced, _ = model.unroll(features, measured, warmup, engine=engine)
+        free, previous = model.unroll(features, measured, warmup, free_run=True, engine=engine)
+        replayed, _ = model.unroll(features, torch.cat([measured[:, :warmup], free], dim=1), warmup, engine=engine)
+    torch.testing.assert_close(replayed, free, rtol=0, atol=1e-5)
     assert torch.equal(forced[:, 0], free[:, 0])
-    assert torch.equal(previous[:, 1:], free[:, :-1])  # the model's own prediction fed back
+    assert torch.equal(previous[:, 0], measured[:, warmup - 1]) and torch.equal(previous[:, 1:], free[:, :-1])
     assert float((forced[:, 5:] - free[:, 5:]).abs().max()) > 1e-4
 
 
