@@ -12,9 +12,11 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import torch
 
 from coolingtower_env.datagen import load_dataset, save_dataset
-from surrogates.study import (FULL_CONFIG, MODELS, QUICK_CONFIG, StudyJob, combine_studies, job_path, lbfgs_ladder,
+from surrogates.study import (FULL_CONFIG, MODELS, QUICK_CONFIG, StudyJob, combine_studies, compute_job, job_path,
+                              lbfgs_ladder,
                               run_job, run_study, study_days, study_jobs)
 
 DAY = 1440
@@ -116,7 +118,8 @@ def test_job_json_records_timings_and_losses(quick_study):
 
 def test_every_job_reports_the_halves_of_its_lbfgs_budget(quick_study):
     """results_by_budget.csv: the validation errors after 1, 2, 5 and 10 L-BFGS evaluations of each
-    trained job (weights kept during its one run); the full budget's rows are results.csv's."""
+    trained job (weights kept during its one run); the full budget's rows are results.csv's, and the
+    first budget's are those of a job trained with that budget alone."""
     assert lbfgs_ladder(1000) == (125, 250, 500) == FULL_CONFIG.lbfgs_snapshot_evaluations
     assert lbfgs_ladder(4000) == (500, 1000, 2000) and lbfgs_ladder(1) == () and lbfgs_ladder(0) == ()
     out, table = quick_study
@@ -132,6 +135,16 @@ def test_every_job_reports_the_halves_of_its_lbfgs_budget(quick_study):
     # the budgets give different models: the errors move along the ladder
     spread = ladder.groupby(["model", "fold", "horizon_min"])["mae_k"].agg(lambda mae: mae.max() - mae.min())
     assert (spread > 0).mean() > 0.5
+    # a ladder row is what that budget alone gives: the first budget (before any resumed chunk) retrained alone
+    one_evaluation = dataclasses.replace(QUICK_CONFIG, lbfgs_max_evaluations=1, lbfgs_snapshot_evaluations=())
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the study's workers train
+    try:
+        alone = compute_job(StudyJob("lstm", 1, 0), load_dataset(out / "data.parquet"), one_evaluation)
+    finally:
+        torch.set_num_threads(threads)
+    rung = ladder.query("model == 'lstm' and fold == 0 and lbfgs_evaluations == 1").set_index("horizon_min")["mae_k"]
+    assert rung.to_dict() == pytest.approx({int(horizon): mae for horizon, mae in alone["mae_k"].items()}, rel=1e-9)
 
 
 def test_second_run_recomputes_nothing(quick_study):
@@ -266,27 +279,29 @@ def test_the_budget_check_counts_the_jobs_whose_lbfgs_stopped_on_its_tolerances(
 
 def test_the_report_checks_each_doubling_of_the_lbfgs_budget(quick_study, tmp_path):
     """The budget-check section reads every verdict at each budget of results_by_budget.csv and flags
-    those that change on the last doubling; here PhyLSTM_WF is made the worst model at 5 evaluations."""
+    those that change on the last doubling; here PhyLSTM_WF is made the best model at 5 evaluations
+    and the worst at the full 10 in that file (not in results.csv), so each verdict is known beforehand."""
     from surrogates.study.report import write_report
 
     out, _ = quick_study
     copy = tmp_path / "study"
     shutil.copytree(out, copy)
     ladder = pd.read_csv(copy / "results_by_budget.csv")
-    at_five = (ladder["model"] == "phylstm_wf") & (ladder["lbfgs_evaluations"] == 5)
-    ladder.loc[at_five, "mae_k"] = 99.0
+    phylstm_wf = ladder["model"] == "phylstm_wf"
+    ladder.loc[phylstm_wf & (ladder["lbfgs_evaluations"] == 5), "mae_k"] = 1e-4
+    ladder.loc[phylstm_wf & (ladder["lbfgs_evaluations"] == 10), "mae_k"] = 99.0
     ladder.to_csv(copy / "results_by_budget.csv", index=False)
     report = write_report(copy).read_text()
     section = report.split("## Budget check")[1].split("\n## ")[0]
     claims = section.split("### Claims")[1].split("###")[0]
     assert "| claim (paper) | L-BFGS 1 | L-BFGS 2 | L-BFGS 5 | L-BFGS 10 | changes from 5 to 10 |" in claims
     lowest = [line for line in claims.splitlines() if "lowest error of the 5 models, 1 h" in line]
-    full_verdict = "yes" if "| 1 h | 1 |" in report else "**no**"  # PhyLSTM_WF's rank at the full budget
-    assert lowest[0].endswith(f"| **no** | {full_verdict} | {'**yes**' if full_verdict == 'yes' else 'no'} |")
+    assert lowest[0].endswith("| yes | **no** | **yes** |"), lowest
     rankings = section.split("### Rankings")[1].split("###")[0]
-    one_hour = [line for line in rankings.splitlines() if line.startswith("| 1-month | 1 h |")][0]
+    one_hour = [line for line in rankings.splitlines() if line.startswith("| 1-month | 1 h |")][0].split(" | ")
+    assert one_hour[4].startswith("phylstm_wf <") and one_hour[5].endswith("< phylstm_wf"), one_hour
     # with 2 folds no pair of models is separated (the smallest one-sided p is 1/4)
-    assert one_hour.split(" | ")[4].endswith("< phylstm_wf") and one_hour.endswith("| **yes** | none |")
+    assert one_hour[-2:] == ["**yes**", "none |"]
     flagged_claims = claims.count("| **yes** |")
     flagged_rankings = rankings.count("| **yes** |")
     assert f"5 -> 10: {flagged_claims} of 7 claims, {flagged_rankings} of 3 rankings (0 with a swap" in section
