@@ -15,6 +15,8 @@ from agents import benchmark_stats as stats
 from agents.baselines import control_spec, to_env_action
 from agents.benchmark import BASELINE_CONTROLLERS, RESULT_COLUMNS, QUICK_CONFIG
 from agents.cli import main
+from agents.evaluation import env_id, evaluate_on_days
+from agents.rl import load_agent
 
 
 @pytest.fixture(scope="module")
@@ -55,12 +57,20 @@ def test_quick_benchmark_writes_consistent_results_and_report(quick_benchmark):
     np.testing.assert_allclose(merged["iqm"], merged["score"], rtol=1e-12)
     np.testing.assert_allclose(merged["ci_low"], merged["score"], rtol=1e-12)
     np.testing.assert_allclose(merged["ci_high"], merged["score"], rtol=1e-12)
-    # learning curve: the checkpoint and the final model of each run on the days
-    curves = pd.read_csv(quick_benchmark / "curves.csv")
+    # learning curve: each saved model of each run (the checkpoint, the final one) rerun here on the days
+    curves = pd.read_csv(quick_benchmark / "curves.csv", dtype={"train_env": "string"})
     assert set(curves.groupby(["controller", "train_env"])["steps"].nunique()) == {QUICK_CONFIG.curve_points}
-    final = curves[curves["steps"] == curves.groupby("controller")["steps"].transform("max")]
-    on_days = results[(results["climate"] == "greensboro") & results["controller"].isin(["ppo", "dqn"])]
-    assert np.isclose(final["reward_sum"].sum(), on_days["reward_sum"].sum(), rtol=1e-12)
+    env = gym.make(env_id("truth", QUICK_CONFIG.env_version))
+    for (controller, train_env), rows in curves.groupby(["controller", "train_env"]):
+        run_dir = next((quick_benchmark / "runs" / f"{controller}_{train_env}_seed0").glob(f"logs/{controller}/*_1"))
+        final = rows["steps"].max()
+        for steps, points in rows.groupby("steps"):
+            model = run_dir if steps == final else run_dir / f"rl_model_{steps}_steps.zip"
+            per_day, _ = evaluate_on_days(env, load_agent(model), QUICK_CONFIG.days)
+            assert points["reward_sum"].tolist() == [day["reward_sum"] for day in per_day], (controller, train_env, steps)
+        scored = results.query("controller == @controller and train_env == @train_env and climate == 'greensboro'")
+        assert scored["reward_sum"].tolist() == rows.loc[rows["steps"] == final, "reward_sum"].tolist()
+    assert curves.groupby(["controller", "train_env"])["reward_sum"].nunique().min() > 1, "the checkpoints act otherwise"
 
     report = (quick_benchmark / "report.md").read_text(encoding="utf-8")
     for name in ("iqm.png", "performance_profile.png", "learning_curves.png"):
