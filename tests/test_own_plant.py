@@ -20,6 +20,7 @@ import pytest
 import surrogates.workflows as workflows
 from agents.cli import main
 from coolingtower_env import load_weather
+from surrogates import load
 
 SAND_POINT = Path(pvlib.__file__).parent / "data" / "703165TY.csv"
 TINY_TRAINING = ["--months", "0.05", "--validate-days", "0.25", "--adam-iterations", "5", "--lbfgs-evaluations", "3",
@@ -53,10 +54,17 @@ def test_measured_csv_to_a_surrogate_env_in_its_climate(plant_csv, tmp_path, cap
     names = env.unwrapped.observation_names
     assert obs[names.index("dry_bulb_c")] == np.float32(sand_point.dry_bulb_c[sand_point.index_of("2017-02-02")])
     assert obs[names.index("dry_bulb_c")] != np.float32(load_weather().dry_bulb_c[sand_point.index_of("2017-02-02")])
+    basin_c = []
     for _ in range(4):
-        obs, reward, _, _, info = env.step(np.array([120.0, 80.0], dtype=np.float32))
+        obs, reward, _, _, step_info = env.step(np.array([120.0, 80.0], dtype=np.float32))
         assert np.all(np.isfinite(obs)) and np.isfinite(reward)
-    assert info["basin_temp_c"] != truth_obs[names.index("basin_temp_c")], "the model moves the basin"
+        basin_c.append(step_info["basin_temp_c"])
+    # the basin is the trained model's own free run in Sand Point, from the documented steady history
+    model = load(out / "model.safetensors")
+    fans = np.tile([120.0, 80.0], (4 * 15, 1))
+    predicted = model.rollout(fans, sand_point, info["start_minute"], len(fans), np.full(60, info["basin_temp_c"]),
+                              history_fan_power_kw=np.full((60, 2), 125.0))
+    np.testing.assert_allclose(basin_c, predicted[14::15], rtol=1e-13, atol=0.0)
 
 
 def _edited(source: Path, target: Path, edit) -> Path:

@@ -19,6 +19,7 @@ import coolingtower_env  # noqa: F401  (registers the env ids)
 from agents.baselines import ConstantPower
 from agents.evaluation import EVALUATION_DAYS, run_controller
 from agents.kpi import kpis
+from agents.rl import load_agent
 
 ROOT = Path(__file__).parents[1]
 TASK_CHECK_CSV = ROOT / "docs" / "agents" / "task_check" / "task_check.csv"
@@ -95,6 +96,14 @@ def test_compare_agents_trains_both_agents_and_evaluates_them_on_the_truth(tmp_p
     assert set(frame["day"]) == {EVALUATION_DAYS[0]}
     assert frame["controller"].tolist() == ["ppo-truth-seed0", "ppo-surrogate-seed0", "constant-0.1", "constant-0.2",
                                             "constant-0.3", "constant-0.5", "thermostat", "wet-bulb-approach", "mpc"]
+    # each agent's row is that run's agent on the truth, rerun here
+    truth = gym.make("CoolingTower-v0")
+    rewards = frame.set_index("controller")["reward_sum"]
+    for name, run in (("ppo-truth-seed0", "CoolingTower-v0_1"), ("ppo-surrogate-seed0", "CoolingTowerSurrogate-v0_1")):
+        agent = load_agent(runs / "logs" / "ppo" / run)
+        expected = kpis(run_controller(truth, agent, start=EVALUATION_DAYS[0], days=1))["reward_sum"]
+        assert rewards[name] == pytest.approx(expected, rel=1e-12), name
+    assert rewards["ppo-truth-seed0"] != rewards["ppo-surrogate-seed0"]
     committed = pd.read_csv(TASK_CHECK_CSV).set_index(["controller", "day"])
     mpc = frame.set_index(["controller", "day"]).loc[("mpc", EVALUATION_DAYS[0])]
     assert mpc["reward_sum"] == committed.loc[("mpc", EVALUATION_DAYS[0]), "reward_sum"]
