@@ -322,7 +322,8 @@ def _fan_power_description(task: Any) -> dict[str, Any]:
 
 def _model_kwargs(config: Mapping[str, Any], n_actions: int) -> dict[str, Any]:
     """SB3 constructor arguments of an rl-zoo3-style config (its ``noise_type`` becomes ``action_noise``)."""
-    kwargs = {key: value for key, value in config.items() if key not in _RUN_KEYS}
+    # a copy: SB3 edits policy_kwargs in place (SAC adds use_sde), which would then show in config.yml
+    kwargs = copy.deepcopy({key: value for key, value in config.items() if key not in _RUN_KEYS})
     noise_type = config.get("noise_type")
     if noise_type is not None:
         if noise_type != "normal":

@@ -260,18 +260,26 @@ def test_rl_zoo3_trains_with_the_shipped_config_and_the_run_loads(tmp_path, trut
     assert_acted_in_range(truth_env, log, actions, "rl_zoo3")
 
 
-def test_zoo_hyperparams_are_the_train_agent_defaults():
-    for algo in rl.ALGOS:
-        configs = rl.zoo_hyperparams(algo)
-        assert set(configs) == {env_id(env, version) for env in rl.ENV_IDS for version in ENV_VERSIONS}
-        config = configs[ENV_ID]
-        assert {key: config[key] for key in rl.DEFAULT_HYPERPARAMS[algo]} == rl.DEFAULT_HYPERPARAMS[algo]
-        rescale = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
-        if algo in rl.DISCRETE_ALGOS:  # the flat Discrete fan levels, nothing to rescale
-            assert config["env_wrapper"] == [] and config["env_kwargs"]["discrete"] == "flat"
-        else:
-            assert config["env_wrapper"] == [rescale] and "discrete" not in config["env_kwargs"]
-        assert config["normalize"]["norm_obs"]
+@pytest.mark.parametrize("algo", list(rl.ALGOS))
+def test_zoo_hyperparams_are_what_train_agent_trains_with(tmp_path, algo):
+    """The shipped rl-zoo3 config equals the config.yml of a train-agent run with the defaults (one step of it),
+    but for the budget and the number of envs; rl-zoo3 gives VecNormalize the config's gamma itself."""
+    configs = rl.zoo_hyperparams(algo)
+    assert set(configs) == {env_id(env, version) for env in rl.ENV_IDS for version in ENV_VERSIONS}
+    zoo = yaml.safe_load(yaml.safe_dump(configs[ENV_ID]))
+    zoo["normalize"] = {**zoo["normalize"], "gamma": zoo["gamma"]}
+    run = rl.train_agent(out=tmp_path, algo=algo, timesteps=1, n_envs=2 if algo == "ppo" else 1, eval_freq=0,
+                         checkpoint_freq=0, progress_bar=False, verbose=0)
+    trained = yaml.safe_load((run / ENV_ID / "config.yml").read_text())
+    budget = ("n_timesteps", "n_envs")
+    assert {key: value for key, value in zoo.items() if key not in budget} == \
+        {key: value for key, value in trained.items() if key not in budget}
+    assert zoo["env_kwargs"]["exclude_dates"] == list(EVALUATION_DAYS)
+    rescale = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
+    if algo in rl.DISCRETE_ALGOS:  # the flat Discrete fan levels, nothing to rescale
+        assert zoo["env_wrapper"] == [] and zoo["env_kwargs"]["discrete"] == "flat"
+    else:
+        assert zoo["env_wrapper"] == [rescale] and "discrete" not in zoo["env_kwargs"]
 
 
 def test_rl_zoo3_enjoy_replays_a_train_agent_run(ppo_run):
