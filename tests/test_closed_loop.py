@@ -96,10 +96,10 @@ def test_rankings_and_kendall_tau(report):
         assert totals[f"rank_{side}_cost_eur"].tolist() == by_cost.tolist()
         assert totals.loc["mpc", f"rank_{side}_reward_sum"] <= 2, "the MPC is (near) the best by reward"
     for kpi in ("reward_sum", "cost_eur"):
-        tau = summary["kendall_tau"][kpi]["tau"]
-        assert -1.0 <= tau <= 1.0
-        assert tau == pytest.approx(kendalltau(totals[f"rank_truth_{kpi}"], totals[f"rank_surrogate_{kpi}"]).statistic,
-                                    abs=1e-12)
+        tau, p_value = summary["kendall_tau"][kpi]["tau"], summary["kendall_tau"][kpi]["p_value"]
+        expected = kendalltau(totals[f"rank_truth_{kpi}"], totals[f"rank_surrogate_{kpi}"])  # two-sided
+        assert tau == pytest.approx(expected.statistic, abs=1e-12)
+        assert p_value == pytest.approx(expected.pvalue, abs=1e-12)
         # tau depends on the order only: the same from the totals themselves
         assert tau == pytest.approx(kendalltau(totals[f"truth_{kpi}"], totals[f"surrogate_{kpi}"]).statistic, abs=1e-12)
 

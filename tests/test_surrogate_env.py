@@ -162,7 +162,8 @@ def test_actions_outside_the_training_range_are_flagged(tmp_path):
     vector.reset(seed=0)
     infos = vector.step(np.array([[150.0, 150.0], [0.0, 150.0]], dtype=np.float32))[4]
     assert infos["outside_training_range"].tolist() == [False, True]
-    assert infos["_outside_training_range_fans"].tolist() == [True, True]
+    assert infos["outside_training_range_fans"].tolist() == [False, True]
+    assert infos["_outside_training_range_fans"].tolist() == [True, True]  # Gymnasium's presence mask: both have the key
 
 
 @pytest.mark.parametrize("name, attribute", [("dry_bulb", "dry_bulb_c"), ("hum_ratio", "hum_ratio"),
