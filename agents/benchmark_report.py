@@ -33,8 +33,14 @@ _COLORS = {"truth": "tab:blue", "surrogate": "tab:orange"}
 
 
 def _number(value: float | str) -> str:
+    """Three decimals below 1000 in magnitude (scores of -14.121 keep theirs), whole numbers from there."""
     if isinstance(value, str):
         return value
+    return f"{value:,.3f}" if abs(value) < 1000 else f"{value:,.0f}"
+
+
+def _seconds(value: float) -> str:
+    """Wall seconds: whole seconds from 10 s on (timings here vary by more than that)."""
     return f"{value:,.3f}" if abs(value) < 10 else f"{value:,.0f}"
 
 
@@ -210,7 +216,7 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
               _whole_run(out) +
               f"Total over the runs: {walls['wall_s'].sum():,.0f} s of job time "
               f"(training {walls['train_s'].sum():,.0f} s); per run:", "",
-              markdown_table(walls.set_index("run"), "run", _number), "",
+              markdown_table(walls.set_index("run"), "run", _seconds), "",
               "## Figures", "", "![IQM](iqm.png)", "", "![performance profiles](performance_profile.png)", "",
               "![learning curves](learning_curves.png)", ""]
     path = out / "report.md"

@@ -170,3 +170,11 @@ def test_target_check_names_the_best_surrogate_run_and_the_transfer():
     assert check["transfer_holds"].tolist() == [True, False]  # td3: 0.35 outside [0.10, 0.30]
     almost = aggregates.assign(iqm=aggregates["iqm"].where(aggregates["controller"] != "ppo", 0.49))
     assert not stats.target_check(almost)["meets_target"].any()
+
+
+def test_report_numbers_keep_three_decimals_below_1000():
+    from agents.benchmark_report import _number, _seconds
+
+    values = (-14.121, 0.2394, -999.4444, 327.25, -55_385.4, 1_334.2, "n/a")
+    assert [_number(value) for value in values] == ["-14.121", "0.239", "-999.444", "327.250", "-55,385", "1,334", "n/a"]
+    assert [_seconds(value) for value in (6.1523, 327.377, 1_334.2)] == ["6.152", "327", "1,334"]
