@@ -23,8 +23,8 @@ hourly std), so the blend is divided by its own std: every minute has std sigma.
 Clipping the dew point at the dry bulb dries the air on average: the dew-point depression grows by
 E[max(0, y - d)] for an unperturbed depression d, over the Greensboro year +0.011 K at sigma_y =
 0.5 K, +0.036 K at 1 K and +0.126 K at 2 K (against a mean depression of 6.24 K; 3.1, 5.4 and 9.7 %
-of the minutes are clipped). A draw of the offsets is kept as it is: no offset can keep the air
-unsaturated without this bias.
+of the minutes are clipped). It is documented, not corrected: a bound that keeps the dew point at
+or below the dry bulb shifts the mean of any symmetric offset that reaches it.
 """
 
 from __future__ import annotations
