@@ -16,6 +16,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from agents.run_files import UnsafeLoaderVersionError
+
 
 def _simulate(args: argparse.Namespace) -> int:
     from coolingtower_env.datagen import generate_dataset, save_dataset
@@ -591,7 +593,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             # Gymnasium's "a newer version exists" is noise
             warnings.filterwarnings("ignore", message=r".*CoolingTower\w*-v\d+ is out of date")
             return args.handler(args)
-    except (ValueError, TypeError, FileNotFoundError) as error:
+    except (ValueError, TypeError, FileNotFoundError, UnsafeLoaderVersionError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
 

@@ -67,13 +67,17 @@ floors): SB3 loads the ``.pth`` entries with ``weights_only=True`` in 2.3.0-2.3.
 still run code before 2.6 (CVE-2025-32434)."""
 
 
+class UnsafeLoaderVersionError(ImportError):
+    """An installed SB3 or torch is below :data:`SAFE_LOADING_FLOORS`: a run's files are not read."""
+
+
 def check_loader_versions() -> None:
-    """ImportError naming the package, its version and the floor if an installed SB3 or torch is below
-    :data:`SAFE_LOADING_FLOORS`."""
+    """UnsafeLoaderVersionError naming the package, its version and the floor if an installed SB3 or torch
+    is below :data:`SAFE_LOADING_FLOORS`."""
     for package, floor in SAFE_LOADING_FLOORS.items():
         installed = importlib.metadata.version(package)
         if Version(installed) < Version(floor):
-            raise ImportError(f"{package} {installed} is installed; loading an agent run without running code from "
+            raise UnsafeLoaderVersionError(f"{package} {installed} is installed; loading an agent run without running code from "
                               f"it needs {package} >= {floor} (pip install '{package}>={floor}')")
 
 

@@ -12,7 +12,9 @@ the checkpoint repeated: the cost does not depend on the weights) next to the tr
 simulate a year of minutes, the time to generate and write a year's dataset, and CartPole-v1
 (single and its 64-env vector env) as the reference, with ratios and the targets of the truth-env
 issue. The surrogate rows are ratios to the truth's single env or 1024-env vector env, with the
-targets of issue 28 (:data:`SURROGATE_RATIO_TARGETS`). The env runs take turns, best of the
+targets of issue 28 (:data:`SURROGATE_RATIO_TARGETS`). The truth's single and 1024-env rates are measured
+again with a moving load (the chiller profile scaled to 33 MW, ``process_heat=`` an array), as ratios to
+the constant load (issue 23's target: within 10 %). The env runs take turns, best of the
 repetitions each, so that a change of the machine's load hits truth and surrogate alike. Numba
 compilation is excluded (everything is warmed up first).
 
@@ -60,6 +62,8 @@ import torch  # noqa: E402  (after coolingtower_env: spinning OpenMP threads slo
 from coolingtower_env import load_weather, simulate
 from coolingtower_env.datagen import generate_dataset, save_dataset
 from coolingtower_env.files import atomic_write_text
+from coolingtower_env.loads import load_profile
+from coolingtower_env.presets import PRESETS
 from coolingtower_env.synthetic_plant import DEFAULT_DAYS
 from surrogates.surrogate_env import bundled_checkpoint_path
 
@@ -76,6 +80,9 @@ SURROGATE_RATIO_TARGETS = {"surrogate_single_steps_per_s": ("single_env_steps_pe
                            "surrogate_vector_1024_env_steps_per_s": ("vector_1024_env_steps_per_s", 1.0),
                            "surrogate_ensemble_vector_1024_env_steps_per_s": ("vector_1024_env_steps_per_s", 0.5)}
 """Surrogate rate -> (the truth's rate it is compared with, the least ratio): issue 28's targets."""
+MOVING_LOAD_RATIO_TARGETS = {"moving_load_single_steps_per_s": ("single_env_steps_per_s", 0.9),
+                             "moving_load_vector_1024_env_steps_per_s": ("vector_1024_env_steps_per_s", 0.9)}
+"""Rate with the chiller load profile -> (the same env's constant-load rate, the least ratio): issue 23."""
 
 
 def interleaved_best_rates(runs: dict[str, Callable[[], tuple[int, float]]], repeats: int) -> dict[str, float]:
@@ -358,12 +365,17 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
     steps = 5_000 if args.quick else 20_000
 
     vector_steps = 10 if args.quick else 25
+    moving_load = {"process_heat": load_profile(load_weather().time, "chiller",
+                                                scale_w=PRESETS["paper"].process_heat_w, rng=0)}
     results = interleaved_best_rates({
         "single_env_steps_per_s": single_env_run("CoolingTower-v0", steps),
         "cartpole_single_steps_per_s": single_env_run("CartPole-v1", steps),
         "vector_1024_env_steps_per_s": vector_env_run("CoolingTower-v0", 1024, 2 * vector_steps, **SAME_STEP),
         "vector_4096_env_steps_per_s": vector_env_run("CoolingTower-v0", 4096, vector_steps, **SAME_STEP),
         "cartpole_vector_64_env_steps_per_s": vector_env_run("CartPole-v1", 64, steps // 10),
+        "moving_load_single_steps_per_s": single_env_run("CoolingTower-v0", steps, **moving_load),
+        "moving_load_vector_1024_env_steps_per_s": vector_env_run("CoolingTower-v0", 1024, 2 * vector_steps,
+                                                                  **moving_load, **SAME_STEP),
         "surrogate_single_steps_per_s": single_env_run("CoolingTowerSurrogate-v0", steps // 4, **surrogate),
         "surrogate_vector_1024_env_steps_per_s": vector_env_run("CoolingTowerSurrogate-v0", 1024, vector_steps,
                                                                 **surrogate, **SAME_STEP),
@@ -374,6 +386,8 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
     results["dataset_year_s"] = dataset_year_seconds(repeats)
     for key, (truth_key, _) in SURROGATE_RATIO_TARGETS.items():
         results[f"{key}_vs_truth"] = results[key] / results[truth_key]
+    for key, (constant_key, _) in MOVING_LOAD_RATIO_TARGETS.items():
+        results[f"{key}_vs_constant"] = results[key] / results[constant_key]
     day_rates = autoreset_day_rates(4096, days=repeats)
     results["vector_4096_day_same_step_env_steps_per_s"] = day_rates[AutoresetMode.SAME_STEP]
     results["vector_4096_day_next_step_env_steps_per_s"] = day_rates[AutoresetMode.NEXT_STEP]
@@ -395,6 +409,9 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
          "vector_1024_env_steps_per_s"),
         (f"Surrogate vector 1024, {args.ensemble_size}-member ensemble",
          "surrogate_ensemble_vector_1024_env_steps_per_s", "vector_1024_env_steps_per_s"),
+        ("CoolingTower-v0 single, moving load [steps/s]", "moving_load_single_steps_per_s", "single_env_steps_per_s"),
+        ("CoolingTower vector 1024, moving load", "moving_load_vector_1024_env_steps_per_s",
+         "vector_1024_env_steps_per_s"),
         ("CoolingTower vector 4096, a day, SAME_STEP", "vector_4096_day_same_step_env_steps_per_s", None),
         ("CoolingTower vector 4096, a day, NEXT_STEP", "vector_4096_day_next_step_env_steps_per_s",
          "vector_4096_day_same_step_env_steps_per_s"),
@@ -405,7 +422,8 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
     for label, key, reference in rows:
         ratio = f"{results[key] / results[reference]:.3f}x" if reference else ""
         target = f">= {TARGETS[key]:,}" if key in TARGETS else ""
-        target = f">= {SURROGATE_RATIO_TARGETS[key][1]:.1f}x" if key in SURROGATE_RATIO_TARGETS else target
+        least = {**SURROGATE_RATIO_TARGETS, **MOVING_LOAD_RATIO_TARGETS}.get(key, (None, None))[1]
+        target = f">= {least:.1f}x" if least is not None else target
         print(f"{label:44s} {results[key]:14,.0f} {ratio:>12s} {target:>10s}")
     print(f"{'year of minutes, one tower (simulate) [s]':44s} {results['year_simulation_s']:14.3f} "
           f"{'':>12s} {'<= 2.0':>10s}")
@@ -421,11 +439,14 @@ def env_rates(args: argparse.Namespace) -> dict[str, float]:
     print(f"{'NEXT_STEP / SAME_STEP rate, 4096 envs, a day':44s} {results['next_step_vs_same_step_4096']:14.3f} "
           f"{'':>12s} {'>= 0.95':>10s}")
     print("references: CoolingTower rows vs CartPole-v1 (single) or its 64-env vector env; surrogate rows vs "
-          "the truth's single or 1024-env vector env (its targets: issue 28); NEXT_STEP vs SAME_STEP")
+          "the truth's single or 1024-env vector env (its targets: issue 28); moving-load rows vs the same env "
+          "with the constant load (issue 23); NEXT_STEP vs SAME_STEP")
     met = {key: (results[key] <= target if key in LOWER_IS_BETTER else results[key] >= target)
            for key, target in TARGETS.items()}
     met.update({f"{key}_vs_truth": results[f"{key}_vs_truth"] >= least
                 for key, (_, least) in SURROGATE_RATIO_TARGETS.items()})
+    met.update({f"{key}_vs_constant": results[f"{key}_vs_constant"] >= least
+                for key, (_, least) in MOVING_LOAD_RATIO_TARGETS.items()})
     print("targets met: " + ", ".join(f"{key}={'yes' if ok else 'NO'}" for key, ok in met.items()))
     return results
 

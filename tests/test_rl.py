@@ -446,7 +446,7 @@ def test_a_pth_entry_holding_more_than_tensors_is_refused(run_copy, tmp_path, en
     assert marker.exists(), "a loader without weights_only runs it, so the payload of this test is live"
 
 
-def test_loading_refuses_an_sb3_or_torch_below_its_safe_floor(run_copy, tmp_path, monkeypatch):
+def test_loading_refuses_an_sb3_or_torch_below_its_safe_floor(run_copy, tmp_path, monkeypatch, capsys):
     """Checked before the zip is read: the crafted .pth here would otherwise be torch's ValueError."""
     marker = tmp_path / "ran"
     buffer = io.BytesIO()
@@ -459,6 +459,10 @@ def test_loading_refuses_an_sb3_or_torch_below_its_safe_floor(run_copy, tmp_path
         with pytest.raises(ImportError, match=re.escape(f"{package} {old} is installed; loading an agent run without "
                                                         f"running code from it needs {package} >= {floor}")):
             rl.load_agent(run_copy)
+        out = tmp_path / f"eval_{package}"
+        assert main(["evaluate", "--agent", str(run_copy), "--days", "1", "--out", str(out)]) == 2
+        assert f"error: {package} {old} is installed" in capsys.readouterr().err  # a message, not a traceback
+        assert not out.exists()
         monkeypatch.undo()
     assert not marker.exists()
 

@@ -42,7 +42,8 @@ def test_bench_quick_measures_every_rate(tmp_path):
     measured = {"single_env_steps_per_s", "cartpole_single_steps_per_s", "vector_1024_env_steps_per_s",
                 "vector_4096_env_steps_per_s", "cartpole_vector_64_env_steps_per_s", "year_simulation_s",
                 "dataset_year_s", "surrogate_single_steps_per_s", "surrogate_vector_1024_env_steps_per_s",
-                "surrogate_ensemble_vector_1024_env_steps_per_s"}
+                "surrogate_ensemble_vector_1024_env_steps_per_s", "moving_load_single_steps_per_s",
+                "moving_load_vector_1024_env_steps_per_s"}
     assert measured <= set(results)
     assert all(math.isfinite(results[key]) and results[key] > 0 for key in measured), results
     assert results["surrogate_single_ms_per_minute"] == pytest.approx(
@@ -51,6 +52,8 @@ def test_bench_quick_measures_every_rate(tmp_path):
         15 * results["surrogate_vector_1024_env_steps_per_s"])
     assert results["surrogate_ensemble_vector_1024_env_minutes_per_s"] == pytest.approx(
         15 * results["surrogate_ensemble_vector_1024_env_steps_per_s"])
+    assert results["moving_load_vector_1024_env_steps_per_s_vs_constant"] == pytest.approx(
+        results["moving_load_vector_1024_env_steps_per_s"] / results["vector_1024_env_steps_per_s"])
     assert "3-member ensemble" in printed and "the ensemble may be the default:" in printed
     assert "targets met:" in printed
     training = {f"{kind}_{mode}_lbfgs_eval_ms" for kind, mode in (("NN", "teacher_forcing"), ("PhyNN", "teacher_forcing"),
