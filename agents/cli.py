@@ -106,7 +106,7 @@ def _train_agent(args: argparse.Namespace) -> int:
                           timesteps=args.timesteps, seed=args.seed, n_envs=args.n_envs, normalize=args.normalize, threads=args.threads,
                           env_kwargs=env_kwargs, hyperparams=dict(args.hyperparams or []),
                           eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq,
-                          progress_bar=args.progress, verbose=args.verbose)
+                          progress_bar=args.progress, verbose=args.verbose, residual=args.residual)
     print(f"trained {args.algo} on {args.env} in {time.perf_counter() - began:.1f} s; run written to {run_dir}")
     print(f"evaluate it: coolingtower evaluate --agent {run_dir}")
     return 0
@@ -153,6 +153,9 @@ def add_train_agent_command(commands) -> None:
     train.add_argument("--hyperparams", nargs="+", type=_hyperparameter, metavar="KEY:VALUE",
                        help="override SB3 hyper-parameters, values in YAML, e.g. learning_rate:1e-4 "
                             "\"policy_kwargs:{net_arch: [32, 32]}\"")
+    train.add_argument("--residual", default=None, metavar="RULE",
+                       help="learn a correction of this rule's fan powers instead of the powers themselves: "
+                            "wet-bulb-approach (ppo, sac, td3, tqc; agents/residual.py)")
     train.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bar (default: on)")
     train.add_argument("--verbose", type=int, choices=[0, 1], default=1)
     train.add_argument("--preset", default="paper")
@@ -318,6 +321,38 @@ def _benchmark(args: argparse.Namespace) -> int:
     report = write_report(args.out)
     print(f"wrote {Path(args.out) / 'results.csv'} ({len(results)} rows), {report} and its figures")
     return 0
+
+
+def _tune(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from agents.tuning import FULL_CONFIG, QUICK_CONFIG, run_tuning
+    from agents.tuning_report import write_report
+
+    config = QUICK_CONFIG if args.quick else FULL_CONFIG
+    budget = {name: value for name, value in (("n_trials", args.trials), ("timesteps", args.timesteps))
+              if value is not None}
+    config = dataclasses.replace(config, **budget)
+    algorithms = None if args.algorithms is None else [name.strip() for name in args.algorithms.split(",")]
+    trials = run_tuning(args.out, algorithms=algorithms, workers=args.workers, ray_address=args.ray, config=config)
+    report = write_report(args.out)
+    print(f"wrote {Path(args.out) / 'trials.csv'} ({len(trials)} trials), best_hyperparams.json, {report}")
+    return 0
+
+
+def add_tune_command(commands) -> None:
+    """The ``tune`` subcommand (one Optuna study per algorithm on the validation days, the same budget each)."""
+    tune = commands.add_parser("tune", help="tune every algorithm's hyper-parameters on the validation days with the "
+                                            "same budget (Optuna; resumable)")
+    tune.add_argument("--out", default="runs/tuning", help="output directory (finished trials are not recomputed)")
+    tune.add_argument("--quick", action="store_true", help="2 trials of 2,048 steps on 2 days: for tests")
+    tune.add_argument("--algorithms", default=None, help="comma-separated (default tqc,sac,td3,dqn,ppo)")
+    tune.add_argument("--trials", type=int, default=None, help="trials per algorithm (default 10; quick 2)")
+    tune.add_argument("--timesteps", type=int, default=None, help="env steps per trial (default 250000; quick 2048)")
+    tune.add_argument("--workers", type=int, default=2, help="parallel studies (default 2; CPUs of --ray local)")
+    tune.add_argument("--ray", metavar="ADDRESS", default=None,
+                      help="run the studies as Ray tasks: 'local', or a cluster address ('auto', 'ray://host:10001')")
+    tune.set_defaults(handler=_tune)
 
 
 def add_benchmark_command(commands) -> None:
@@ -569,6 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_surrogate_commands(commands)
     add_benchmark_command(commands)
     add_plant_log_commands(commands)
+    add_tune_command(commands)
     study = commands.add_parser("study", help="the paper's walk-forward study of all models (resumable, parallel)")
     study.add_argument("--out", default="runs/study", help="output directory (a finished job is not recomputed)")
     study.add_argument("--quick", action="store_true", help="tiny grid and budgets: minutes, for tests")

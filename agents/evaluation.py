@@ -31,7 +31,7 @@ from coolingtower_env.task import OBSERVATION_VERSIONS
 from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.info import info_datetime
 
-__all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "env_id", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
+__all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "TRAINING_EXCLUDED_DAYS", "VALIDATION_DAYS", "env_id", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
            "save_episode_figure", "steps_per_day"]
 
 ENV_IDS: dict[str, str] = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
@@ -54,8 +54,22 @@ EVALUATION_DAYS = (
     "2017-09-22", "2017-10-11", "2017-10-29", "2017-11-16", "2017-12-05", "2017-12-23",
 )
 """The fixed evaluation days: 20 days spread evenly over 2017 (every ~18.3 days from 9 January,
-so every season and every weekday, 6 of them weekend days). Agents train with
-``exclude_dates=EVALUATION_DAYS`` so that no training episode starts on them."""
+so every season and every weekday, 6 of them weekend days). Scores only: no choice (hyper-parameters,
+checkpoints, best model, budget) looks at them, and no training episode starts on them
+(:data:`TRAINING_EXCLUDED_DAYS`)."""
+
+VALIDATION_DAYS = (
+    "2017-01-01", "2017-01-18", "2017-02-05", "2017-02-24", "2017-03-14", "2017-04-01", "2017-04-20",
+    "2017-05-08", "2017-05-26", "2017-06-14", "2017-07-02", "2017-07-20", "2017-08-07", "2017-08-26",
+    "2017-09-13", "2017-10-01", "2017-10-20", "2017-11-07", "2017-11-25", "2017-12-14",
+)
+"""The fixed validation days: each evaluation day + 9 days (the last one wraps to 1 January), so they
+interleave with :data:`EVALUATION_DAYS` at the same ~18.3-day spacing, cover every season and every
+weekday (7 weekend days) and share none of them. Every choice made from scores uses these days only:
+hyper-parameters (:mod:`agents.tuning`), the EvalCallback and its ``best_model``, checkpoints, budgets."""
+
+TRAINING_EXCLUDED_DAYS = EVALUATION_DAYS + VALIDATION_DAYS
+"""Days no training episode starts on (``exclude_dates`` of every training env)."""
 
 
 def _task(env: Any) -> Any:

@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import inspect
 import json
 import math
@@ -91,7 +92,11 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.utils import LinearSchedule, set_random_seed
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, VecNormalize
 
-from agents.evaluation import ENV_IDS, ENV_VERSIONS, EVALUATION_DAYS, env_id as versioned_env_id
+from agents.baselines import Controller
+from agents.evaluation import (ENV_IDS, ENV_VERSIONS, EVALUATION_DAYS, TRAINING_EXCLUDED_DAYS, VALIDATION_DAYS,
+                               env_id as versioned_env_id)
+from agents.residual import (ResidualAction, VectorResidualAction, check_rule, make_rule, residual_fan_power_kw,
+                             rule_of_wrappers, zero_residual_output, zoo_wrapper)
 from agents.run_files import TRUST_HINT, load_model, load_normalization, normalization_writers, sidecar_path
 from coolingtower_env import REGISTERED_ENV_IDS
 from coolingtower_env.files import atomic_write, atomic_write_text
@@ -105,33 +110,42 @@ ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, "tq
 DISCRETE_ALGOS = ("dqn",)
 """Algorithms that act on the flat ``Discrete`` form of the fan levels (env kwarg ``discrete="flat"``)."""
 
-DEFAULT_EVAL_DAYS = EVALUATION_DAYS[::5]
-"""Days of the EvalCallback: one per season (9 Jan, 11 Apr, 11 Jul, 11 Oct 2017)."""
+DEFAULT_EVAL_DAYS = VALIDATION_DAYS
+"""Days of the EvalCallback (and so of ``best_model``): the 20 validation days, never an evaluation day."""
 
 _RESCALE_WRAPPER = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
 _UNIT_LOW, _UNIT_HIGH = np.float32(-1.0), np.float32(1.0)  # float32 like the env's Box (float64 makes Gymnasium warn)
 
+DEFAULT_TIMESTEPS = 250_000
+"""The training budget of every algorithm [env steps of 15 min]: the length of each tuning trial
+(:mod:`agents.tuning`), so that every algorithm trains as long as it was tuned for."""
+OFF_POLICY_ALGOS = ("sac", "td3", "tqc", "dqn")
+
+FIXED_HYPERPARAMS: dict[str, dict[str, Any]] = {
+    algo: {"policy": "MlpPolicy", "n_envs": 16, "n_timesteps": DEFAULT_TIMESTEPS,
+           **({"train_freq": 1, "gradient_steps": 1} if algo in OFF_POLICY_ALGOS else {})}
+    for algo in ALGOS}
+"""What tuning leaves alone: 16 sub-envs of the native vector env for every algorithm, the budget, and
+for the off-policy ones one gradient step per vector step (16 env steps), chosen for throughput
+(BENCHMARKS.md, "Off-policy algorithms on the vector env")."""
+
+TUNED_HYPERPARAMS_FILE = Path(__file__).parent / "hyperparams" / "tuned.json"
+"""The tuned sets (``best_hyperparams.json`` of ``coolingtower tune``, docs/agents/tuning)."""
+
+
+def _tuned_hyperparams() -> dict[str, dict[str, Any]]:
+    tuned = json.loads(TUNED_HYPERPARAMS_FILE.read_text(encoding="utf-8"))
+    missing = sorted(set(ALGOS) - set(tuned))
+    if missing:
+        raise ValueError(f"{TUNED_HYPERPARAMS_FILE}: no tuned set for {missing}")
+    return tuned
+
+
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
-    "ppo": {"policy": "MlpPolicy", "n_envs": 16, "n_timesteps": 2_000_000, "n_steps": 256, "batch_size": 512,
-            "n_epochs": 10, "gamma": 0.99, "gae_lambda": 0.95, "learning_rate": "lin_3e-4", "clip_range": 0.2,
-            "ent_coef": 0.0, "policy_kwargs": {"net_arch": [64, 64]}},
-    "sac": {"policy": "MlpPolicy", "n_envs": 1, "n_timesteps": 50_000, "learning_rate": 3e-4,
-            "buffer_size": 100_000, "learning_starts": 960, "batch_size": 256, "gamma": 0.98, "tau": 0.005,
-            "train_freq": 1, "gradient_steps": 1, "policy_kwargs": {"net_arch": [64, 64]}},
-    "td3": {"policy": "MlpPolicy", "n_envs": 1, "n_timesteps": 50_000, "learning_rate": 1e-3,
-            "buffer_size": 100_000, "learning_starts": 960, "batch_size": 256, "gamma": 0.98, "tau": 0.005,
-            "train_freq": 1, "gradient_steps": 1, "noise_type": "normal", "noise_std": 0.1,
-            "policy_kwargs": {"net_arch": [64, 64]}},
-    "tqc": {"policy": "MlpPolicy", "n_envs": 1, "n_timesteps": 50_000, "learning_rate": 3e-4,
-            "buffer_size": 100_000, "learning_starts": 960, "batch_size": 256, "gamma": 0.98, "tau": 0.005,
-            "train_freq": 1, "gradient_steps": 1, "policy_kwargs": {"net_arch": [64, 64]}},
-    "dqn": {"policy": "MlpPolicy", "n_envs": 1, "n_timesteps": 50_000, "learning_rate": 1e-3,
-            "buffer_size": 100_000, "learning_starts": 960, "batch_size": 64, "gamma": 0.98, "train_freq": 4,
-            "gradient_steps": 1, "target_update_interval": 1000, "exploration_fraction": 0.2,
-            "exploration_final_eps": 0.05, "policy_kwargs": {"net_arch": [64, 64]}},
-}
+    algo: {**FIXED_HYPERPARAMS[algo], **tuned} for algo, tuned in _tuned_hyperparams().items() if algo in ALGOS}
 """rl-zoo3-style hyper-parameters per algorithm (``n_envs``, ``n_timesteps`` and ``noise_*`` as in
-rl-zoo3's yml files; everything else goes to the SB3 constructor). Rationale: module docstring."""
+rl-zoo3's yml files; everything else goes to the SB3 constructor): :data:`FIXED_HYPERPARAMS` and
+the tuned set of :data:`TUNED_HYPERPARAMS_FILE`. Rationale: module docstring."""
 
 _SCHEDULED_KEYS = ("learning_rate", "clip_range")
 """Hyper-parameters that may be rl-zoo3's linear schedule string ``lin_<value>``."""
@@ -157,11 +171,11 @@ def zoo_hyperparams(algo: str) -> dict[str, dict[str, Any]]:
     """rl-zoo3 ``hyperparams`` of ``algo``: ``{env_id: config}`` for the truth and the surrogate id.
 
     Adds what rl-zoo3 has to do per env that :func:`train_agent` does at the vector level: the
-    [-1, 1] action rescaling, VecNormalize and the exclusion of the evaluation days.
+    [-1, 1] action rescaling, VecNormalize and the exclusion of the evaluation and validation days.
     """
     config = copy.deepcopy(DEFAULT_HYPERPARAMS[_check_choice("algo", algo, tuple(ALGOS))])
     config.update(normalize={"norm_obs": True, "norm_reward": True}, env_wrapper=_action_wrappers(algo),
-                  env_kwargs={"exclude_dates": list(EVALUATION_DAYS), **_action_kwargs(algo)})
+                  env_kwargs={"exclude_dates": list(TRAINING_EXCLUDED_DAYS), **_action_kwargs(algo)})
     return {versioned_env_id(env, version): copy.deepcopy(config) for env in ENV_IDS for version in ENV_VERSIONS}
 
 
@@ -170,9 +184,37 @@ def _action_kwargs(algo: str) -> dict[str, Any]:
     return {"discrete": "flat"} if algo in DISCRETE_ALGOS else {}
 
 
-def _action_wrappers(algo: str) -> list[dict[str, Any]]:
-    """rl-zoo3 ``env_wrapper`` of ``algo``: [-1, 1] rescaling of the Box in kW, none for a Discrete action."""
-    return [] if algo in DISCRETE_ALGOS else [dict(_RESCALE_WRAPPER)]
+def _action_wrappers(algo: str, residual: str | None = None) -> list[dict[str, Any]]:
+    """rl-zoo3 ``env_wrapper`` of ``algo``: [-1, 1] rescaling of the Box in kW (or the residual wrapper of
+    rule ``residual``), none for a Discrete action."""
+    if algo in DISCRETE_ALGOS:
+        return []
+    return [zoo_wrapper(residual)] if residual is not None else [dict(_RESCALE_WRAPPER)]
+
+
+def _acting_env(env: gym.Env, algo: str, residual: str | None) -> gym.Env:
+    """``env`` (in kW) as ``algo``'s policy acts on it: as is (Discrete), the residual wrapper, or [-1, 1]."""
+    if algo in DISCRETE_ALGOS:
+        return env
+    return ResidualAction(env, residual) if residual is not None else RescaleAction(env, _UNIT_LOW, _UNIT_HIGH)
+
+
+def _day(value: Any) -> np.datetime64:
+    """The calendar day of a date-like ``value`` (a date string, datetime, numpy datetime64)."""
+    try:
+        return np.datetime64(value, "D") if not isinstance(value, str) else np.datetime64(value[:10], "D")
+    except ValueError as error:
+        raise ValueError(f"eval_days: {value!r} is not a date: {error}") from error
+
+
+def _check_eval_days(days: Sequence[Any]) -> tuple[Any, ...]:
+    """``days`` if none of them is an evaluation day (scores only, never a choice); else a ValueError."""
+    scored = {_day(day) for day in EVALUATION_DAYS}
+    clash = [day for day in days if _day(day) in scored]
+    if clash:
+        raise ValueError(f"eval_days {clash} are evaluation days (agents.evaluation.EVALUATION_DAYS), which only "
+                         "score: the EvalCallback and best_model use validation days (VALIDATION_DAYS)")
+    return tuple(days)
 
 
 def _registered_env_id(env: str, version: str = "v0") -> str:
@@ -255,22 +297,15 @@ def _compute_threads(threads: int) -> Iterator[None]:
         numba.set_num_threads(previous[1])
 
 
-class _CycleStarts(gym.Wrapper):
-    """Reset to the next of ``days`` in turn, so that n evaluation episodes cover n fixed days.
+class _DayStart(gym.Wrapper):
+    """Reset to midnight of ``day`` every time: one evaluation sub-env per day."""
 
-    The autoreset after an evaluation's last episode consumes one day, so the next evaluation
-    covers the same days in a rotated order (the same mean return).
-    """
-
-    def __init__(self, env: gym.Env, days: Sequence[Any]) -> None:
+    def __init__(self, env: gym.Env, day: Any) -> None:
         super().__init__(env)
-        self.days = tuple(days)
-        self._next = 0
+        self.day = day
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        start = self.days[self._next % len(self.days)]
-        self._next += 1
-        return self.env.reset(seed=seed, options={**(options or {}), "start": start})
+        return self.env.reset(seed=seed, options={**(options or {}), "start": self.day})
 
 
 class _SaveVecNormalize(BaseCallback):
@@ -356,7 +391,7 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
                 env_kwargs: Mapping[str, Any] | None = None, eval_env_kwargs: Mapping[str, Any] | None = None,
                 hyperparams: Mapping[str, Any] | None = None, eval_freq: int = 10_000,
                 eval_days: Sequence[Any] = DEFAULT_EVAL_DAYS, checkpoint_freq: int = 50_000,
-                progress_bar: bool = True, verbose: int = 1) -> Path:
+                progress_bar: bool = True, verbose: int = 1, residual: str | None = None) -> Path:
     """Train ``algo`` on ``env`` and write the run under ``out/logs`` (module docstring); returns the run dir.
 
     Args:
@@ -370,15 +405,18 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
         n_envs: sub-envs of the native vector env; None = the algorithm's default.
         normalize: VecNormalize observations and rewards (the statistics are saved with the agent).
         threads: torch and numba threads while training (1 is fastest for these small networks).
-        env_kwargs: kwargs of the training env (``preset``, ``reward``, ...); the evaluation days
-            are always excluded from its starts.
+        env_kwargs: kwargs of the training env (``preset``, ``reward``, ...); the evaluation and
+            validation days are always excluded from its starts.
         eval_env_kwargs: kwargs of the truth evaluation env; None = ``env_kwargs``.
         hyperparams: overrides of :data:`DEFAULT_HYPERPARAMS` (SB3 constructor arguments).
         eval_freq: evaluate on the truth every this many env steps (0: never).
-        eval_days: the days of each evaluation (one deterministic episode each).
+        eval_days: the days of each evaluation (one deterministic episode each, all days at once);
+            an evaluation day among them is a ValueError.
         checkpoint_freq: save a checkpoint every this many env steps (0: never).
         progress_bar: show SB3's progress bar.
         verbose: 0 silent, 1 SB3's log on stdout.
+        residual: None, or a rule of :data:`agents.residual.RESIDUAL_RULES` ("wet-bulb-approach") that the
+            policy corrects (:mod:`agents.residual`; continuous algorithms only).
     """
     env_id = _registered_env_id(env, env_version)
     truth_id = _registered_env_id("truth", env_version)
@@ -387,7 +425,12 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
     threads = _check_int("threads", threads, 1)
     eval_freq = _check_int("eval_freq", eval_freq, 0)
     checkpoint_freq = _check_int("checkpoint_freq", checkpoint_freq, 0)
-    eval_days = tuple(eval_days)
+    eval_days = _check_eval_days(tuple(eval_days))
+    if residual is not None:
+        check_rule(residual)
+        if algo in DISCRETE_ALGOS:
+            raise ValueError(f"residual: {algo} acts on discrete fan levels; a residual policy needs a continuous "
+                             f"action (one of {', '.join(name for name in ALGOS if name not in DISCRETE_ALGOS)})")
     if eval_freq and not eval_days:
         raise ValueError("eval_days must name at least one day when eval_freq > 0")
     overrides = copy.deepcopy(dict(hyperparams or {}))
@@ -397,13 +440,13 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
     config = {**copy.deepcopy(DEFAULT_HYPERPARAMS[algo]), **overrides}
     timesteps = _check_int("timesteps", config["n_timesteps"] if timesteps is None else timesteps, 1)
     n_envs = _check_int("n_envs", config["n_envs"] if n_envs is None else n_envs, 1)
-    train_kwargs = {**dict(env_kwargs or {}), "exclude_dates": tuple(EVALUATION_DAYS), **_action_kwargs(algo)}
+    train_kwargs = {**dict(env_kwargs or {}), "exclude_dates": tuple(TRAINING_EXCLUDED_DAYS), **_action_kwargs(algo)}
     eval_kwargs = {**(dict(env_kwargs or {}) if eval_env_kwargs is None else dict(eval_env_kwargs)),
                    **_action_kwargs(algo)}
     discrete = algo in DISCRETE_ALGOS
     normalize_kwargs = {"norm_obs": True, "norm_reward": True, "gamma": config.get("gamma", 0.99)}
     config.update(n_timesteps=timesteps, n_envs=n_envs, normalize=normalize_kwargs if normalize else False,
-                  env_wrapper=_action_wrappers(algo), env_kwargs=train_kwargs)
+                  env_wrapper=_action_wrappers(algo, residual), env_kwargs=train_kwargs)
 
     _check_hyperparams(algorithm, config)
     with _compute_threads(threads):
@@ -414,12 +457,19 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
                               autoreset_mode=AutoresetMode.SAME_STEP, **train_kwargs)
         run_dir = _new_run_dir(Path(out) / "logs", algo, env_id)
         params_dir = run_dir / env_id
-        acting = native if discrete else VectorRescaleAction(native, _UNIT_LOW, _UNIT_HIGH)
+        if discrete:
+            acting = native
+        elif residual is not None:
+            acting = VectorResidualAction(native, residual)
+        else:
+            acting = VectorRescaleAction(native, _UNIT_LOW, _UNIT_HIGH)
         vec_env: VecEnv = VecMonitor(SB3VecEnv(acting), filename=str(run_dir))
         if normalize:
             vec_env = VecNormalize(vec_env, **normalize_kwargs)
         model = algorithm(env=vec_env, seed=seed, verbose=verbose, device="cpu",
                           **_model_kwargs(config, _n_actions(native.single_action_space)))
+        if residual is not None:
+            zero_residual_output(model)
         model.set_logger(configure(str(run_dir), (["stdout"] if verbose else []) + ["csv", "tensorboard"]))
 
         # describe the run before training, as rl-zoo3 does, so that a crashed run is identifiable
@@ -427,11 +477,12 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
         _write_yaml(params_dir / "args.yml", {
             "algo": algo, "env": env_id, "env_kind": env, "seed": seed, "n_timesteps": timesteps, "n_envs": n_envs,
             "normalize": normalize, "num_threads": threads, "eval_freq": eval_freq, "eval_days": eval_days,
+            "residual": residual,
             "env_kwargs": train_kwargs, "eval_env_kwargs": eval_kwargs, "save_freq": checkpoint_freq,
             "log_folder": Path(out) / "logs", "hyperparams": overrides})
         atomic_write_text(params_dir / "command.txt", " ".join(getattr(sys, "orig_argv", sys.argv)))
         atomic_write_text(params_dir / "agent.json", json.dumps({
-            "algo": algo, "env_id": env_id, **_fan_power_description(native.unwrapped.task),
+            "algo": algo, "env_id": env_id, "residual": residual, **_fan_power_description(native.unwrapped.task),
             "observation_names": list(native.unwrapped.observation_names)}, indent=2) + "\n")
 
         callbacks: list[BaseCallback] = []
@@ -439,11 +490,11 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
             callbacks.append(_CheckpointCallback(save_freq=max(checkpoint_freq // n_envs, 1), save_path=str(run_dir),
                                                  name_prefix="rl_model"))
         if eval_freq:
-            def make_eval_env() -> gym.Env:
-                truth = gym.make(truth_id, **eval_kwargs)
-                return _CycleStarts(truth if discrete else RescaleAction(truth, _UNIT_LOW, _UNIT_HIGH), eval_days)
+            def make_eval_env(day: Any) -> gym.Env:
+                return _DayStart(_acting_env(gym.make(truth_id, **eval_kwargs), algo, residual), day)
 
-            eval_env: VecEnv = VecMonitor(DummyVecEnv([make_eval_env]))
+            # one sub-env per day: one episode each, their policy calls batched
+            eval_env: VecEnv = VecMonitor(DummyVecEnv([functools.partial(make_eval_env, day) for day in eval_days]))
             if normalize:  # EvalCallback copies the training statistics in before every evaluation
                 eval_env = VecNormalize(eval_env, training=False, norm_reward=False, gamma=normalize_kwargs["gamma"])
             on_best = _SaveVecNormalize(run_dir / "best_model_vecnormalize.pkl") if normalize else None
@@ -473,6 +524,8 @@ class AgentController:
     deterministic action of the policy and maps it affinely from the policy's action box (e.g.
     [-1, 1]) onto the fan powers [``low_kw``, ``high_kw``]; a flat ``Discrete`` action (DQN) is an
     index over the fans' levels, ``numpy.unravel_index(action, (len(fan_levels_kw),) * n_fans)``.
+    A residual policy's action (``residual`` given) is a correction of the rule's fan powers instead
+    (:func:`agents.residual.residual_fan_power_kw`); the rule reads the raw observation.
 
     Args:
         model: the SB3 model.
@@ -481,11 +534,13 @@ class AgentController:
         name: a label for KPI tables and file names.
         fan_levels_kw: the fan levels [kW] of a model with a flat Discrete action (None for a Box).
         env_id: the Gymnasium id it was trained on (None if unknown), whose observation it expects.
+        residual: the rule a residual policy corrects (:func:`agents.residual.make_rule`), None for a plain one.
     """
 
     def __init__(self, model: BaseAlgorithm, low_kw: Sequence[float], high_kw: Sequence[float],
                  vec_normalize: VecNormalize | None = None, name: str = "agent",
-                 fan_levels_kw: Sequence[float] | None = None, env_id: str | None = None) -> None:
+                 fan_levels_kw: Sequence[float] | None = None, env_id: str | None = None,
+                 residual: Controller | None = None) -> None:
         space = model.action_space
         self.low_kw, self.high_kw = np.asarray(low_kw, dtype=np.float64), np.asarray(high_kw, dtype=np.float64)
         self.fan_levels_kw = None if fan_levels_kw is None else np.asarray(fan_levels_kw, dtype=np.float64)
@@ -501,24 +556,30 @@ class AgentController:
                              f"{self.low_kw.shape}")
         if not (np.all(np.isfinite(self.low_kw)) and np.all(self.high_kw > self.low_kw)):
             raise ValueError(f"fan-power bounds must be finite with high > low, got {low_kw!r}, {high_kw!r}")
+        if residual is not None and not isinstance(space, gym.spaces.Box):
+            raise ValueError(f"a residual policy needs a Box action, the model's is {space}")
         self.model, self.vec_normalize, self.name, self.env_id = model, vec_normalize, name, env_id
+        self.residual = residual
         if isinstance(space, gym.spaces.Box):
             self._low, self._high = space.low.astype(np.float64), space.high.astype(np.float64)
         self.observation_shape = model.observation_space.shape
 
     def reset(self) -> None:
-        """Nothing to clear: the policies are feed-forward."""
+        """The policies are feed-forward: only a residual policy's rule is reset."""
+        if self.residual is not None:
+            self.residual.reset()
 
     def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
         """Fan powers [kW] for ``obs``, shape (n_fans,), inside [low_kw, high_kw]."""
-        obs = np.asarray(obs, dtype=np.float32)
-        if obs.shape != self.observation_shape or not np.all(np.isfinite(obs)):
+        raw = np.asarray(obs, dtype=np.float32)
+        if raw.shape != self.observation_shape or not np.all(np.isfinite(raw)):
             trained_on = f" (trained on {self.env_id})" if self.env_id else ""
             raise ValueError(f"{self.name}: observation must be finite with shape {self.observation_shape}{trained_on}, "
-                             f"got shape {obs.shape}")
-        if self.vec_normalize is not None:
-            obs = self.vec_normalize.normalize_obs(obs)
+                             f"got shape {raw.shape}")
+        obs = raw if self.vec_normalize is None else self.vec_normalize.normalize_obs(raw)
         action, _ = self.model.predict(obs, deterministic=True)
+        if self.residual is not None:
+            return residual_fan_power_kw(self.residual.act(raw, info), action, self.low_kw, self.high_kw)
         if self.fan_levels_kw is not None and isinstance(self.model.action_space, gym.spaces.Discrete):
             return self.fan_levels_kw[np.array(np.unravel_index(int(action), self._level_grid))]
         fraction = (np.clip(np.asarray(action, dtype=np.float64), self._low, self._high) - self._low) / (
@@ -573,15 +634,25 @@ def _run_env_id(value: Any, args_path: Path) -> str:
     return value
 
 
-def _policy_env(env_id: str, config: Mapping[str, Any], config_path: Path) -> gym.Env:
-    """The run's env as its policy saw it: the config's ``env_kwargs``, actions rescaled as its ``env_wrapper`` says."""
+def _residual_rule(config: Mapping[str, Any], config_path: Path) -> str | None:
+    """The rule a run's policy corrects (its ``env_wrapper`` is the residual wrapper), None for a plain run;
+    ValueError for any other wrapper, which safe loading cannot rebuild."""
     wrappers = config.get("env_wrapper") or []
-    if wrappers not in ([], [_RESCALE_WRAPPER]):
+    rule = rule_of_wrappers(wrappers)
+    if rule is None and wrappers not in ([], [_RESCALE_WRAPPER]):
         raise ValueError(f"{config_path}: env_wrapper {wrappers!r}; safe loading rebuilds only {_RESCALE_WRAPPER!r} "
-                         f"(train-agent's and the shipped rl-zoo3 configs'), so the model's spaces are unknown; "
-                         f"{TRUST_HINT}")
+                         f"and agents.residual's wrapper (train-agent's and the shipped rl-zoo3 configs'), so the "
+                         f"model's spaces are unknown; {TRUST_HINT}")
+    return rule
+
+
+def _policy_env(env_id: str, config: Mapping[str, Any], config_path: Path) -> gym.Env:
+    """The run's env as its policy saw it: the config's ``env_kwargs``, actions as its ``env_wrapper`` says."""
+    rule = _residual_rule(config, config_path)
     env = gym.make(env_id, **(config.get("env_kwargs") or {}))
-    return RescaleAction(env, _UNIT_LOW, _UNIT_HIGH) if wrappers else env
+    if rule is not None:
+        return ResidualAction(env, rule)
+    return RescaleAction(env, _UNIT_LOW, _UNIT_HIGH) if config.get("env_wrapper") else env
 
 
 def _load_model_and_statistics(model_path: Path, stats_path: Path | None, algo: str, env_id: str,
@@ -658,6 +729,12 @@ def load_agent(path: str | os.PathLike[str], name: str | None = None, *, trust_p
     if vec_normalize is not None:
         vec_normalize.training, vec_normalize.norm_reward = False, False
     low_kw, high_kw, levels_kw = _fan_power_bounds_kw(params_dir, env_id, config)
+    rule = _residual_rule(config, params_dir / "config.yml")
+    residual = None
+    if rule is not None:
+        with contextlib.closing(gym.make(env_id, **(config.get("env_kwargs") or {}))) as env:
+            residual = make_rule(rule, env)
     if name is None:
         name = f"{algo}-{run_dir.name}" + ("" if model_path.stem == env_id else f"-{model_path.stem}")
-    return AgentController(model, low_kw, high_kw, vec_normalize, name=name, fan_levels_kw=levels_kw, env_id=env_id)
+    return AgentController(model, low_kw, high_kw, vec_normalize, name=name, fan_levels_kw=levels_kw, env_id=env_id,
+                           residual=residual)

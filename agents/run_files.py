@@ -129,6 +129,8 @@ def _custom_objects(path: Path, data: Mapping[str, Any], algorithm: type[BaseAlg
             # a constructor argument (a schedule's number, train_freq, the action noise, a buffer class):
             # _setup_model turns the value the run was built with into the object, as it did in training
             value = constructor_kwargs.get(field, parameters[field].default)
+            if field == "target_entropy" and value == "auto":  # TQC pickles the number _setup_model made of it
+                value = -float(np.prod(action_space.shape))
             if isinstance(value, str):  # e.g. rl-zoo3's "lin_3e-4" (agents.rl's constructor kwargs turn it into a schedule)
                 raise ValueError(f"{path}: field {field!r} of its 'data' is pickled and the run's config gives "
                                  f"{value!r} for it, which safe loading cannot rebuild; {TRUST_HINT}")
