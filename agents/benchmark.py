@@ -1,18 +1,25 @@
-"""The controller benchmark: algorithms x train env x seeds, each run scored on the truth's evaluation days.
+"""The controller benchmark: entries x train env x seeds, each run scored on the truth's evaluation days.
 
-    coolingtower benchmark --out runs/benchmark                       # 5 algorithms x 2 envs x 5 seeds
+    coolingtower benchmark --out runs/benchmark                       # 6 entries x 2 envs x 5 seeds
     coolingtower benchmark --quick --out runs/benchmark_quick         # what the tests run (~1 min)
     coolingtower benchmark --ray auto --out runs/benchmark            # the runs as Ray tasks
+    coolingtower benchmark --weather-variability '{}' --out runs/benchmark_wv   # training in perturbed weather
 
-Jobs (:class:`BenchmarkJob`): one per algorithm, train env ("truth", "surrogate") and seed, and one
-per rule baseline and the MPC (:data:`agents.closed_loop.CONTROLLERS`, computed once: the MPC takes
-~35 s of CPU per day). An agent job trains with :func:`agents.rl.train_agent` (default
-hyper-parameters and budget of its algorithm, no EvalCallback: the final model is scored, not a
-best model picked on evaluation days), then runs the final model deterministically on the truth
-(CoolingTower-<env_version>, continuous fans in kW; DQN's flat levels are exact kW values there) on each day
-of :data:`agents.evaluation.EVALUATION_DAYS` from the shared start state, in every climate of
-:data:`CLIMATES` (the second one is never trained on), and runs each of its
-:data:`CURVE_POINTS` checkpoints on the same days in the training climate for the learning curve.
+Entries (:data:`ENTRIES`): the algorithms of :data:`ALGORITHMS`, and ``<algo>+residual``, the
+algorithm's residual policy on the wet-bulb-approach rule (:mod:`agents.residual`). Jobs
+(:class:`BenchmarkJob`): one per entry, train env ("truth", "surrogate") and seed, and one per rule
+baseline and the MPC (:data:`agents.closed_loop.CONTROLLERS`, computed once: the MPC takes ~35 s of
+CPU per day). An agent job trains with :func:`agents.rl.train_agent` (the shipped tuned
+hyper-parameters and budget of its algorithm) with an EvalCallback on the truth's
+:data:`agents.evaluation.VALIDATION_DAYS` at ``eval_points`` points of the run; its ``best_model``
+(the checkpoint chosen on the validation days, so also the budget) runs deterministically on the
+truth (CoolingTower-<env_version>, continuous fans in kW; DQN's flat levels are exact kW values there)
+on each day of :data:`agents.evaluation.EVALUATION_DAYS` from the shared start state, in every
+climate of :data:`CLIMATES` (the second one is never trained on). Its :data:`CURVE_POINTS`
+checkpoints and final model run on the same days in the training climate for the learning curve,
+which only the report shows. With ``weather_variability`` every agent trains in weather perturbed
+per episode (:mod:`coolingtower_env.weather_variability`); validation and scoring stay in the plain
+weather.
 
 Files in ``out_dir``:
 
@@ -24,6 +31,7 @@ Files in ``out_dir``:
 - ``results.csv``: one row per controller run, climate and day, :data:`RESULT_COLUMNS`
   (``train_env`` and ``seed`` empty for the baselines);
 - ``curves.csv``: per agent run, checkpoint (``steps``, env steps) and day the ``reward_sum``;
+- ``selection.csv``: per agent run the env steps of its best model and its validation reward total;
 - ``run_info.json``: wall seconds of each computed job and of the whole call, workers, executor.
 """
 
@@ -39,23 +47,34 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from agents.closed_loop import CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS
-from agents.evaluation import ENV_IDS, EVALUATION_DAYS, env_id
+from agents.evaluation import ENV_IDS, EVALUATION_DAYS, VALIDATION_DAYS, env_id
 from coolingtower_env.files import atomic_write
 from coolingtower_env.jobs import read_result, run_jobs, store_results
+from coolingtower_env.weather_variability import make_weather_variability
 
-__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "CURVE_POINTS", "FULL_CONFIG", "QUICK_CONFIG",
-           "RESULT_COLUMNS", "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs", "compute_job", "run_benchmark"]
+__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG", "QUICK_CONFIG",
+           "RESIDUAL_SUFFIX", "RESULT_COLUMNS", "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs", "compute_job",
+           "entry_algorithm", "run_benchmark"]
 
 ALGORITHMS = ("ppo", "sac", "td3", "tqc", "dqn")
 """Benchmarked algorithms (:data:`agents.rl.ALGOS`; DQN acts on the flat Discrete fan levels)."""
+RESIDUAL_SUFFIX = "+residual"
+RESIDUAL_RULE = "wet-bulb-approach"
+RESIDUAL_ENTRIES = tuple(f"{algo}{RESIDUAL_SUFFIX}" for algo in ALGORITHMS if algo != "dqn")
+"""``<algo>+residual``: the algorithm's policy corrects :data:`RESIDUAL_RULE` (continuous algorithms only)."""
+ENTRIES = (*ALGORITHMS, "ppo+residual")
+"""The default entries: every algorithm and one residual policy."""
 TRAIN_ENVS = tuple(ENV_IDS)
 BASELINE_CONTROLLERS = CONTROLLERS
 DEFAULT_SEEDS = 5
 CURVE_POINTS = 5
 """Checkpoints per agent run for the learning curve (every timesteps / CURVE_POINTS env steps)."""
+EVAL_POINTS = 10
+"""EvalCallback evaluations on the validation days per agent run, as in the tuning trials (:mod:`agents.tuning`)."""
 TRAINING_CLIMATE = "greensboro"
 CLIMATES: dict[str, str | None] = {
     TRAINING_CLIMATE: None,  # the default weather: Greensboro NC TMY3 (pvlib), what the agents train on
@@ -80,6 +99,10 @@ class BenchmarkConfig:
         curve_points: checkpoints per agent run for the learning curve.
         env_version: the envs' version (the observation): agents train and every controller is scored
             on it; the reward, and so the score, is the same in every version.
+        validation_days: the days of each agent's EvalCallback, which picks the scored best model.
+        eval_points: EvalCallback evaluations per agent run (every timesteps / eval_points env steps).
+        weather_variability: None, or the fields of a
+            :class:`~coolingtower_env.weather_variability.WeatherVariability` every agent trains with.
     """
 
     timesteps: Mapping[str, int] = dataclasses.field(default_factory=dict)
@@ -89,6 +112,9 @@ class BenchmarkConfig:
     mpc_kwargs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     curve_points: int = CURVE_POINTS
     env_version: str = "v1"
+    validation_days: tuple[str, ...] = VALIDATION_DAYS
+    eval_points: int = EVAL_POINTS
+    weather_variability: Mapping[str, float] | None = None
 
     def as_json(self) -> dict[str, Any]:
         """The config as plain JSON data (what a result file stores)."""
@@ -96,10 +122,12 @@ class BenchmarkConfig:
 
 
 FULL_CONFIG = BenchmarkConfig()
-QUICK_CONFIG = BenchmarkConfig(timesteps={algo: 2048 if algo == "ppo" else 1200 for algo in ALGORITHMS},
-                               n_envs={"ppo": 8}, days=QUICK_DAYS, mpc_kwargs=QUICK_MPC_KWARGS, curve_points=2)
-"""``--quick``: one PPO rollout (8 x 256 steps), 240 updates of the off-policy algorithms, 2 days, a cheap MPC."""
-QUICK_ALGORITHMS = ("ppo", "dqn")
+QUICK_CONFIG = BenchmarkConfig(timesteps={algo: 2048 if algo == "ppo" else 2400 for algo in ALGORITHMS},
+                               n_envs={"ppo": 8}, days=QUICK_DAYS, mpc_kwargs=QUICK_MPC_KWARGS, curve_points=2,
+                               validation_days=VALIDATION_DAYS[:2], eval_points=2)
+"""``--quick``: one PPO rollout (8 x 256 steps), 90 updates of the off-policy algorithms (16 envs), 2 days, a
+cheap MPC, 2 validation days."""
+QUICK_ENTRIES = ("ppo", "dqn", "ppo+residual")
 QUICK_SEEDS = 1
 
 
@@ -112,7 +140,7 @@ class BenchmarkJob:
     seed: int | None = None
 
     def __post_init__(self) -> None:
-        if self.controller in ALGORITHMS:
+        if self.controller in ALGORITHMS + RESIDUAL_ENTRIES:
             if self.train_env not in TRAIN_ENVS:
                 raise ValueError(f"BenchmarkJob.train_env must be one of {TRAIN_ENVS}, got {self.train_env!r}")
             if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -121,8 +149,8 @@ class BenchmarkJob:
             if self.train_env is not None or self.seed is not None:
                 raise ValueError(f"BenchmarkJob of baseline {self.controller!r} takes no train_env or seed")
         else:
-            raise ValueError(f"BenchmarkJob.controller must be one of {ALGORITHMS + BASELINE_CONTROLLERS}, "
-                             f"got {self.controller!r}")
+            raise ValueError(f"BenchmarkJob.controller must be one of "
+                             f"{ALGORITHMS + RESIDUAL_ENTRIES + BASELINE_CONTROLLERS}, got {self.controller!r}")
 
     @property
     def name(self) -> str:
@@ -130,9 +158,16 @@ class BenchmarkJob:
         return self.controller if self.train_env is None else f"{self.controller}_{self.train_env}_seed{self.seed}"
 
 
-def benchmark_jobs(algorithms: Iterable[str] = ALGORITHMS, train_envs: Iterable[str] = TRAIN_ENVS,
+def entry_algorithm(entry: str) -> tuple[str, str | None]:
+    """(algorithm, residual rule or None) of a benchmark entry, e.g. "ppo+residual" -> ("ppo", "wet-bulb-approach")."""
+    if entry.endswith(RESIDUAL_SUFFIX):
+        return entry.removesuffix(RESIDUAL_SUFFIX), RESIDUAL_RULE
+    return entry, None
+
+
+def benchmark_jobs(algorithms: Iterable[str] = ENTRIES, train_envs: Iterable[str] = TRAIN_ENVS,
                    seeds: Iterable[int] = range(DEFAULT_SEEDS)) -> list[BenchmarkJob]:
-    """The baselines first (the MPC's days are the longest single jobs), then algorithm x env x seed."""
+    """The baselines first (the MPC's days are the longest single jobs), then entry x env x seed."""
     algorithms, train_envs, seeds = tuple(algorithms), tuple(train_envs), tuple(seeds)
     for field, values in (("algorithms", algorithms), ("train_envs", train_envs), ("seeds", seeds)):
         if not values:
@@ -218,23 +253,35 @@ def compute_job(job: BenchmarkJob, shared: Any = None, *, config: BenchmarkConfi
         return {"job": dataclasses.asdict(job), "benchmark_config": config.as_json(), "rows": rows, "curve": [],
                 "train_s": 0.0, "wall_s": time.perf_counter() - began}
 
-    from agents.rl import DEFAULT_HYPERPARAMS, load_agent, train_agent
+    from agents.rl import DEFAULT_HYPERPARAMS, load_agent, train_agent, validation_totals
 
-    timesteps = int(config.timesteps.get(job.controller, DEFAULT_HYPERPARAMS[job.controller]["n_timesteps"]))
+    algo, residual = entry_algorithm(job.controller)
+    timesteps = int(config.timesteps.get(algo, DEFAULT_HYPERPARAMS[algo]["n_timesteps"]))
     runs = Path(out_dir) / "runs" / job.name
     shutil.rmtree(runs, ignore_errors=True)  # a redone job starts clean (not as run _2 of a killed one)
-    run_dir = train_agent(out=runs, env=job.train_env, env_version=config.env_version, algo=job.controller,
-                          timesteps=timesteps, seed=job.seed, n_envs=config.n_envs.get(job.controller), eval_freq=0,
-                          checkpoint_freq=max(timesteps // config.curve_points, 1), progress_bar=False, verbose=0)
+    variability = {} if config.weather_variability is None else {"weather_variability": dict(config.weather_variability)}
+    run_dir = train_agent(out=runs, env=job.train_env, env_version=config.env_version, algo=algo, residual=residual,
+                          timesteps=timesteps, seed=job.seed, n_envs=config.n_envs.get(algo), env_kwargs=variability,
+                          eval_env_kwargs={}, eval_freq=max(timesteps // config.eval_points, 1),
+                          eval_days=config.validation_days, checkpoint_freq=max(timesteps // config.curve_points, 1),
+                          progress_bar=False, verbose=0)
     train_s = time.perf_counter() - began
-    agent = load_agent(run_dir)
+    agent = load_agent(run_dir / "best_model.zip")
     rows = _scored_rows(job, lambda env: agent, config)
     curve = _learning_curve(run_dir, job, config, timesteps)
-    final = [row for row in rows if row["climate"] == TRAINING_CLIMATE]
-    curve += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "steps": timesteps,
-               "day": row["day"], "reward_sum": row["reward_sum"]} for row in final]
+    env = _truth(TRAINING_CLIMATE, config.env_version)
+    try:
+        curve += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "steps": timesteps,
+                   "day": row["day"], "reward_sum": row["reward_sum"]}
+                  for row in _day_rows(env, load_agent(run_dir), config.days)]
+    finally:
+        env.close()
+    steps, totals = validation_totals(run_dir)
+    best = int(np.argmax(totals))  # EvalCallback's rule: the first of equal means
+    selection = {"best_steps": int(steps[best]), "validation_reward": float(totals[best])}
     return {"job": dataclasses.asdict(job), "benchmark_config": config.as_json(), "rows": rows, "curve": curve,
-            "timesteps": timesteps, "run_dir": str(run_dir), "train_s": train_s, "wall_s": time.perf_counter() - began}
+            "selection": selection, "timesteps": timesteps, "run_dir": str(run_dir), "train_s": train_s,
+            "wall_s": time.perf_counter() - began}
 
 
 def _stored_result(path: Path, config: BenchmarkConfig) -> dict[str, Any] | None:
@@ -258,8 +305,8 @@ def run_benchmark(out_dir: str | os.PathLike[str], *, quick: bool = False,
     """Run the benchmark into ``out_dir`` (resumable, module docstring) and return ``results.csv``'s table.
 
     Args:
-        quick: :data:`QUICK_CONFIG`, algorithms ppo and dqn and one seed unless given: the smoke test.
-        algorithms, train_envs, seeds: the grid (default all of :data:`ALGORITHMS`, both envs, seeds 0-4).
+        quick: :data:`QUICK_CONFIG`, entries ppo, dqn and ppo+residual and one seed unless given: the smoke test.
+        algorithms, train_envs, seeds: the grid (default the entries of :data:`ENTRIES`, both envs, seeds 0-4).
         workers: parallel jobs (local processes, or the CPUs of ``ray_address="local"``).
         ray_address: run the jobs as Ray tasks: "local", "auto" or a cluster address ("ray://host:10001").
         config: the shared settings; None = :data:`QUICK_CONFIG` or :data:`FULL_CONFIG`.
@@ -270,7 +317,13 @@ def run_benchmark(out_dir: str | os.PathLike[str], *, quick: bool = False,
         raise ValueError(f"config.climates must be among {list(CLIMATES)}, got {unknown}")
     if TRAINING_CLIMATE not in config.climates:
         raise ValueError(f"config.climates must include the training climate {TRAINING_CLIMATE!r}")
-    algorithms = (QUICK_ALGORITHMS if quick else ALGORITHMS) if algorithms is None else tuple(algorithms)
+    clash = sorted({day[:10] for day in config.validation_days} & {day[:10] for day in config.days})
+    if clash:
+        raise ValueError(f"config.validation_days {clash} are evaluation days (config.days): the best model must be "
+                         "chosen on other days than those it is scored on")
+    if config.weather_variability is not None:
+        make_weather_variability(dict(config.weather_variability))  # a bad field fails here, not in every job
+    algorithms = (QUICK_ENTRIES if quick else ENTRIES) if algorithms is None else tuple(algorithms)
     seeds = range(QUICK_SEEDS if quick else DEFAULT_SEEDS) if seeds is None else tuple(seeds)
     jobs = benchmark_jobs(algorithms, train_envs, seeds)
     out = Path(out_dir)
@@ -282,6 +335,10 @@ def run_benchmark(out_dir: str | os.PathLike[str], *, quick: bool = False,
                   label="benchmark", job_wall_s=lambda job, result: result["wall_s"])
     table = _table(results.values(), "rows", RESULT_COLUMNS)
     curves = _table(results.values(), "curve", CURVE_COLUMNS)
+    selection = pd.DataFrame([{**result["job"], **result["selection"], "timesteps": result["timesteps"]}
+                              for result in results.values() if "selection" in result],
+                             columns=["controller", "train_env", "seed", "best_steps", "validation_reward", "timesteps"])
     atomic_write({out / "results.csv": lambda temp: table.to_csv(temp, index=False),
-                  out / "curves.csv": lambda temp: curves.to_csv(temp, index=False)})
+                  out / "curves.csv": lambda temp: curves.to_csv(temp, index=False),
+                  out / "selection.csv": lambda temp: selection.to_csv(temp, index=False)})
     return table

@@ -22,12 +22,13 @@ import numpy as np
 import pandas as pd
 
 from agents.benchmark import TRAINING_CLIMATE, job_path
-from agents.benchmark_stats import (TARGET_IQM, aggregate_scores, improvement_probabilities, learning_curve_scores,
-                                    performance_profile, reference_totals, run_scores, target_check)
+from agents.benchmark_stats import (TARGET_IQM, TRANSFER_IQM_GAP, aggregate_scores, bootstrap_ci,
+                                    improvement_probabilities, iqm, learning_curve_scores, performance_profile,
+                                    probability_of_improvement, reference_totals, run_scores, target_check)
 from agents.kpi import markdown_table
 from coolingtower_env.files import atomic_write, atomic_write_text
 
-__all__ = ["write_report"]
+__all__ = ["write_comparison", "write_report"]
 
 _COLORS = {"truth": "tab:blue", "surrogate": "tab:orange"}
 
@@ -39,8 +40,10 @@ def _number(value: float | str) -> str:
     return f"{value:,.3f}" if abs(value) < 1000 else f"{value:,.0f}"
 
 
-def _seconds(value: float) -> str:
-    """Wall seconds: whole seconds from 10 s on (timings here vary by more than that)."""
+def _seconds(value: float | str) -> str:
+    """Wall seconds: whole seconds from 10 s on (timings here vary by more than that); text as it is."""
+    if isinstance(value, str):
+        return value
     return f"{value:,.3f}" if abs(value) < 10 else f"{value:,.0f}"
 
 
@@ -127,7 +130,7 @@ def _curve_figure(curves: pd.DataFrame, path: Path) -> None:
 
 
 def _wall_times(out: Path, scores: pd.DataFrame) -> pd.DataFrame:
-    """Per job: wall and training seconds (from its result file)."""
+    """Per job: wall and training seconds, and for an agent the env steps of its best model (its result file)."""
     from agents.benchmark import BenchmarkJob
 
     rows = []
@@ -135,7 +138,9 @@ def _wall_times(out: Path, scores: pd.DataFrame) -> pd.DataFrame:
         job = BenchmarkJob(run.controller, None if pd.isna(run.train_env) else run.train_env,
                            None if pd.isna(run.seed) else int(run.seed))
         stored = json.loads(job_path(out, job).read_text(encoding="utf-8"))
-        rows.append({"run": job.name, "wall_s": stored["wall_s"], "train_s": stored["train_s"]})
+        best_steps = stored["selection"]["best_steps"] if "selection" in stored else "-"
+        rows.append({"run": job.name, "wall_s": stored["wall_s"], "train_s": stored["train_s"],
+                     "best_model_steps": str(best_steps)})
     return pd.DataFrame(rows)
 
 
@@ -152,27 +157,47 @@ def _whole_run(out: Path) -> str:
 def _target_lines(check: pd.DataFrame) -> list[str]:
     """The target's section: met or not, and by how much, from :func:`agents.benchmark_stats.target_check`."""
     lines = ["## Target", "",
-             f"The best algorithm trained on the surrogate reaches an IQM score of at least {TARGET_IQM} on the truth "
-             f"({TRAINING_CLIMATE}), with the lower end of its CI above 0; for every algorithm the surrogate-trained "
-             "IQM lies inside the truth-trained CI.", ""]
+             f"The best entry trained on the surrogate reaches an IQM score of at least {TARGET_IQM} on the truth "
+             f"({TRAINING_CLIMATE}), with the lower end of its CI above 0, and the surrogate stands in for the truth "
+             f"for it: the CI of P(surrogate-trained > truth-trained) contains 0.5 and the two IQMs differ by at most "
+             f"{TRANSFER_IQM_GAP}. Hyper-parameters, checkpoints (best_model) and budgets were chosen on the "
+             "validation days only.", ""]
     if check.empty:
-        return lines + ["No algorithm was trained on both envs: the target cannot be checked.", ""]
+        return lines + ["No entry was trained on both envs: the target cannot be checked.", ""]
     best = check.iloc[0]
-    failed = check.loc[~check["transfer_holds"], "controller"].tolist()
-    transfer = ("The surrogate-trained IQM lies inside the truth-trained CI for every algorithm."
-                if not failed else f"The surrogate-trained IQM lies outside the truth-trained CI for {', '.join(failed)}.")
-    score = (f"{best['controller']}, the best surrogate-trained algorithm, has IQM {_number(best['surrogate_iqm'])} "
+    passed = check.loc[check["transfer_holds"], "controller"].tolist()
+    transfer = (f"The surrogate stands in for {', '.join(passed)}" if passed else "The surrogate stands in for no entry")
+    transfer += f" ({len(passed)} of {len(check)} entries)."
+    score = (f"{best['controller']}, the best surrogate-trained entry, has IQM {_number(best['surrogate_iqm'])} "
              f"(CI {_number(best['surrogate_ci_low'])} to {_number(best['surrogate_ci_high'])})")
     misses = []
     if best["surrogate_iqm"] < TARGET_IQM:
         misses.append(f"{_number(TARGET_IQM - best['surrogate_iqm'])} short of {TARGET_IQM}")
     if best["surrogate_ci_low"] <= 0:
         misses.append("its CI reaches 0 or below")
-    verdict = ("**Met**: " if not misses and not failed else "**Not met.** ") + score + (
-        f": {' and '.join(misses)}." if misses else ".")
-    return lines + [verdict + " " + transfer, "", markdown_table(check.set_index("controller"), "controller",
-                                                                lambda value: str(bool(value)) if isinstance(value, (bool, np.bool_))
-                                                                else _number(value)), ""]
+    if not best["transfer_holds"]:
+        misses.append(f"the surrogate does not stand in for it (P = {_number(best['p_surrogate_beats_truth'])}, CI "
+                      f"{_number(best['p_ci_low'])} to {_number(best['p_ci_high'])}; truth-trained IQM "
+                      f"{_number(best['truth_iqm'])})")
+    verdict = ("**Met**: " if not misses else "**Not met.** ") + score + (
+        f": {'; '.join(misses)}." if misses else ".")
+    columns = ["surrogate_iqm", "surrogate_ci_low", "surrogate_ci_high", "truth_iqm", "meets_target", "transfer_holds"]
+    return lines + [verdict + " " + transfer, "", _check_table(check, columns), ""]
+
+
+def _check_table(check: pd.DataFrame, columns: list[str]) -> str:
+    return markdown_table(check.set_index("controller")[columns], "controller",
+                          lambda value: str(bool(value)) if isinstance(value, (bool, np.bool_)) else _number(value))
+
+
+def _transfer_lines(check: pd.DataFrame) -> list[str]:
+    """Per entry: P(surrogate-trained > truth-trained) with its CI, the IQM gap, and whether the surrogate stands in."""
+    table = check.assign(iqm_gap=(check["surrogate_iqm"] - check["truth_iqm"]).abs())
+    return ["## Transfer: does the surrogate stand in for the truth?", "",
+            "P(a surrogate-trained run scores above a truth-trained run of the same entry), ties half, with its 95 % "
+            f"bootstrap CI. The surrogate stands in where that CI contains 0.5 and the IQMs differ by at most "
+            f"{TRANSFER_IQM_GAP}:", "",
+            _check_table(table, ["p_surrogate_beats_truth", "p_ci_low", "p_ci_high", "iqm_gap", "transfer_holds"]), ""]
 
 
 def write_report(out_dir: str | os.PathLike[str]) -> Path:
@@ -208,17 +233,56 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
                      "MPC?): the score scale is reversed.**"), "",
                   markdown_table(_by_run(aggregates[aggregates["climate"] == climate].drop(columns="climate")),
                                  "controller (train env)", _number), ""]
-    lines += _target_lines(target_check(aggregates[aggregates["climate"] == TRAINING_CLIMATE]))
-    lines += ["## Surrogate-trained vs truth-trained", "",
-              "P(a surrogate-trained run scores above a truth-trained run of the same algorithm), ties half:", "",
-              markdown_table(improvement.set_index("controller"), "controller", _number), "",
-              "## Wall time", "",
+    check = target_check(aggregates[aggregates["climate"] == TRAINING_CLIMATE], improvement)
+    lines += _target_lines(check)
+    if not check.empty:
+        lines += _transfer_lines(check)
+    lines += ["## Wall time", "",
               _whole_run(out) +
               f"Total over the runs: {walls['wall_s'].sum():,.0f} s of job time "
-              f"(training {walls['train_s'].sum():,.0f} s); per run:", "",
+              f"(training {walls['train_s'].sum():,.0f} s); per run, with the env steps of the best model the "
+              "EvalCallback chose on the validation days (the scored one):", "",
               markdown_table(walls.set_index("run"), "run", _seconds), "",
               "## Figures", "", "![IQM](iqm.png)", "", "![performance profiles](performance_profile.png)", "",
               "![learning curves](learning_curves.png)", ""]
     path = out / "report.md"
+    atomic_write_text(path, "\n".join(lines))
+    return path
+
+
+def write_comparison(base_dir: str | os.PathLike[str], variant_dir: str | os.PathLike[str]) -> Path:
+    """``comparison.md`` and ``comparison.csv`` in ``variant_dir``: per climate, entry and train env present in
+    both finished benchmarks, the IQM score in each and P(a variant run beats a base run) with its 95 % CI
+    (e.g. training with weather variability against plain training); returns comparison.md."""
+    base, variant = Path(base_dir), Path(variant_dir)
+    frames = {}
+    for label, out in (("base", base), ("variant", variant)):
+        scores = pd.read_csv(out / "scores.csv", dtype={"train_env": "string"})
+        frames[label] = scores.dropna(subset=["train_env"])
+    rows = []
+    for (climate, controller, train_env), group in frames["variant"].groupby(["climate", "controller", "train_env"]):
+        other = frames["base"]
+        other = other[(other["climate"] == climate) & (other["controller"] == controller)
+                      & (other["train_env"] == train_env)]["score"].to_numpy()
+        if not other.size:
+            continue
+        values = group["score"].to_numpy()
+        low, high = bootstrap_ci([values, other], probability_of_improvement)
+        rows.append({"climate": climate, "controller": controller, "train_env": train_env, "iqm_base": iqm(other),
+                     "iqm_variant": iqm(values), "p_variant_beats_base": probability_of_improvement(values, other),
+                     "ci_low": low, "ci_high": high})
+    table = pd.DataFrame(rows, columns=["climate", "controller", "train_env", "iqm_base", "iqm_variant",
+                                        "p_variant_beats_base", "ci_low", "ci_high"])
+    if table.empty:
+        raise ValueError(f"{variant} and {base} share no entry, train env and climate: nothing to compare")
+    atomic_write({variant / "comparison.csv": lambda temp: table.to_csv(temp, index=False)})
+    labelled = table.assign(label=table["climate"] + ": " + table["controller"] + " (" + table["train_env"] + ")")
+    lines = ["# Against another benchmark", "",
+             f"This benchmark ({variant.name}, the variant) against {base} (the base): IQM scores over seeds on the "
+             "same evaluation days, and P(a variant run scores above a base run), ties half, with its 95 % bootstrap "
+             "CI (above 0.5 with a CI that excludes it: the variant helps).", "",
+             markdown_table(labelled.drop(columns=["climate", "controller", "train_env"]).set_index("label"),
+                            "climate: entry (train env)", _number), ""]
+    path = variant / "comparison.md"
     atomic_write_text(path, "\n".join(lines))
     return path

@@ -25,13 +25,15 @@ from scipy import stats
 
 __all__ = ["BOOTSTRAP_REPS", "RULE_BASELINES", "aggregate_scores", "bootstrap_ci", "improvement_probabilities",
            "iqm", "learning_curve_scores", "normalised_score", "performance_profile", "probability_of_improvement",
-           "reference_totals", "run_scores", "target_check"]
+           "reference_totals", "run_scores", "target_check", "transfer_holds"]
 
 RULE_BASELINES = ("constant-0.1", "constant-0.2", "constant-0.3", "constant-0.5", "thermostat", "wet-bulb-approach")
 MPC = "mpc"
 BOOTSTRAP_REPS = 2000
 TARGET_IQM = 0.5
-"""The benchmark's target: the best surrogate-trained algorithm reaches this IQM score, with its CI above 0."""
+"""The benchmark's target: the best surrogate-trained entry reaches this IQM score, with its CI above 0."""
+TRANSFER_IQM_GAP = 0.1
+"""The largest |IQM surrogate-trained - IQM truth-trained| for which the surrogate stands in (:func:`transfer_holds`)."""
 RUN_KEYS = ["controller", "train_env", "seed"]
 
 
@@ -159,22 +161,32 @@ def learning_curve_scores(curves: pd.DataFrame, results: pd.DataFrame, climate: 
     return pd.DataFrame(rows)
 
 
-def target_check(aggregates: pd.DataFrame) -> pd.DataFrame:
-    """The target on one climate's :func:`aggregate_scores`, per algorithm trained on both envs: the
-    surrogate-trained IQM and CI, whether it reaches :data:`TARGET_IQM` with ``ci_low`` > 0
-    (``meets_target``), and whether it lies inside the truth-trained CI (``transfer_holds``).
+def transfer_holds(p_ci_low: float, p_ci_high: float, surrogate_iqm: float, truth_iqm: float) -> bool:
+    """"The surrogate stands in for the truth": the CI of P(surrogate-trained > truth-trained) contains 0.5
+    and the two IQMs differ by at most :data:`TRANSFER_IQM_GAP`."""
+    return bool(p_ci_low <= 0.5 <= p_ci_high and abs(surrogate_iqm - truth_iqm) <= TRANSFER_IQM_GAP)
+
+
+def target_check(aggregates: pd.DataFrame, improvement: pd.DataFrame) -> pd.DataFrame:
+    """The target on one climate's :func:`aggregate_scores` and :func:`improvement_probabilities`, per entry
+    trained on both envs: the surrogate-trained IQM and CI, whether it reaches :data:`TARGET_IQM` with
+    ``ci_low`` > 0 (``meets_target``), the truth-trained IQM, P(surrogate-trained > truth-trained) with its
+    CI, and whether the surrogate stands in (``transfer_holds``, :func:`transfer_holds`).
     Sorted by the surrogate-trained IQM, best first."""
+    probabilities = improvement.set_index("controller")
     rows = []
     for controller, group in aggregates.groupby("controller", sort=True):
         by_env = group.set_index("train_env")
         if not {"truth", "surrogate"} <= set(by_env.index):
             continue
         surrogate, truth = by_env.loc["surrogate"], by_env.loc["truth"]
+        p = probabilities.loc[controller]
         rows.append({"controller": controller, "surrogate_iqm": surrogate["iqm"], "surrogate_ci_low": surrogate["ci_low"],
                      "surrogate_ci_high": surrogate["ci_high"], "truth_iqm": truth["iqm"],
-                     "truth_ci_low": truth["ci_low"], "truth_ci_high": truth["ci_high"],
+                     "p_surrogate_beats_truth": p["p_surrogate_beats_truth"], "p_ci_low": p["ci_low"],
+                     "p_ci_high": p["ci_high"],
                      "meets_target": bool(surrogate["iqm"] >= TARGET_IQM and surrogate["ci_low"] > 0.0),
-                     "transfer_holds": bool(truth["ci_low"] <= surrogate["iqm"] <= truth["ci_high"])})
-    columns = ["controller", "surrogate_iqm", "surrogate_ci_low", "surrogate_ci_high", "truth_iqm", "truth_ci_low",
-               "truth_ci_high", "meets_target", "transfer_holds"]
+                     "transfer_holds": transfer_holds(p["ci_low"], p["ci_high"], surrogate["iqm"], truth["iqm"])})
+    columns = ["controller", "surrogate_iqm", "surrogate_ci_low", "surrogate_ci_high", "truth_iqm",
+               "p_surrogate_beats_truth", "p_ci_low", "p_ci_high", "meets_target", "transfer_holds"]
     return pd.DataFrame(rows, columns=columns).sort_values("surrogate_iqm", ascending=False, ignore_index=True)

@@ -310,17 +310,38 @@ def _study(args: argparse.Namespace) -> int:
 
 
 def _benchmark(args: argparse.Namespace) -> int:
-    from agents.benchmark import TRAIN_ENVS, run_benchmark
-    from agents.benchmark_report import write_report
+    import dataclasses
+
+    from agents.benchmark import FULL_CONFIG, QUICK_CONFIG, TRAIN_ENVS, run_benchmark
+    from agents.benchmark_report import write_comparison, write_report
 
     algorithms = None if args.algorithms is None else [name.strip() for name in args.algorithms.split(",")]
     train_envs = TRAIN_ENVS if args.train_envs is None else [name.strip() for name in args.train_envs.split(",")]
     seeds = None if args.seeds is None else range(args.seeds)
+    config = None
+    if args.weather_variability is not None:
+        config = dataclasses.replace(QUICK_CONFIG if args.quick else FULL_CONFIG,
+                                     weather_variability=_json_object("--weather-variability", args.weather_variability))
     results = run_benchmark(args.out, quick=args.quick, algorithms=algorithms, train_envs=train_envs, seeds=seeds,
-                            workers=args.workers, ray_address=args.ray)
+                            workers=args.workers, ray_address=args.ray, config=config)
     report = write_report(args.out)
     print(f"wrote {Path(args.out) / 'results.csv'} ({len(results)} rows), {report} and its figures")
+    if args.compare:
+        print(f"wrote {write_comparison(args.compare, args.out)}")
     return 0
+
+
+def _json_object(option: str, text: str) -> dict:
+    """A JSON object given on the command line; ValueError naming the option."""
+    import json
+
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{option} must be a JSON object, got {text!r}: {error}") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{option} must be a JSON object, got {text!r}")
+    return value
 
 
 def _tune(args: argparse.Namespace) -> int:
@@ -347,8 +368,8 @@ def add_tune_command(commands) -> None:
     tune.add_argument("--out", default="runs/tuning", help="output directory (finished trials are not recomputed)")
     tune.add_argument("--quick", action="store_true", help="2 trials of 2,048 steps on 2 days: for tests")
     tune.add_argument("--algorithms", default=None, help="comma-separated (default tqc,sac,td3,dqn,ppo)")
-    tune.add_argument("--trials", type=int, default=None, help="trials per algorithm (default 10; quick 2)")
-    tune.add_argument("--timesteps", type=int, default=None, help="env steps per trial (default 250000; quick 2048)")
+    tune.add_argument("--trials", type=int, default=None, help="trials per algorithm (default 8; quick 2)")
+    tune.add_argument("--timesteps", type=int, default=None, help="env steps per trial (default 100000; quick 2048)")
     tune.add_argument("--workers", type=int, default=2, help="parallel studies (default 2; CPUs of --ray local)")
     tune.add_argument("--ray", metavar="ADDRESS", default=None,
                       help="run the studies as Ray tasks: 'local', or a cluster address ('auto', 'ray://host:10001')")
@@ -362,7 +383,15 @@ def add_benchmark_command(commands) -> None:
     bench.add_argument("--out", default="runs/benchmark", help="output directory (a finished run is not recomputed)")
     bench.add_argument("--quick", action="store_true",
                        help="tiny budgets, 2 days, ppo and dqn, 1 seed, a cheap MPC: about a minute, for tests")
-    bench.add_argument("--algorithms", default=None, help="comma-separated (default ppo,sac,td3,tqc,dqn; quick ppo,dqn)")
+    bench.add_argument("--algorithms", default=None,
+                       help="comma-separated entries: algorithms and <algo>+residual (default "
+                            "ppo,sac,td3,tqc,dqn,ppo+residual; quick ppo,dqn,ppo+residual)")
+    bench.add_argument("--weather-variability", default=None, metavar="JSON",
+                       help="train every agent in weather perturbed per episode: the fields of "
+                            "coolingtower_env.weather_variability.WeatherVariability, e.g. '{\"dry_bulb_sigma_k\": 3}' "
+                            "('{}': its defaults); use another --out")
+    bench.add_argument("--compare", default=None, metavar="DIR",
+                       help="also write comparison.md: this benchmark against the finished one in DIR")
     bench.add_argument("--train-envs", default=None, help="comma-separated train envs (default truth,surrogate)")
     bench.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 per algorithm and env (default 5; quick 1)")
     bench.add_argument("--workers", type=int, default=2, help="parallel runs (default 2; CPUs of --ray local)")

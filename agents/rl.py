@@ -103,7 +103,7 @@ from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.sb3 import SB3VecEnv
 
 __all__ = ["ALGOS", "DEFAULT_EVAL_DAYS", "DEFAULT_HYPERPARAMS", "ENV_IDS", "AgentController",
-           "load_agent", "train_agent", "zoo_hyperparams"]
+           "load_agent", "train_agent", "validation_totals", "zoo_hyperparams"]
 
 
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, "tqc": TQC, "dqn": DQN}
@@ -116,7 +116,7 @@ DEFAULT_EVAL_DAYS = VALIDATION_DAYS
 _RESCALE_WRAPPER = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
 _UNIT_LOW, _UNIT_HIGH = np.float32(-1.0), np.float32(1.0)  # float32 like the env's Box (float64 makes Gymnasium warn)
 
-DEFAULT_TIMESTEPS = 250_000
+DEFAULT_TIMESTEPS = 100_000
 """The training budget of every algorithm [env steps of 15 min]: the length of each tuning trial
 (:mod:`agents.tuning`), so that every algorithm trains as long as it was tuned for."""
 OFF_POLICY_ALGOS = ("sac", "td3", "tqc", "dqn")
@@ -514,6 +514,13 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
                 if isinstance(callback, EvalCallback):
                     callback.eval_env.close()
         return run_dir
+
+
+def validation_totals(run_dir: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(env steps, reward total over the eval days) of each EvalCallback evaluation of a run (evaluations.npz)."""
+    with np.load(Path(run_dir) / "evaluations.npz") as evaluations:
+        # one deterministic episode per day, so the sum over episodes is the total over the days
+        return evaluations["timesteps"], evaluations["results"].sum(axis=1)
 
 
 # -- trained agents as controllers ---------------------------------------------------------

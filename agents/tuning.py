@@ -18,9 +18,9 @@ old sets are re-judged on the validation days. The next trials come from Optuna'
 k is asked from a fresh study holding trials 0..k-1 with a sampler seeded ``sampler_seed + k``, so
 a study is the same whether it ran in one go or resumed after an interruption.
 
-Jobs (:func:`coolingtower_env.jobs.run_jobs`): the rule baselines and the MPC on the validation
-days (the score's references, :mod:`agents.benchmark`'s baseline jobs), and one study per
-algorithm, longest first. A study writes each finished trial to ``trials/<algo>_<k>.json`` (where a
+Jobs (:func:`coolingtower_env.jobs.run_jobs`): one study per algorithm, longest first, and the rule
+baselines and the MPC on the validation days (the score's references, :mod:`agents.benchmark`'s
+baseline jobs). A study writes each finished trial to ``trials/<algo>_<k>.json`` (where a
 resumed study picks up; with Ray on a cluster that needs ``out_dir`` on a shared disk, else a study
 restarts), and the parent writes ``jobs/<job>.json`` when the job ends. Files in ``out_dir``:
 
@@ -137,7 +137,7 @@ class TuningConfig:
         mpc_kwargs: the MPC reference's arguments.
     """
 
-    n_trials: int = 10
+    n_trials: int = 8
     timesteps: int = DEFAULT_TIMESTEPS
     eval_points: int = 10
     n_startup_trials: int = 4
@@ -185,7 +185,7 @@ def _ask(algo: str, done: Sequence[Mapping[str, Any]], config: TuningConfig) -> 
 
 def _trial(algo: str, number: int, params: Mapping[str, Any], config: TuningConfig, out: Path) -> dict[str, Any]:
     """Train one trial and return its record (its run directory is deleted: only the evaluations count)."""
-    from agents.rl import train_agent
+    from agents.rl import train_agent, validation_totals
 
     began = time.perf_counter()
     runs = out / "runs" / f"{algo}_{number}"
@@ -195,9 +195,7 @@ def _trial(algo: str, number: int, params: Mapping[str, Any], config: TuningConf
                               timesteps=config.timesteps, seed=TUNING_SEED, hyperparams=to_hyperparams(algo, params),
                               eval_freq=max(config.timesteps // config.eval_points, 1), eval_days=config.days,
                               checkpoint_freq=0, progress_bar=False, verbose=0)
-        with np.load(run_dir / "evaluations.npz") as evaluations:
-            totals = evaluations["results"].sum(axis=1)  # one deterministic episode per validation day
-            steps = evaluations["timesteps"]
+        steps, totals = validation_totals(run_dir)
     finally:
         shutil.rmtree(runs, ignore_errors=True)
     best = int(np.argmax(totals))
@@ -295,7 +293,7 @@ def run_tuning(out_dir: str | os.PathLike[str], *, quick: bool = False, algorith
     if unknown or not algorithms:
         raise ValueError(f"algorithms must be among {', '.join(ALGORITHMS)}, got {list(algorithms)}")
     out = Path(out_dir)
-    jobs = [REFERENCES, *sorted(algorithms, key=ALGORITHMS.index)]
+    jobs = [*sorted(algorithms, key=ALGORITHMS.index), REFERENCES]  # the references matter only at the end
     results = {job: _stored(_job_path(out, job), config) for job in jobs}
     todo = [job for job, result in results.items() if result is None]
     computed = run_jobs(functools.partial(compute_job, config=config, out_dir=str(out.resolve())), todo,

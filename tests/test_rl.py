@@ -29,7 +29,8 @@ from tqdm import TqdmExperimentalWarning
 
 import agents.rl as rl
 from agents.cli import main
-from agents.evaluation import ENV_VERSIONS, EVALUATION_DAYS, env_id, evaluate_on_days, run_controller
+from agents.evaluation import (ENV_VERSIONS, EVALUATION_DAYS, TRAINING_EXCLUDED_DAYS, env_id, evaluate_on_days,
+                               run_controller)
 from agents.run_files import SAFE_LOADING_FLOORS, sidecar_path
 from helpers import assert_acted_in_range, run_recorded
 
@@ -83,7 +84,7 @@ def test_ppo_run_has_the_rl_zoo_layout(ppo_run):
     assert config["n_steps"] == 96 and config["n_envs"] == 2 and config["n_timesteps"] == 192
     assert config["learning_rate"] == 1e-4  # a number, though YAML alone would read "1e-4" as a string
     assert config["normalize"]["norm_reward"] and config["normalize"]["gamma"] == config["gamma"]
-    assert config["env_kwargs"]["exclude_dates"] == list(EVALUATION_DAYS)
+    assert config["env_kwargs"]["exclude_dates"] == list(TRAINING_EXCLUDED_DAYS)
     args = yaml.safe_load((params / "args.yml").read_text())
     assert (args["algo"], args["env"], args["seed"]) == ("ppo", ENV_ID, 3)
     evaluations = np.load(ppo_run / "evaluations.npz")
@@ -157,6 +158,7 @@ def test_same_seed_same_agent_other_seed_other_agent(tmp_path, truth_env):
 @pytest.mark.parametrize("algo, extra", [
     ("sac", ["learning_starts:32", "batch_size:32"]),
     ("td3", ["learning_starts:32", "batch_size:32", "noise_std:0.2"]),
+    ("tqc", ["learning_starts:32", "batch_size:32"]),  # TQC pickles the target entropy "auto" made
 ])
 def test_off_policy_algorithms_train_and_reload(tmp_path, truth_env, algo, extra):
     train(tmp_path, args=["train-agent", "--algo", algo, "--timesteps", "96", "--n-envs", "2",
@@ -173,6 +175,8 @@ def test_off_policy_algorithms_train_and_reload(tmp_path, truth_env, algo, extra
     assert repr(controller.model.action_noise) == repr(noise)
     assert controller.model.train_freq == unpickled.train_freq
     assert controller.model.replay_buffer_class is unpickled.replay_buffer_class
+    if algo in ("sac", "tqc"):  # "auto": minus the number of fans
+        assert controller.model.target_entropy == unpickled.target_entropy == -2.0
     log, actions = run_recorded(truth_env, controller, start="2017-10-11", days=0.25)
     assert_acted_in_range(truth_env, log, actions, algo)
 
@@ -186,6 +190,8 @@ def test_off_policy_algorithms_train_and_reload(tmp_path, truth_env, algo, extra
     (["--hyperparams", "normalize:false"], "hyperparams ['normalize'] are set by train_agent"),
     (["--hyperparams", "no_such_option:1"], "hyperparams: PPO takes no argument 'no_such_option'"),
     (["--preset", "nope"], "nope"),
+    (["--residual", "thermostat"], "residual must be one of wet-bulb-approach; got 'thermostat'"),
+    (["--algo", "dqn", "--residual", "wet-bulb-approach"], "residual: dqn acts on discrete fan levels"),
 ])
 def test_bad_train_arguments_exit_2_with_a_message(tmp_path, capsys, argv, message):
     assert main(["train-agent", "--out", str(tmp_path), "--timesteps", "96", "--no-progress", *argv]) == 2
