@@ -8,7 +8,7 @@ rl-zoo3 layout::
 
     OUT/logs/<algo>/<EnvId>_<N>/              N = 1, 2, ... per run, as rl-zoo3 counts
         <EnvId>.zip                           final model
-        best_model.zip, evaluations.npz       EvalCallback on the truth (fixed evaluation days)
+        best_model.zip, evaluations.npz       EvalCallback on the truth (the 20 validation days)
         best_model_vecnormalize.pkl, .json    the normalisation statistics of the best model
         rl_model_<n>_steps.zip (+ rl_model_vecnormalize_<n>_steps.pkl, .json)   checkpoints
         progress.csv, events.out.tfevents.*   SB3 logger (CSV, TensorBoard)
@@ -26,6 +26,11 @@ one, needs ``trust_pickle=True``.
 
 Default hyper-parameters (:data:`DEFAULT_HYPERPARAMS`, shared with rl-zoo3 via :func:`zoo_hyperparams`)
 ---------------------------------------------------------------------------------------------------
+:data:`FIXED_HYPERPARAMS` (what no tuning chooses) plus the tuned set of each algorithm in
+``agents/hyperparams/tuned.json``, the best trial of ``coolingtower tune`` (:mod:`agents.tuning`:
+the same budget for every algorithm, scored on the validation days; the study is committed in
+docs/agents/tuning with every trial).
+
 - ``normalize`` on (obs and reward): the observation mixes units of very different scale (prices
   60-180 EUR/MWh, pressure ~100 kPa, T_b 9-36 °C, sin/cos in [-1, 1]) and the "cost" reward is
   about -3 to -110 EUR per 15-minute step (mean -30 over the evaluation days with the thermostat;
@@ -34,29 +39,27 @@ Default hyper-parameters (:data:`DEFAULT_HYPERPARAMS`, shared with rl-zoo3 via :
   the critic's targets are huge and PPO's value loss swamps the policy loss; VecNormalize
   adapts to the reward variant and preset without a hand-tuned scale, and its statistics are
   saved with the agent.
-- gamma 0.98 for the off-policy algorithms (a ~12 h horizon): the basin's time constant is 20-30 min
-  and the price forecast reaches 4 h; episodes are one day and are truncated (bootstrapped), not
-  terminated. PPO measured better with 0.99 (below).
-- PPO: 16 envs x 256 steps (43 simulated days per update), minibatches of 512, 10 epochs, gamma
-  0.99 (PPO's own, overriding the 0.98 above), lr 3e-4 decaying linearly to 0 (rl-zoo3's
-  ``lin_3e-4``), [64, 64], 2M steps. Tuned on CoolingTower-v1 (seed 1, 20-day score of
-  :mod:`agents.benchmark_stats`, 0 = best rule, 1 = MPC; 2026-12-17): the former defaults (8 x 192,
-  batch 192, gamma 0.98, constant lr, 200k steps) gave 0.055 on v0 and 0.135 on v1 after 1M steps;
-  16 x 256 / 512 / 0.99 gave 0.177, with the linear decay 0.39 (seeds 1 and 2) after 3M. Tried
-  and worse at 1M steps: lr ``lin_1e-3`` (0.159), 20 epochs (0.176, and slower), an initial
-  log-std of -1.5 (-27: with little exploration noise it never finds "fans off" on winter days
-  and runs the basin below 9 °C). 16 envs also halve the wall time per step against 8. The
-  minibatch of 512 divides the rollout for an even number of envs; with other ``--n-envs`` SB3
-  warns and trains the rest as a shorter minibatch.
-- SAC/TD3: one env, one update per step, learning starts after 10 days (960 steps), [64, 64]
-  rather than SB3's [256, 256]: 12 inputs and 2 actions need no wider net, and an update is
-  ~2.5x faster on one CPU thread (SAC with [64, 64] reached PPO's level on the evaluation days
-  within 20k steps). TD3 exploration noise 0.1 (in the [-1, 1] scale, 5 % of the fan range).
-- TQC (sb3-contrib): SAC's settings (its 2 critics x 25 quantiles, 2 dropped per critic, are SB3's).
-- DQN: on the paper's fan levels as one flat ``Discrete(25)`` action (env option ``discrete="flat"``,
-  :data:`DISCRETE_ALGOS`), since SB3's DQN refuses ``MultiDiscrete``; SAC's budget, buffer, start and
-  net, an update every 4 steps, the target net copied every 1000 steps, epsilon from 1 to 0.05
-  over the first 20 % of the steps. Its controller maps the index back to the two fans' levels [kW].
+- 16 sub-envs for every algorithm and :data:`DEFAULT_TIMESTEPS` env steps, the tuning trials' length.
+  The off-policy algorithms (SAC, TD3, TQC, DQN) make one gradient step per vector step, i.e. per 16
+  env steps: on one env with one update per step they ran at ~110 steps/s here, and the update,
+  not the env, is the cost (BENCHMARKS.md, "Off-policy algorithms on the vector env").
+- The sets before tuning (trial 0 of each study, :data:`agents.tuning.PRE_TUNING_PARAMS`): PPO's
+  16 x 256 steps, minibatches of 512, 10 epochs, gamma 0.99, lr 3e-4 decaying linearly to 0 (rl-zoo3's
+  ``lin_3e-4``), [64, 64], were chosen on the evaluation days' score before validation days existed
+  (BENCHMARKS.md, "PPO tuning on observation v1"); SAC/TD3/TQC: learning starts after 960 steps,
+  [64, 64] rather than SB3's [256, 256] (12 inputs and 2 actions need no wider net, and an update is
+  ~2.5x faster on one CPU thread), gamma 0.98 (a ~12 h horizon: the basin's time constant is 20-30
+  min and the price forecast reaches 4 h; episodes are one day and are truncated, not terminated),
+  TD3's exploration noise 0.1 in the [-1, 1] scale; DQN: batch 64, the target net copied every 1000
+  steps, epsilon from 1 to 0.05 over the first 20 % of the steps.
+- DQN acts on the paper's fan levels as one flat ``Discrete(25)`` action (env option
+  ``discrete="flat"``, :data:`DISCRETE_ALGOS`), since SB3's DQN refuses ``MultiDiscrete``; its
+  controller maps the index back to the two fans' levels [kW].
+- PPO's minibatch must divide its rollout (n_envs x n_steps); with other ``--n-envs`` SB3 warns and
+  trains the rest as a shorter minibatch.
+
+Residual policies (``residual="wet-bulb-approach"``, :mod:`agents.residual`) replace the [-1, 1]
+rescaling by a correction of the rule's fan powers and start from a zero correction.
 """
 
 from __future__ import annotations
@@ -116,7 +119,7 @@ DEFAULT_EVAL_DAYS = VALIDATION_DAYS
 _RESCALE_WRAPPER = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
 _UNIT_LOW, _UNIT_HIGH = np.float32(-1.0), np.float32(1.0)  # float32 like the env's Box (float64 makes Gymnasium warn)
 
-DEFAULT_TIMESTEPS = 100_000
+DEFAULT_TIMESTEPS = 50_000
 """The training budget of every algorithm [env steps of 15 min]: the length of each tuning trial
 (:mod:`agents.tuning`), so that every algorithm trains as long as it was tuned for."""
 OFF_POLICY_ALGOS = ("sac", "td3", "tqc", "dqn")

@@ -74,7 +74,8 @@ def _spaces() -> dict[str, dict[str, Any]]:
 
     net = Choice(list(NET_ARCHS))
     replay = {"buffer_size": Choice([100_000, 300_000, 1_000_000]), "learning_starts": Choice([960, 9_600]),
-              "batch_size": Choice([128, 256, 512]), "gamma": Choice([0.95, 0.98, 0.99]),
+              # an update of these small nets costs its ~600 torch calls more than its batch: large batches are cheap
+              "batch_size": Choice([256, 512, 1024]), "gamma": Choice([0.95, 0.98, 0.99]),
               "tau": Choice([0.005, 0.01, 0.02]), "net_arch": net}
     return {
         "ppo": {"learning_rate": rate(5e-5, 2e-3), "n_steps": Choice([128, 256, 512]),
@@ -137,10 +138,10 @@ class TuningConfig:
         mpc_kwargs: the MPC reference's arguments.
     """
 
-    n_trials: int = 8
+    n_trials: int = 6
     timesteps: int = DEFAULT_TIMESTEPS
     eval_points: int = 10
-    n_startup_trials: int = 4
+    n_startup_trials: int = 3
     sampler_seed: int = 0
     days: tuple[str, ...] = VALIDATION_DAYS
     env: str = "surrogate"

@@ -13,7 +13,7 @@ import pytest
 import coolingtower_env  # noqa: F401  (registers the env ids)
 from agents import benchmark_stats as stats
 from agents.baselines import control_spec, to_env_action
-from agents.benchmark import BASELINE_CONTROLLERS, RESULT_COLUMNS, QUICK_CONFIG
+from agents.benchmark import BASELINE_CONTROLLERS, RESULT_COLUMNS, QUICK_CONFIG, entry_algorithm
 from agents.cli import main
 from agents.evaluation import env_id, evaluate_on_days
 from agents.rl import load_agent
@@ -33,7 +33,8 @@ def test_quick_benchmark_writes_consistent_results_and_report(quick_benchmark):
     assert set(baselines["controller"]) == set(BASELINE_CONTROLLERS)
     assert baselines["train_env"].isna().all() and baselines["seed"].isna().all()
     agents = results[~results["controller"].isin(BASELINE_CONTROLLERS)]
-    assert set(agents["controller"]) == {"ppo", "dqn"} and set(agents["train_env"]) == {"truth", "surrogate"}
+    assert set(agents["controller"]) == {"ppo", "dqn", "ppo+residual"}
+    assert set(agents["train_env"]) == {"truth", "surrogate"}
     assert (agents["seed"] == 0).all()
     # every run on every day of every climate, once
     assert (results.groupby(["controller", "train_env", "seed", "climate"], dropna=False).size()
@@ -60,22 +61,36 @@ def test_quick_benchmark_writes_consistent_results_and_report(quick_benchmark):
     # learning curve: each saved model of each run (the checkpoint, the final one) rerun here on the days
     curves = pd.read_csv(quick_benchmark / "curves.csv", dtype={"train_env": "string"})
     assert set(curves.groupby(["controller", "train_env"])["steps"].nunique()) == {QUICK_CONFIG.curve_points}
+    selection = pd.read_csv(quick_benchmark / "selection.csv", dtype={"train_env": "string"})
+    assert len(selection) == 6 and (selection["best_steps"] <= selection["timesteps"]).all()
     env = gym.make(env_id("truth", QUICK_CONFIG.env_version))
     for (controller, train_env), rows in curves.groupby(["controller", "train_env"]):
-        run_dir = next((quick_benchmark / "runs" / f"{controller}_{train_env}_seed0").glob(f"logs/{controller}/*_1"))
+        algo, _ = entry_algorithm(controller)
+        run_dir = next((quick_benchmark / "runs" / f"{controller}_{train_env}_seed0").glob(f"logs/{algo}/*_1"))
         final = rows["steps"].max()
         for steps, points in rows.groupby("steps"):
             model = run_dir if steps == final else run_dir / f"rl_model_{steps}_steps.zip"
             per_day, _ = evaluate_on_days(env, load_agent(model), QUICK_CONFIG.days)
             assert points["reward_sum"].tolist() == [day["reward_sum"] for day in per_day], (controller, train_env, steps)
+        # the scored model is the best_model the EvalCallback chose on the validation days
+        per_day, _ = evaluate_on_days(env, load_agent(run_dir / "best_model.zip"), QUICK_CONFIG.days)
         scored = results.query("controller == @controller and train_env == @train_env and climate == 'greensboro'")
-        assert scored["reward_sum"].tolist() == rows.loc[rows["steps"] == final, "reward_sum"].tolist()
+        assert scored["reward_sum"].tolist() == [day["reward_sum"] for day in per_day], (controller, train_env)
     assert curves.groupby(["controller", "train_env"])["reward_sum"].nunique().min() > 1, "the checkpoints act otherwise"
+    # a best model chosen before the last step is the curve's checkpoint at its steps (the curve's last point is the
+    # final model, which trained on after an evaluation at the last step)
+    early = selection[selection["best_steps"] < selection["timesteps"]]
+    assert set(early["controller"]) >= {"ppo", "ppo+residual"}  # PPO's best is its untrained policy here
+    chosen = curves.merge(early, left_on=["controller", "train_env", "seed", "steps"],
+                          right_on=["controller", "train_env", "seed", "best_steps"])
+    scored = results[results["climate"] == "greensboro"].merge(chosen, on=["controller", "train_env", "seed", "day"])
+    assert len(scored) == len(early) * len(QUICK_CONFIG.days)
+    np.testing.assert_array_equal(scored["reward_sum_x"], scored["reward_sum_y"])
 
     report = (quick_benchmark / "report.md").read_text(encoding="utf-8")
     for name in ("iqm.png", "performance_profile.png", "learning_curves.png"):
         assert f"]({name})" in report and (quick_benchmark / name).stat().st_size > 10_000
-    assert "P(a surrogate-trained run" in report and "Wall time" in report
+    assert "P(a surrogate-trained run" in report and "Wall time" in report and "stand in for the truth?" in report
     assert "## Target" in report and ("**Met**" in report or "**Not met.**" in report)
 
 
@@ -162,14 +177,25 @@ def test_target_check_names_the_best_surrogate_run_and_the_transfer():
         {"controller": "ppo", "train_env": "surrogate", "iqm": 0.60, "ci_low": 0.10, "ci_high": 0.80},
         {"controller": "td3", "train_env": "truth", "iqm": 0.20, "ci_low": 0.10, "ci_high": 0.30},
         {"controller": "td3", "train_env": "surrogate", "iqm": 0.35, "ci_low": -0.10, "ci_high": 0.50},
+        {"controller": "dqn", "train_env": "truth", "iqm": -1.0, "ci_low": -2.0, "ci_high": -0.5},
+        {"controller": "dqn", "train_env": "surrogate", "iqm": -0.95, "ci_low": -1.5, "ci_high": -0.2},
         {"controller": "sac", "train_env": "truth", "iqm": 0.9, "ci_low": 0.8, "ci_high": 1.0},  # one env only
     ])
-    check = stats.target_check(aggregates)
-    assert check["controller"].tolist() == ["ppo", "td3"]
-    assert check["meets_target"].tolist() == [True, False]  # td3: below 0.5 and its CI reaches below 0
-    assert check["transfer_holds"].tolist() == [True, False]  # td3: 0.35 outside [0.10, 0.30]
+    improvement = pd.DataFrame([
+        {"controller": "ppo", "p_surrogate_beats_truth": 0.56, "ci_low": 0.20, "ci_high": 0.88},
+        {"controller": "td3", "p_surrogate_beats_truth": 0.60, "ci_low": 0.28, "ci_high": 0.92},
+        {"controller": "dqn", "p_surrogate_beats_truth": 0.84, "ci_low": 0.52, "ci_high": 1.00},
+    ])
+    check = stats.target_check(aggregates, improvement)
+    assert check["controller"].tolist() == ["ppo", "td3", "dqn"]
+    assert check["meets_target"].tolist() == [True, False, False]  # td3: below 0.5 and its CI reaches below 0
+    # td3: the P CI contains 0.5 but the IQMs differ by 0.15; dqn: IQMs within 0.05 but its P CI excludes 0.5
+    assert check["transfer_holds"].tolist() == [True, False, False]
+    assert check.loc[0, "p_ci_low"] == 0.20 and check.loc[2, "p_surrogate_beats_truth"] == 0.84
     almost = aggregates.assign(iqm=aggregates["iqm"].where(aggregates["controller"] != "ppo", 0.49))
-    assert not stats.target_check(almost)["meets_target"].any()
+    assert not stats.target_check(almost, improvement)["meets_target"].any()
+    assert stats.transfer_holds(0.5, 0.5, 0.3, 0.2) and not stats.transfer_holds(0.51, 0.9, 0.3, 0.3)
+    assert not stats.transfer_holds(0.1, 0.9, 0.0, 0.1000001)
 
 
 def test_report_numbers_keep_three_decimals_below_1000():
@@ -177,4 +203,4 @@ def test_report_numbers_keep_three_decimals_below_1000():
 
     values = (-14.121, 0.2394, -999.4444, 327.25, -55_385.4, 1_334.2, "n/a")
     assert [_number(value) for value in values] == ["-14.121", "0.239", "-999.444", "327.250", "-55,385", "1,334", "n/a"]
-    assert [_seconds(value) for value in (6.1523, 327.377, 1_334.2)] == ["6.152", "327", "1,334"]
+    assert [_seconds(value) for value in (6.1523, 327.377, 1_334.2, "-")] == ["6.152", "327", "1,334", "-"]

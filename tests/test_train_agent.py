@@ -65,8 +65,10 @@ def test_the_main_job_trains_on_the_surrogate_and_evaluates_on_the_truth(tmp_pat
 IMPROVEMENT_DAYS = (EVALUATION_DAYS[0], EVALUATION_DAYS[3])
 
 
-MEASURED_PPO = {"n_steps": 192, "batch_size": 192, "gamma": 0.98, "learning_rate": 3e-4}
-"""The PPO settings the bound below was measured with (the defaults before the 2M-step tuning)."""
+MEASURED_PPO = {"n_steps": 192, "batch_size": 192, "gamma": 0.98, "learning_rate": 3e-4, "n_epochs": 10,
+                "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0, "policy_kwargs": {"net_arch": [64, 64]}}
+"""The PPO settings the bound below was measured with (the defaults before the 2M-step tuning), all of
+them given: the shipped tuned set (agents/hyperparams/tuned.json) does not move this test."""
 
 
 def test_a_short_seeded_ppo_run_on_the_truth_beats_its_untrained_policy(tmp_path):
@@ -89,7 +91,7 @@ def test_a_short_seeded_ppo_run_on_the_truth_beats_its_untrained_policy(tmp_path
     spaces_only = DummyVecEnv([lambda: gym.wrappers.RescaleAction(gym.make("CoolingTower-v0"), np.float32(-1.0),
                                                                   np.float32(1.0))])
     initial = PPO("MlpPolicy", spaces_only, seed=0, device="cpu",
-                  policy_kwargs=rl.DEFAULT_HYPERPARAMS["ppo"]["policy_kwargs"]).policy.state_dict()
+                  policy_kwargs=MEASURED_PPO["policy_kwargs"]).policy.state_dict()
     weights = untrained.model.policy.state_dict()
     assert all(torch.equal(weights[name], initial[name]) for name in initial), "the checkpoint is not untrained"
 

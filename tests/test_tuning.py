@@ -1,0 +1,80 @@
+"""Tuning: the same budget for every algorithm, trial 0 the pre-tuning set, reproducible on resume, shipped sets."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pandas as pd
+import pytest
+
+import agents.rl as rl
+from agents import tuning
+from agents.benchmark_stats import RULE_BASELINES
+from agents.cli import main
+
+
+@pytest.fixture(scope="module")
+def quick_tuning(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tuning")
+    assert main(["tune", "--quick", "--algorithms", "ppo,td3", "--workers", "2", "--out", str(out)]) == 0
+    return out
+
+
+def test_every_algorithm_gets_the_same_budget_and_trial_0_is_its_former_set(quick_tuning):
+    trials = pd.read_csv(quick_tuning / "trials.csv")
+    budget = trials.groupby("algorithm").agg(trials=("trial", "size"), steps=("timesteps", "unique"))
+    assert budget["trials"].tolist() == [tuning.QUICK_CONFIG.n_trials] * 2
+    assert all(list(steps) == [tuning.QUICK_CONFIG.timesteps] for steps in budget["steps"])
+    for algo in ("ppo", "td3"):
+        rows = trials[trials["algorithm"] == algo].set_index("trial")
+        assert json.loads(rows.loc[0, "params"]) == tuning.PRE_TUNING_PARAMS[algo]
+        assert json.loads(rows.loc[1, "params"]) != tuning.PRE_TUNING_PARAMS[algo]
+        assert set(json.loads(rows.loc[1, "params"])) == set(tuning.SPACES[algo])
+    # the score: 0 at the best rule's total on the validation days, 1 at the MPC's
+    references = json.loads((quick_tuning / "references.json").read_text())
+    best_rule = max(references[name] for name in RULE_BASELINES)
+    expected = (trials["validation_reward"] - best_rule) / (references["mpc"] - best_rule)
+    pd.testing.assert_series_equal(trials["validation_score"], expected, check_names=False, rtol=1e-12)
+    # the shipped format: the best trial's parameters as SB3 arguments, accepted by train_agent's config check
+    best = json.loads((quick_tuning / "best_hyperparams.json").read_text())
+    for algo, hyperparams in best.items():
+        rows = trials[trials["algorithm"] == algo]
+        winner = rows.loc[rows["validation_reward"].idxmax(), "params"]
+        assert hyperparams == tuning.to_hyperparams(algo, json.loads(winner))
+        rl._check_hyperparams(rl.ALGOS[algo], {**rl.FIXED_HYPERPARAMS[algo], **hyperparams})
+    report = (quick_tuning / "report.md").read_text()
+    assert f"each {tuning.QUICK_CONFIG.n_trials} trials of {tuning.QUICK_CONFIG.timesteps:,} env steps" in report
+    assert (quick_tuning / "trials.png").stat().st_size > 10_000
+
+
+def test_a_resumed_study_asks_and_scores_the_same_trials(quick_tuning, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(quick_tuning, out)
+    (out / "jobs" / "td3.json").unlink()
+    (out / "trials" / "td3_1.json").unlink()  # interrupted after trial 0
+    kept = (out / "trials" / "td3_0.json").stat().st_mtime_ns
+    assert main(["tune", "--quick", "--algorithms", "ppo,td3", "--workers", "1", "--out", str(out)]) == 0
+    assert (out / "trials" / "td3_0.json").stat().st_mtime_ns == kept  # trial 0 was not run again
+    again, first = pd.read_csv(out / "trials.csv"), pd.read_csv(quick_tuning / "trials.csv")
+    columns = ["algorithm", "trial", "params", "validation_reward", "best_steps"]
+    pd.testing.assert_frame_equal(again[columns], first[columns])
+
+
+def test_the_sampler_is_seeded_per_trial_and_stays_in_the_space():
+    done = [{"params": tuning.PRE_TUNING_PARAMS["sac"], "validation_reward": -100.0}]
+    config = tuning.TuningConfig(n_startup_trials=1)
+    asked = [tuning._ask("sac", done, config) for _ in range(2)]
+    assert asked[0] == asked[1] != tuning.PRE_TUNING_PARAMS["sac"]
+    other = tuning._ask("sac", done, tuning.TuningConfig(n_startup_trials=1, sampler_seed=7))
+    assert other != asked[0]
+    for name, distribution in tuning.SPACES["sac"].items():
+        assert distribution._contains(distribution.to_internal_repr(asked[0][name])), name
+    for algo, params in tuning.PRE_TUNING_PARAMS.items():  # trial 0 lies in the space too
+        assert set(params) == set(tuning.SPACES[algo])
+        for name, value in params.items():
+            assert tuning.SPACES[algo][name]._contains(tuning.SPACES[algo][name].to_internal_repr(value)), (algo, name)
+    with pytest.raises(ValueError, match="TuningConfig.n_trials must be an int >= 1, got 0"):
+        tuning.TuningConfig(n_trials=0)
+    with pytest.raises(ValueError, match="algorithms must be among"):
+        tuning.run_tuning("unused", algorithms=["a2c"])
