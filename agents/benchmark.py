@@ -284,9 +284,21 @@ def compute_job(job: BenchmarkJob, shared: Any = None, *, config: BenchmarkConfi
             "wall_s": time.perf_counter() - began}
 
 
-def _stored_result(path: Path, config: BenchmarkConfig) -> dict[str, Any] | None:
+BASELINE_FIELDS = ("days", "climates", "mpc_kwargs", "env_version")
+"""The fields of a :class:`BenchmarkConfig` a baseline's result depends on (the rest concern agents)."""
+
+
+def _stored_result(path: Path, config: BenchmarkConfig, job: BenchmarkJob) -> dict[str, Any] | None:
+    """The stored result of ``job`` if it was computed under ``config`` (a baseline: under the same
+    :data:`BASELINE_FIELDS`, so that benchmarks of other agent settings can share its files); ValueError
+    for one computed under another config."""
     stored = read_result(path)
-    if stored is not None and stored.get("benchmark_config") != config.as_json():
+    if stored is None:
+        return None
+    expected, found = config.as_json(), stored.get("benchmark_config")
+    if job.train_env is None and isinstance(found, dict):
+        expected, found = ({key: value[key] for key in BASELINE_FIELDS if key in value} for value in (expected, found))
+    if found != expected:
         raise ValueError(f"{path}: stored with benchmark_config {stored.get('benchmark_config')}, not the current "
                          f"{config.as_json()}; use another out_dir")
     return stored
@@ -327,7 +339,7 @@ def run_benchmark(out_dir: str | os.PathLike[str], *, quick: bool = False,
     seeds = range(QUICK_SEEDS if quick else DEFAULT_SEEDS) if seeds is None else tuple(seeds)
     jobs = benchmark_jobs(algorithms, train_envs, seeds)
     out = Path(out_dir)
-    results = {job: _stored_result(job_path(out, job), config) for job in jobs}
+    results = {job: _stored_result(job_path(out, job), config, job) for job in jobs}
     todo = [job for job, result in results.items() if result is None]
     computed = run_jobs(functools.partial(compute_job, config=config, out_dir=str(out.resolve())), todo,
                         workers=workers, ray_address=ray_address)

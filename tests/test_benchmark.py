@@ -112,6 +112,36 @@ def test_benchmark_resumes_and_redoes_only_a_damaged_result(quick_benchmark, tmp
     assert [row["reward_sum"] for row in redone["rows"]] == [row["reward_sum"] for row in first["rows"]]
 
 
+def test_weather_variability_reuses_the_baselines_and_is_compared_with_plain_training(quick_benchmark, tmp_path):
+    """A benchmark of other agent settings starts from a copy of another's baseline files (the MPC is not run
+    again); --compare writes the variant against the base."""
+    out = tmp_path / "variability"
+    (out / "jobs").mkdir(parents=True)
+    for name in BASELINE_CONTROLLERS:
+        shutil.copy(quick_benchmark / "jobs" / f"{name}.json", out / "jobs")
+    assert main(["benchmark", "--quick", "--algorithms", "ppo", "--train-envs", "surrogate", "--workers", "1",
+                 "--weather-variability", '{"dry_bulb_sigma_k": 3.0}', "--compare", str(quick_benchmark),
+                 "--out", str(out)]) == 0
+    assert json.loads((out / "run_info.json").read_text())["jobs_computed"] == 1  # the agent only
+    stored = json.loads((out / "jobs" / "ppo_surrogate_seed0.json").read_text())
+    assert stored["benchmark_config"]["weather_variability"] == {"dry_bulb_sigma_k": 3.0}
+    comparison = pd.read_csv(out / "comparison.csv")
+    assert set(comparison["climate"]) == set(QUICK_CONFIG.climates) and set(comparison["controller"]) == {"ppo"}
+    base = pd.read_csv(quick_benchmark / "scores.csv").query("controller == 'ppo' and train_env == 'surrogate'")
+    assert sorted(comparison["iqm_base"]) == sorted(base["score"])  # one seed: the IQM is its score
+    assert "P(a variant run scores above a base run)" in (out / "comparison.md").read_text()
+    # a baseline from other evaluation days is refused
+    moved = json.loads((out / "jobs" / "thermostat.json").read_text())
+    moved["benchmark_config"]["days"] = ["2017-01-09"]
+    (out / "jobs" / "thermostat.json").write_text(json.dumps(moved))
+    assert main(["benchmark", "--quick", "--algorithms", "ppo", "--train-envs", "surrogate", "--workers", "1",
+                 "--weather-variability", '{"dry_bulb_sigma_k": 3.0}', "--out", str(out)]) == 2
+    with pytest.raises(ValueError, match="--weather-variability must be a JSON object"):
+        from agents.cli import _json_object
+
+        _json_object("--weather-variability", "[1]")
+
+
 def test_flat_discrete_form_indexes_both_fans_levels():
     env = gym.make("CoolingTowerDiscrete-v0", discrete="flat")
     assert env.action_space == gym.spaces.Discrete(25)
