@@ -32,7 +32,7 @@ from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.info import info_datetime
 
 __all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "TRAINING_EXCLUDED_DAYS", "VALIDATION_DAYS", "env_id", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
-           "save_episode_figure", "steps_per_day"]
+           "save_episode_figure", "save_figure", "steps_per_day"]
 
 ENV_IDS: dict[str, str] = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
 """``--env`` choice -> Gymnasium id (both take the same kwargs)."""
@@ -188,7 +188,8 @@ def _write_csv(path: Path, frame) -> None:
     atomic_write({path: lambda temp: frame.to_csv(temp, index=False)})
 
 
-def _save_figure(figure, path: Path) -> None:
+def save_figure(figure, path: Path) -> None:
+    """Write a matplotlib ``figure`` as a PNG at ``path`` atomically and close it."""
     import matplotlib.pyplot as plt
 
     try:
@@ -220,7 +221,7 @@ def save_episode_figure(log: EpisodeLog, preset: Any, path: str | os.PathLike, t
     figure = episode_figure(time, temp, fan1, fan2, price, preset, title=title, state_of_charge=soc,
                             rate_of_charge=roc)
     path = Path(path)
-    _save_figure(figure, path)
+    save_figure(figure, path)
     return path
 
 
@@ -259,7 +260,7 @@ def save_comparison_figure(logs: Mapping[str, EpisodeLog], preset: Any, path: st
     figure.autofmt_xdate()
     figure.tight_layout()
     path = Path(path)
-    _save_figure(figure, path)
+    save_figure(figure, path)
     return path
 
 

@@ -13,8 +13,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from agents.evaluation import save_figure
 from agents.kpi import markdown_table
-from coolingtower_env.files import atomic_write, atomic_write_text
+from coolingtower_env.files import atomic_write_text
 
 __all__ = ["write_report"]
 
@@ -36,10 +37,7 @@ def _figure(trials: pd.DataFrame, path: Path) -> None:
     axis.grid(alpha=0.3)
     axis.legend(fontsize=8)
     figure.tight_layout()
-    try:
-        atomic_write({path: lambda temp: figure.savefig(temp, dpi=110, format="png")})
-    finally:
-        plt.close(figure)
+    save_figure(figure, path)
 
 
 def _fmt(value: object) -> str:

@@ -6,16 +6,20 @@
 - :func:`checker_warnings`: the warnings of Gymnasium's and SB3's env checkers, per checker.
 - :func:`actor_parameters` / :func:`assert_ppo_trained`: that a short PPO run really trained.
 - :func:`tiny_ensemble`: checkpoints of a few PhyLSTM_WF trained a few Adam steps (an ensemble).
+- :func:`load_agent_unpickling_nothing`: ``load_agent`` with every unpickler made to fail.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import pickle
 import warnings
 from pathlib import Path
 from typing import Any
 
+import cloudpickle
 import numpy as np
+import pytest
 import torch
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -148,3 +152,22 @@ def plant_log(spans=LOG_SPANS, *, seed: int = 11, preset: Any = "paper", start: 
     log.attrs["metadata"] = {**{key: simulation.attrs["metadata"][key] for key in keys}, "source": "plant_log",
                              "segments": [{"segment": i, "minutes": stop - first} for i, (first, stop) in enumerate(spans)]}
     return log, simulation, kept
+
+
+def load_agent_unpickling_nothing(path: Path, monkeypatch: pytest.MonkeyPatch) -> Any:
+    """:func:`agents.rl.load_agent` of ``path`` while pickle's and cloudpickle's loaders raise.
+
+    It loads once unguarded first: numba loads its caches with pickle on first use, so that the guarded
+    load meets only what load_agent itself would unpickle.
+    """
+    from agents.rl import load_agent
+
+    load_agent(path)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("load_agent unpickled something")
+
+    with monkeypatch.context() as patch:
+        for module, name in ((pickle, "load"), (pickle, "loads"), (cloudpickle, "loads")):
+            patch.setattr(module, name, refuse)
+        return load_agent(path)

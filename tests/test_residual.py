@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import pickle
-
-import cloudpickle
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -16,6 +13,7 @@ from agents.baselines import WetBulbApproach, make_baseline
 from agents.cli import main
 from agents.evaluation import EVALUATION_DAYS, evaluate_on_days
 from agents.residual import ResidualAction, VectorResidualAction, residual_fan_power_kw
+from helpers import load_agent_unpickling_nothing
 
 ENV_ID = "CoolingTower-v1"
 DAYS = (EVALUATION_DAYS[0], EVALUATION_DAYS[10])  # a winter and a summer day
@@ -95,15 +93,7 @@ def test_a_trained_residual_agent_reloads_without_pickles_and_evaluates(tmp_path
                  "--hyperparams", "learning_starts:32", "batch_size:32", "--out", str(out)]) == 0
     run = out / "logs" / "sac" / f"{ENV_ID}_1"
     unpickled = rl.load_agent(run, trust_pickle=True)
-    rl.load_agent(run)  # numba's caches unpickle on first use; the guarded load below meets only ours
-
-    def refuse(*args, **kwargs):
-        raise AssertionError("load_agent unpickled something")
-
-    for module, name in ((pickle, "load"), (pickle, "loads"), (cloudpickle, "loads")):
-        monkeypatch.setattr(module, name, refuse)
-    agent = rl.load_agent(run)
-    monkeypatch.undo()
+    agent = load_agent_unpickling_nothing(run, monkeypatch)
     assert isinstance(agent.residual, WetBulbApproach) and isinstance(unpickled.residual, WetBulbApproach)
     env = gym.make(ENV_ID)
     obs, info = env.reset(options={"start": DAYS[0]})

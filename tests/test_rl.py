@@ -32,7 +32,7 @@ from agents.cli import main
 from agents.evaluation import (ENV_VERSIONS, EVALUATION_DAYS, TRAINING_EXCLUDED_DAYS, env_id, evaluate_on_days,
                                run_controller)
 from agents.run_files import SAFE_LOADING_FLOORS, sidecar_path
-from helpers import assert_acted_in_range, run_recorded
+from helpers import assert_acted_in_range, load_agent_unpickling_nothing, run_recorded
 
 ENV_ID = "CoolingTower-v0"
 # tiny budgets: one PPO rollout of 2 envs x 96 steps, an evaluation and a checkpoint along the way
@@ -368,15 +368,7 @@ def test_sidecars_hold_exactly_the_pickled_statistics(ppo_run):
 def test_safe_loading_unpickles_nothing_and_acts_as_the_pickle_loader(ppo_run, truth_env, monkeypatch, model):
     path = ppo_run if model is None else ppo_run / model
     unpickled = rl.load_agent(path, trust_pickle=True)
-    rl.load_agent(path)  # loads what numba caches with pickle, so that the guarded load below meets only ours
-
-    def refuse(*args, **kwargs):
-        raise AssertionError("load_agent unpickled something")
-
-    for module, name in ((pickle, "load"), (pickle, "loads"), (cloudpickle, "loads")):
-        monkeypatch.setattr(module, name, refuse)
-    safe = rl.load_agent(path)
-    monkeypatch.undo()
+    safe = load_agent_unpickling_nothing(path, monkeypatch)
     assert safe.name == unpickled.name
     assert safe.model.observation_space == unpickled.model.observation_space
     assert safe.model.action_space == unpickled.model.action_space
