@@ -33,6 +33,9 @@ Files in ``out_dir``:
 - ``curves.csv``: per agent run, checkpoint (``steps``, env steps) and day the ``reward_sum``;
 - ``selection.csv``: per agent run the env steps of its best model and its validation reward total;
 - ``run_info.json``: wall seconds of each computed job and of the whole call, workers, executor.
+
+Each job's result also holds its CPU seconds (``cpu_s``, of its one process: what it costs on an idle
+core) and an agent's the hyper-parameters it trained with (the shipped defaults when it ran).
 """
 
 from __future__ import annotations
@@ -247,11 +250,11 @@ def compute_job(job: BenchmarkJob, shared: Any = None, *, config: BenchmarkConfi
     import coolingtower_env  # noqa: F401  (registers the env ids)
     from agents.closed_loop import make_controller
 
-    began = time.perf_counter()
+    began, cpu = time.perf_counter(), time.process_time()
     if job.train_env is None:
         rows = _scored_rows(job, lambda env: make_controller(job.controller, env, config.mpc_kwargs), config)
         return {"job": dataclasses.asdict(job), "benchmark_config": config.as_json(), "rows": rows, "curve": [],
-                "train_s": 0.0, "wall_s": time.perf_counter() - began}
+                "train_s": 0.0, "wall_s": time.perf_counter() - began, "cpu_s": time.process_time() - cpu}
 
     from agents.rl import DEFAULT_HYPERPARAMS, load_agent, train_agent, validation_totals
 
@@ -280,8 +283,9 @@ def compute_job(job: BenchmarkJob, shared: Any = None, *, config: BenchmarkConfi
     best = int(np.argmax(totals))  # EvalCallback's rule: the first of equal means
     selection = {"best_steps": int(steps[best]), "validation_reward": float(totals[best])}
     return {"job": dataclasses.asdict(job), "benchmark_config": config.as_json(), "rows": rows, "curve": curve,
-            "selection": selection, "timesteps": timesteps, "run_dir": str(run_dir), "train_s": train_s,
-            "wall_s": time.perf_counter() - began}
+            "selection": selection, "timesteps": timesteps, "hyperparams": DEFAULT_HYPERPARAMS[algo],
+            "run_dir": str(run_dir), "train_s": train_s, "wall_s": time.perf_counter() - began,
+            "cpu_s": time.process_time() - cpu}
 
 
 BASELINE_FIELDS = ("days", "climates", "mpc_kwargs", "env_version")

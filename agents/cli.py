@@ -367,7 +367,7 @@ def add_tune_command(commands) -> None:
                                             "same budget (Optuna; resumable)")
     tune.add_argument("--out", default="runs/tuning", help="output directory (finished trials are not recomputed)")
     tune.add_argument("--quick", action="store_true", help="2 trials of 2,048 steps on 2 days: for tests")
-    tune.add_argument("--algorithms", default=None, help="comma-separated (default tqc,sac,td3,dqn,ppo)")
+    tune.add_argument("--algorithms", default=None, help="comma-separated (default tqc,ppo,dqn,td3,sac)")
     tune.add_argument("--trials", type=int, default=None, help="trials per algorithm (default 6; quick 2)")
     tune.add_argument("--timesteps", type=int, default=None, help="env steps per trial (default 50000; quick 2048)")
     tune.add_argument("--workers", type=int, default=2, help="parallel studies (default 2; CPUs of --ray local)")

@@ -1,6 +1,6 @@
 """Hyper-parameter tuning on the validation days: one Optuna study per algorithm, the same budget for each.
 
-    coolingtower tune --out runs/tuning                  # PPO, SAC, TD3, TQC, DQN: TRIALS trials of TIMESTEPS steps
+    coolingtower tune --out runs/tuning                  # TQC, PPO, DQN, TD3, SAC: 6 trials of 50k steps each
     coolingtower tune --quick --out runs/tuning_quick    # what the tests run
     coolingtower tune --ray auto --out runs/tuning       # the studies as Ray tasks (a cluster)
 
@@ -26,7 +26,8 @@ restarts), and the parent writes ``jobs/<job>.json`` when the job ends. Files in
 
 - ``trials.csv``: one row per algorithm and trial: the parameters (JSON), the validation reward
   total, the validation score (0 = the best rule, 1 = the MPC, on the validation days), the env
-  steps of its best evaluation, the trial's env steps and wall seconds;
+  steps of its best evaluation, the trial's env steps, wall seconds and CPU seconds (of its one process:
+  what a trial costs on an idle core, which the wall time on a shared machine is not);
 - ``best_hyperparams.json``: per algorithm the SB3 hyper-parameters of its best trial, the format of
   ``agents/hyperparams/tuned.json`` (copy it there to ship them);
 - ``references.json``: the baselines' reward totals on the validation days;
@@ -56,8 +57,9 @@ from coolingtower_env.jobs import read_result, run_jobs, store_results, write_re
 __all__ = ["ALGORITHMS", "FULL_CONFIG", "PRE_TUNING_PARAMS", "QUICK_CONFIG", "SPACES", "TUNING_SEED",
            "TuningConfig", "best_hyperparams", "run_tuning", "to_hyperparams", "trials_table"]
 
-ALGORITHMS = ("tqc", "sac", "td3", "dqn", "ppo")
-"""The tuned algorithms, the slowest study first (two workers then finish at about the same time)."""
+ALGORITHMS = ("tqc", "ppo", "dqn", "td3", "sac")
+"""The tuned algorithms in the order their studies start: TQC's, the longest, first; then PPO's, the
+shortest, so that the benchmark of its entries can start early."""
 TUNING_SEED = 100
 """Training seed of every trial: none of the benchmark's seeds (0-4)."""
 REFERENCES = "references"
@@ -188,7 +190,7 @@ def _trial(algo: str, number: int, params: Mapping[str, Any], config: TuningConf
     """Train one trial and return its record (its run directory is deleted: only the evaluations count)."""
     from agents.rl import train_agent, validation_totals
 
-    began = time.perf_counter()
+    began, cpu = time.perf_counter(), time.process_time()
     runs = out / "runs" / f"{algo}_{number}"
     shutil.rmtree(runs, ignore_errors=True)
     try:
@@ -202,7 +204,7 @@ def _trial(algo: str, number: int, params: Mapping[str, Any], config: TuningConf
     best = int(np.argmax(totals))
     return {"algorithm": algo, "trial": number, "params": dict(params), "validation_reward": float(totals[best]),
             "best_steps": int(steps[best]), "evaluation_rewards": totals.tolist(), "evaluation_steps": steps.tolist(),
-            "timesteps": config.timesteps, "wall_s": time.perf_counter() - began}
+            "timesteps": config.timesteps, "wall_s": time.perf_counter() - began, "cpu_s": time.process_time() - cpu}
 
 
 def _trial_path(out: Path, algo: str, number: int) -> Path:
@@ -226,7 +228,7 @@ def compute_job(job: str, shared: Any = None, *, config: TuningConfig, out_dir: 
     """The references (``job`` = :data:`REFERENCES`) or the study of algorithm ``job``; ``shared`` is unused."""
     import coolingtower_env  # noqa: F401  (registers the env ids)
 
-    began = time.perf_counter()
+    began, cpu = time.perf_counter(), time.process_time()
     if job == REFERENCES:
         from agents.benchmark import BASELINE_CONTROLLERS, TRAINING_CLIMATE, BenchmarkConfig, BenchmarkJob
         from agents.benchmark import compute_job as benchmark_job
@@ -236,9 +238,11 @@ def compute_job(job: str, shared: Any = None, *, config: TuningConfig, out_dir: 
         totals = {name: sum(row["reward_sum"] for row in benchmark_job(BenchmarkJob(name), config=bench,
                                                                        out_dir=out_dir)["rows"])
                   for name in BASELINE_CONTROLLERS}
-        return {"job": job, "tuning_config": config.as_json(), "totals": totals, "wall_s": time.perf_counter() - began}
-    trials = _study(job, config, Path(out_dir))
-    return {"job": job, "tuning_config": config.as_json(), "trials": trials, "wall_s": time.perf_counter() - began}
+        return {"job": job, "tuning_config": config.as_json(), "totals": totals, "wall_s": time.perf_counter() - began,
+                "cpu_s": time.process_time() - cpu}
+    trials = _study(job, config, Path(out_dir))  # a resumed study's cpu_s counts only its new trials
+    return {"job": job, "tuning_config": config.as_json(), "trials": trials, "wall_s": time.perf_counter() - began,
+            "cpu_s": time.process_time() - cpu}
 
 
 # -- the whole tuning ---------------------------------------------------------------------------
@@ -266,7 +270,7 @@ def trials_table(results: Mapping[str, Mapping[str, Any]]) -> pd.DataFrame:
     rows = [{"algorithm": trial["algorithm"], "trial": trial["trial"], "params": json.dumps(trial["params"], sort_keys=True),
              "validation_reward": trial["validation_reward"],
              "validation_score": _score(trial["validation_reward"], references), "best_steps": trial["best_steps"],
-             "timesteps": trial["timesteps"], "wall_s": trial["wall_s"]}
+             "timesteps": trial["timesteps"], "wall_s": trial["wall_s"], "cpu_s": trial["cpu_s"]}
             for job, result in results.items() if job != REFERENCES for trial in result["trials"]]
     return pd.DataFrame(rows)
 
