@@ -140,7 +140,7 @@ def _wall_times(out: Path, scores: pd.DataFrame) -> pd.DataFrame:
         stored = json.loads(job_path(out, job).read_text(encoding="utf-8"))
         best_steps = stored["selection"]["best_steps"] if "selection" in stored else "-"
         rows.append({"run": job.name, "wall_s": stored["wall_s"], "train_s": stored["train_s"],
-                     "best_model_steps": str(best_steps)})
+                     "cpu_s": stored.get("cpu_s", float("nan")), "best_model_steps": str(best_steps)})
     return pd.DataFrame(rows)
 
 
@@ -240,8 +240,10 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
     lines += ["## Wall time", "",
               _whole_run(out) +
               f"Total over the runs: {walls['wall_s'].sum():,.0f} s of job time "
-              f"(training {walls['train_s'].sum():,.0f} s); per run, with the env steps of the best model the "
-              "EvalCallback chose on the validation days (the scored one):", "",
+              f"(training {walls['train_s'].sum():,.0f} s) and {walls['cpu_s'].sum():,.0f} s of CPU time, so at least "
+              f"{walls['cpu_s'].sum() / 7200:.2f} h on 2 idle cores (each job runs on one thread; a job without a "
+              "recorded CPU time counts 0); per run, with the env steps of the best model the EvalCallback chose on "
+              "the validation days (the scored one):", "",
               markdown_table(walls.set_index("run"), "run", _seconds), "",
               "## Figures", "", "![IQM](iqm.png)", "", "![performance profiles](performance_profile.png)", "",
               "![learning curves](learning_curves.png)", ""]

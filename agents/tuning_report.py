@@ -40,6 +40,12 @@ def _figure(trials: pd.DataFrame, path: Path) -> None:
     save_figure(figure, path)
 
 
+def references_cpu_s(out: Path) -> float:
+    """CPU seconds of the references job (the MPC on the validation days), 0 if its file is missing."""
+    path = out / "jobs" / "references.json"
+    return float(json.loads(path.read_text(encoding="utf-8")).get("cpu_s", 0.0)) if path.is_file() else 0.0
+
+
 def _fmt(value: object) -> str:
     return f"{value:.3f}" if isinstance(value, float) else str(value)
 
@@ -60,7 +66,8 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
         rows.append({"algorithm": algorithm, "trials": str(len(group)), "steps per trial": str(group["timesteps"].iloc[0]),
                      "trial 0 score": float(first["validation_score"].iloc[0]) if len(first) else float("nan"),
                      "best score": float(best["validation_score"]), "best trial": str(int(best["trial"])),
-                     "at step": str(int(best["best_steps"])), "study wall s": f"{group['wall_s'].sum():,.0f}"})
+                     "at step": str(int(best["best_steps"])), "study wall s": f"{group['wall_s'].sum():,.0f}",
+                     "study CPU s": f"{group['cpu_s'].sum():,.0f}"})
     summary = pd.DataFrame(rows).set_index("algorithm")
     best_params = trials.loc[trials.groupby("algorithm")["validation_reward"].idxmax(), ["algorithm", "params"]]
     budgets = trials.groupby("algorithm").agg(trials=("trial", "size"), steps=("timesteps", "first"))
@@ -76,9 +83,12 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
              markdown_table(summary, "algorithm", _fmt), "",
              "Best parameters (best_hyperparams.json holds them as SB3 arguments):", "",
              *[f"- {row.algorithm}: `{row.params}`" for row in best_params.itertuples()], ""]
-    if info:
-        lines += [f"Wall time: {info['wall_s']:,.0f} s ({info['wall_s'] / 3600:.2f} h) for {info['jobs_computed']} "
-                  f"jobs on {info['workers']} workers ({info['executor']}).", ""]
+    cpu_s = trials["cpu_s"].sum() + references_cpu_s(out)
+    lines += [f"CPU time of the trials and the references: {cpu_s:,.0f} s ({cpu_s / 3600:.2f} h), so at least "
+              f"{cpu_s / 7200:.2f} h of wall time on 2 idle cores (each job runs on one thread)."
+              + (f" Wall time here: {info['wall_s']:,.0f} s ({info['wall_s'] / 3600:.2f} h) for "
+                 f"{info['jobs_computed']} jobs on {info['workers']} workers ({info['executor']}), on a machine "
+                 "shared with other jobs." if info else ""), ""]
     lines += ["![trials](trials.png)", ""]
     path = out / "report.md"
     atomic_write_text(path, "\n".join(lines))
