@@ -16,6 +16,7 @@ from agents.benchmark import BenchmarkConfig, run_benchmark
 from agents.evaluation import EVALUATION_DAYS, TRAINING_EXCLUDED_DAYS, VALIDATION_DAYS
 from agents.tuning import FULL_CONFIG as TUNING_CONFIG
 from agents.tuning import QUICK_CONFIG as QUICK_TUNING
+from coolingtower_env.info import info_datetime
 
 DAY = np.timedelta64(1, "D")
 
@@ -55,7 +56,7 @@ def test_no_training_episode_starts_on_an_evaluation_or_validation_day(tmp_path,
     starts = set()
     for seed in range(100):
         _, info = vector.reset(seed=1000 * seed)  # sub-env i draws with seed + i
-        starts |= set(np.asarray(info["time"]).astype("datetime64[D]"))
+        starts |= set(info_datetime(info["time"]).astype("datetime64[D]"))
     assert len(starts) > 250 and starts <= allowed  # the draws cover most of the year
     vector.close()
 
