@@ -26,10 +26,14 @@ one, needs ``trust_pickle=True``.
 
 Default hyper-parameters (:data:`DEFAULT_HYPERPARAMS`, shared with rl-zoo3 via :func:`zoo_hyperparams`)
 ---------------------------------------------------------------------------------------------------
-:data:`FIXED_HYPERPARAMS` (what no tuning chooses) plus the tuned set of each algorithm in
-``agents/hyperparams/tuned.json``, the best trial of ``coolingtower tune`` (:mod:`agents.tuning`:
-the same budget for every algorithm, scored on the validation days; the study is committed in
-docs/agents/tuning with every trial).
+:data:`TUNED_HYPERPARAMS_FILE` (``agents/hyperparams/tuned.json``) holds the shipped set of each
+algorithm. A finished ``coolingtower tune`` study (:mod:`agents.tuning`: the same budget for every
+algorithm, scored on the validation days) ships its best trial with :data:`FIXED_HYPERPARAMS`: 16
+sub-envs, :data:`DEFAULT_TIMESTEPS` env steps, and for the off-policy algorithms (SAC, TD3, TQC,
+DQN) one gradient step per vector step, i.e. per 16 env steps (on one env with one update per step
+they ran at ~110 steps/s here, and the update, not the env, is the cost: BENCHMARKS.md, "Off-policy
+algorithms on the vector env"). Until all five studies and the benchmark that re-judges them are
+final, every algorithm ships its set before tuning (docs/agents/benchmark ran these):
 
 - ``normalize`` on (obs and reward): the observation mixes units of very different scale (prices
   60-180 EUR/MWh, pressure ~100 kPa, T_b 9-36 °C, sin/cos in [-1, 1]) and the "cost" reward is
@@ -39,19 +43,17 @@ docs/agents/tuning with every trial).
   the critic's targets are huge and PPO's value loss swamps the policy loss; VecNormalize
   adapts to the reward variant and preset without a hand-tuned scale, and its statistics are
   saved with the agent.
-- 16 sub-envs for every algorithm and :data:`DEFAULT_TIMESTEPS` env steps, the tuning trials' length.
-  The off-policy algorithms (SAC, TD3, TQC, DQN) make one gradient step per vector step, i.e. per 16
-  env steps: on one env with one update per step they ran at ~110 steps/s here, and the update,
-  not the env, is the cost (BENCHMARKS.md, "Off-policy algorithms on the vector env").
-- The sets before tuning (trial 0 of each study, :data:`agents.tuning.PRE_TUNING_PARAMS`): PPO's
-  16 x 256 steps, minibatches of 512, 10 epochs, gamma 0.99, lr 3e-4 decaying linearly to 0 (rl-zoo3's
-  ``lin_3e-4``), [64, 64], were chosen on the evaluation days' score before validation days existed
-  (BENCHMARKS.md, "PPO tuning on observation v1"); SAC/TD3/TQC: learning starts after 960 steps,
-  [64, 64] rather than SB3's [256, 256] (12 inputs and 2 actions need no wider net, and an update is
-  ~2.5x faster on one CPU thread), gamma 0.98 (a ~12 h horizon: the basin's time constant is 20-30
-  min and the price forecast reaches 4 h; episodes are one day and are truncated, not terminated),
-  TD3's exploration noise 0.1 in the [-1, 1] scale; DQN: batch 64, the target net copied every 1000
-  steps, epsilon from 1 to 0.05 over the first 20 % of the steps.
+- PPO (trial 0 of its study, :data:`agents.tuning.PRE_TUNING_PARAMS`): 16 envs x 256 steps,
+  minibatches of 512, 10 epochs, gamma 0.99, lr 3e-4 decaying linearly to 0 (rl-zoo3's
+  ``lin_3e-4``), [64, 64], 2M steps, chosen on the evaluation days' score before validation days
+  existed (BENCHMARKS.md, "PPO tuning on observation v1").
+- SAC/TD3/TQC: one env, one update per step, 50k steps, learning starts after 960 steps, [64, 64]
+  rather than SB3's [256, 256] (12 inputs and 2 actions need no wider net, and an update is ~2.5x
+  faster on one CPU thread), gamma 0.98 (a ~12 h horizon: the basin's time constant is 20-30 min
+  and the price forecast reaches 4 h; episodes are one day and are truncated, not terminated),
+  TD3's exploration noise 0.1 in the [-1, 1] scale; DQN: SAC's budget and buffer, batch 64, an
+  update every 4 steps, the target net copied every 1000 steps, epsilon from 1 to 0.05 over the
+  first 20 % of the steps.
 - DQN acts on the paper's fan levels as one flat ``Discrete(25)`` action (env option
   ``discrete="flat"``, :data:`DISCRETE_ALGOS`), since SB3's DQN refuses ``MultiDiscrete``; its
   controller maps the index back to the two fans' levels [kW].
@@ -125,15 +127,17 @@ DEFAULT_TIMESTEPS = 50_000
 OFF_POLICY_ALGOS = ("sac", "td3", "tqc", "dqn")
 
 FIXED_HYPERPARAMS: dict[str, dict[str, Any]] = {
-    algo: {"policy": "MlpPolicy", "n_envs": 16, "n_timesteps": DEFAULT_TIMESTEPS,
+    algo: {"n_envs": 16, "n_timesteps": DEFAULT_TIMESTEPS,
            **({"train_freq": 1, "gradient_steps": 1} if algo in OFF_POLICY_ALGOS else {})}
     for algo in ALGOS}
-"""What tuning leaves alone: 16 sub-envs of the native vector env for every algorithm, the budget, and
-for the off-policy ones one gradient step per vector step (16 env steps), chosen for throughput
-(BENCHMARKS.md, "Off-policy algorithms on the vector env")."""
+"""What tuning leaves alone (:mod:`agents.tuning` trains every trial, and ships every tuned set, with
+it): 16 sub-envs of the native vector env for every algorithm, the budget, and for the off-policy
+ones one gradient step per vector step (16 env steps), chosen for throughput (BENCHMARKS.md,
+"Off-policy algorithms on the vector env")."""
 
 TUNED_HYPERPARAMS_FILE = Path(__file__).parent / "hyperparams" / "tuned.json"
-"""The tuned sets (``best_hyperparams.json`` of ``coolingtower tune``, docs/agents/tuning)."""
+"""The shipped set of each algorithm (``best_hyperparams.json`` of a finished ``coolingtower tune``
+study; until an algorithm's study and the benchmark re-judging it are final, its set before tuning)."""
 
 
 def _tuned_hyperparams() -> dict[str, dict[str, Any]]:
@@ -145,10 +149,10 @@ def _tuned_hyperparams() -> dict[str, dict[str, Any]]:
 
 
 DEFAULT_HYPERPARAMS: dict[str, dict[str, Any]] = {
-    algo: {**FIXED_HYPERPARAMS[algo], **tuned} for algo, tuned in _tuned_hyperparams().items() if algo in ALGOS}
+    algo: {"policy": "MlpPolicy", **tuned} for algo, tuned in _tuned_hyperparams().items() if algo in ALGOS}
 """rl-zoo3-style hyper-parameters per algorithm (``n_envs``, ``n_timesteps`` and ``noise_*`` as in
-rl-zoo3's yml files; everything else goes to the SB3 constructor): :data:`FIXED_HYPERPARAMS` and
-the tuned set of :data:`TUNED_HYPERPARAMS_FILE`. Rationale: module docstring."""
+rl-zoo3's yml files; everything else goes to the SB3 constructor): the set of
+:data:`TUNED_HYPERPARAMS_FILE`. Rationale: module docstring."""
 
 _SCHEDULED_KEYS = ("learning_rate", "clip_range")
 """Hyper-parameters that may be rl-zoo3's linear schedule string ``lin_<value>``."""

@@ -28,8 +28,9 @@ restarts), and the parent writes ``jobs/<job>.json`` when the job ends. Files in
   total, the validation score (0 = the best rule, 1 = the MPC, on the validation days), the env
   steps of its best evaluation, the trial's env steps, wall seconds and CPU seconds (of its one process:
   what a trial costs on an idle core, which the wall time on a shared machine is not);
-- ``best_hyperparams.json``: per algorithm the SB3 hyper-parameters of its best trial, the format of
-  ``agents/hyperparams/tuned.json`` (copy it there to ship them);
+- ``best_hyperparams.json``: per algorithm the hyper-parameters of its best trial (with
+  :data:`agents.rl.FIXED_HYPERPARAMS`), the format of ``agents/hyperparams/tuned.json`` (copy an
+  algorithm's set there to ship it);
 - ``references.json``: the baselines' reward totals on the validation days;
 - ``report.md`` and ``trials.png`` (validation score per trial); ``run_info.json`` (wall times).
 """
@@ -50,7 +51,7 @@ import numpy as np
 import pandas as pd
 
 from agents.evaluation import VALIDATION_DAYS
-from agents.rl import DEFAULT_TIMESTEPS
+from agents.rl import DEFAULT_TIMESTEPS, FIXED_HYPERPARAMS
 from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.jobs import read_result, run_jobs, store_results, write_result
 
@@ -114,8 +115,10 @@ PRE_TUNING_PARAMS: dict[str, dict[str, Any]] = {
 
 
 def to_hyperparams(algo: str, params: Mapping[str, Any]) -> dict[str, Any]:
-    """The SB3 hyper-parameters (``train_agent``'s overrides) of a trial's ``params`` of ``algo``."""
-    hyperparams = {key: value for key, value in params.items() if key != "net_arch"}
+    """The hyper-parameters (``train_agent``'s overrides, a set of ``tuned.json``) of a trial's ``params``
+    of ``algo``: :data:`agents.rl.FIXED_HYPERPARAMS` and the params as SB3 arguments, so that a trial
+    trains the same whatever the shipped defaults are."""
+    hyperparams = {**FIXED_HYPERPARAMS[algo], **{key: value for key, value in params.items() if key != "net_arch"}}
     hyperparams["policy_kwargs"] = {"net_arch": list(NET_ARCHS[params["net_arch"]])}
     if algo == "ppo":
         hyperparams["learning_rate"] = f"lin_{params['learning_rate']:.3g}"

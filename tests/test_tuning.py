@@ -42,7 +42,8 @@ def test_every_algorithm_gets_the_same_budget_and_trial_0_is_its_former_set(quic
         rows = trials[trials["algorithm"] == algo]
         winner = rows.loc[rows["validation_reward"].idxmax(), "params"]
         assert hyperparams == tuning.to_hyperparams(algo, json.loads(winner))
-        rl._check_hyperparams(rl.ALGOS[algo], {**rl.FIXED_HYPERPARAMS[algo], **hyperparams})
+        assert {key: hyperparams[key] for key in rl.FIXED_HYPERPARAMS[algo]} == rl.FIXED_HYPERPARAMS[algo]
+        rl._check_hyperparams(rl.ALGOS[algo], hyperparams)
     report = (quick_tuning / "report.md").read_text()
     assert f"each {tuning.QUICK_CONFIG.n_trials} trials of {tuning.QUICK_CONFIG.timesteps:,} env steps" in report
     assert (quick_tuning / "trials.png").stat().st_size > 10_000
