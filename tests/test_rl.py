@@ -280,7 +280,7 @@ def test_zoo_hyperparams_are_what_train_agent_trains_with(tmp_path, algo):
     budget = ("n_timesteps", "n_envs")
     assert {key: value for key, value in zoo.items() if key not in budget} == \
         {key: value for key, value in trained.items() if key not in budget}
-    assert zoo["env_kwargs"]["exclude_dates"] == list(EVALUATION_DAYS)
+    assert zoo["env_kwargs"]["exclude_dates"] == list(TRAINING_EXCLUDED_DAYS)
     rescale = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
     if algo in rl.DISCRETE_ALGOS:  # the flat Discrete fan levels, nothing to rescale
         assert zoo["env_wrapper"] == [] and zoo["env_kwargs"]["discrete"] == "flat"
