@@ -382,7 +382,7 @@ def add_benchmark_command(commands) -> None:
                                                   "score each run on the truth's evaluation days (resumable)")
     bench.add_argument("--out", default="runs/benchmark", help="output directory (a finished run is not recomputed)")
     bench.add_argument("--quick", action="store_true",
-                       help="tiny budgets, 2 days, ppo and dqn, 1 seed, a cheap MPC: about a minute, for tests")
+                       help="tiny budgets, 2 days, ppo, dqn and ppo+residual, 1 seed, a cheap MPC: for tests")
     bench.add_argument("--algorithms", default=None,
                        help="comma-separated entries: algorithms and <algo>+residual (default "
                             "ppo,sac,td3,tqc,dqn,ppo+residual; quick ppo,dqn,ppo+residual)")
