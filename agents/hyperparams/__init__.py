@@ -2,8 +2,8 @@
 
 ``rl_zoo3 train --algo ppo --env CoolingTower-v0 --gym-packages coolingtower_env -conf agents.hyperparams.ppo``
 reads the module's ``hyperparams`` dict ``{env_id: config}``; the configs are
-:data:`agents.rl.DEFAULT_HYPERPARAMS` (the defaults of ``coolingtower train-agent``: the fixed settings
-and the tuned set of ``tuned.json``, the best trials of ``coolingtower tune`` on the validation days)
+:data:`agents.rl.DEFAULT_HYPERPARAMS` (the defaults of ``coolingtower train-agent``: the set of
+``tuned.json``, a finished ``coolingtower tune`` study's best trial, or until then the set before tuning)
 plus the per-env [-1, 1] action rescaling, VecNormalize and the excluded evaluation and validation days
 (:func:`agents.rl.zoo_hyperparams`), so both trainers start from the same settings.
 """
