@@ -76,13 +76,13 @@ def test_torchrl_gym_env(env_id):
     check_and_roll_out(env)
 
 
-@pytest.mark.parametrize("env_id", ["CoolingTower-v0", "CoolingTowerDiscrete-v1", "CoolingTowerSurrogate-v2"])
+@pytest.mark.parametrize("env_id", ENV_IDS)
 def test_torchrl_gym_env_with_workers_takes_the_module_qualified_id(env_id):
     """``GymEnv(id, num_envs=N)`` runs Gymnasium's AsyncVectorEnv in spawned processes, which import only
     what the id names: "coolingtower_env:<id>" registers the ids there. That AsyncVectorEnv autoresets in
     Gymnasium's default NEXT_STEP mode, which has no final observation, so TorchRL 0.15 puts zeros in the
-    next observation and infos of each episode's last step (README). Each family and each version once: the
-    spawned workers cost ~6 s of CPU each (imports), and the sub-envs are the single envs tested above."""
+    next observation and infos of each episode's last step (README). Every id: the spawned workers cost
+    ~6 s of CPU each (imports), which the suite's parallel workers absorb."""
     env = GymEnv(f"coolingtower_env:{env_id}", num_envs=N_ENVS, episode_days=EPISODE_DAYS)
     try:
         env.set_seed(0)
