@@ -293,11 +293,43 @@ def _closed_loop(args: argparse.Namespace) -> int:
     return 0
 
 
+PLANT_STUDY_OPTIONS = ("preset", "inputs", "train_days", "validate_days", "folds")
+"""``study`` options of the study on a log (``--data``) only."""
+GRID_STUDY_OPTIONS = ("seed", "lbfgs_evaluations", "periods")
+"""``study`` options of the simulated study only."""
+
+
+def _plant_study(args: argparse.Namespace) -> int:
+    from surrogates.study.plant import INPUT_SET, FoldPlan, run_plant_study
+    from surrogates.study.plant_report import write_plant_report
+
+    given = [f"--{name.replace('_', '-')}" for name in GRID_STUDY_OPTIONS if getattr(args, name) is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)} belong to the simulated study, not to the study of a log (--data)")
+    plan = FoldPlan(**{name: getattr(args, name) for name in ("train_days", "validate_days", "folds")
+                       if getattr(args, name) is not None})
+    results = run_plant_study(args.out, args.data, preset=args.preset, plan=plan, input_set=args.inputs or INPUT_SET,
+                              models=None if args.models is None else args.models.split(","), quick=args.quick,
+                              workers=args.workers, ray_address=args.ray)
+    report = write_plant_report(args.out)
+    means = results.groupby(["model", "horizon"], sort=False)["mae_k"].mean().unstack()
+    print(f"mean free-run MAE [K] against the measurement over {results['fold'].nunique()} fold(s), per model and "
+          "horizon (the protocol of train-surrogate's held-out report):")
+    print(means.round(3).to_string())
+    print(f"wrote {Path(args.out) / 'results.csv'}, {report} and its figures")
+    return 0
+
+
 def _study(args: argparse.Namespace) -> int:
+    if args.data is not None:
+        return _plant_study(args)
+    given = [f"--{name.replace('_', '-')}" for name in PLANT_STUDY_OPTIONS if getattr(args, name) is not None]
+    if given:
+        raise ValueError(f"{', '.join(given)} belong to the study of a log: give --data")
     from surrogates.study import run_study
     from surrogates.study.report import write_report
 
-    results = run_study(args.out, quick=args.quick, workers=args.workers, seed=args.seed, ray_address=args.ray,
+    results = run_study(args.out, quick=args.quick, workers=args.workers, seed=args.seed or 0, ray_address=args.ray,
                         lbfgs_max_evaluations=args.lbfgs_evaluations,
                         periods_months=None if args.periods is None else _int_list("--periods", args.periods),
                         models=None if args.models is None else args.models.split(","))
@@ -634,14 +666,26 @@ def build_parser() -> argparse.ArgumentParser:
     add_benchmark_command(commands)
     add_plant_log_commands(commands)
     add_tune_command(commands)
-    study = commands.add_parser("study", help="the paper's walk-forward study of all models (resumable, parallel)")
+    study = commands.add_parser("study", help="the paper's walk-forward study of all models (resumable, parallel); "
+                                              "with --data, on a plant's log")
     study.add_argument("--out", default="runs/study", help="output directory (a finished job is not recomputed)")
     study.add_argument("--quick", action="store_true", help="tiny grid and budgets: minutes, for tests")
     study.add_argument("--workers", type=int, default=2, help="parallel processes (default 2; CPUs of --ray local)")
     study.add_argument("--ray", metavar="ADDRESS", default=None,
                        help="run the jobs as Ray tasks: 'local' starts a local Ray, else a cluster address "
                             "('auto', 'ray://host:10001'); needs the ray extra")
-    study.add_argument("--seed", type=int, default=0, help="data seed")
+    study.add_argument("--data", default=None,
+                       help="a plant's log (import-log output): walk-forward folds by days over it "
+                            "(surrogates/study/plant.py) instead of the simulated year")
+    study.add_argument("--preset", default=None,
+                       help="with --data: the plant's tower, a name or preset file (default: the data's preset_fields)")
+    study.add_argument("--inputs", default=None, choices=list(INPUT_SETS),
+                       help="with --data: the networks' input set (default weather_load: the load moves)")
+    study.add_argument("--train-days", type=int, default=None, help="with --data: training days per fold (default 42)")
+    study.add_argument("--validate-days", type=int, default=None,
+                       help="with --data: validation days per fold, also the shift between folds (default 10)")
+    study.add_argument("--folds", type=int, default=None, help="with --data: folds (default: as many as the log holds)")
+    study.add_argument("--seed", type=int, default=None, help="data seed of the simulated study (default 0)")
     study.add_argument("--lbfgs-evaluations", type=int, default=None,
                        help="L-BFGS budget instead of the study's (the budget check; use another --out)")
     study.add_argument("--periods", default=None, help="training periods [months] to run, e.g. 7 (default: all)")

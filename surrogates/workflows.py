@@ -39,7 +39,8 @@ from surrogates.metrics import HORIZONS_MIN, Evaluation, evaluate_on_frame
 from surrogates.models import KINDS, preset_from_fields
 from surrogates.training import TrainingConfig, fit
 
-__all__ = ["MODEL_NAMES", "predict_period", "save_prediction_figure", "train_surrogate"]
+__all__ = ["MODEL_NAMES", "fit_model", "physics_preset", "predict_period", "save_prediction_figure",
+           "train_surrogate"]
 
 MONTH_DAYS = 30
 HISTORY_MINUTES = 60
@@ -88,7 +89,7 @@ def _validation_frames(frame: pd.DataFrame, train_rows: int, validate_minutes: i
     return frames
 
 
-def _physics_preset(preset: str | Path | TowerPreset | None, metadata: dict[str, Any]) -> tuple[TowerPreset, str]:
+def physics_preset(preset: str | Path | TowerPreset | None, metadata: dict[str, Any]) -> tuple[TowerPreset, str]:
     """(the physics residual's preset, where it came from): ``preset`` if given (name, preset file or
     TowerPreset), else the data's ``preset_fields``, else the paper tower."""
     if preset is not None:
@@ -98,9 +99,12 @@ def _physics_preset(preset: str | Path | TowerPreset | None, metadata: dict[str,
     return get_preset("paper"), "default: the paper tower (neither a preset nor the data's metadata give one)"
 
 
-def _fit_model(kind: str, frame: pd.DataFrame, tower: TowerPreset, input_set: str, config: TrainingConfig,
-               preset_given: bool) -> tuple[Any, Any]:
-    """(trained model, loss history or None for GreyBox) on ``frame`` with the physics of ``tower``."""
+def fit_model(kind: str, frame: pd.DataFrame, tower: TowerPreset, input_set: str, config: TrainingConfig,
+              preset_given: bool) -> tuple[Any, Any]:
+    """(trained model, loss history or None for GreyBox) on ``frame`` with the physics of ``tower``.
+
+    The one place where ``train-surrogate`` and the plant study (:mod:`surrogates.study.plant`) build a model,
+    GreyBox included, so that both fit the same white box."""
     if kind != "GreyBox":
         return fit(kind, frame, input_set=input_set, config=config, preset=tower)
     if preset_given:  # the given preset overrides the data's on purpose: GreyBox's guard against a mix-up steps aside
@@ -176,11 +180,11 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
         validate_minutes = min(validate_minutes, len(frame) - train_rows)
         train_frame = frame.iloc[:train_rows].reset_index(drop=True)
         train_frame.attrs["metadata"] = frame.attrs["metadata"]
-    tower, tower_source = _physics_preset(preset, train_frame.attrs["metadata"])
+    tower, tower_source = physics_preset(preset, train_frame.attrs["metadata"])
 
     began = time.perf_counter()
     kind = MODEL_NAMES[model_name]
-    model, history = _fit_model(kind, train_frame, tower, input_set, config, preset_given=preset is not None)
+    model, history = fit_model(kind, train_frame, tower, input_set, config, preset_given=preset is not None)
     training_s = time.perf_counter() - began
 
     # Every file goes into one atomic_write at the end: a run that fails (in validation, on a full

@@ -34,16 +34,18 @@ SEPARATION_P = 0.05
 all 5 on one side reach it (p = 1/32)."""
 
 
-def paired_wilcoxon(results: pd.DataFrame, model_a: str, model_b: str, horizon_min: int,
-                    alternative: str = "two-sided") -> dict[str, Any]:
-    """Wilcoxon signed-rank test of the per-fold MAEs of two models, paired on (period, fold).
+def paired_wilcoxon(results: pd.DataFrame, model_a: str, model_b: str, horizon_min: Any,
+                    alternative: str = "two-sided", *, pair_on: tuple[str, ...] = ("period_months", "fold"),
+                    horizon_column: str = "horizon_min") -> dict[str, Any]:
+    """Wilcoxon signed-rank test of the per-fold MAEs of two models, paired on ``pair_on`` (period, fold).
 
     Returns n pairs, median MAE difference a - b [K] and the p-value (``alternative`` as in
     :func:`scipy.stats.wilcoxon`; "less": a has the smaller errors). With 5 pairs the exact
-    two-sided p can not go below 0.0625.
+    two-sided p can not go below 0.0625. ``horizon_column``: the column ``horizon_min`` is looked up in
+    (the plant study's ``horizon`` holds "1 h", "24 h", "segment").
     """
-    rows = results[results["horizon_min"] == horizon_min]
-    pivot = rows.pivot_table(index=["period_months", "fold"], columns="model", values="mae_k")
+    rows = results[results[horizon_column] == horizon_min]
+    pivot = rows.pivot_table(index=list(pair_on), columns="model", values="mae_k")
     for model in (model_a, model_b):
         if model not in pivot.columns:
             raise ValueError(f"model {model!r} has no results at horizon {horizon_min} min")
