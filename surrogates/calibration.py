@@ -55,8 +55,8 @@ from coolingtower_env.presets import (PRESETS, WATER_DENSITY_KG_M3, WATER_SPECIF
 from surrogates.greybox import BOUNDS, GreyBox, calibration_names
 from surrogates.held_out import PROTOCOL, held_out_errors, split_by_time
 
-__all__ = ["DESIGN_RANGE_K", "HIGH_CORRELATION", "IDENTIFIABLE_RELATIVE_STD", "calibrate", "calibrate_file",
-           "nameplate_preset"]
+__all__ = ["DESIGN_RANGE_K", "HIGH_CORRELATION", "IDENTIFIABLE_RELATIVE_STD", "STRETCH_MINUTES", "calibrate",
+           "calibrate_file", "nameplate_preset"]
 
 DESIGN_RANGE_K = 5.6
 """Water range at design load [K] when no water flow is given (10 °F)."""
@@ -67,6 +67,7 @@ IDENTIFIABLE_RELATIVE_STD = 0.05
 """A fitted value is identifiable when its standard error is at most this fraction of it."""
 HIGH_CORRELATION = 0.95
 STRETCH_MINUTES = 360
+"""Length of the free-run stretches the calibration fits [min]."""
 FAN_TOLERANCE = 1e-6
 """Relative slack above the rated power before a logged fan power is refused (rounding in the import)."""
 

@@ -33,7 +33,8 @@ from coolingtower_env.files import atomic_write
 from coolingtower_env.presets import TowerPreset, get_preset
 from surrogates.baselines import Persistence, StaticRegression
 from surrogates.checkpoint import load, save
-from surrogates.greybox import GreyBox
+from surrogates.calibration import STRETCH_MINUTES
+from surrogates.greybox import GreyBox, calibration_names
 from surrogates.held_out import PROTOCOL, held_out_errors, split_by_time, with_segments
 from surrogates.metrics import HORIZONS_MIN, Evaluation, evaluate_on_frame
 from surrogates.models import KINDS, preset_from_fields
@@ -104,13 +105,17 @@ def fit_model(kind: str, frame: pd.DataFrame, tower: TowerPreset, input_set: str
     """(trained model, loss history or None for GreyBox) on ``frame`` with the physics of ``tower``.
 
     The one place where ``train-surrogate`` and the plant study (:mod:`surrogates.study.plant`) build a model,
-    GreyBox included, so that both fit the same white box."""
+    GreyBox included, so that both fit the same white box. With a given preset (a plant's, e.g. a calibration's
+    ``preset.json``) GreyBox is the calibrated form: the calibration's unknowns (:func:`calibration_names`) on
+    its stretches, refitted around that preset on ``frame``; without one, the three default unknowns."""
     if kind != "GreyBox":
         return fit(kind, frame, input_set=input_set, config=config, preset=tower)
-    if preset_given:  # the given preset overrides the data's on purpose: GreyBox's guard against a mix-up steps aside
-        frame = frame.copy(deep=False)
-        frame.attrs["metadata"] = {key: value for key, value in frame.attrs["metadata"].items() if key != "preset"}
-    return GreyBox(tower).fit(frame), None
+    if not preset_given:
+        return GreyBox(tower).fit(frame), None
+    # the given preset overrides the data's on purpose: GreyBox's guard against a mix-up steps aside
+    frame = frame.copy(deep=False)
+    frame.attrs["metadata"] = {key: value for key, value in frame.attrs["metadata"].items() if key != "preset"}
+    return GreyBox(tower, unknowns=calibration_names(tower)).fit(frame, segment_minutes=STRETCH_MINUTES), None
 
 
 def _check_number(name: str, value: Any, positive: bool) -> None:

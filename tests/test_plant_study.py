@@ -14,6 +14,8 @@ from coolingtower_env.datagen import load_dataset, save_dataset
 from coolingtower_env.presets import PRESETS, save_preset
 from helpers import plant_log
 from surrogates.baselines import Persistence, StaticRegression
+from surrogates.calibration import STRETCH_MINUTES
+from surrogates.greybox import calibration_names
 from surrogates.held_out import held_out_errors
 from surrogates.study.plant import HORIZONS, MODELS, FoldPlan, plan_folds, run_plant_study
 
@@ -122,6 +124,9 @@ def test_the_study_gives_the_numbers_of_train_surrogates_held_out_report(study, 
         assert job["errors"] == report[name], model
     # the study's 24-h runs lie inside segments: fold 0's validation has the 100-minute gap
     assert job["errors"]["segments"] == 2 and job["errors"]["runs"] == 2
+    # GreyBox with a given preset is the calibrated form: the calibration's unknowns on its stretches
+    grey = json.loads((out / "jobs" / "greybox_fold0.json").read_text())["greybox"]
+    assert tuple(grey["parameters"]) == calibration_names(PLANT) and grey["segment_minutes"] == STRETCH_MINUTES
 
 
 def test_the_baselines_are_fitted_on_the_folds_training_rows_only(study, files):

@@ -20,8 +20,9 @@ fold whose validation holds no 24-h run, a training window without one training 
 is a ValueError before anything is trained.
 
 Models (:data:`MODELS`): the paper's five (NN, LSTM, PhyNN, PhyLSTM_WOF, PhyLSTM_WF), PhyLSTM_WF
-trained in free run (``phylstm_wf_free_run``), GreyBox (the white box fitted on the fold's training
-rows, built by :func:`surrogates.workflows.fit_model` as ``train-surrogate`` builds it) and the two
+trained in free run (``phylstm_wf_free_run``), GreyBox (the calibrated white box: the calibration's
+unknowns refitted around the preset on the fold's training rows, built by
+:func:`surrogates.workflows.fit_model` as ``train-surrogate --preset`` builds it) and the two
 baselines persistence and static regression (:mod:`surrogates.baselines`, fitted on the same rows).
 The networks take the input set ``weather_load`` (the weather and the process load: a plant's load
 moves); an input set without the load is refused on a log whose load moves. The physics residual and
