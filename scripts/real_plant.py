@@ -48,8 +48,7 @@ HORIZON_NAMES = {"mae_60min_k": "1 h", "mae_1440min_k": "24 h", "mae_segment_k":
 CALIBRATION_TOLERANCE = 0.05
 """Issue 27: the identifiable parameters within 5 % of the truth."""
 GREYBOX_24H_TARGET_K = 0.15
-CLOSED_LOOP_TOLERANCE = 0.01
-"""Issue 27: closed-loop totals of the two envs within 1 %."""
+"""Issue 27: the calibrated white box's held-out 24-h MAE [K]."""
 BASELINES = ("persistence", "static_regression")
 RATED_FAN_KW = 11.0
 WATER_FLOW_KG_S = 85.0
@@ -148,8 +147,10 @@ if __name__ == "__main__":
     parser.add_argument("--docs", type=Path, default=Path("docs/real_plant"), help="small results")
     parser.add_argument("--days", type=int, default=92, help="the plant's span [days] (at least 10)")
     parser.add_argument("--adam-iterations", type=int, default=500)
-    parser.add_argument("--lbfgs-evaluations", type=int, default=100)
+    parser.add_argument("--lbfgs-evaluations", type=int, default=300)
     parser.add_argument("--lbfgs-windows", type=int, default=1024)
+    parser.add_argument("--physics-weight", type=float, default=1e4,
+                        help="of the residual on the calibrated preset (1 is the paper's; README: why 1e4)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     work, docs = args.work, args.docs
@@ -169,35 +170,40 @@ if __name__ == "__main__":
           str(work / "plant" / "plant_map.toml"), "--out", str(log))
     import_summary = load_dataset(log).attrs["metadata"]["import_summary"]
 
-    # 3-4 (and 5 with the other mode): calibrate from the nameplate, then train PhyLSTM_WF on its preset
+    # 3-4 (and 5 with the other mode): calibrate from the nameplate, then train PhyLSTM_WF on its preset;
+    # the mismatch also at the paper's physics weight, where the residual hardly steers the network
     training = ["--model", "phylstm_wf", "--mode", "free_run", "--inputs", "weather_load", "--data", str(log),
                 "--adam-iterations", str(args.adam_iterations), "--lbfgs-evaluations", str(args.lbfgs_evaluations),
                 "--lbfgs-windows", str(args.lbfgs_windows), "--no-progress"]
-    modes = {"e-NTU": "effectiveness_ntu", "saturated": "saturated_hot_water"}
+    cases = {"e-NTU": ("effectiveness_ntu", args.physics_weight),
+             "saturated": ("saturated_hot_water", args.physics_weight),
+             "saturated, physics weight 1": ("saturated_hot_water", 1.0)}
     calibrations, tables, figures = {}, {}, {}
-    for label, mode in modes.items():
-        calibration, trained = f"calibration_{mode}", f"phylstm_wf_{mode}"
-        timed(f"calibrate ({label})", "calibrate", "--data", str(log), "--rated-fan-kw", str(RATED_FAN_KW),
-              "--water-flow-kg-s", str(WATER_FLOW_KG_S),
-              "--heat-rejection", mode, "--out", str(work / calibration))
-        calibrations[label] = json.loads((work / calibration / "calibration.json").read_text())
-        timed(f"train PhyLSTM_WF ({label})", "train-surrogate", *training, "--preset",
-              str(work / calibration / "preset.json"), "--out", str(work / trained))
+    for label, (mode, weight) in cases.items():
+        calibration, trained = f"calibration_{mode}", f"phylstm_wf_{mode}_pw{weight:g}"
+        if mode not in calibrations:
+            timed(f"calibrate ({mode})", "calibrate", "--data", str(log), "--rated-fan-kw", str(RATED_FAN_KW),
+                  "--water-flow-kg-s", str(WATER_FLOW_KG_S), "--heat-rejection", mode, "--out", str(work / calibration))
+            calibrations[mode] = json.loads((work / calibration / "calibration.json").read_text())
+        timed(f"train PhyLSTM_WF ({label})", "train-surrogate", *training, "--physics-weight", str(weight),
+              "--preset", str(work / calibration / "preset.json"), "--out", str(work / trained))
         summary = json.loads((work / trained / "summary.json").read_text())
-        tables[label] = held_out_table({"GreyBox": calibrations[label]["mae_held_out"],
+        tables[label] = held_out_table({"GreyBox": calibrations[mode]["mae_held_out"],
                                         **summary["held_out"]["errors"]})
-        figures[f"held_out_{mode}.png"] = held_out_figure(
+        figures[f"held_out_{mode}_pw{weight:g}.png"] = held_out_figure(
             segment_runs(work, calibration, trained),
-            f"held-out segment: white box calibrated with {mode}, PhyLSTM_WF trained on that preset")
+            f"held-out segment: white box calibrated with {mode}, PhyLSTM_WF trained on that preset "
+            f"(physics weight {weight:g})")
 
     # 6. both envs of the plant: the calibrated (e-NTU) white box as the truth, its PhyLSTM_WF as the surrogate
     timed("closed-loop --quick", "closed-loop", "--quick", "--plant-log", str(log), "--preset",
           str(work / "calibration_effectiveness_ntu" / "preset.json"), "--env-version", "v2", "--model",
-          str(work / "phylstm_wf_effectiveness_ntu" / "model.safetensors"), "--out", str(work / "closed_loop"))
+          str(work / f"phylstm_wf_effectiveness_ntu_pw{args.physics_weight:g}" / "model.safetensors"),
+          "--out", str(work / "closed_loop"))
     wall_s["total"] = time.perf_counter() - began
 
     # the results, against the issue's targets
-    truth_table = calibration_vs_truth(calibrations["e-NTU"]["fitted"], PRESETS["synthetic_plant"])
+    truth_table = calibration_vs_truth(calibrations["effectiveness_ntu"]["fitted"], PRESETS["synthetic_plant"])
     closed = pd.read_csv(work / "closed_loop" / "totals.csv")
     closed_summary = json.loads((work / "closed_loop" / "summary.json").read_text())
     closed_table = closed[["controller", "truth_cost_eur", "surrogate_cost_eur", "rel_diff_cost_eur",
@@ -205,23 +211,24 @@ if __name__ == "__main__":
                            "rank_truth_cost_eur", "rank_surrogate_cost_eur", "mean_mae_basin_temp_k"]]
     results = {
         "import_summary": import_summary,
-        "calibration": {label: {key: report[key] for key in ("fitted", "correlated_pairs", "fit", "mae_train",
+        "calibration": {mode: {key: report[key] for key in ("fitted", "correlated_pairs", "fit", "mae_train",
                                                              "mae_held_out")}
-                        for label, report in calibrations.items()},
+                        for mode, report in calibrations.items()},
         "held_out_mae_k": {label: table.to_dict(orient="index") for label, table in tables.items()},
         "phylstm_wf_verdicts": {label: phylstm_verdicts(table) for label, table in tables.items()},
         "closed_loop": {"kendall_tau": closed_summary["kendall_tau"],
                         "max_abs_rel_diff_cost": float(closed["rel_diff_cost_eur"].abs().max())},
         "training_budget": {"adam_iterations": args.adam_iterations, "lbfgs_evaluations": args.lbfgs_evaluations,
-                            "lbfgs_windows": args.lbfgs_windows},
+                            "lbfgs_windows": args.lbfgs_windows, "physics_weight": args.physics_weight},
         "wall_s": wall_s,
     }
-    grey_24h = calibrations["e-NTU"]["mae_held_out"]["mae_1440min_k"]
+    grey_24h = calibrations["effectiveness_ntu"]["mae_held_out"]["mae_1440min_k"]
     identifiable = truth_table[truth_table["identifiable"]]
     lines = [
         "# The synthetic foreign plant, end to end (generated by scripts/real_plant.py)", "",
         f"Training budget of PhyLSTM_WF: {args.adam_iterations} Adam iterations, {args.lbfgs_evaluations} L-BFGS "
-        f"evaluations on {args.lbfgs_windows} windows; free run, weather_load.", "",
+        f"evaluations on {args.lbfgs_windows} windows; free run, weather_load; physics weight "
+        f"{args.physics_weight:g} unless the heading says otherwise.", "",
         "## Import summary", "", "```json", json.dumps(import_summary, indent=1, default=str), "```", "",
         "## Calibration (e-NTU) against the plant's true preset", "",
         markdown_table(truth_table.set_index("field"), "field", cell), "",
@@ -237,11 +244,13 @@ if __name__ == "__main__":
                       f"{h} {v['mae_k']:.3f} K (<= {v['target_k']}: {'met' if v['meets_target'] else 'missed'}; "
                       f"{'below' if v['below_baselines'] else 'NOT below'} both baselines)"
                       for h, v in verdicts.items()), ""]
-    mismatch = tables["saturated"]
-    corrects = {h: bool(mismatch.loc["PhyLSTM_WF", h] < mismatch.loc["GreyBox", h]) for h in HORIZON_NAMES.values()}
-    lines += ["## Structural mismatch (saturated-hot-water white box on the e-NTU plant)", "",
-              "PhyLSTM_WF (its residual on the saturated preset) below that white box: "
-              + ", ".join(f"{h}: {'yes' if ok else 'no'}" for h, ok in corrects.items()), "",
+    corrects = {label: {h: bool(tables[label].loc["PhyLSTM_WF", h] < tables[label].loc["GreyBox", h])
+                        for h in HORIZON_NAMES.values()} for label in cases if label.startswith("saturated")}
+    lines += ["## Structural mismatch (saturated-hot-water white box on the e-NTU plant)", ""]
+    lines += [f"PhyLSTM_WF ({label}; its residual on the saturated preset) below that white box: "
+              + ", ".join(f"{h}: {'yes' if ok else 'no'}" for h, ok in verdict.items()) for label, verdict in
+              corrects.items()]
+    lines += ["",
               f"## Closed loop (quick: {', '.join(closed_summary['days'])}), calibrated white box vs PhyLSTM_WF", "",
               markdown_table(closed_table.set_index("controller"), "controller", cell), "",
               f"Largest |relative cost difference| {results['closed_loop']['max_abs_rel_diff_cost']:.2%} (target "
