@@ -1,4 +1,4 @@
-"""Your own plant: a measured CSV -> train-surrogate --data -> CoolingTowerSurrogate-v0 (the README's path, tiny).
+"""Your own plant: a measured CSV -> train-surrogate --data -> CoolingTowerSurrogate-v0 (docs/real_plant's path, tiny).
 
 The "measured" plant is the truth simulated in Sand Point, Alaska (a cold coastal TMY3 file that
 ships with pvlib), not in the default Greensboro climate; the bad CSVs are that file edited as a

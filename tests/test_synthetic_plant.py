@@ -63,8 +63,8 @@ def _constant_weather(dry_bulb_c: float, hum_ratio: float):
     return Weather.from_dew_point(time, np.full(10, dry_bulb_c), dew, np.full(10, 101_325.0), source="constant")
 
 
-def test_the_readme_shows_the_map_file_it_writes():
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+def test_the_real_plant_docs_show_the_map_file_it_writes():
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "real_plant" / "README.md").read_text(encoding="utf-8")
     assert f"```toml\n{MAP_TOML}```" in readme
 
 
