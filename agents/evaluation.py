@@ -199,14 +199,19 @@ def save_figure(figure, path: Path) -> None:
 
 
 def _with_start(log: EpisodeLog) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(time, T_b, fan1, fan2, price) with the run's initial state prepended when known."""
+    """(time, T_b, fan1, fan2, price) with the run's initial state prepended when known.
+
+    With the start prepended, the price is aligned for ``step(where="post")``: a step pays the price
+    at its start, the timestamp before its own, so each price moves one place earlier (the last one
+    is repeated).
+    """
     time, temp = log.column("time"), log.column("basin_temp_c")
     fan1, fan2, price = log.column("fan1_kw"), log.column("fan2_kw"), log.column("price_eur_per_mwh")
     if log.start_time is not None and math.isfinite(log.start_basin_temp_c):
         time = np.concatenate([[np.datetime64(log.start_time, "ns")], time])
         temp = np.concatenate([[log.start_basin_temp_c], temp])
         fan1, fan2 = np.concatenate([[np.nan], fan1]), np.concatenate([[np.nan], fan2])
-        price = np.concatenate([price[:1], price])
+        price = np.concatenate([price, price[-1:]])
     return time, temp, fan1, fan2, price
 
 
@@ -226,17 +231,20 @@ def save_episode_figure(log: EpisodeLog, preset: Any, path: str | os.PathLike, t
 
 
 def save_comparison_figure(logs: Mapping[str, EpisodeLog], preset: Any, path: str | os.PathLike,
-                           title: str = "", zoom_basin_temp: bool = False) -> Path:
+                           title: str = "", zoom_basin_temp: bool = False, with_price: bool = False) -> Path:
     """T_b of several runs on one axis with the band, and their total fan power below (PNG).
 
     ``zoom_basin_temp``: the T_b axis spans the runs' temperatures (+-0.5 K) instead of the whole
-    band, so that differences of a few tenths of a kelvin stay visible.
+    band, so that differences of a few tenths of a kelvin stay visible. ``with_price``: a third
+    panel with the price [EUR/MWh] of the first run (the runs share the env's tariff).
     """
     from coolingtower_env import plotting  # noqa: F401  (selects the Agg backend)
     import matplotlib.pyplot as plt
 
-    figure, (ax_temp, ax_fan) = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True,
-                                             gridspec_kw={"height_ratios": [2, 1]})
+    ratios = [2, 1, 1] if with_price else [2, 1]
+    figure, axes = plt.subplots(len(ratios), 1, figsize=(11, 6.5 + 2 * with_price), sharex=True,
+                                gridspec_kw={"height_ratios": ratios})
+    ax_temp, ax_fan = axes[:2]
     ax_temp.axhspan(preset.basin_temp_min_c, preset.basin_temp_max_c, color="tab:green", alpha=0.08,
                     label="allowed band")
     for bound in (preset.basin_temp_min_c, preset.basin_temp_max_c):
@@ -252,8 +260,12 @@ def save_comparison_figure(logs: Mapping[str, EpisodeLog], preset: Any, path: st
     ax_temp.legend(loc="best", fontsize=8, ncol=3)
     ax_fan.set_ylabel("total fan power [kW]")
     ax_fan.set_ylim(-0.05 * 2 * preset.fan_power_max_kw, 1.08 * 2 * preset.fan_power_max_kw)
-    ax_fan.set_xlabel("time (local standard time)")
-    for axis in (ax_temp, ax_fan):
+    if with_price:
+        time, _, _, _, price = _with_start(next(iter(logs.values())))
+        axes[2].step(time, price, where="post", color="tab:red", lw=1.0)
+        axes[2].set_ylabel("price [EUR/MWh]")
+    axes[-1].set_xlabel("time (local standard time)")
+    for axis in axes:
         axis.grid(alpha=0.3)
     if title:
         ax_temp.set_title(title)

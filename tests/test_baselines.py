@@ -192,3 +192,14 @@ def test_every_controller_runs_on_truth_and_surrogate(env_id):
         assert np.all(np.isfinite(log.column("basin_temp_c"))), name
         assert_acted_in_range(env, log, actions, name)
     env.close()
+
+
+def test_figures_draw_each_steps_price_from_its_start(env):
+    """The PNGs draw the price with ``where="post"``: the value at each time is the price of the step
+    that starts there (the default tariff steps at 07, 17 and 21 h on a weekday)."""
+    from agents.evaluation import _with_start
+
+    log = run_controller(env, make_baseline("constant-mid", env), start="2017-07-11")  # a Tuesday
+    time, _, _, _, price = _with_start(log)
+    hour = (time - time[0]) / np.timedelta64(1, "h")
+    assert [price[hour == h][0] for h in (6.75, 7.0, 16.75, 17.0, 20.75, 21.0)] == [60, 110, 110, 180, 180, 60]
