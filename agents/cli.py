@@ -39,7 +39,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     from agents.baselines import baseline_names
-    from agents.evaluation import ENV_IDS, env_id, evaluate_baselines
+    from agents.evaluation import ENV_IDS, env_id, evaluate_baselines, evaluation_files
     from agents.kpi import kpi_table
 
     names = [name.strip() for name in args.baseline.split(",") if name.strip()]
@@ -63,8 +63,9 @@ def _evaluate(args: argparse.Namespace) -> int:
           f"preset {args.preset}, reward {args.reward}")
     print(kpi_table(results))
     if args.out:
-        print(f"wrote KPIs (total: kpis.csv, per day: kpis_per_day.csv), per-step CSVs and figures to "
-              f"{Path(args.out).resolve()}")
+        print("wrote (KPIs in kpis.csv and per day in kpis_per_day.csv, each step in steps_<name>.csv):")
+        for path in evaluation_files(args.out, results):
+            print(f"  {path}")
     return 0
 
 
@@ -156,7 +157,9 @@ def add_train_agent_command(commands) -> None:
     train.add_argument("--residual", default=None, metavar="RULE",
                        help="learn a correction of this rule's fan powers instead of the powers themselves: "
                             "wet-bulb-approach (ppo, sac, td3, tqc; agents/residual.py)")
-    train.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bar (default: on)")
+    train.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True,
+                       help="progress: a bar with steps/s and ETA on a terminal, else a line per 5 %% of the steps "
+                            "(default: on)")
     train.add_argument("--verbose", type=int, choices=[0, 1], default=1)
     train.add_argument("--preset", default="paper")
     train.add_argument("--reward", default="cost", choices=["cost", "fan_energy", "demand_response"])

@@ -31,7 +31,7 @@ from coolingtower_env.task import OBSERVATION_VERSIONS
 from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.info import info_datetime
 
-__all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "TRAINING_EXCLUDED_DAYS", "VALIDATION_DAYS", "env_id", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
+__all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "TRAINING_EXCLUDED_DAYS", "VALIDATION_DAYS", "env_id", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "evaluation_files", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
            "save_episode_figure", "save_figure", "steps_per_day"]
 
 ENV_IDS: dict[str, str] = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
@@ -329,6 +329,14 @@ def evaluate_baselines(names: Iterable[str] | None = None, *, env_kwargs: Mappin
     finally:
         env.close()
     return results
+
+
+def evaluation_files(out_dir: str | os.PathLike, names: Iterable[str]) -> list[Path]:
+    """The files :func:`evaluate_baselines` writes to ``out_dir`` for the controllers ``names``: the
+    CSVs, then the Markdown table, then the PNGs."""
+    out_dir, names = Path(out_dir), list(names)
+    return ([out_dir / "kpis.csv", out_dir / "kpis_per_day.csv", *(out_dir / f"steps_{name}.csv" for name in names),
+             out_dir / "kpis.md", *(out_dir / f"{name}.png" for name in names), out_dir / "basin_temp_comparison.png"])
 
 
 def _write_outputs(out_dir: Path, logs: Mapping[str, EpisodeLog], results: Mapping[str, Mapping[str, float]],

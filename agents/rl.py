@@ -100,6 +100,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, Ve
 from agents.baselines import Controller
 from agents.evaluation import (ENV_IDS, ENV_VERSIONS, EVALUATION_DAYS, TRAINING_EXCLUDED_DAYS, VALIDATION_DAYS,
                                env_id as versioned_env_id)
+from agents.progress import progress_callback
 from agents.residual import (ResidualAction, VectorResidualAction, check_rule, make_rule, residual_fan_power_kw,
                              rule_of_wrappers, zero_residual_output, zoo_wrapper)
 from agents.run_files import TRUST_HINT, load_model, load_normalization, normalization_writers, sidecar_path
@@ -420,7 +421,8 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
         eval_days: the days of each evaluation (one deterministic episode each, all days at once);
             an evaluation day among them is a ValueError.
         checkpoint_freq: save a checkpoint every this many env steps (0: never).
-        progress_bar: show SB3's progress bar.
+        progress_bar: show progress: SB3's bar (steps/s, ETA) on a terminal, else a line per 5 %
+            of the steps (:func:`agents.progress.progress_callback`).
         verbose: 0 silent, 1 SB3's log on stdout.
         residual: None, or a rule of :data:`agents.residual.RESIDUAL_RULES` ("wet-bulb-approach") that the
             policy corrects (:mod:`agents.residual`; continuous algorithms only).
@@ -510,7 +512,8 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
                                           best_model_save_path=str(run_dir), log_path=str(run_dir),
                                           callback_on_new_best=on_best, verbose=verbose))
         try:
-            model.learn(timesteps, callback=callbacks, progress_bar=progress_bar)
+            progress = progress_callback(progress_bar)
+            model.learn(timesteps, callback=callbacks + ([progress] if progress else []))
             atomic_write({run_dir / f"{env_id}.zip": model.save})
             if normalize:
                 atomic_write(normalization_writers(vec_env, params_dir / "vecnormalize.pkl"))

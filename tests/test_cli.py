@@ -61,6 +61,9 @@ def test_evaluate_prints_the_kpi_table_and_saves_figures(tmp_path, capsys):
     assert "| fan_energy_mwh" in printed and "thermostat" in printed and "constant-mid" in printed
     assert {"kpis.csv", "kpis.md", "thermostat.png", "constant-mid.png", "basin_temp_comparison.png"} <= {
         path.name for path in out.iterdir()}
+    # it names every file it wrote, and only those
+    listed = [line.strip() for line in printed.splitlines() if line.startswith(f"  {out}")]
+    assert sorted(listed) == sorted(str(path) for path in out.iterdir())
 
 
 def test_evaluate_with_constant_price(tmp_path, capsys):

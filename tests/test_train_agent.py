@@ -31,11 +31,14 @@ def keep_torch_threads():
 
 def test_the_main_job_trains_on_the_surrogate_and_evaluates_on_the_truth(tmp_path, capsys):
     """README's main job with a tiny budget: ``train-agent --env surrogate --env-version v1 --out DIR``, then
-    ``evaluate --agent DIR`` next to the baselines on the truth of the agent's version (one day instead of seven)."""
+    ``evaluate --agent DIR`` next to the baselines on the truth of the agent's version (one day instead of seven).
+    Progress is on, as in the README; pytest's stdout is no terminal, so it comes as lines."""
     out = tmp_path / "demo"
     assert main(["train-agent", "--env", "surrogate", "--env-version", "v1", "--timesteps", "192", "--n-envs", "2",
                  "--seed", "0", "--eval-freq", "96", "--checkpoint-freq", "0", "--hyperparams", "n_steps:96", "batch_size:96",
-                 "n_epochs:1", "--no-progress", "--verbose", "0", "--out", str(out)]) == 0
+                 "n_epochs:1", "--verbose", "0", "--out", str(out)]) == 0
+    progress = [line for line in capsys.readouterr().out.splitlines() if "steps/s" in line]
+    assert len(progress) == 20 and progress[-1].startswith("192/192 steps (100 %)") and "ETA 0:00:00" in progress[-1]
     run = out / "logs" / "ppo" / f"{SURROGATE_ID}_1"
     assert (run / f"{SURROGATE_ID}.zip").is_file() and (run / SURROGATE_ID / "vecnormalize.pkl").is_file()
     args = yaml.safe_load((run / SURROGATE_ID / "args.yml").read_text())
@@ -44,7 +47,6 @@ def test_the_main_job_trains_on_the_surrogate_and_evaluates_on_the_truth(tmp_pat
     assert monitor["l"].tolist() == [96, 96] and (monitor["r"] < 0).all()
     evaluations = np.load(run / "evaluations.npz")  # the EvalCallback ran on the truth's fixed days
     assert evaluations["results"].shape == (2, len(rl.DEFAULT_EVAL_DAYS))
-    capsys.readouterr()
 
     eval_dir = out / "eval"
     assert main(["evaluate", "--agent", str(out), "--baseline", "thermostat,wet-bulb-approach",
