@@ -5,6 +5,7 @@ The conventions (the markers of long blocks) are documented in docs/guide/README
 
 from __future__ import annotations
 
+import argparse
 import ast
 import contextlib
 import importlib
@@ -133,12 +134,20 @@ def inline_commands() -> list[tuple[str, list[str]]]:
     return found
 
 
+def strict_parser() -> argparse.ArgumentParser:
+    """The CLI's parser, with abbreviations off: a flag renamed to a prefix of another must not pass."""
+    parser = build_parser()
+    for sub in (parser, *cli_reference.subcommand_parsers(parser).values()):
+        sub.allow_abbrev = False
+    return parser
+
+
 def parse_error(argv: list[str]) -> str | None:
     """argparse's complaint about ``argv`` (None: it parses), without running the command."""
     stderr = io.StringIO()
     try:
         with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
-            build_parser().parse_args(argv)
+            strict_parser().parse_args(argv)
     except SystemExit as error:
         if error.code:
             return stderr.getvalue().strip().splitlines()[-1]
@@ -178,6 +187,7 @@ def test_the_command_checks_fail_on_what_they_should():
     assert parse_error(["simulate", "--out", "x.csv", "--schedule", "weekly"]) is not None
     assert parse_error(["simulat", "--out", "x.csv"]) is not None
     assert parse_error(["simulate", "--out", "x.csv", "--days", "3"]) is None
+    assert parse_error(["simulate", "--out", "x.csv", "--load-prof", "chiller"]) is not None  # no abbreviations
     assert shell_commands("A=1 .venv/bin/coolingtower simulate \\\n  --days 2 --out x  # two days\n"
                           "python -c 'x' && coolingtower predict --model m | tee log") == [
         ["simulate", "--days", "2", "--out", "x"], ["predict", "--model", "m"]]
