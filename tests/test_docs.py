@@ -166,20 +166,14 @@ def mention_error(argv: list[str]) -> str | None:
     return f"{argv[0]}: unknown option(s) {unknown}" if unknown else None
 
 
-def test_every_bash_command_parses():
-    commands = bash_commands()
-    assert len(commands) >= 20, "the pages' bash blocks were not found"
+@pytest.mark.parametrize("collect, check, fewest", [(bash_commands, parse_error, 20), (inline_commands, mention_error, 10)],
+                         ids=["bash blocks: parsed", "inline spans: known options"])
+def test_every_command_is_one_the_parser_takes(collect, check, fewest):
+    commands = collect()
+    assert len(commands) >= fewest, "the pages' commands were not found"
     failures = [f"{where}: coolingtower {' '.join(argv)}\n    {error}" for where, argv in commands
-                if (error := parse_error(argv))]
+                if (error := check(argv))]
     assert not failures, "commands the parser refuses:\n" + "\n".join(failures)
-
-
-def test_every_inline_command_names_known_options():
-    commands = inline_commands()
-    assert len(commands) >= 10, "the pages' inline commands were not found"
-    failures = [f"{where}: coolingtower {' '.join(argv)}\n    {error}" for where, argv in commands
-                if (error := mention_error(argv))]
-    assert not failures, "inline commands the parser does not know:\n" + "\n".join(failures)
 
 
 def test_the_command_checks_fail_on_what_they_should():
