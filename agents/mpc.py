@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from agents.baselines import control_spec
+from agents.control import control_spec
 from coolingtower_env import physics
 from coolingtower_env.info import info_datetime
 from coolingtower_env.task import PlantStep
