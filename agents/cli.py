@@ -242,7 +242,7 @@ def _predict(args: argparse.Namespace) -> int:
 
 
 def _evaluate_surrogate(args: argparse.Namespace) -> int:
-    from agents.surrogate_evaluation import evaluate_surrogate, random_days, summary_table
+    from agents.fidelity.open_loop import evaluate_surrogate, random_days, summary_table
 
     days = (random_days(args.random_days, args.seed) if args.random_days
             else [day.strip() for day in args.days.split(",") if day.strip()])
@@ -265,7 +265,7 @@ def _int_list(option: str, text: str) -> list[int]:
 
 
 def _closed_loop(args: argparse.Namespace) -> int:
-    from agents.closed_loop import (CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS, closed_loop_totals, log_days,
+    from agents.fidelity.closed_loop import (CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS, closed_loop_totals, log_days,
                                     run_closed_loop, totals_table, write_report)
     from agents.evaluation import EVALUATION_DAYS
 
@@ -347,8 +347,8 @@ def _study(args: argparse.Namespace) -> int:
 def _benchmark(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from agents.benchmark import FULL_CONFIG, QUICK_CONFIG, TRAIN_ENVS, run_benchmark
-    from agents.benchmark_report import write_comparison, write_report
+    from agents.benchmark.run import FULL_CONFIG, QUICK_CONFIG, TRAIN_ENVS, run_benchmark
+    from agents.benchmark.report import write_comparison, write_report
 
     algorithms = None if args.algorithms is None else [name.strip() for name in args.algorithms.split(",")]
     train_envs = TRAIN_ENVS if args.train_envs is None else [name.strip() for name in args.train_envs.split(",")]

@@ -233,8 +233,8 @@ def compute_job(job: str, shared: Any = None, *, config: TuningConfig, out_dir: 
 
     began, cpu = time.perf_counter(), time.process_time()
     if job == REFERENCES:
-        from agents.benchmark import BASELINE_CONTROLLERS, TRAINING_CLIMATE, BenchmarkConfig, BenchmarkJob
-        from agents.benchmark import compute_job as benchmark_job
+        from agents.benchmark.run import BASELINE_CONTROLLERS, TRAINING_CLIMATE, BenchmarkConfig, BenchmarkJob
+        from agents.benchmark.run import compute_job as benchmark_job
 
         bench = BenchmarkConfig(days=config.days, climates=(TRAINING_CLIMATE,), mpc_kwargs=config.mpc_kwargs,
                                 env_version=config.env_version)
@@ -262,7 +262,7 @@ def _stored(path: Path, config: TuningConfig) -> dict[str, Any] | None:
 
 
 def _score(total: float, references: Mapping[str, float]) -> float:
-    from agents.benchmark_stats import MPC, RULE_BASELINES, normalised_score
+    from agents.benchmark.stats import MPC, RULE_BASELINES, normalised_score
 
     return float(normalised_score(total, max(references[name] for name in RULE_BASELINES), references[MPC]))
 

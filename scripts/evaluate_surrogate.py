@@ -2,7 +2,7 @@
 
     python scripts/evaluate_surrogate.py --days 2017-08-01,2017-10-15 --out runs/surrogate_eval
 
-See agents/surrogate_evaluation.py for what is compared and written.
+See agents/fidelity/open_loop.py for what is compared and written.
 """
 
 import sys

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 import coolingtower_env  # noqa: F401  (registers the env ids)
-from agents import benchmark_stats as stats
+from agents.benchmark import stats
 from agents.baselines import control_spec, to_env_action
 from agents.benchmark import BASELINE_CONTROLLERS, RESULT_COLUMNS, QUICK_CONFIG, entry_algorithm
 from agents.cli import main
@@ -229,7 +229,7 @@ def test_target_check_names_the_best_surrogate_run_and_the_transfer():
 
 
 def test_report_numbers_keep_three_decimals_below_1000():
-    from agents.benchmark_report import _number, _seconds
+    from agents.benchmark.report import _number, _seconds
 
     values = (-14.121, 0.2394, -999.4444, 327.25, -55_385.4, 1_334.2, "n/a")
     assert [_number(value) for value in values] == ["-14.121", "0.239", "-999.444", "327.250", "-55,385", "1,334", "n/a"]

@@ -13,11 +13,11 @@ from scipy.stats import kendalltau
 
 from agents.baselines import Thermostat
 from agents.cli import main
-from agents.closed_loop import CONTROLLERS, QUICK_DAYS, make_controller, run_closed_loop, write_report
+from agents.fidelity.closed_loop import CONTROLLERS, QUICK_DAYS, make_controller, run_closed_loop, write_report
 from agents.evaluation import run_controller
 from agents.kpi import kpis
 from agents.rl import load_agent
-from agents.surrogate_evaluation import COMPARED_KPIS
+from agents.fidelity.open_loop import COMPARED_KPIS
 from helpers import tiny_ensemble
 
 TRAIN_TINY_PPO = ["train-agent", "--algo", "ppo", "--timesteps", "192", "--n-envs", "2", "--seed", "1",

@@ -75,3 +75,12 @@ def test_a_relative_import_is_refused_by_the_walk(tmp_path):
     (package / "__init__.py").write_text("from . import x\n")
     with pytest.raises(ValueError, match="relative import"):
         import_graph(package)
+
+
+def test_the_moved_modules_keep_their_public_imports():
+    from agents.benchmark import run_benchmark, stats
+    from agents.benchmark.run import run_benchmark as runner
+    from agents.fidelity import closed_loop, open_loop
+
+    assert run_benchmark is runner and stats.__name__ == "agents.benchmark.stats"
+    assert closed_loop.compare_runs is open_loop.compare_runs  # closed loop builds on the open loop's comparison

@@ -10,7 +10,7 @@ import pytest
 
 import agents.rl as rl
 from agents import tuning
-from agents.benchmark_stats import RULE_BASELINES
+from agents.benchmark.stats import RULE_BASELINES
 from agents.cli import main
 
 

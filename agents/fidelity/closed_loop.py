@@ -4,7 +4,7 @@
     coolingtower closed-loop --quick --out runs/closed_loop_quick       # 2 days and a cheap MPC (what tests run)
     coolingtower closed-loop --model runs/wf/model.safetensors --agent runs/demo --out runs/closed_loop
 
-Open loop (:mod:`agents.surrogate_evaluation`) replays one action sequence on both envs; here each
+Open loop (:mod:`agents.fidelity.open_loop`) replays one action sequence on both envs; here each
 controller reacts to the env it runs on, which is how the surrogate is used: a controller tuned or
 trained on it should cost on the plant what it costs on the surrogate. For each controller and day
 both envs start from the same state (the shared start rule: the steady state of the day's first
@@ -21,7 +21,7 @@ Files of :func:`write_report` in ``out_dir`` (each written atomically):
 
 - ``per_day.csv``: one row per controller and day: ``truth_<kpi>``, ``surrogate_<kpi>``,
   ``diff_<kpi>`` (surrogate - truth) and ``rel_diff_<kpi>`` (diff / |truth|, NaN where the truth is
-  0) for the KPIs of :data:`agents.surrogate_evaluation.COMPARED_KPIS`, the MAEs of T_b [K], SoC
+  0) for the KPIs of :data:`agents.fidelity.open_loop.COMPARED_KPIS`, the MAEs of T_b [K], SoC
   and RoC between the two runs, and each run's wall time ``<env>_compute_time_s`` [s];
 - ``totals.csv``: per controller the sums over the days of those columns (``rel_diff`` of the
   sums), the largest daily |rel_diff_cost_eur|, and the controller's rank on each env by total
@@ -58,7 +58,7 @@ import coolingtower_env  # noqa: F401  (registers the env ids)
 from agents.baselines import BASELINES, ConstantPower, Controller, make_baseline
 from agents.evaluation import EVALUATION_DAYS, env_id, run_on_days, save_comparison_figure
 from agents.kpi import EpisodeLog, markdown_table
-from agents.surrogate_evaluation import COMPARED_KPIS, compare_runs
+from agents.fidelity.open_loop import COMPARED_KPIS, compare_runs
 from coolingtower_env.files import atomic_write
 
 __all__ = ["CONTROLLERS", "ClosedLoopResult", "QUICK_DAYS", "QUICK_MPC_KWARGS", "RANKING_KPIS", "closed_loop_totals",

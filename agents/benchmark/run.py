@@ -8,7 +8,7 @@
 Entries (:data:`ENTRIES`): the algorithms of :data:`ALGORITHMS`, and ``<algo>+residual``, the
 algorithm's residual policy on the wet-bulb-approach rule (:mod:`agents.residual`). Jobs
 (:class:`BenchmarkJob`): one per entry, train env ("truth", "surrogate") and seed, and one per rule
-baseline and the MPC (:data:`agents.closed_loop.CONTROLLERS`, computed once: the MPC takes ~35 s of
+baseline and the MPC (:data:`agents.fidelity.closed_loop.CONTROLLERS`, computed once: the MPC takes ~35 s of
 CPU per day). An agent job trains with :func:`agents.rl.train_agent` (the shipped tuned
 hyper-parameters and budget of its algorithm) with an EvalCallback on the truth's
 :data:`agents.evaluation.VALIDATION_DAYS` at ``eval_points`` points of the run; its ``best_model``
@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from agents.closed_loop import CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS
+from agents.fidelity.closed_loop import CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS
 from agents.evaluation import ENV_IDS, EVALUATION_DAYS, VALIDATION_DAYS, env_id
 from coolingtower_env.files import atomic_write
 from coolingtower_env.jobs import read_result, run_jobs, store_results
@@ -248,7 +248,7 @@ def compute_job(job: BenchmarkJob, shared: Any = None, *, config: BenchmarkConfi
     ``shared`` is unused (the :func:`coolingtower_env.jobs.run_jobs` signature).
     """
     import coolingtower_env  # noqa: F401  (registers the env ids)
-    from agents.closed_loop import make_controller
+    from agents.fidelity.closed_loop import make_controller
 
     began, cpu = time.perf_counter(), time.process_time()
     if job.train_env is None:

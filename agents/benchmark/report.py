@@ -1,4 +1,4 @@
-"""report.md and figures of a benchmark directory (:mod:`agents.benchmark`, :mod:`agents.benchmark_stats`).
+"""report.md and figures of a benchmark directory (:mod:`agents.benchmark`, :mod:`agents.benchmark.stats`).
 
 Files written (atomically) into the benchmark's ``out_dir``:
 
@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from agents.benchmark import TRAINING_CLIMATE, job_path
-from agents.benchmark_stats import (TARGET_IQM, TRANSFER_IQM_GAP, aggregate_scores, bootstrap_ci,
+from agents.benchmark.run import TRAINING_CLIMATE, job_path
+from agents.benchmark.stats import (TARGET_IQM, TRANSFER_IQM_GAP, aggregate_scores, bootstrap_ci,
                                     improvement_probabilities, iqm, learning_curve_scores, performance_profile,
                                     probability_of_improvement, reference_totals, run_scores, target_check)
 from agents.kpi import markdown_table
@@ -131,7 +131,7 @@ def _curve_figure(curves: pd.DataFrame, path: Path) -> None:
 
 def _wall_times(out: Path, scores: pd.DataFrame) -> pd.DataFrame:
     """Per job: wall and training seconds, and for an agent the env steps of its best model (its result file)."""
-    from agents.benchmark import BenchmarkJob
+    from agents.benchmark.run import BenchmarkJob
 
     rows = []
     for run in scores[scores["climate"] == TRAINING_CLIMATE].itertuples():
@@ -155,7 +155,7 @@ def _whole_run(out: Path) -> str:
 
 
 def _target_lines(check: pd.DataFrame) -> list[str]:
-    """The target's section: met or not, and by how much, from :func:`agents.benchmark_stats.target_check`."""
+    """The target's section: met or not, and by how much, from :func:`agents.benchmark.stats.target_check`."""
     lines = ["## Target", "",
              f"The best entry trained on the surrogate reaches an IQM score of at least {TARGET_IQM} on the truth "
              f"({TRAINING_CLIMATE}), with the lower end of its CI above 0, and the surrogate stands in for the truth "
@@ -224,7 +224,7 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
              f"{results['day'].nunique()} evaluation days on the truth, climates {', '.join(climates)} "
              f"(agents trained in {TRAINING_CLIMATE} only). Score = (R - R_best_rule) / (R_mpc - R_best_rule) of "
              "the reward total R over the days: 0 = the best rule baseline, 1 = the MPC. IQM and 95 % "
-             "stratified-bootstrap CIs over seeds (agents.benchmark_stats).", ""]
+             "stratified-bootstrap CIs over seeds (agents.benchmark.stats).", ""]
     for climate in climates:
         best, best_total, mpc_total = reference_totals(results, climate)
         lines += [f"## {climate}", "",
