@@ -7,11 +7,13 @@
 - :func:`actor_parameters` / :func:`assert_ppo_trained`: that a short PPO run really trained.
 - :func:`tiny_ensemble`: checkpoints of a few PhyLSTM_WF trained a few Adam steps (an ensemble).
 - :func:`load_agent_unpickling_nothing`: ``load_agent`` with every unpickler made to fail.
+- :func:`load_script`: a file of scripts/ as a module (scripts/ is not a package).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import pickle
 import warnings
 from pathlib import Path
@@ -171,3 +173,11 @@ def load_agent_unpickling_nothing(path: Path, monkeypatch: pytest.MonkeyPatch) -
         for module, name in ((pickle, "load"), (pickle, "loads"), (cloudpickle, "loads")):
             patch.setattr(module, name, refuse)
         return load_agent(path)
+
+
+def load_script(name: str):
+    """``scripts/<name>.py`` as a module, without running its ``main``."""
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -19,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from agents.cli import build_parser
+from helpers import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 GUIDE_PAGES = [ROOT / "README.md", *sorted((ROOT / "docs" / "guide").glob("*.md"))]
@@ -35,15 +36,7 @@ SHELL_OPERATORS = {"&&", "||", ";", "|", "&"}
 OWN_PACKAGES = ("coolingtower_env", "surrogates", "agents")
 
 
-def _load_script(name: str):
-    """scripts/<name>.py as a module (scripts/ is not a package)."""
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-cli_reference = _load_script("cli_reference")
+cli_reference = load_script("cli_reference")
 
 
 @dataclass(frozen=True)
@@ -166,7 +159,8 @@ def mention_error(argv: list[str]) -> str | None:
     return f"{argv[0]}: unknown option(s) {unknown}" if unknown else None
 
 
-@pytest.mark.parametrize("collect, check, fewest", [(bash_commands, parse_error, 20), (inline_commands, mention_error, 10)],
+@pytest.mark.parametrize("collect, check, fewest",
+                         [(bash_commands, parse_error, 20), (inline_commands, mention_error, 10)],
                          ids=["bash blocks: parsed", "inline spans: known options"])
 def test_every_command_is_one_the_parser_takes(collect, check, fewest):
     commands = collect()

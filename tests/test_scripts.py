@@ -20,6 +20,7 @@ from agents.baselines import ConstantPower
 from agents.evaluation import EVALUATION_DAYS, run_controller
 from agents.kpi import kpis
 from agents.rl import load_agent
+from helpers import load_script
 
 ROOT = Path(__file__).parents[1]
 TASK_CHECK_CSV = ROOT / "docs" / "agents" / "task_check" / "task_check.csv"
@@ -125,3 +126,18 @@ def test_evaluate_surrogate_script_compares_the_bundled_model_with_the_truth(tmp
     assert metrics[["sequence", "day"]].values.tolist() == [["random", "2017-08-01"]]
     assert 0.0 < metrics.loc[0, "mae_basin_temp_k_run"] < 0.3
     assert (out / "overlay_random.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_readme_figure_draws_the_two_controllers_of_its_day(tmp_path):
+    """scripts/readme_figure.py's day (with the closed-loop report's cheap MPC): a PNG, and KPIs that are
+    those of the same controllers run directly on the truth."""
+    from agents.baselines import make_baseline
+    from agents.fidelity.closed_loop import QUICK_MPC_KWARGS
+
+    out = tmp_path / "day.png"
+    results = load_script("readme_figure").day_figure("2017-07-11", out, mpc_kwargs=QUICK_MPC_KWARGS)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and list(results) == ["mpc", "wet-bulb-approach"]
+    env = gym.make("CoolingTower-v0")
+    for name, kwargs in (("wet-bulb-approach", {}), ("mpc", QUICK_MPC_KWARGS)):
+        direct = kpis(run_controller(env, make_baseline(name, env, **kwargs), start="2017-07-11"))
+        assert results[name]["cost_eur"] == direct["cost_eur"]
