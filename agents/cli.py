@@ -39,7 +39,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     from agents.baselines import baseline_names
-    from agents.evaluation import ENV_IDS, env_id, evaluate_baselines
+    from agents.evaluation import ENV_IDS, env_id, evaluate_baselines, evaluation_files
     from agents.kpi import kpi_table
 
     names = [name.strip() for name in args.baseline.split(",") if name.strip()]
@@ -63,8 +63,9 @@ def _evaluate(args: argparse.Namespace) -> int:
           f"preset {args.preset}, reward {args.reward}")
     print(kpi_table(results))
     if args.out:
-        print(f"wrote KPIs (total: kpis.csv, per day: kpis_per_day.csv), per-step CSVs and figures to "
-              f"{Path(args.out).resolve()}")
+        print("wrote (KPIs in kpis.csv and per day in kpis_per_day.csv, each step in steps_<name>.csv):")
+        for path in evaluation_files(args.out, results):
+            print(f"  {path}")
     return 0
 
 
@@ -156,7 +157,9 @@ def add_train_agent_command(commands) -> None:
     train.add_argument("--residual", default=None, metavar="RULE",
                        help="learn a correction of this rule's fan powers instead of the powers themselves: "
                             "wet-bulb-approach (ppo, sac, td3, tqc; agents/residual.py)")
-    train.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True, help="progress bar (default: on)")
+    train.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True,
+                       help="progress: a bar with steps/s and ETA on a terminal, else a line per 5 %% of the steps "
+                            "(default: on)")
     train.add_argument("--verbose", type=int, choices=[0, 1], default=1)
     train.add_argument("--preset", default="paper")
     train.add_argument("--reward", default="cost", choices=["cost", "fan_energy", "demand_response"])
@@ -239,7 +242,7 @@ def _predict(args: argparse.Namespace) -> int:
 
 
 def _evaluate_surrogate(args: argparse.Namespace) -> int:
-    from agents.surrogate_evaluation import evaluate_surrogate, random_days, summary_table
+    from agents.fidelity.open_loop import evaluate_surrogate, random_days, summary_table
 
     days = (random_days(args.random_days, args.seed) if args.random_days
             else [day.strip() for day in args.days.split(",") if day.strip()])
@@ -262,7 +265,7 @@ def _int_list(option: str, text: str) -> list[int]:
 
 
 def _closed_loop(args: argparse.Namespace) -> int:
-    from agents.closed_loop import (CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS, closed_loop_totals, log_days,
+    from agents.fidelity.closed_loop import (CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS, closed_loop_totals, log_days,
                                     run_closed_loop, totals_table, write_report)
     from agents.evaluation import EVALUATION_DAYS
 
@@ -344,8 +347,8 @@ def _study(args: argparse.Namespace) -> int:
 def _benchmark(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from agents.benchmark import FULL_CONFIG, QUICK_CONFIG, TRAIN_ENVS, run_benchmark
-    from agents.benchmark_report import write_comparison, write_report
+    from agents.benchmark.run import FULL_CONFIG, QUICK_CONFIG, TRAIN_ENVS, run_benchmark
+    from agents.benchmark.report import write_comparison, write_report
 
     algorithms = None if args.algorithms is None else [name.strip() for name in args.algorithms.split(",")]
     train_envs = TRAIN_ENVS if args.train_envs is None else [name.strip() for name in args.train_envs.split(",")]
