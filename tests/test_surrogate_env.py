@@ -24,7 +24,7 @@ TRUTH, SURROGATE = "CoolingTower-v0", "CoolingTowerSurrogate-v0"
 TRUST_KEYS = ("outside_training_range", "outside_training_range_fans", "outside_training_range_basin_temp",
               "outside_training_range_dry_bulb", "outside_training_range_hum_ratio", "outside_training_range_pressure",
               "surrogate_spread_k")
-"""The trust-signal step infos the surrogate adds to the truth's (env docstring, README)."""
+"""The trust-signal step infos the surrogate adds to the truth's (env docstring, docs/guide/surrogate.md)."""
 
 
 def _untrained(tmp_path, name: str, *, preset: str = "paper", input_set: str = "weather",
@@ -270,10 +270,10 @@ def test_ensemble_members_must_fit_the_env_and_each_other(tmp_path, ensemble):
 
 
 def test_trust_keys_are_documented():
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    guide = (Path(__file__).resolve().parents[1] / "docs" / "guide" / "surrogate.md").read_text(encoding="utf-8")
     for key in TRUST_KEYS:
         assert f"``{key}``" in CoolingTowerSurrogateEnv.__doc__, key
-        assert f"`{key}`" in readme, key
+        assert f"`{key}`" in guide, key
 
 
 def test_bundled_model_tracks_the_truth_over_a_day():

@@ -19,7 +19,7 @@ from coolingtower_env import CoolingTowerVectorEnv
 TRUTH, DISCRETE, SURROGATE = "CoolingTower-v0", "CoolingTowerDiscrete-v0", "CoolingTowerSurrogate-v0"
 N_ENVS = 4
 EPISODE_DAYS = 0.25  # 24 steps: a short run crosses several episode ends
-README = Path(__file__).resolve().parents[1] / "README.md"
+VECTOR_GUIDE = Path(__file__).resolve().parents[1] / "docs" / "guide" / "vector.md"
 
 
 def make_native(env_id: str, **kwargs) -> gym.vector.VectorEnv:
@@ -235,18 +235,18 @@ def test_gymnasium_vector_wrappers_work_on_the_native_envs_in_the_default_mode(e
         assert len(native.return_queue) == N_ENVS
 
 
-def _readme_python_block(containing: str) -> str:
-    blocks = re.findall(r"```python\n(.*?)```", README.read_text(encoding="utf-8"), flags=re.DOTALL)
+def _guide_python_block(containing: str) -> str:
+    blocks = re.findall(r"```python\n(.*?)```", VECTOR_GUIDE.read_text(encoding="utf-8"), flags=re.DOTALL)
     matching = [block for block in blocks if containing in block]
-    assert len(matching) == 1, f"expected one README python block with {containing!r}, found {len(matching)}"
+    assert len(matching) == 1, f"expected one python block with {containing!r} in {VECTOR_GUIDE}, found {len(matching)}"
     return matching[0]
 
 
-def test_readme_cleanrl_loop_runs(capsys):
-    """The README's CleanRL-style loop (NormalizeObservation and RecordEpisodeStatistics on the
+def test_the_vector_guides_cleanrl_loop_runs(capsys):
+    """The vector guide's CleanRL-style loop (NormalizeObservation and RecordEpisodeStatistics on the
     native vector env) runs as printed and reports every day that ended."""
     namespace: dict[str, Any] = {}
-    exec(compile(_readme_python_block("NormalizeObservation("), str(README), "exec"), namespace)
+    exec(compile(_guide_python_block("NormalizeObservation("), str(VECTOR_GUIDE), "exec"), namespace)
     printed = capsys.readouterr().out.splitlines()
     assert len(printed) == 2 and all("mean daily return" in line for line in printed), printed
     envs = namespace["envs"]
