@@ -80,14 +80,18 @@ def _spaces() -> dict[str, dict[str, Any]]:
               # an update of these small nets costs its ~600 torch calls more than its batch: large batches are cheap
               "batch_size": Choice([256, 512, 1024]), "gamma": Choice([0.95, 0.98, 0.99]),
               "tau": Choice([0.005, 0.01, 0.02]), "net_arch": net}
+    # SB3's "auto" starts the entropy weight at 1.0; the 3,125 gradient steps of a 50k-step trial on 16 envs
+    # barely lower it, so SAC and TQC with it stayed close to random (docs/agents/tuning/report.md)
+    entropy = {"ent_coef": Choice(["auto", "auto_0.1", "auto_0.01"])}
     return {
         "ppo": {"learning_rate": rate(5e-5, 2e-3), "n_steps": Choice([128, 256, 512]),
                 "batch_size": Choice([256, 512, 1024]), "n_epochs": Choice([5, 10, 20]),
                 "gamma": Choice([0.98, 0.99, 0.995]), "gae_lambda": Choice([0.9, 0.95, 0.98]),
                 "clip_range": Choice([0.1, 0.2, 0.3]), "ent_coef": Choice([0.0, 1e-4, 1e-3, 1e-2]), "net_arch": net},
-        "sac": {"learning_rate": rate(1e-4, 3e-3), **replay},
+        "sac": {"learning_rate": rate(1e-4, 3e-3), **replay, **entropy},
         "td3": {"learning_rate": rate(1e-4, 3e-3), **replay, "noise_std": Choice([0.05, 0.1, 0.2, 0.3])},
-        "tqc": {"learning_rate": rate(1e-4, 3e-3), **replay, "top_quantiles_to_drop_per_net": Choice([0, 2, 5])},
+        "tqc": {"learning_rate": rate(1e-4, 3e-3), **replay, **entropy,
+                "top_quantiles_to_drop_per_net": Choice([0, 2, 5])},
         "dqn": {"learning_rate": rate(1e-4, 3e-3), "buffer_size": replay["buffer_size"],
                 "learning_starts": replay["learning_starts"], "batch_size": Choice([64, 128, 256]),
                 "gamma": replay["gamma"], "target_update_interval": Choice([1_000, 5_000, 10_000]),
@@ -105,7 +109,7 @@ PRE_TUNING_PARAMS: dict[str, dict[str, Any]] = {
             "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0, "net_arch": "64x64"},
     **{algo: {"learning_rate": 1e-3 if algo == "td3" else 3e-4, "buffer_size": 100_000, "learning_starts": 960,
               "batch_size": 256, "gamma": 0.98, "tau": 0.005, "net_arch": "64x64",
-              **({"noise_std": 0.1} if algo == "td3" else {}),
+              **({"noise_std": 0.1} if algo == "td3" else {"ent_coef": "auto"}),
               **({"top_quantiles_to_drop_per_net": 2} if algo == "tqc" else {})} for algo in ("sac", "td3", "tqc")},
     "dqn": {"learning_rate": 1e-3, "buffer_size": 100_000, "learning_starts": 960, "batch_size": 64, "gamma": 0.98,
             "target_update_interval": 1_000, "exploration_fraction": 0.2, "exploration_final_eps": 0.05,
