@@ -102,8 +102,15 @@ def _train_agent(args: argparse.Namespace) -> int:
     from agents.rl import train_agent
 
     env_kwargs = {"preset": args.preset, "reward": args.reward}
+    if args.plant_log:
+        env_kwargs["plant_log"] = args.plant_log
+    if args.model:
+        if args.env != "surrogate":
+            raise ValueError(f"--model {args.model}: the surrogate's checkpoint needs --env surrogate, got --env {args.env}")
+        env_kwargs["model_path"] = args.model
+    version = args.env_version or ("v2" if args.plant_log else "v0")
     began = time.perf_counter()
-    run_dir = train_agent(out=args.out, env=args.env, env_version=args.env_version, algo=args.algo,
+    run_dir = train_agent(out=args.out, env=args.env, env_version=version, algo=args.algo,
                           timesteps=args.timesteps, seed=args.seed, n_envs=args.n_envs, normalize=args.normalize, threads=args.threads,
                           env_kwargs=env_kwargs, hyperparams=dict(args.hyperparams or []),
                           eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq,
@@ -135,9 +142,9 @@ def add_train_agent_command(commands) -> None:
     train = commands.add_parser("train-agent", help="train an SB3 agent (PPO, SAC, TD3, TQC, DQN) on the truth or "
                                                     "surrogate env")
     train.add_argument("--env", default="truth", help="env to train on: truth (default) or surrogate")
-    train.add_argument("--env-version", default="v0",
-                       help="v0 (default) or v1 (observation with weather forecasts, time to the next price "
-                            "change and weekday)")
+    train.add_argument("--env-version", default=None,
+                       help="v0 (default), v1 (observation with weather forecasts, time to the next price "
+                            "change and weekday) or v2 (v1 and the process heat; default with --plant-log)")
     train.add_argument("--algo", default="ppo",
                        help="ppo (default), sac, td3, tqc (sb3-contrib) or dqn (on the flat Discrete(25) fan levels)")
     train.add_argument("--timesteps", type=int, default=None, help="env steps of 15 min (default: per algo)")
@@ -161,7 +168,15 @@ def add_train_agent_command(commands) -> None:
                        help="progress: a bar with steps/s and ETA on a terminal, else a line per 5 %% of the steps "
                             "(default: on)")
     train.add_argument("--verbose", type=int, choices=[0, 1], default=1)
-    train.add_argument("--preset", default="paper")
+    train.add_argument("--preset", default="paper",
+                       help="the tower: a preset name or file (e.g. a calibration's preset.json; default paper)")
+    train.add_argument("--plant-log", default=None,
+                       help="train on a plant's log (coolingtower import-log): its weather and load; the "
+                            "EvalCallback runs on its validation days, and neither they nor its last segment "
+                            "(what closed-loop scores) are training starts")
+    train.add_argument("--model", default=None,
+                       help="with --env surrogate: the surrogate's checkpoint (default: the bundled PhyLSTM_WF), "
+                            "e.g. the PhyLSTM_WF trained on the plant's log")
     train.add_argument("--reward", default="cost", choices=["cost", "fan_energy", "demand_response"])
     train.set_defaults(handler=_train_agent)
 
@@ -265,16 +280,16 @@ def _int_list(option: str, text: str) -> list[int]:
 
 
 def _closed_loop(args: argparse.Namespace) -> int:
-    from agents.fidelity.closed_loop import (CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS, closed_loop_totals, log_days,
-                                    run_closed_loop, totals_table, write_report)
-    from agents.evaluation import EVALUATION_DAYS
+    from agents.fidelity.closed_loop import (CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS, closed_loop_totals,
+                                             run_closed_loop, totals_table, write_report)
+    from agents.evaluation import EVALUATION_DAYS, plant_days
 
     env_kwargs = {key: value for key, value in (("weather", args.weather), ("plant_log", args.plant_log),
                                                 ("preset", args.preset)) if value}
     if args.days:
         days = [day.strip() for day in args.days.split(",") if day.strip()]
     elif args.plant_log:
-        days = log_days(args.plant_log, quick=args.quick)
+        days = list(plant_days(args.plant_log, quick=args.quick).evaluation)
     else:
         days = list(QUICK_DAYS if args.quick else EVALUATION_DAYS)
     controllers = ([name.strip() for name in args.controllers.split(",") if name.strip()] if args.controllers
@@ -347,16 +362,21 @@ def _study(args: argparse.Namespace) -> int:
 def _benchmark(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from agents.benchmark.run import FULL_CONFIG, QUICK_CONFIG, TRAIN_ENVS, run_benchmark
+    from agents.benchmark.run import FULL_CONFIG, QUICK_CONFIG, TRAIN_ENVS, plant_config, run_benchmark
     from agents.benchmark.report import write_comparison, write_report
 
     algorithms = None if args.algorithms is None else [name.strip() for name in args.algorithms.split(",")]
     train_envs = TRAIN_ENVS if args.train_envs is None else [name.strip() for name in args.train_envs.split(",")]
     seeds = None if args.seeds is None else range(args.seeds)
-    config = None
+    if not args.plant_log and (args.preset or args.model):
+        raise ValueError("--preset and --model describe a plant's pair of envs: give its --plant-log too")
+    config = QUICK_CONFIG if args.quick else FULL_CONFIG
     if args.weather_variability is not None:
-        config = dataclasses.replace(QUICK_CONFIG if args.quick else FULL_CONFIG,
+        config = dataclasses.replace(config,
                                      weather_variability=_json_object("--weather-variability", args.weather_variability))
+    if args.plant_log:
+        config = plant_config(args.plant_log, preset=args.preset or "paper", model_path=args.model, quick=args.quick,
+                              base=config)
     results = run_benchmark(args.out, quick=args.quick, algorithms=algorithms, train_envs=train_envs, seeds=seeds,
                             workers=args.workers, ray_address=args.ray, config=config)
     report = write_report(args.out)
@@ -427,6 +447,14 @@ def add_benchmark_command(commands) -> None:
                             "('{}': its defaults); use another --out")
     bench.add_argument("--compare", default=None, metavar="DIR",
                        help="also write comparison.md: this benchmark against the finished one in DIR")
+    bench.add_argument("--plant-log", default=None,
+                       help="benchmark on a plant's log (coolingtower import-log): the truth is CoolingTower-v2 on "
+                            "it with --preset, the surrogate env also runs --model; its last segment scores, every "
+                            "5th earlier day validates (agents.evaluation.plant_days)")
+    bench.add_argument("--preset", default=None,
+                       help="with --plant-log: the tower, e.g. a calibration's preset.json (default paper)")
+    bench.add_argument("--model", default=None,
+                       help="with --plant-log: the surrogate's checkpoint, e.g. the PhyLSTM_WF trained on the log")
     bench.add_argument("--train-envs", default=None, help="comma-separated train envs (default truth,surrogate)")
     bench.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 per algorithm and env (default 5; quick 1)")
     bench.add_argument("--workers", type=int, default=2, help="parallel runs (default 2; CPUs of --ray local)")

@@ -16,6 +16,7 @@ written atomically (temporary file + ``os.replace``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import time as time_module
@@ -31,7 +32,8 @@ from coolingtower_env.task import OBSERVATION_VERSIONS
 from coolingtower_env.files import atomic_write, atomic_write_text
 from coolingtower_env.info import info_datetime
 
-__all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "TRAINING_EXCLUDED_DAYS", "VALIDATION_DAYS", "env_id", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "evaluation_files", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
+__all__ = ["ENV_IDS", "ENV_VERSIONS", "EVALUATION_DAYS", "PLANT_VALIDATION_EVERY", "TRAINING_EXCLUDED_DAYS", "VALIDATION_DAYS", "PlantDays",
+           "env_id", "plant_days", "evaluate_baselines", "evaluate_controllers_on_days", "evaluate_on_days", "evaluation_files", "kpis_per_day", "run_controller", "run_on_days", "save_comparison_figure",
            "save_episode_figure", "save_figure", "steps_per_day"]
 
 ENV_IDS: dict[str, str] = {"truth": "CoolingTower-v0", "surrogate": "CoolingTowerSurrogate-v0"}
@@ -70,6 +72,56 @@ hyper-parameters (:mod:`agents.tuning`), the EvalCallback and its ``best_model``
 
 TRAINING_EXCLUDED_DAYS = EVALUATION_DAYS + VALIDATION_DAYS
 """Days no training episode starts on (``exclude_dates`` of every training env)."""
+
+PLANT_VALIDATION_EVERY = 5
+"""On a plant's log every 5th whole day before the last segment is a validation day (at most 20), as
+the 20 validation days of a year are about every 18th."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantDays:
+    """The day sets of a plant's log (:func:`plant_days`), as ``YYYY-MM-DD`` strings.
+
+    Attributes:
+        evaluation: the whole days its last segment covers (the segment train-surrogate and calibrate
+            hold out): what closed-loop and the benchmark score on.
+        validation: every :data:`PLANT_VALIDATION_EVERY`-th whole day the earlier segments cover (at most
+            20, the first one included): the EvalCallback's days, which pick ``best_model``.
+        training: the other whole days of the earlier segments: the training starts.
+        excluded: the days no training episode starts on (``exclude_dates``): every day of the last
+            segment and every validation day (also those that ``quick`` leaves out of the two sets).
+    """
+
+    evaluation: tuple[str, ...]
+    validation: tuple[str, ...]
+    training: tuple[str, ...]
+    excluded: tuple[str, ...]
+
+
+def plant_days(plant_log: str | os.PathLike[str], *, quick: bool = False) -> PlantDays:
+    """The evaluation, validation and training days of a plant's log (``coolingtower import-log``): the
+    midnights from which one segment covers a whole day. ``quick``: the first two evaluation and
+    validation days. A log whose last segment covers no whole day is a ValueError naming the covered
+    days; validation and training may be empty (a log of one segment)."""
+    from coolingtower_env.log_source import covered_start_minutes, describe_days, load_log_source
+
+    source = load_log_source(plant_log)
+    starts = covered_start_minutes(source, 1440)
+    last_begin = source.segment_minutes[-1][0]
+    held_out, earlier = starts[starts >= last_begin], starts[starts < last_begin]
+    covered = describe_days(source.weather, starts)
+    if not len(held_out):
+        raise ValueError(f"plant_log {plant_log}: its last segment covers no whole day (covered days: {covered}); "
+                         "give the days")
+    validation = earlier[::PLANT_VALIDATION_EVERY][:20]
+    training = np.setdiff1d(earlier, validation)
+
+    def names(minutes: np.ndarray, count: int | None = None) -> tuple[str, ...]:
+        return tuple(np.datetime_as_string(source.weather.time[minutes[:count]], unit="D").tolist())
+
+    count = 2 if quick else None
+    return PlantDays(evaluation=names(held_out, count), validation=names(validation, count), training=names(training),
+                     excluded=names(np.concatenate([held_out, validation])))
 
 
 def _task(env: Any) -> Any:

@@ -99,7 +99,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor, Ve
 
 from agents.baselines import Controller
 from agents.evaluation import (ENV_IDS, ENV_VERSIONS, EVALUATION_DAYS, TRAINING_EXCLUDED_DAYS, VALIDATION_DAYS,
-                               env_id as versioned_env_id)
+                               PlantDays, env_id as versioned_env_id, plant_days)
 from agents.progress import progress_callback
 from agents.residual import (ResidualAction, VectorResidualAction, check_rule, make_rule, residual_fan_power_kw,
                              rule_of_wrappers, zero_residual_output, zoo_wrapper)
@@ -117,7 +117,8 @@ DISCRETE_ALGOS = ("dqn",)
 """Algorithms that act on the flat ``Discrete`` form of the fan levels (env kwarg ``discrete="flat"``)."""
 
 DEFAULT_EVAL_DAYS = VALIDATION_DAYS
-"""Days of the EvalCallback (and so of ``best_model``): the 20 validation days, never an evaluation day."""
+"""Days of the EvalCallback (and so of ``best_model``): the 20 validation days, never an evaluation day
+(on a plant's log: its validation days, :func:`agents.evaluation.plant_days`)."""
 
 _RESCALE_WRAPPER = {"gymnasium.wrappers.RescaleAction": {"min_action": -1.0, "max_action": 1.0}}
 _UNIT_LOW, _UNIT_HIGH = np.float32(-1.0), np.float32(1.0)  # float32 like the env's Box (float64 makes Gymnasium warn)
@@ -215,13 +216,17 @@ def _day(value: Any) -> np.datetime64:
         raise ValueError(f"eval_days: {value!r} is not a date: {error}") from error
 
 
-def _check_eval_days(days: Sequence[Any]) -> tuple[Any, ...]:
-    """``days`` if none of them is an evaluation day (scores only, never a choice); else a ValueError."""
-    scored = {_day(day) for day in EVALUATION_DAYS}
-    clash = [day for day in days if _day(day) in scored]
-    if clash:
-        raise ValueError(f"eval_days {clash} are evaluation days (agents.evaluation.EVALUATION_DAYS), which only "
-                         "score: the EvalCallback and best_model use validation days (VALIDATION_DAYS)")
+def _check_eval_days(days: Sequence[Any], plant: PlantDays | None = None) -> tuple[Any, ...]:
+    """``days`` if none of them is an evaluation day (scores only, never a choice), of the year or of
+    the ``plant``'s log; else a ValueError."""
+    for scored_days, name, validation in (
+            (EVALUATION_DAYS, "agents.evaluation.EVALUATION_DAYS", "VALIDATION_DAYS"),
+            (plant.evaluation if plant else (), "the plant log's last segment", "the log's plant_days().validation")):
+        scored = {_day(day) for day in scored_days}
+        clash = [day for day in days if _day(day) in scored]
+        if clash:
+            raise ValueError(f"eval_days {clash} are evaluation days ({name}), which only score: the EvalCallback "
+                             f"and best_model use validation days ({validation})")
     return tuple(days)
 
 
@@ -398,7 +403,7 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
                 seed: int = 0, n_envs: int | None = None, normalize: bool = True, threads: int = 1,
                 env_kwargs: Mapping[str, Any] | None = None, eval_env_kwargs: Mapping[str, Any] | None = None,
                 hyperparams: Mapping[str, Any] | None = None, eval_freq: int = 10_000,
-                eval_days: Sequence[Any] = DEFAULT_EVAL_DAYS, checkpoint_freq: int = 50_000,
+                eval_days: Sequence[Any] | None = None, checkpoint_freq: int = 50_000,
                 progress_bar: bool = True, verbose: int = 1, residual: str | None = None) -> Path:
     """Train ``algo`` on ``env`` and write the run under ``out/logs`` (module docstring); returns the run dir.
 
@@ -413,13 +418,16 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
         n_envs: sub-envs of the native vector env; None = the algorithm's default.
         normalize: VecNormalize observations and rewards (the statistics are saved with the agent).
         threads: torch and numba threads while training (1 is fastest for these small networks).
-        env_kwargs: kwargs of the training env (``preset``, ``reward``, ...); the evaluation and
-            validation days are always excluded from its starts.
-        eval_env_kwargs: kwargs of the truth evaluation env; None = ``env_kwargs``.
+        env_kwargs: kwargs of the training env (``preset``, ``reward``, ``plant_log``, the surrogate's
+            ``model_path``, ...); the evaluation and validation days (of the year, and with ``plant_log``
+            the log's :func:`~agents.evaluation.plant_days`) and ``eval_days`` are always excluded from its
+            starts, on top of its own ``exclude_dates``.
+        eval_env_kwargs: kwargs of the truth evaluation env; None = ``env_kwargs`` without ``model_path``.
         hyperparams: overrides of :data:`DEFAULT_HYPERPARAMS` (SB3 constructor arguments).
         eval_freq: evaluate on the truth every this many env steps (0: never).
         eval_days: the days of each evaluation (one deterministic episode each, all days at once);
-            an evaluation day among them is a ValueError.
+            an evaluation day among them is a ValueError; None = :data:`DEFAULT_EVAL_DAYS`, with
+            ``plant_log`` the log's validation days.
         checkpoint_freq: save a checkpoint every this many env steps (0: never).
         progress_bar: show progress: SB3's bar (steps/s, ETA) on a terminal, else a line per 5 %
             of the steps (:func:`agents.progress.progress_callback`).
@@ -434,7 +442,11 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
     threads = _check_int("threads", threads, 1)
     eval_freq = _check_int("eval_freq", eval_freq, 0)
     checkpoint_freq = _check_int("checkpoint_freq", checkpoint_freq, 0)
-    eval_days = _check_eval_days(tuple(eval_days))
+    env_kwargs = dict(env_kwargs or {})
+    plant = plant_days(env_kwargs["plant_log"]) if env_kwargs.get("plant_log") is not None else None
+    if eval_days is None:
+        eval_days = plant.validation if plant is not None else DEFAULT_EVAL_DAYS
+    eval_days = _check_eval_days(tuple(eval_days), plant)
     if residual is not None:
         check_rule(residual)
         if algo in DISCRETE_ALGOS:
@@ -449,9 +461,12 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
     config = {**copy.deepcopy(DEFAULT_HYPERPARAMS[algo]), **overrides}
     timesteps = _check_int("timesteps", config["n_timesteps"] if timesteps is None else timesteps, 1)
     n_envs = _check_int("n_envs", config["n_envs"] if n_envs is None else n_envs, 1)
-    train_kwargs = {**dict(env_kwargs or {}), "exclude_dates": tuple(TRAINING_EXCLUDED_DAYS), **_action_kwargs(algo)}
-    eval_kwargs = {**(dict(env_kwargs or {}) if eval_env_kwargs is None else dict(eval_env_kwargs)),
-                   **_action_kwargs(algo)}
+    excluded = (*TRAINING_EXCLUDED_DAYS, *(plant.excluded if plant else ()), *map(str, eval_days),
+                *map(str, env_kwargs.get("exclude_dates", ())))
+    train_kwargs = {**env_kwargs, "exclude_dates": tuple(dict.fromkeys(excluded)), **_action_kwargs(algo)}
+    if eval_env_kwargs is None:
+        eval_env_kwargs = {key: value for key, value in env_kwargs.items() if key not in ("model_path", "exclude_dates")}
+    eval_kwargs = {**dict(eval_env_kwargs), **_action_kwargs(algo)}
     discrete = algo in DISCRETE_ALGOS
     normalize_kwargs = {"norm_obs": True, "norm_reward": True, "gamma": config.get("gamma", 0.99)}
     config.update(n_timesteps=timesteps, n_envs=n_envs, normalize=normalize_kwargs if normalize else False,

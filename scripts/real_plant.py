@@ -13,8 +13,10 @@ Each stage is a ``coolingtower`` command (called in-process through ``agents.cli
    GreyBox's are the calibration's own held-out MAEs (the same rows, the same protocol);
 5. the structural mismatch: stages 3 and 4 again with the other heat-rejection mode (saturated hot water)
    on the e-NTU plant: does PhyLSTM_WF correct the white box's error?
-6. ``closed-loop --quick`` on the plant pair: the calibrated (e-NTU) white box (CoolingTower-v2 with
-   ``plant_log=`` and ``preset=``) as the truth, its trained PhyLSTM_WF as the surrogate.
+6. ``benchmark --quick --algorithms ppo`` on the plant pair: the calibrated (e-NTU) white box
+   (CoolingTower-v2 with ``plant_log=`` and ``preset=``) as the truth, its trained PhyLSTM_WF as the
+   surrogate; PPO trained on each (the quick budget), the rules and the MPC scored on the truth;
+7. ``closed-loop --quick`` on the plant pair: the rules, the MPC and both PPO runs of stage 6.
 
 The work directory holds the data and every run (large); ``--docs`` gets the small results: ``report.md``
 (every number against the issue's targets, the wall times), ``results.json``, CSV tables and figures.
@@ -37,6 +39,7 @@ import pandas as pd  # noqa: E402
 import torch  # noqa: E402
 
 from agents.cli import main as coolingtower  # noqa: E402
+from agents.evaluation import plant_days  # noqa: E402
 from agents.kpi import markdown_table  # noqa: E402
 from coolingtower_env.datagen import load_dataset  # noqa: E402
 from coolingtower_env.files import atomic_write  # noqa: E402
@@ -90,6 +93,17 @@ def phylstm_verdicts(table: pd.DataFrame, model: str = "PhyLSTM_WF") -> dict[str
         verdicts[horizon] = {"mae_k": value, "target_k": TARGETS_K[key], "meets_target": value <= TARGETS_K[key],
                              "below_baselines": value < baselines}
     return verdicts
+
+
+def benchmark_totals(results: pd.DataFrame) -> pd.DataFrame:
+    """Per controller (and train env) of a benchmark's results.csv: the KPIs summed over its days; ``attrs``
+    hold the days."""
+    label = results["controller"] + results["train_env"].map(lambda env: f" ({env})", na_action="ignore").fillna("")
+    totals = results.assign(label=label).groupby("label", sort=False)[
+        ["reward_sum", "cost_eur", "violation_kh", "fan_energy_mwh"]].sum()
+    totals.index.name = "controller (train env)"
+    totals.attrs["days"] = sorted(results["day"].unique())
+    return totals
 
 
 def cell(value: Any) -> str:
@@ -195,10 +209,14 @@ if __name__ == "__main__":
             f"held-out segment: white box calibrated with {mode}, PhyLSTM_WF trained on that preset "
             f"(physics weight {weight:g})")
 
-    # 6. both envs of the plant: the calibrated (e-NTU) white box as the truth, its PhyLSTM_WF as the surrogate
-    timed("closed-loop --quick", "closed-loop", "--quick", "--plant-log", str(log), "--preset",
-          str(work / "calibration_effectiveness_ntu" / "preset.json"), "--env-version", "v2", "--model",
-          str(work / f"phylstm_wf_effectiveness_ntu_pw{args.physics_weight:g}" / "model.safetensors"),
+    # 6-7. both envs of the plant: the calibrated (e-NTU) white box as the truth, its PhyLSTM_WF as the surrogate
+    pair = ["--plant-log", str(log), "--preset", str(work / "calibration_effectiveness_ntu" / "preset.json"), "--model",
+            str(work / f"phylstm_wf_effectiveness_ntu_pw{args.physics_weight:g}" / "model.safetensors")]
+    timed("benchmark --quick (ppo)", "benchmark", "--quick", "--algorithms", "ppo", "--workers", "1", *pair,
+          "--out", str(work / "benchmark_quick"))
+    ppo_runs = [next((work / "benchmark_quick" / "runs" / f"ppo_{env}_seed0" / "logs" / "ppo").iterdir())
+                for env in ("truth", "surrogate")]
+    timed("closed-loop --quick", "closed-loop", "--quick", *pair, *[arg for run in ppo_runs for arg in ("--agent", str(run))],
           "--out", str(work / "closed_loop"))
     wall_s["total"] = time.perf_counter() - began
 
@@ -206,6 +224,7 @@ if __name__ == "__main__":
     truth_table = calibration_vs_truth(calibrations["effectiveness_ntu"]["fitted"], PRESETS["synthetic_plant"])
     closed = pd.read_csv(work / "closed_loop" / "totals.csv")
     closed_summary = json.loads((work / "closed_loop" / "summary.json").read_text())
+    benchmark = benchmark_totals(pd.read_csv(work / "benchmark_quick" / "results.csv", dtype={"train_env": "string"}))
     closed_table = closed[["controller", "truth_cost_eur", "surrogate_cost_eur", "rel_diff_cost_eur",
                            "truth_reward_sum", "surrogate_reward_sum", "rel_diff_reward_sum",
                            "rank_truth_cost_eur", "rank_surrogate_cost_eur", "mean_mae_basin_temp_k"]]
@@ -218,6 +237,7 @@ if __name__ == "__main__":
         "phylstm_wf_verdicts": {label: phylstm_verdicts(table) for label, table in tables.items()},
         "closed_loop": {"kendall_tau": closed_summary["kendall_tau"],
                         "max_abs_rel_diff_cost": float(closed["rel_diff_cost_eur"].abs().max())},
+        "benchmark_quick_reward_totals": benchmark["reward_sum"].to_dict(),
         "training_budget": {"adam_iterations": args.adam_iterations, "lbfgs_evaluations": args.lbfgs_evaluations,
                             "lbfgs_windows": args.lbfgs_windows, "physics_weight": args.physics_weight},
         "wall_s": wall_s,
@@ -255,14 +275,22 @@ if __name__ == "__main__":
               markdown_table(closed_table.set_index("controller"), "controller", cell), "",
               f"Largest |relative cost difference| {results['closed_loop']['max_abs_rel_diff_cost']:.2%} (target "
               f"<= 1 %); Kendall tau of the rankings: cost {closed_summary['kendall_tau']['cost_eur']['tau']:.3f}, "
-              f"reward {closed_summary['kendall_tau']['reward_sum']['tau']:.3f} (1 = the same ranking).", "",
+              f"reward {closed_summary['kendall_tau']['reward_sum']['tau']:.3f} (1 = the same ranking). The two ppo "
+              "rows are the PPO runs of the benchmark below, trained on the truth (CoolingTower-v2) and on the "
+              "surrogate (CoolingTowerSurrogate-v2).", "",
+              f"## Benchmark --quick on the plant pair ({', '.join(sorted(benchmark.attrs['days']))}; scored on the "
+              "truth)", "",
+              "PPO at the quick budget (2,048 env steps, its best model chosen on the log's validation days "
+              f"{', '.join(plant_days(log, quick=True).validation)}): what the path runs, not a trained agent.", "",
+              markdown_table(benchmark, "controller (train env)", cell), "",
               "## Wall times [s]", "",
               markdown_table(pd.Series(wall_s).round(0).to_frame("wall [s]"), "stage", cell), ""]
     results["mismatch_phylstm_below_white_box"] = corrects
     files = {"report.md": "\n".join(lines), "results.json": json.dumps(results, indent=1, default=str) + "\n",
              "calibration_vs_truth.csv": truth_table.to_csv(index=False),
              "held_out_mae.csv": pd.concat(tables, names=["white_box_mode", "model"]).to_csv(),
-             "closed_loop_totals.csv": closed_table.to_csv(index=False)}
+             "closed_loop_totals.csv": closed_table.to_csv(index=False),
+             "benchmark_quick_totals.csv": benchmark.to_csv()}
     copies = {"calibration.png": work / "calibration_effectiveness_ntu" / "calibration.png",
               "closed_loop_cost_diff.png": work / "closed_loop" / "rel_cost_diff_per_day.png"}
     atomic_write({**{docs / name: lambda temp, text=text: temp.write_text(text, encoding="utf-8")

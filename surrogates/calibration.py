@@ -234,7 +234,7 @@ def calibrate_file(data: str | Path, out_dir: str | Path, **kwargs: Any) -> dict
     out = Path(out_dir)
     files = {"preset.json": json.dumps(report["preset"], indent=2, allow_nan=False) + "\n",
              "calibration.json": json.dumps(report, indent=2, default=str) + "\n"}
-    png = _figure_png(table, f"{data}: held-out segments, calibrated white box")
+    png = _figure_png(table, f"{Path(data).name}: held-out segments, calibrated white box")
     atomic_write({**{out / name: lambda temp, text=text: temp.write_text(text, encoding="utf-8")
                      for name, text in files.items()},
                   out / "held_out.csv": lambda temp: table.to_csv(temp, index=False),

@@ -1,7 +1,7 @@
 """scripts/real_plant.py's own functions (the tables against the targets, the held-out figure) in miniature.
 
 The script itself (about 30 min) is not run here; its stages are CLI commands tested in test_calibration.py,
-test_train_on_plant.py, test_plant_study.py and test_closed_loop.py.
+test_train_on_plant.py, test_plant_study.py, test_closed_loop.py and test_plant_agents.py.
 """
 
 from __future__ import annotations
@@ -81,3 +81,15 @@ def test_segment_runs_pair_every_model_with_the_measurement_and_the_figure_is_a_
     # MAE per day: GreyBox's offset is 0.1 K on each of the 5 days
     np.testing.assert_allclose(daily.lines[0].get_ydata(), 0.1, atol=1e-9)
     assert len(daily.lines[0].get_ydata()) == 5
+
+
+def test_benchmark_totals_sum_each_controller_and_train_env_over_the_days(real_plant):
+    results = pd.DataFrame({"controller": ["mpc", "mpc", "ppo", "ppo", "ppo", "ppo"],
+                            "train_env": pd.array([None, None, "truth", "truth", "surrogate", "surrogate"],
+                                                  dtype="string"),
+                            "day": ["2017-07-31", "2017-07-30"] * 3, "reward_sum": [-1.0, -2.0, -3.0, -4.0, -5.0, -6.5],
+                            "cost_eur": [1.0] * 6, "violation_kh": [0.0, 0.5] * 3, "fan_energy_mwh": [0.25] * 6})
+    totals = real_plant.benchmark_totals(results)
+    assert totals.index.tolist() == ["mpc", "ppo (truth)", "ppo (surrogate)"]
+    assert totals["reward_sum"].tolist() == [-3.0, -7.0, -11.5] and totals["violation_kh"].tolist() == [0.5] * 3
+    assert totals.attrs["days"] == ["2017-07-30", "2017-07-31"]

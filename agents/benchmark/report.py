@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from agents.benchmark.run import TRAINING_CLIMATE, job_path
+from agents.benchmark.run import PLANT_CLIMATE, TRAINING_CLIMATE, job_path
 from agents.benchmark.stats import (TARGET_IQM, TRANSFER_IQM_GAP, aggregate_scores, bootstrap_ci,
                                     improvement_probabilities, iqm, learning_curve_scores, performance_profile,
                                     probability_of_improvement, reference_totals, run_scores, target_check)
@@ -90,7 +90,7 @@ def _iqm_figure(aggregates: pd.DataFrame, path: Path) -> None:
     _save(figure, path)
 
 
-def _profile_figure(scores: pd.DataFrame, path: Path) -> None:
+def _profile_figure(scores: pd.DataFrame, climate: str, path: Path) -> None:
     from coolingtower_env import plotting  # noqa: F401
     import matplotlib.pyplot as plt
 
@@ -104,7 +104,7 @@ def _profile_figure(scores: pd.DataFrame, path: Path) -> None:
     axis.axvline(0.0, color="grey", lw=0.8)
     axis.set_xlabel("score tau (0 = best rule, 1 = MPC)")
     axis.set_ylabel("fraction of runs with score > tau")
-    axis.set_title(f"Performance profiles ({TRAINING_CLIMATE}, 95 % CI)")
+    axis.set_title(f"Performance profiles ({climate}, 95 % CI)")
     axis.grid(alpha=0.3)
     axis.legend(fontsize=8, ncol=2)
     _save(figure, path)
@@ -129,12 +129,12 @@ def _curve_figure(curves: pd.DataFrame, path: Path) -> None:
     _save(figure, path)
 
 
-def _wall_times(out: Path, scores: pd.DataFrame) -> pd.DataFrame:
+def _wall_times(out: Path, scores: pd.DataFrame, climate: str) -> pd.DataFrame:
     """Per job: wall and training seconds, and for an agent the env steps of its best model (its result file)."""
     from agents.benchmark.run import BenchmarkJob
 
     rows = []
-    for run in scores[scores["climate"] == TRAINING_CLIMATE].itertuples():
+    for run in scores[scores["climate"] == climate].itertuples():
         job = BenchmarkJob(run.controller, None if pd.isna(run.train_env) else run.train_env,
                            None if pd.isna(run.seed) else int(run.seed))
         stored = json.loads(job_path(out, job).read_text(encoding="utf-8"))
@@ -154,11 +154,11 @@ def _whole_run(out: Path) -> str:
             f"{info['jobs_computed']} jobs on {info['workers']} workers ({info['executor']}). ")
 
 
-def _target_lines(check: pd.DataFrame) -> list[str]:
+def _target_lines(check: pd.DataFrame, climate: str) -> list[str]:
     """The target's section: met or not, and by how much, from :func:`agents.benchmark.stats.target_check`."""
     lines = ["## Target", "",
              f"The best entry trained on the surrogate reaches an IQM score of at least {TARGET_IQM} on the truth "
-             f"({TRAINING_CLIMATE}), with the lower end of its CI above 0, and the surrogate stands in for the truth "
+             f"({climate}), with the lower end of its CI above 0, and the surrogate stands in for the truth "
              f"for it: the CI of P(surrogate-trained > truth-trained) contains 0.5 and the two IQMs differ by at most "
              f"{TRANSFER_IQM_GAP}. Hyper-parameters, checkpoints (best_model) and budgets were chosen on the "
              "validation days only.", ""]
@@ -206,23 +206,24 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
     results = pd.read_csv(out / "results.csv", dtype={"train_env": "string"})
     curves = pd.read_csv(out / "curves.csv", dtype={"train_env": "string"})
     climates = list(dict.fromkeys(results["climate"]))
+    trained_in = PLANT_CLIMATE if PLANT_CLIMATE in climates else TRAINING_CLIMATE  # agents train on the plant's log
     scores = pd.concat([run_scores(results, climate).assign(climate=climate) for climate in climates],
                        ignore_index=True)
     aggregates = pd.concat([aggregate_scores(scores[scores["climate"] == climate]).assign(climate=climate)
                             for climate in climates], ignore_index=True)
-    training = scores[scores["climate"] == TRAINING_CLIMATE]
+    training = scores[scores["climate"] == trained_in]
     improvement = improvement_probabilities(training)
-    curve_scores = learning_curve_scores(curves, results, TRAINING_CLIMATE)
-    walls = _wall_times(out, scores)
+    curve_scores = learning_curve_scores(curves, results, trained_in)
+    walls = _wall_times(out, scores, trained_in)
     atomic_write({out / "scores.csv": lambda temp: scores.to_csv(temp, index=False),
                   out / "aggregates.csv": lambda temp: aggregates.to_csv(temp, index=False)})
     _iqm_figure(aggregates, out / "iqm.png")
-    _profile_figure(training, out / "performance_profile.png")  # the training climate only, as its title says
+    _profile_figure(training, trained_in, out / "performance_profile.png")  # the training climate only, as its title says
     _curve_figure(curve_scores, out / "learning_curves.png")
 
     lines = ["# Controller benchmark", "",
              f"{results['day'].nunique()} evaluation days on the truth, climates {', '.join(climates)} "
-             f"(agents trained in {TRAINING_CLIMATE} only). Score = (R - R_best_rule) / (R_mpc - R_best_rule) of "
+             f"(agents trained in {trained_in} only). Score = (R - R_best_rule) / (R_mpc - R_best_rule) of "
              "the reward total R over the days: 0 = the best rule baseline, 1 = the MPC. IQM and 95 % "
              "stratified-bootstrap CIs over seeds (agents.benchmark.stats).", ""]
     for climate in climates:
@@ -233,8 +234,8 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
                      "MPC?): the score scale is reversed.**"), "",
                   markdown_table(_by_run(aggregates[aggregates["climate"] == climate].drop(columns="climate")),
                                  "controller (train env)", _number), ""]
-    check = target_check(aggregates[aggregates["climate"] == TRAINING_CLIMATE], improvement)
-    lines += _target_lines(check)
+    check = target_check(aggregates[aggregates["climate"] == trained_in], improvement)
+    lines += _target_lines(check, trained_in)
     if not check.empty:
         lines += _transfer_lines(check)
     lines += ["## Wall time", "",

@@ -4,6 +4,8 @@
     coolingtower benchmark --quick --out runs/benchmark_quick         # what the tests run (~1 min)
     coolingtower benchmark --ray auto --out runs/benchmark            # the runs as Ray tasks
     coolingtower benchmark --weather-variability '{}' --out runs/benchmark_wv   # training in perturbed weather
+    coolingtower benchmark --quick --plant-log data/plant.parquet --preset runs/plant/calibration/preset.json \
+        --model runs/plant/phylstm_wf/model.safetensors --out runs/plant/benchmark_quick   # a plant's pair
 
 Entries (:data:`ENTRIES`): the algorithms of :data:`ALGORITHMS`, and ``<algo>+residual``, the
 algorithm's residual policy on the wet-bulb-approach rule (:mod:`agents.residual`). Jobs
@@ -20,6 +22,12 @@ checkpoints and final model run on the same days in the training climate for the
 which only the report shows. With ``weather_variability`` every agent trains in weather perturbed
 per episode (:mod:`coolingtower_env.weather_variability`); validation and scoring stay in the plain
 weather.
+
+On a plant (:func:`plant_config`) the pair is the plant's: the truth is the calibrated white box
+(CoolingTower-v2 with its ``plant_log`` and ``preset``), the surrogate env the model trained on the log
+(``model_path``); the one climate is :data:`PLANT_CLIMATE` (the log's weather and load), the days are
+the log's (:func:`agents.evaluation.plant_days`: its last segment scores, every 5th earlier day
+validates, the rest are training starts).
 
 Files in ``out_dir``:
 
@@ -54,14 +62,14 @@ import numpy as np
 import pandas as pd
 
 from agents.fidelity.closed_loop import CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS
-from agents.evaluation import ENV_IDS, EVALUATION_DAYS, VALIDATION_DAYS, env_id
+from agents.evaluation import ENV_IDS, EVALUATION_DAYS, VALIDATION_DAYS, env_id, plant_days
 from coolingtower_env.files import atomic_write
 from coolingtower_env.jobs import read_result, run_jobs, store_results
 from coolingtower_env.weather_variability import make_weather_variability
 
-__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG", "QUICK_CONFIG",
-           "RESIDUAL_SUFFIX", "RESULT_COLUMNS", "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs", "compute_job",
-           "entry_algorithm", "run_benchmark"]
+__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG", "PLANT_CLIMATE",
+           "QUICK_CONFIG", "RESIDUAL_SUFFIX", "RESULT_COLUMNS", "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs",
+           "compute_job", "entry_algorithm", "plant_config", "run_benchmark"]
 
 ALGORITHMS = ("ppo", "sac", "td3", "tqc", "dqn")
 """Benchmarked algorithms (:data:`agents.rl.ALGOS`; DQN acts on the flat Discrete fan levels)."""
@@ -84,6 +92,8 @@ CLIMATES: dict[str, str | None] = {
     "sand-point": "pvlib:703165TY.csv",  # Sand Point AK TMY3 (pvlib), cold and coastal: no retraining
 }
 """Climate name -> weather file (``pvlib:<name>`` = a file of pvlib's data folder; None = default)."""
+PLANT_CLIMATE = "plant"
+"""The one climate of a benchmark on a plant (:attr:`BenchmarkConfig.plant`): its log's weather and load."""
 KPI_COLUMNS = ("reward_sum", "cost_eur", "violation_kh", "fan_energy_mwh", "process_energy_mwh", "peak_fan_power_kw")
 RESULT_COLUMNS = ("controller", "train_env", "seed", "climate", "day", *KPI_COLUMNS)
 CURVE_COLUMNS = ("controller", "train_env", "seed", "steps", "day", "reward_sum")
@@ -106,6 +116,9 @@ class BenchmarkConfig:
         eval_points: EvalCallback evaluations per agent run (every timesteps / eval_points env steps).
         weather_variability: None, or the fields of a
             :class:`~coolingtower_env.weather_variability.WeatherVariability` every agent trains with.
+        plant: None, or the plant pair's env kwargs (:func:`plant_config`): ``plant_log`` and ``preset``
+            of both envs, ``model_path`` of the surrogate (absent: the bundled PhyLSTM_WF); the climates
+            are then (:data:`PLANT_CLIMATE`,).
     """
 
     timesteps: Mapping[str, int] = dataclasses.field(default_factory=dict)
@@ -118,10 +131,20 @@ class BenchmarkConfig:
     validation_days: tuple[str, ...] = VALIDATION_DAYS
     eval_points: int = EVAL_POINTS
     weather_variability: Mapping[str, float] | None = None
+    plant: Mapping[str, str] | None = None
+
+    @property
+    def training_climate(self) -> str:
+        """The climate the agents train in: :data:`TRAINING_CLIMATE`, or :data:`PLANT_CLIMATE` on a plant."""
+        return TRAINING_CLIMATE if self.plant is None else PLANT_CLIMATE
 
     def as_json(self) -> dict[str, Any]:
-        """The config as plain JSON data (what a result file stores)."""
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        """The config as plain JSON data (what a result file stores); without ``plant`` when None, so that
+        results stored before that field existed still match."""
+        data = json.loads(json.dumps(dataclasses.asdict(self)))
+        if data["plant"] is None:
+            del data["plant"]
+        return data
 
 
 FULL_CONFIG = BenchmarkConfig()
@@ -132,6 +155,32 @@ QUICK_CONFIG = BenchmarkConfig(timesteps={algo: 2048 if algo == "ppo" else 1200 
 learning starts, 2 days, a cheap MPC, 2 validation days."""
 QUICK_ENTRIES = ("ppo", "dqn", "ppo+residual")
 QUICK_SEEDS = 1
+
+
+def _absolute(value: str | os.PathLike[str]) -> str:
+    """A file's absolute path (the jobs may run elsewhere), anything else (a preset name) as given."""
+    return str(Path(value).resolve()) if Path(value).is_file() else str(value)
+
+
+def plant_config(plant_log: str | os.PathLike[str], *, preset: str | os.PathLike[str] = "paper",
+                 model_path: str | os.PathLike[str] | None = None, quick: bool = False,
+                 base: BenchmarkConfig | None = None) -> BenchmarkConfig:
+    """``base`` (default :data:`QUICK_CONFIG` or :data:`FULL_CONFIG`) on a plant: its pair of envs
+    (:attr:`BenchmarkConfig.plant`), v2 (the observation with the load), the log's evaluation and
+    validation days (:func:`agents.evaluation.plant_days`; ``quick``: two of each)."""
+    if not Path(plant_log).is_file():
+        raise FileNotFoundError(f"plant_log: file not found: {plant_log}")
+    if model_path is not None and not Path(model_path).is_file():
+        raise FileNotFoundError(f"model_path: file not found: {model_path}")
+    days = plant_days(plant_log, quick=quick)
+    if not days.validation or not days.training:
+        raise ValueError(f"plant_log {plant_log}: before its last segment it covers {len(days.validation)} validation "
+                         f"and {len(days.training)} training day(s); the benchmark needs one of each")
+    plant = {"plant_log": _absolute(plant_log), "preset": _absolute(preset),
+             **({} if model_path is None else {"model_path": _absolute(model_path)})}
+    base = base if base is not None else (QUICK_CONFIG if quick else FULL_CONFIG)
+    return dataclasses.replace(base, plant=plant, climates=(PLANT_CLIMATE,), days=days.evaluation,
+                               validation_days=days.validation, env_version="v2")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,11 +244,18 @@ def _weather(climate: str) -> str | None:
     return source
 
 
-def _truth(climate: str, version: str) -> Any:
+def _truth_kwargs(climate: str, config: BenchmarkConfig) -> dict[str, Any]:
+    """The truth's env kwargs in ``climate``: its weather file, or on a plant its log and preset."""
+    if climate == PLANT_CLIMATE and config.plant is not None:
+        return {key: value for key, value in config.plant.items() if key != "model_path"}
+    weather = _weather(climate)
+    return {} if weather is None else {"weather": weather}
+
+
+def _truth(climate: str, config: BenchmarkConfig) -> Any:
     import gymnasium as gym
 
-    weather = _weather(climate)
-    return gym.make(env_id("truth", version), **({} if weather is None else {"weather": weather}))
+    return gym.make(env_id("truth", config.env_version), **_truth_kwargs(climate, config))
 
 
 def _day_rows(env: Any, controller: Any, days: Sequence[str]) -> list[dict[str, float]]:
@@ -213,7 +269,7 @@ def _scored_rows(job: BenchmarkJob, make_controller: Any, config: BenchmarkConfi
     """Rows of :data:`RESULT_COLUMNS` of ``make_controller(env)`` on the days of every climate."""
     rows = []
     for climate in config.climates:
-        env = _truth(climate, config.env_version)
+        env = _truth(climate, config)
         try:
             rows += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "climate": climate,
                       **row} for row in _day_rows(env, make_controller(env), config.days)]
@@ -228,7 +284,7 @@ def _learning_curve(run_dir: Path, job: BenchmarkJob, config: BenchmarkConfig, t
 
     checkpoints = sorted((path for path in run_dir.glob("rl_model_*_steps.zip")
                           if int(path.stem.split("_")[2]) < timesteps), key=lambda path: int(path.stem.split("_")[2]))
-    env = _truth(TRAINING_CLIMATE, config.env_version)
+    env = _truth(config.training_climate, config)
     try:
         rows = []
         for path in checkpoints:
@@ -263,16 +319,18 @@ def compute_job(job: BenchmarkJob, shared: Any = None, *, config: BenchmarkConfi
     runs = Path(out_dir) / "runs" / job.name
     shutil.rmtree(runs, ignore_errors=True)  # a redone job starts clean (not as run _2 of a killed one)
     variability = {} if config.weather_variability is None else {"weather_variability": dict(config.weather_variability)}
+    truth_kwargs = _truth_kwargs(config.training_climate, config)
+    env_kwargs = {**truth_kwargs, **(dict(config.plant or {}) if job.train_env == "surrogate" else {}), **variability}
     run_dir = train_agent(out=runs, env=job.train_env, env_version=config.env_version, algo=algo, residual=residual,
-                          timesteps=timesteps, seed=job.seed, n_envs=config.n_envs.get(algo), env_kwargs=variability,
-                          eval_env_kwargs={}, eval_freq=max(timesteps // config.eval_points, 1),
+                          timesteps=timesteps, seed=job.seed, n_envs=config.n_envs.get(algo), env_kwargs=env_kwargs,
+                          eval_env_kwargs=truth_kwargs, eval_freq=max(timesteps // config.eval_points, 1),
                           eval_days=config.validation_days, checkpoint_freq=max(timesteps // config.curve_points, 1),
                           progress_bar=False, verbose=0)
     train_s = time.perf_counter() - began
     agent = load_agent(run_dir / "best_model.zip")
     rows = _scored_rows(job, lambda env: agent, config)
     curve = _learning_curve(run_dir, job, config, timesteps)
-    env = _truth(TRAINING_CLIMATE, config.env_version)
+    env = _truth(config.training_climate, config)
     try:
         curve += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "steps": timesteps,
                    "day": row["day"], "reward_sum": row["reward_sum"]}
@@ -288,7 +346,7 @@ def compute_job(job: BenchmarkJob, shared: Any = None, *, config: BenchmarkConfi
             "cpu_s": time.process_time() - cpu}
 
 
-BASELINE_FIELDS = ("days", "climates", "mpc_kwargs", "env_version")
+BASELINE_FIELDS = ("days", "climates", "mpc_kwargs", "env_version", "plant")
 """The fields of a :class:`BenchmarkConfig` a baseline's result depends on (the rest concern agents)."""
 
 
@@ -328,11 +386,16 @@ def run_benchmark(out_dir: str | os.PathLike[str], *, quick: bool = False,
         config: the shared settings; None = :data:`QUICK_CONFIG` or :data:`FULL_CONFIG`.
     """
     config = config if config is not None else (QUICK_CONFIG if quick else FULL_CONFIG)
-    unknown = sorted(set(config.climates) - set(CLIMATES))
-    if unknown:
-        raise ValueError(f"config.climates must be among {list(CLIMATES)}, got {unknown}")
-    if TRAINING_CLIMATE not in config.climates:
-        raise ValueError(f"config.climates must include the training climate {TRAINING_CLIMATE!r}")
+    if config.plant is not None:
+        if tuple(config.climates) != (PLANT_CLIMATE,):
+            raise ValueError(f"config.climates must be ({PLANT_CLIMATE!r},) on a plant (config.plant), got "
+                             f"{config.climates}")
+    else:
+        unknown = sorted(set(config.climates) - set(CLIMATES))
+        if unknown:
+            raise ValueError(f"config.climates must be among {list(CLIMATES)}, got {unknown}")
+        if TRAINING_CLIMATE not in config.climates:
+            raise ValueError(f"config.climates must include the training climate {TRAINING_CLIMATE!r}")
     clash = sorted({day[:10] for day in config.validation_days} & {day[:10] for day in config.days})
     if clash:
         raise ValueError(f"config.validation_days {clash} are evaluation days (config.days): the best model must be "

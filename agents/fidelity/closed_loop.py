@@ -62,7 +62,7 @@ from agents.fidelity.open_loop import COMPARED_KPIS, compare_runs
 from coolingtower_env.files import atomic_write
 
 __all__ = ["CONTROLLERS", "ClosedLoopResult", "QUICK_DAYS", "QUICK_MPC_KWARGS", "RANKING_KPIS", "closed_loop_totals",
-           "log_days", "make_controller", "ranking_agreement", "run_closed_loop", "spread_error_correlation", "spread_errors",
+           "make_controller", "ranking_agreement", "run_closed_loop", "spread_error_correlation", "spread_errors",
            "totals_table", "write_report"]
 
 CONTROLLERS = ("constant-0.1", "constant-0.2", "constant-0.3", "constant-0.5", "thermostat", "wet-bulb-approach",
@@ -168,21 +168,6 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
     config = {"days": days, "controllers": names, "model": model, "ensemble_members": members, "env_version": env_version,
               "env_kwargs": {key: str(value) for key, value in kwargs.items()}, "mpc_kwargs": dict(mpc_kwargs or {})}
     return ClosedLoopResult(per_day=pd.DataFrame(rows), logs=logs, preset=task.preset, config=config)
-
-
-def log_days(plant_log: str | os.PathLike[str], quick: bool = False) -> list[str]:
-    """The closed-loop days of a plant's log: the midnights from which its last segment (the one
-    train-surrogate and calibrate hold out by default) covers a whole day; with ``quick`` the first two."""
-    from coolingtower_env.log_source import covered_start_minutes, load_log_source
-
-    source = load_log_source(plant_log)
-    last_begin, last_end = source.segment_minutes[-1]
-    starts = covered_start_minutes(source, 1440)
-    starts = starts[(starts >= last_begin) & (starts < last_end)]
-    if not len(starts):
-        raise ValueError(f"plant_log {plant_log}: its last segment covers no whole day; give --days")
-    days = np.datetime_as_string(source.weather.time[starts], unit="D").tolist()
-    return days[:2] if quick else days
 
 
 def _relative(diff: pd.Series, truth: pd.Series) -> pd.Series:

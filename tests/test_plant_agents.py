@@ -1,0 +1,126 @@
+"""Agents on a plant's pair of envs: the log's day sets, train-agent --plant-log, closed-loop --agent and
+benchmark --quick on the calibrated white box and the surrogate trained on the log (issue 27, item 4)."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from agents.cli import main
+from agents.evaluation import PLANT_VALIDATION_EVERY, plant_days
+from agents.rl import train_agent
+from coolingtower_env.datagen import save_dataset
+from coolingtower_env.presets import PRESETS, save_preset
+from helpers import LOG_SPANS, plant_log
+
+PLANT = PRESETS["paper"].replace(name="plant", basin_volume_m3=600.0, fan_power_max_kw=200.0,
+                                 fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0))
+"""The tower of the log: not the paper's (a smaller basin, 200 kW fans)."""
+SPANS = ((0, 4 * 1440 + 100), (4 * 1440 + 400, 8 * 1440))
+"""Two segments from 2017-05-01: the first covers 4 whole days, the last (held out) 3."""
+TRAINING_DAYS = ("2017-05-02", "2017-05-03", "2017-05-04")
+EVALUATION_DAYS = ("2017-05-06", "2017-05-07", "2017-05-08")
+TINY_SURROGATE = ["--adam-iterations", "3", "--lbfgs-evaluations", "2", "--batch-windows", "8", "--lbfgs-windows", "8",
+                  "--segment-minutes", "10", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def plant(tmp_path_factory):
+    """(log, preset file, the surrogate's checkpoint trained on the log with that preset)."""
+    directory = tmp_path_factory.mktemp("plant")
+    log, _, _ = plant_log(SPANS, preset=PLANT)
+    data = save_dataset(log, directory / "plant.parquet")
+    preset = save_preset(PLANT, directory / "calibration" / "preset.json")
+    assert main(["train-surrogate", "--model", "phylstm_wf", "--data", str(data), "--preset", str(preset),
+                 "--inputs", "weather_load", *TINY_SURROGATE, "--out", str(directory / "wf")]) == 0
+    return data, preset, directory / "wf" / "model.safetensors"
+
+
+def test_the_log_splits_into_evaluation_validation_and_training_days(plant):
+    data, _, _ = plant
+    days = plant_days(data)
+    assert days.evaluation == EVALUATION_DAYS  # the last segment's whole days
+    assert days.validation == ("2017-05-01",)  # every 5th earlier day, the first one included
+    assert PLANT_VALIDATION_EVERY == 5 and days.training == TRAINING_DAYS
+    assert set(days.excluded) == set(EVALUATION_DAYS) | {"2017-05-01"}
+    quick = plant_days(data, quick=True)
+    assert quick.evaluation == EVALUATION_DAYS[:2] and quick.excluded == days.excluded  # quick scores on fewer days
+
+
+def test_train_agent_on_the_plant_starts_only_on_training_days_and_validates_on_the_log(plant, tmp_path, capsys):
+    data, preset, model = plant
+    assert main(["train-agent", "--env", "surrogate", "--plant-log", str(data), "--preset", str(preset),
+                 "--model", str(model), "--timesteps", "64", "--n-envs", "2", "--eval-freq", "32",
+                 "--checkpoint-freq", "0", "--verbose", "0", "--no-progress", "--out", str(tmp_path)]) == 0
+    run_dir = next((tmp_path / "logs" / "ppo").glob("CoolingTowerSurrogate-v2_*"))
+    args = yaml.safe_load((run_dir / "CoolingTowerSurrogate-v2" / "args.yml").read_text())
+    assert args["eval_days"] == ["2017-05-01"]
+    assert args["eval_env_kwargs"]["plant_log"] == str(data) and "model_path" not in args["eval_env_kwargs"]
+    env = gym.make("CoolingTowerSurrogate-v2", **args["env_kwargs"])
+    task = env.unwrapped.task
+    starts = np.datetime_as_string(task.time_at(task.start_minutes), unit="D").tolist()
+    assert tuple(starts) == TRAINING_DAYS  # neither the validation day nor the held-out segment
+    agent = json.loads((run_dir / "CoolingTowerSurrogate-v2" / "agent.json").read_text())
+    assert agent["fan_power_high_kw"] == [200.0, 200.0]  # the plant's fan range
+    evaluations = np.load(run_dir / "evaluations.npz")
+    assert evaluations["results"].shape[1] == 1 and len(evaluations["timesteps"]) >= 2  # on the one validation day
+
+    # the trained agent beside the rules on the plant's pair (its truth and its surrogate)
+    out = tmp_path / "closed_loop"
+    assert main(["closed-loop", "--quick", "--plant-log", str(data), "--preset", str(preset), "--model", str(model),
+                 "--controllers", "wet-bulb-approach", "--agent", str(run_dir), "--out", str(out)]) == 0
+    per_day = pd.read_csv(out / "per_day.csv")
+    assert sorted(per_day["day"].unique()) == list(EVALUATION_DAYS[:2])
+    assert per_day["controller"].nunique() == 2 and per_day["controller"].str.startswith("ppo-").any()
+    assert np.isfinite(per_day[["truth_cost_eur", "surrogate_cost_eur"]].to_numpy()).all()
+
+
+def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
+    data, preset, model = plant
+    out = tmp_path / "benchmark"
+    assert main(["benchmark", "--quick", "--algorithms", "ppo", "--workers", "1", "--plant-log", str(data),
+                 "--preset", str(preset), "--model", str(model), "--out", str(out)]) == 0
+    results = pd.read_csv(out / "results.csv", dtype={"train_env": "string"})
+    assert set(results["climate"]) == {"plant"} and tuple(sorted(results["day"].unique())) == EVALUATION_DAYS[:2]
+    assert set(results.loc[results["controller"] == "ppo", "train_env"]) == {"truth", "surrogate"}
+    assert {"mpc", "wet-bulb-approach", "thermostat"} <= set(results["controller"])
+    assert (results["peak_fan_power_kw"] <= 2 * 200.0 + 1e-6).all()
+    stored = json.loads((out / "jobs" / "ppo_surrogate_seed0.json").read_text())
+    assert stored["benchmark_config"]["plant"] == {"plant_log": str(data.resolve()), "preset": str(preset.resolve()),
+                                                    "model_path": str(model.resolve())}
+    run_dir = next((out / "runs" / "ppo_surrogate_seed0" / "logs" / "ppo").glob("CoolingTowerSurrogate-v2_*"))
+    args = yaml.safe_load((run_dir / "CoolingTowerSurrogate-v2" / "args.yml").read_text())
+    assert args["eval_days"] == ["2017-05-01"] and args["env_kwargs"]["model_path"] == str(model.resolve())
+    report = (out / "report.md").read_text()
+    assert "climates plant (agents trained in plant only)" in report and "## plant" in report
+    # each agent and each baseline scored on the truth of the plant: a direct run gives the same row
+    wet_bulb = results[results["controller"] == "wet-bulb-approach"].set_index("day")
+    from agents.evaluation import evaluate_on_days
+    from agents.fidelity.closed_loop import make_controller
+
+    truth = gym.make("CoolingTower-v2", plant_log=str(data), preset=str(preset))
+    per_day, _ = evaluate_on_days(truth, make_controller("wet-bulb-approach", truth, None), EVALUATION_DAYS[:2])
+    for row in per_day:
+        assert wet_bulb.loc[row["day"], "reward_sum"] == pytest.approx(row["reward_sum"], rel=1e-12)
+
+
+def test_refusals_name_the_problem(plant, tmp_path, capsys):
+    data, preset, model = plant
+    assert main(["train-agent", "--plant-log", str(data), "--model", str(model), "--timesteps", "8",
+                 "--out", str(tmp_path)]) == 2
+    assert "needs --env surrogate" in capsys.readouterr().err
+    assert main(["benchmark", "--quick", "--preset", str(preset), "--out", str(tmp_path / "b")]) == 2
+    assert "give its --plant-log too" in capsys.readouterr().err
+    with pytest.raises(ValueError, match=r"\['2017-05-07'\] are evaluation days \(the plant log's last segment\)"):
+        train_agent(out=tmp_path, env="truth", env_version="v2", env_kwargs={"plant_log": str(data)},
+                    eval_days=["2017-05-07"], timesteps=8)
+    # the three-segment log of the other tests: one whole day before its last segment, none to train on
+    short = save_dataset(plant_log(LOG_SPANS, preset=PLANT)[0], tmp_path / "short.parquet")
+    assert main(["benchmark", "--quick", "--plant-log", str(short), "--out", str(tmp_path / "c")]) == 2
+    assert "covers 1 validation and 0 training day(s)" in capsys.readouterr().err
+    assert not (tmp_path / "logs").exists() and not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
