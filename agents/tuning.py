@@ -81,7 +81,7 @@ def _spaces() -> dict[str, dict[str, Any]]:
               "batch_size": Choice([256, 512, 1024]), "gamma": Choice([0.95, 0.98, 0.99]),
               "tau": Choice([0.005, 0.01, 0.02]), "net_arch": net}
     # SB3's "auto" starts the entropy weight at 1.0; the 3,125 gradient steps of a 50k-step trial on 16 envs
-    # barely lower it, so SAC and TQC with it stayed close to random (docs/agents/tuning/report.md)
+    # barely lower it, so SAC and TQC with it stayed close to random (docs/agents/tuning/README.md)
     entropy = {"ent_coef": Choice(["auto", "auto_0.1", "auto_0.01"])}
     return {
         "ppo": {"learning_rate": rate(5e-5, 2e-3), "n_steps": Choice([128, 256, 512]),
