@@ -98,6 +98,11 @@ def _load_agents(paths: Sequence[str] | None, trust_pickle: bool) -> dict[str, o
     return {agent.name: agent for agent in agents}
 
 
+def _env_version(args: argparse.Namespace) -> str:
+    """``--env-version``, by default v2 on a plant's log (its observation has the load) and v0 elsewhere."""
+    return args.env_version or ("v2" if args.plant_log else "v0")
+
+
 def _train_agent(args: argparse.Namespace) -> int:
     from agents.rl import train_agent
 
@@ -108,7 +113,7 @@ def _train_agent(args: argparse.Namespace) -> int:
         if args.env != "surrogate":
             raise ValueError(f"--model {args.model}: the surrogate's checkpoint needs --env surrogate, got --env {args.env}")
         env_kwargs["model_path"] = args.model
-    version = args.env_version or ("v2" if args.plant_log else "v0")
+    version = _env_version(args)
     began = time.perf_counter()
     run_dir = train_agent(out=args.out, env=args.env, env_version=version, algo=args.algo,
                           timesteps=args.timesteps, seed=args.seed, n_envs=args.n_envs, normalize=args.normalize, threads=args.threads,
@@ -294,7 +299,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
         days = list(QUICK_DAYS if args.quick else EVALUATION_DAYS)
     controllers = ([name.strip() for name in args.controllers.split(",") if name.strip()] if args.controllers
                    else list(CONTROLLERS))
-    version = args.env_version or ("v2" if args.plant_log else "v0")
+    version = _env_version(args)
     result = run_closed_loop(controllers=controllers, agents=_load_agents(args.agent, args.trust_pickle), days=days,
                              model_path=args.model[0] if args.model and len(args.model) == 1 else args.model,
                              env_kwargs=env_kwargs, env_version=version,

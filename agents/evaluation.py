@@ -109,10 +109,9 @@ def plant_days(plant_log: str | os.PathLike[str], *, quick: bool = False) -> Pla
     starts = covered_start_minutes(source, 1440)
     last_begin = source.segment_minutes[-1][0]
     held_out, earlier = starts[starts >= last_begin], starts[starts < last_begin]
-    covered = describe_days(source.weather, starts)
     if not len(held_out):
-        raise ValueError(f"plant_log {plant_log}: its last segment covers no whole day (covered days: {covered}); "
-                         "give the days")
+        raise ValueError(f"plant_log {plant_log}: its last segment covers no whole day (covered days: "
+                         f"{describe_days(source.weather, starts)}); give the days")
     validation = earlier[::PLANT_VALIDATION_EVERY][:20]
     training = np.setdiff1d(earlier, validation)
 

@@ -422,7 +422,8 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
             ``model_path``, ...); the evaluation and validation days (of the year, and with ``plant_log``
             the log's :func:`~agents.evaluation.plant_days`) and ``eval_days`` are always excluded from its
             starts, on top of its own ``exclude_dates``.
-        eval_env_kwargs: kwargs of the truth evaluation env; None = ``env_kwargs`` without ``model_path``.
+        eval_env_kwargs: kwargs of the truth evaluation env; None = ``env_kwargs`` without ``model_path``
+            and ``exclude_dates``.
         hyperparams: overrides of :data:`DEFAULT_HYPERPARAMS` (SB3 constructor arguments).
         eval_freq: evaluate on the truth every this many env steps (0: never).
         eval_days: the days of each evaluation (one deterministic episode each, all days at once);

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from agents.benchmark.run import PLANT_CLIMATE, TRAINING_CLIMATE, job_path
+from agents.benchmark.run import job_path, training_climate
 from agents.benchmark.stats import (TARGET_IQM, TRANSFER_IQM_GAP, aggregate_scores, bootstrap_ci,
                                     improvement_probabilities, iqm, learning_curve_scores, performance_profile,
                                     probability_of_improvement, reference_totals, run_scores, target_check)
@@ -206,7 +206,7 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
     results = pd.read_csv(out / "results.csv", dtype={"train_env": "string"})
     curves = pd.read_csv(out / "curves.csv", dtype={"train_env": "string"})
     climates = list(dict.fromkeys(results["climate"]))
-    trained_in = PLANT_CLIMATE if PLANT_CLIMATE in climates else TRAINING_CLIMATE  # agents train on the plant's log
+    trained_in = training_climate(climates)
     scores = pd.concat([run_scores(results, climate).assign(climate=climate) for climate in climates],
                        ignore_index=True)
     aggregates = pd.concat([aggregate_scores(scores[scores["climate"] == climate]).assign(climate=climate)

@@ -69,7 +69,7 @@ from coolingtower_env.weather_variability import make_weather_variability
 
 __all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG", "PLANT_CLIMATE",
            "QUICK_CONFIG", "RESIDUAL_SUFFIX", "RESULT_COLUMNS", "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs",
-           "compute_job", "entry_algorithm", "plant_config", "run_benchmark"]
+           "compute_job", "entry_algorithm", "plant_config", "run_benchmark", "training_climate"]
 
 ALGORITHMS = ("ppo", "sac", "td3", "tqc", "dqn")
 """Benchmarked algorithms (:data:`agents.rl.ALGOS`; DQN acts on the flat Discrete fan levels)."""
@@ -135,8 +135,8 @@ class BenchmarkConfig:
 
     @property
     def training_climate(self) -> str:
-        """The climate the agents train in: :data:`TRAINING_CLIMATE`, or :data:`PLANT_CLIMATE` on a plant."""
-        return TRAINING_CLIMATE if self.plant is None else PLANT_CLIMATE
+        """The climate the agents train in (:func:`training_climate` of the climates)."""
+        return training_climate(self.climates)
 
     def as_json(self) -> dict[str, Any]:
         """The config as plain JSON data (what a result file stores); without ``plant`` when None, so that
@@ -145,6 +145,12 @@ class BenchmarkConfig:
         if data["plant"] is None:
             del data["plant"]
         return data
+
+
+def training_climate(climates: Iterable[str]) -> str:
+    """The climate agents train in among ``climates``: :data:`PLANT_CLIMATE` on a plant (its only one),
+    else :data:`TRAINING_CLIMATE`."""
+    return PLANT_CLIMATE if PLANT_CLIMATE in tuple(climates) else TRAINING_CLIMATE
 
 
 FULL_CONFIG = BenchmarkConfig()
@@ -168,8 +174,6 @@ def plant_config(plant_log: str | os.PathLike[str], *, preset: str | os.PathLike
     """``base`` (default :data:`QUICK_CONFIG` or :data:`FULL_CONFIG`) on a plant: its pair of envs
     (:attr:`BenchmarkConfig.plant`), v2 (the observation with the load), the log's evaluation and
     validation days (:func:`agents.evaluation.plant_days`; ``quick``: two of each)."""
-    if not Path(plant_log).is_file():
-        raise FileNotFoundError(f"plant_log: file not found: {plant_log}")
     if model_path is not None and not Path(model_path).is_file():
         raise FileNotFoundError(f"model_path: file not found: {model_path}")
     days = plant_days(plant_log, quick=quick)
