@@ -55,7 +55,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         env_kwargs["price"] = _price_argument(args.price)
     if args.env not in ENV_IDS:
         raise ValueError(f"--env must be one of {sorted(ENV_IDS)}, got {args.env!r}")
-    agents = _load_agents(args.agent, args.trust_pickle)
+    agents = _load_agents(args.agent, args.trust_pickle, args.agent_model)
     version = args.env_version or _agents_env_version(agents.values())
     results = evaluate_baselines(names, env_kwargs=env_kwargs, start=args.start, days=args.days,
                                  out_dir=args.out, controllers=agents, env_id=env_id(args.env, version))
@@ -85,8 +85,9 @@ def _agents_env_version(agents: Iterable[Any]) -> str:
     return versions.pop() if versions else "v0"
 
 
-def _load_agents(paths: Sequence[str] | None, trust_pickle: bool) -> dict[str, object]:
-    """--agent: trained agents as controllers by name (torch on one thread: fastest for small policies)."""
+def _load_agents(paths: Sequence[str] | None, trust_pickle: bool, model: str) -> dict[str, object]:
+    """--agent: trained agents as controllers by name (torch on one thread: fastest for small policies);
+    ``model`` (--agent-model) picks the final or the best model of each run directory."""
     if not paths:
         return {}
     import torch
@@ -94,7 +95,7 @@ def _load_agents(paths: Sequence[str] | None, trust_pickle: bool) -> dict[str, o
     from agents.rl import load_agent
 
     torch.set_num_threads(1)
-    agents = [load_agent(path, trust_pickle=trust_pickle) for path in paths]
+    agents = [load_agent(path, trust_pickle=trust_pickle, model=model) for path in paths]
     return {agent.name: agent for agent in agents}
 
 
@@ -300,7 +301,8 @@ def _closed_loop(args: argparse.Namespace) -> int:
     controllers = ([name.strip() for name in args.controllers.split(",") if name.strip()] if args.controllers
                    else list(CONTROLLERS))
     version = _env_version(args)
-    result = run_closed_loop(controllers=controllers, agents=_load_agents(args.agent, args.trust_pickle), days=days,
+    agents = _load_agents(args.agent, args.trust_pickle, args.agent_model)
+    result = run_closed_loop(controllers=controllers, agents=agents, days=days,
                              model_path=args.model[0] if args.model and len(args.model) == 1 else args.model,
                              env_kwargs=env_kwargs, env_version=version,
                              mpc_kwargs=QUICK_MPC_KWARGS if args.quick else None)
@@ -553,6 +555,7 @@ def add_surrogate_commands(commands) -> None:
     closed.add_argument("--env-version", default=None, help="v0, v1 or v2 (default v0; v2 with --plant-log)")
     closed.add_argument("--worst", type=int, default=4, help="overlay figures of the N worst controller-days (default 4)")
     _add_trust_pickle(closed)
+    _add_agent_model(closed)
     closed.set_defaults(handler=_closed_loop)
 
 
@@ -652,6 +655,12 @@ def _add_trust_pickle(command) -> None:
                               "they hold: only for runs from people you trust (default: refused)")
 
 
+def _add_agent_model(command) -> None:
+    command.add_argument("--agent-model", choices=["final", "best"], default="final",
+                         help="which model of each --agent run directory: its final model (default) or best_model.zip, "
+                              "the EvalCallback's pick on the validation days (what the benchmark scores)")
+
+
 def _price_argument(value: str):
     """--price: a number is a constant EUR/MWh, anything else a CSV path."""
     try:
@@ -696,6 +705,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--agent", action="append", metavar="DIR", default=None,
                           help="also evaluate a trained agent (run dir or .zip, of train-agent or rl_zoo3); repeatable")
     _add_trust_pickle(evaluate)
+    _add_agent_model(evaluate)
     evaluate.set_defaults(handler=_evaluate)
     add_train_agent_command(commands)
     add_surrogate_commands(commands)

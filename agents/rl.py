@@ -27,13 +27,13 @@ one, needs ``trust_pickle=True``.
 Default hyper-parameters (:data:`DEFAULT_HYPERPARAMS`, shared with rl-zoo3 via :func:`zoo_hyperparams`)
 ---------------------------------------------------------------------------------------------------
 :data:`TUNED_HYPERPARAMS_FILE` (``agents/hyperparams/tuned.json``) holds the shipped set of each
-algorithm. A finished ``coolingtower tune`` study (:mod:`agents.tuning`: the same budget for every
-algorithm, scored on the validation days) ships its best trial with :data:`FIXED_HYPERPARAMS`: 16
-sub-envs, :data:`DEFAULT_TIMESTEPS` env steps, and for the off-policy algorithms (SAC, TD3, TQC,
-DQN) one gradient step per vector step, i.e. per 16 env steps (on one env with one update per step
-they ran at ~110 steps/s here, and the update, not the env, is the cost: BENCHMARKS.md, "Off-policy
-algorithms on the vector env"). Until all five studies and the benchmark that re-judges them are
-final, every algorithm ships its set before tuning (docs/agents/benchmark ran these):
+algorithm: the best trial of the tuning study in docs/agents/tuning (:mod:`agents.tuning`: 6 trials
+of 50k steps per algorithm on the surrogate env, scored on the validation days only), with
+:data:`FIXED_HYPERPARAMS`: 16 sub-envs, :data:`DEFAULT_TIMESTEPS` env steps, and for the off-policy
+algorithms (SAC, TD3, TQC, DQN) one gradient step per vector step, i.e. per 16 env steps (on one env
+with one update per step they ran at ~110 steps/s here, and the update, not the env, is the cost:
+BENCHMARKS.md, "Off-policy algorithms on the vector env"). docs/agents/benchmark re-judges these
+sets on the evaluation days. What every set shares:
 
 - ``normalize`` on (obs and reward): the observation mixes units of very different scale (prices
   60-180 EUR/MWh, pressure ~100 kPa, T_b 9-36 °C, sin/cos in [-1, 1]) and the "cost" reward is
@@ -43,17 +43,12 @@ final, every algorithm ships its set before tuning (docs/agents/benchmark ran th
   the critic's targets are huge and PPO's value loss swamps the policy loss; VecNormalize
   adapts to the reward variant and preset without a hand-tuned scale, and its statistics are
   saved with the agent.
-- PPO (trial 0 of its study, :data:`agents.tuning.PRE_TUNING_PARAMS`): 16 envs x 256 steps,
-  minibatches of 512, 10 epochs, gamma 0.99, lr 3e-4 decaying linearly to 0 (rl-zoo3's
-  ``lin_3e-4``), [64, 64], 2M steps, chosen on the evaluation days' score before validation days
-  existed (BENCHMARKS.md, "PPO tuning on observation v1").
-- SAC/TD3/TQC: one env, one update per step, 50k steps, learning starts after 960 steps, [64, 64]
-  rather than SB3's [256, 256] (12 inputs and 2 actions need no wider net, and an update is ~2.5x
-  faster on one CPU thread), gamma 0.98 (a ~12 h horizon: the basin's time constant is 20-30 min
-  and the price forecast reaches 4 h; episodes are one day and are truncated, not terminated),
-  TD3's exploration noise 0.1 in the [-1, 1] scale; DQN: SAC's budget and buffer, batch 64, an
-  update every 4 steps, the target net copied every 1000 steps, epsilon from 1 to 0.05 over the
-  first 20 % of the steps.
+- PPO's best trial is its trial 0 (:data:`agents.tuning.PRE_TUNING_PARAMS`, the set of the earlier
+  2M-step benchmark): 16 envs x 256 steps, minibatches of 512, 10 epochs, gamma 0.99, lr 3e-4
+  decaying linearly to 0 (rl-zoo3's ``lin_3e-4``), [64, 64]; at 50k steps it has barely learned.
+- SAC/TD3/TQC/DQN: tuned learning rate, batch, buffer, gamma, tau, net width, and SAC's/TQC's initial
+  entropy weight, TD3's exploration noise (in the [-1, 1] scale), DQN's exploration schedule;
+  learning starts after 960 steps.
 - DQN acts on the paper's fan levels as one flat ``Discrete(25)`` action (env option
   ``discrete="flat"``, :data:`DISCRETE_ALGOS`), since SB3's DQN refuses ``MultiDiscrete``; its
   controller maps the index back to the two fans' levels [kW].
@@ -138,8 +133,7 @@ ones one gradient step per vector step (16 env steps), chosen for throughput (BE
 "Off-policy algorithms on the vector env")."""
 
 TUNED_HYPERPARAMS_FILE = Path(__file__).parent / "hyperparams" / "tuned.json"
-"""The shipped set of each algorithm (``best_hyperparams.json`` of a finished ``coolingtower tune``
-study; until an algorithm's study and the benchmark re-judging it are final, its set before tuning)."""
+"""The shipped set of each algorithm: ``best_hyperparams.json`` of the tuning study (docs/agents/tuning)."""
 
 
 def _tuned_hyperparams() -> dict[str, dict[str, Any]]:
@@ -715,7 +709,8 @@ def _unpickle_model_and_statistics(model_path: Path, stats_path: Path | None,
     return model, vec_normalize
 
 
-def load_agent(path: str | os.PathLike[str], name: str | None = None, *, trust_pickle: bool = False) -> AgentController:
+def load_agent(path: str | os.PathLike[str], name: str | None = None, *, trust_pickle: bool = False,
+               model: str = "final") -> AgentController:
     """Load a trained agent as a controller in kW, running no code from its files unless ``trust_pickle``.
 
     Args:
@@ -724,6 +719,9 @@ def load_agent(path: str | os.PathLike[str], name: str | None = None, *, trust_p
             ``logs/`` (``train-agent --out``), which means its most recently written run. Runs of ``coolingtower
             train-agent`` and of ``rl_zoo3 train`` both work.
         name: the controller's label; None = ``<algo>-<run>`` (plus the model's stem if not final).
+        model: which model of a run directory or output root: "final" (``<EnvId>.zip``) or "best"
+            (``best_model.zip``, the EvalCallback's pick on the validation days); a ``.zip`` path is itself
+            the model and takes only "final".
         trust_pickle: load the zip and ``vecnormalize.pkl`` as SB3 does, unpickling them, which runs any
             code they hold: only for runs from people you trust. Needed for runs without the JSON
             sidecars (``rl_zoo3 train``'s); without it such a run is a ValueError that says so.
@@ -732,8 +730,14 @@ def load_agent(path: str | os.PathLike[str], name: str | None = None, *, trust_p
     without ``trust_pickle``; anything else is a ValueError before any file but the YAML is read.
     """
     path = Path(path)
+    _check_choice("model", model, ("final", "best"))
+    if path.suffix == ".zip" and model != "final":
+        raise ValueError(f"model {model!r} picks a model of a run directory, but agent path {str(path)!r} is a model "
+                         "file already")
     if (path / "logs").is_dir():
         path = _latest_run(path)
+    if model == "best" and path.suffix != ".zip":
+        path = path / "best_model.zip"
     run_dir = path.parent if path.suffix == ".zip" else path
     if not run_dir.is_dir():
         raise FileNotFoundError(f"agent path {str(path)!r}: no such run directory")

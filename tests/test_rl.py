@@ -123,6 +123,21 @@ def test_saved_agent_evaluates_like_a_baseline(ppo_run, truth_env):
     assert len(surrogate_log) == 96 and np.all(np.isfinite(surrogate_log.column("basin_temp_c")))
 
 
+def test_agent_model_picks_the_best_model_of_a_run(ppo_run):
+    """``model="best"`` (--agent-model best) loads a run directory's or output root's best_model.zip with its own
+    statistics; a .zip path is the model already, and an unknown choice names the field."""
+    best = rl.load_agent(ppo_run, model="best")
+    assert best.name == f"ppo-{ENV_ID}_1-best_model"
+    assert rl.load_agent(ppo_run.parents[2], model="best").name == best.name
+    same = rl.load_agent(ppo_run / "best_model.zip")
+    assert np.array_equal(best.vec_normalize.obs_rms.mean, same.vec_normalize.obs_rms.mean)
+    assert same.name == best.name != rl.load_agent(ppo_run).name
+    with pytest.raises(ValueError, match="model file already"):
+        rl.load_agent(ppo_run / "best_model.zip", model="best")
+    with pytest.raises(ValueError, match="model must be one of final, best; got 'last'"):
+        rl.load_agent(ppo_run, model="last")
+
+
 def test_controller_applies_the_saved_normalisation(ppo_run, truth_env):
     controller = rl.load_agent(ppo_run)
     obs, info = truth_env.reset(options={"start": "2017-04-11"})

@@ -79,3 +79,19 @@ def test_the_sampler_is_seeded_per_trial_and_stays_in_the_space():
         tuning.TuningConfig(n_trials=0)
     with pytest.raises(ValueError, match="algorithms must be among"):
         tuning.run_tuning("unused", algorithms=["a2c"])
+
+
+def test_the_shipped_sets_are_the_committed_studys_best_trials():
+    """tuned.json is docs/agents/tuning's best_hyperparams.json, whose sets are the best trials of its
+    trials.csv, which gave every algorithm the same budget."""
+    study = rl.TUNED_HYPERPARAMS_FILE.parents[2] / "docs" / "agents" / "tuning"
+    best = json.loads((study / "best_hyperparams.json").read_text())
+    assert json.loads(rl.TUNED_HYPERPARAMS_FILE.read_text()) == best
+    trials = pd.read_csv(study / "trials.csv")
+    budget = trials.groupby("algorithm").agg(trials=("trial", "size"), steps=("timesteps", "unique"))
+    assert set(budget.index) == set(rl.ALGOS) and budget["trials"].nunique() == 1
+    assert all(list(steps) == [rl.DEFAULT_TIMESTEPS] for steps in budget["steps"])
+    for algo, rows in trials.groupby("algorithm"):
+        winner = json.loads(rows.loc[rows["validation_reward"].idxmax(), "params"])
+        assert best[algo] == tuning.to_hyperparams(algo, winner)
+        assert rl.DEFAULT_HYPERPARAMS[algo] == {"policy": "MlpPolicy", **best[algo]}
