@@ -114,6 +114,8 @@ def _train_agent(args: argparse.Namespace) -> int:
         if args.env != "surrogate":
             raise ValueError(f"--model {args.model}: the surrogate's checkpoint needs --env surrogate, got --env {args.env}")
         env_kwargs["model_path"] = args.model
+    if args.weather_variability is not None:
+        env_kwargs["weather_variability"] = _json_object("--weather-variability", args.weather_variability)
     version = _env_version(args)
     began = time.perf_counter()
     run_dir = train_agent(out=args.out, env=args.env, env_version=version, algo=args.algo,
@@ -184,6 +186,10 @@ def add_train_agent_command(commands) -> None:
                        help="with --env surrogate: the surrogate's checkpoint (default: the bundled PhyLSTM_WF), "
                             "e.g. the PhyLSTM_WF trained on the plant's log")
     train.add_argument("--reward", default="cost", choices=["cost", "fan_energy", "demand_response"])
+    train.add_argument("--weather-variability", default=None, metavar="JSON",
+                       help="train in weather perturbed per episode: the fields of coolingtower_env.weather_variability."
+                            "WeatherVariability, e.g. '{\"dry_bulb_sigma_k\": 2}' ('{}': its defaults); the "
+                            "EvalCallback keeps the plain weather")
     train.set_defaults(handler=_train_agent)
 
 

@@ -416,8 +416,8 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
             ``model_path``, ...); the evaluation and validation days (of the year, and with ``plant_log``
             the log's :func:`~agents.evaluation.plant_days`) and ``eval_days`` are always excluded from its
             starts, on top of its own ``exclude_dates``.
-        eval_env_kwargs: kwargs of the truth evaluation env; None = ``env_kwargs`` without ``model_path``
-            and ``exclude_dates``.
+        eval_env_kwargs: kwargs of the truth evaluation env; None = ``env_kwargs`` without ``model_path``,
+            ``exclude_dates`` and ``weather_variability`` (validation runs in the plain weather).
         hyperparams: overrides of :data:`DEFAULT_HYPERPARAMS` (SB3 constructor arguments).
         eval_freq: evaluate on the truth every this many env steps (0: never).
         eval_days: the days of each evaluation (one deterministic episode each, all days at once);
@@ -460,7 +460,8 @@ def train_agent(*, out: str | os.PathLike[str], env: str = "truth", env_version:
                 *map(str, env_kwargs.get("exclude_dates", ())))
     train_kwargs = {**env_kwargs, "exclude_dates": tuple(dict.fromkeys(excluded)), **_action_kwargs(algo)}
     if eval_env_kwargs is None:
-        eval_env_kwargs = {key: value for key, value in env_kwargs.items() if key not in ("model_path", "exclude_dates")}
+        eval_env_kwargs = {key: value for key, value in env_kwargs.items()
+                           if key not in ("model_path", "exclude_dates", "weather_variability")}
     eval_kwargs = {**dict(eval_env_kwargs), **_action_kwargs(algo)}
     discrete = algo in DISCRETE_ALGOS
     normalize_kwargs = {"norm_obs": True, "norm_reward": True, "gamma": config.get("gamma", 0.99)}

@@ -108,6 +108,16 @@ def test_runs_are_numbered_like_rl_zoo(tmp_path):
     assert rl.load_agent(tmp_path).name == controller.name == f"ppo-{ENV_ID}_2"
 
 
+def test_weather_variability_trains_in_perturbed_weather_and_validates_in_the_plain_one(tmp_path):
+    train(tmp_path, "--weather-variability", '{"dry_bulb_sigma_k": 2}', "--timesteps", "96", "--eval-freq", "96",
+          "--checkpoint-freq", "0")
+    params = tmp_path / "logs" / "ppo" / f"{ENV_ID}_1" / ENV_ID
+    config = yaml.safe_load((params / "config.yml").read_text())
+    assert config["env_kwargs"]["weather_variability"] == {"dry_bulb_sigma_k": 2}
+    args = yaml.safe_load((params / "args.yml").read_text())
+    assert "weather_variability" not in args["eval_env_kwargs"]
+
+
 def test_saved_agent_evaluates_like_a_baseline(ppo_run, truth_env):
     controller = rl.load_agent(ppo_run)
     assert controller.name == f"ppo-{ENV_ID}_1"
@@ -207,6 +217,8 @@ def test_off_policy_algorithms_train_and_reload(tmp_path, truth_env, algo, extra
     (["--preset", "nope"], "nope"),
     (["--residual", "thermostat"], "residual must be one of wet-bulb-approach; got 'thermostat'"),
     (["--algo", "dqn", "--residual", "wet-bulb-approach"], "residual: dqn acts on discrete fan levels"),
+    (["--weather-variability", "2"], "--weather-variability must be a JSON object, got '2'"),
+    (["--weather-variability", '{"dry_bulb_sigma_k": -1}'], "dry_bulb_sigma_k must be a finite number >= 0 [K]"),
 ])
 def test_bad_train_arguments_exit_2_with_a_message(tmp_path, capsys, argv, message):
     assert main(["train-agent", "--out", str(tmp_path), "--timesteps", "96", "--no-progress", *argv]) == 2
