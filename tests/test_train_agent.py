@@ -30,28 +30,32 @@ def keep_torch_threads():
 
 
 def test_the_main_job_trains_on_the_surrogate_and_evaluates_on_the_truth(tmp_path, capsys):
-    """README's main job with a tiny budget: ``train-agent --env surrogate --env-version v1 --out DIR``, then
-    ``evaluate --agent DIR`` next to the baselines on the truth of the agent's version (one day instead of seven).
-    Progress is on, as in the README; pytest's stdout is no terminal, so it comes as lines."""
+    """README's main job with a tiny budget: ``train-agent --env surrogate --env-version v1 --algo tqc --residual
+    wet-bulb-approach --weather-variability '{}' --out DIR``, then ``evaluate --agent DIR --agent-model best`` next to
+    the baselines on the truth of the agent's version (one day instead of seven). Progress is on, as in the README;
+    pytest's stdout is no terminal, so it comes as lines."""
     out = tmp_path / "demo"
-    assert main(["train-agent", "--env", "surrogate", "--env-version", "v1", "--timesteps", "192", "--n-envs", "2",
-                 "--seed", "0", "--eval-freq", "96", "--checkpoint-freq", "0", "--hyperparams", "n_steps:96", "batch_size:96",
-                 "n_epochs:1", "--verbose", "0", "--out", str(out)]) == 0
+    assert main(["train-agent", "--env", "surrogate", "--env-version", "v1", "--algo", "tqc", "--residual",
+                 "wet-bulb-approach", "--weather-variability", "{}", "--timesteps", "192", "--n-envs", "2", "--seed", "0",
+                 "--eval-freq", "96", "--checkpoint-freq", "0", "--hyperparams", "learning_starts:64", "batch_size:32",
+                 "--verbose", "0", "--out", str(out)]) == 0
     progress = [line for line in capsys.readouterr().out.splitlines() if "steps/s" in line]
     assert len(progress) == 20 and progress[-1].startswith("192/192 steps (100 %)") and "ETA 0:00:00" in progress[-1]
-    run = out / "logs" / "ppo" / f"{SURROGATE_ID}_1"
-    assert (run / f"{SURROGATE_ID}.zip").is_file() and (run / SURROGATE_ID / "vecnormalize.pkl").is_file()
+    run = out / "logs" / "tqc" / f"{SURROGATE_ID}_1"
+    assert (run / "best_model.zip").is_file() and (run / SURROGATE_ID / "vecnormalize.pkl").is_file()
     args = yaml.safe_load((run / SURROGATE_ID / "args.yml").read_text())
     assert (args["env"], args["env_kind"]) == (SURROGATE_ID, "surrogate")
+    config = yaml.safe_load((run / SURROGATE_ID / "config.yml").read_text())
+    assert config["env_kwargs"]["weather_variability"] == {}
     monitor = pd.read_csv(run / "monitor.csv", skiprows=1)  # training episodes: one day on each sub-env
     assert monitor["l"].tolist() == [96, 96] and (monitor["r"] < 0).all()
-    evaluations = np.load(run / "evaluations.npz")  # the EvalCallback ran on the truth's fixed days
+    evaluations = np.load(run / "evaluations.npz")  # the EvalCallback ran on the truth's validation days
     assert evaluations["results"].shape == (2, len(rl.DEFAULT_EVAL_DAYS))
 
     eval_dir = out / "eval"
-    assert main(["evaluate", "--agent", str(out), "--baseline", "thermostat,wet-bulb-approach",
+    assert main(["evaluate", "--agent", str(out), "--agent-model", "best", "--baseline", "thermostat,wet-bulb-approach",
                  "--start", "2017-03-05", "--days", "1", "--out", str(eval_dir)]) == 0
-    agent = f"ppo-{SURROGATE_ID}_1"
+    agent = f"tqc-{SURROGATE_ID}_1-best_model"
     printed = capsys.readouterr().out
     assert "on the truth env (CoolingTower-v1)" in printed and agent in printed
     table = pd.read_csv(eval_dir / "kpis.csv")
