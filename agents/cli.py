@@ -453,7 +453,7 @@ def add_benchmark_command(commands) -> None:
                        help="tiny budgets, 2 days, ppo, dqn and ppo+residual, 1 seed, a cheap MPC: for tests")
     bench.add_argument("--algorithms", default=None,
                        help="comma-separated entries: algorithms and <algo>+residual (default "
-                            "ppo,sac,td3,tqc,dqn,ppo+residual; quick ppo,dqn,ppo+residual)")
+                            "ppo,sac,td3,tqc,dqn and each continuous one's +residual; quick ppo,dqn,ppo+residual)")
     bench.add_argument("--weather-variability", default=None, metavar="JSON",
                        help="train every agent in weather perturbed per episode: the fields of "
                             "coolingtower_env.weather_variability.WeatherVariability, e.g. '{\"dry_bulb_sigma_k\": 3}' "

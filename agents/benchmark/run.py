@@ -1,6 +1,6 @@
 """The controller benchmark: entries x train env x seeds, each run scored on the truth's evaluation days.
 
-    coolingtower benchmark --out runs/benchmark                       # 6 entries x 2 envs x 5 seeds
+    coolingtower benchmark --out runs/benchmark                       # 9 entries x 2 envs x 5 seeds
     coolingtower benchmark --quick --out runs/benchmark_quick         # what the tests run (~1 min)
     coolingtower benchmark --ray auto --out runs/benchmark            # the runs as Ray tasks
     coolingtower benchmark --weather-variability '{}' --out runs/benchmark_wv   # training in perturbed weather
@@ -77,8 +77,8 @@ RESIDUAL_SUFFIX = "+residual"
 RESIDUAL_RULE = "wet-bulb-approach"
 RESIDUAL_ENTRIES = tuple(f"{algo}{RESIDUAL_SUFFIX}" for algo in ALGORITHMS if algo != "dqn")
 """``<algo>+residual``: the algorithm's policy corrects :data:`RESIDUAL_RULE` (continuous algorithms only)."""
-ENTRIES = (*ALGORITHMS, "ppo+residual")
-"""The default entries: every algorithm and one residual policy."""
+ENTRIES = (*ALGORITHMS, *RESIDUAL_ENTRIES)
+"""The default entries: every algorithm and every residual policy."""
 TRAIN_ENVS = tuple(ENV_IDS)
 BASELINE_CONTROLLERS = CONTROLLERS
 DEFAULT_SEEDS = 5
