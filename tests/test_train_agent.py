@@ -17,7 +17,6 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 import agents.rl as rl
 from agents.cli import main
 from agents.evaluation import EVALUATION_DAYS, evaluate_on_days
-from agents.residual import rule_of_wrappers
 
 SURROGATE_ID = "CoolingTowerSurrogate-v1"  # the README main job's env
 
@@ -31,23 +30,19 @@ def keep_torch_threads():
 
 
 def test_the_main_job_trains_on_the_surrogate_and_evaluates_on_the_truth(tmp_path, capsys):
-    """README's main job with a tiny budget: ``train-agent --env surrogate --env-version v1 --algo tqc --residual
-    wet-bulb-approach --out DIR``, then ``evaluate --agent DIR --agent-model best`` next to the baselines on the
-    truth of the agent's version (one day instead of seven). Progress is on, as in the README; pytest's stdout is
-    no terminal, so it comes as lines."""
+    """README's main job with a tiny budget: ``train-agent --env surrogate --env-version v1 --algo td3 --out DIR``,
+    then ``evaluate --agent DIR --agent-model best`` next to the baselines on the truth of the agent's version (one
+    day instead of seven). Progress is on, as in the README; pytest's stdout is no terminal, so it comes as lines."""
     out = tmp_path / "demo"
-    assert main(["train-agent", "--env", "surrogate", "--env-version", "v1", "--algo", "tqc", "--residual",
-                 "wet-bulb-approach", "--timesteps", "192", "--n-envs", "2", "--seed", "0",
-                 "--eval-freq", "96", "--checkpoint-freq", "0", "--hyperparams", "learning_starts:64", "batch_size:32",
+    assert main(["train-agent", "--env", "surrogate", "--env-version", "v1", "--algo", "td3", "--timesteps", "192",
+                 "--n-envs", "2", "--seed", "0", "--eval-freq", "96", "--checkpoint-freq", "0", "--hyperparams", "learning_starts:64", "batch_size:32",
                  "--verbose", "0", "--out", str(out)]) == 0
     progress = [line for line in capsys.readouterr().out.splitlines() if "steps/s" in line]
     assert len(progress) == 20 and progress[-1].startswith("192/192 steps (100 %)") and "ETA 0:00:00" in progress[-1]
-    run = out / "logs" / "tqc" / f"{SURROGATE_ID}_1"
+    run = out / "logs" / "td3" / f"{SURROGATE_ID}_1"
     assert (run / "best_model.zip").is_file() and (run / SURROGATE_ID / "vecnormalize.pkl").is_file()
     args = yaml.safe_load((run / SURROGATE_ID / "args.yml").read_text())
     assert (args["env"], args["env_kind"]) == (SURROGATE_ID, "surrogate")
-    config = yaml.safe_load((run / SURROGATE_ID / "config.yml").read_text())
-    assert rule_of_wrappers(config["env_wrapper"]) == "wet-bulb-approach"
     monitor = pd.read_csv(run / "monitor.csv", skiprows=1)  # training episodes: one day on each sub-env
     assert monitor["l"].tolist() == [96, 96] and (monitor["r"] < 0).all()
     evaluations = np.load(run / "evaluations.npz")  # the EvalCallback ran on the truth's validation days
@@ -56,7 +51,7 @@ def test_the_main_job_trains_on_the_surrogate_and_evaluates_on_the_truth(tmp_pat
     eval_dir = out / "eval"
     assert main(["evaluate", "--agent", str(out), "--agent-model", "best", "--baseline", "thermostat,wet-bulb-approach",
                  "--start", "2017-03-05", "--days", "1", "--out", str(eval_dir)]) == 0
-    agent = f"tqc-{SURROGATE_ID}_1-best_model"
+    agent = f"td3-{SURROGATE_ID}_1-best_model"
     printed = capsys.readouterr().out
     assert "on the truth env (CoolingTower-v1)" in printed and agent in printed
     table = pd.read_csv(eval_dir / "kpis.csv")
