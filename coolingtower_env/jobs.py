@@ -139,7 +139,9 @@ def store_results(computed: Iterator[tuple[Job, dict[str, Any]]], results: dict[
 
     ``results`` holds every job of the grid (None for those still to run). When any job ran,
     ``out_dir/run_info.json`` gets the wall seconds of the run (from its first job on), the job
-    counts, the executor and, with ``job_wall_s``, each computed job's own wall seconds.
+    counts, the executor and, with ``job_wall_s``, each computed job's own wall seconds; a resumed run
+    keeps the run_info of the calls before it under ``earlier_calls`` (oldest first), so
+    ``all_calls_wall_s`` and ``all_calls_jobs_computed`` sum every call that computed jobs here.
     """
     todo = sum(result is None for result in results.values())
     started = time.perf_counter()
@@ -156,4 +158,24 @@ def store_results(computed: Iterator[tuple[Job, dict[str, Any]]], results: dict[
         if job_wall_s is not None:
             run_info["job_wall_s"] = {getattr(job, "name", str(job)): job_wall_s(job, result)
                                       for job, result in done.items()}
+        earlier = _earlier_calls(Path(out_dir) / "run_info.json")
+        if earlier:
+            calls = [*earlier, run_info]
+            run_info = {**run_info, "earlier_calls": earlier,
+                        "all_calls_wall_s": sum(call["wall_s"] for call in calls),
+                        "all_calls_jobs_computed": sum(call["jobs_computed"] for call in calls)}
         atomic_write_text(Path(out_dir) / "run_info.json", json.dumps(run_info, indent=1))
+
+
+def _earlier_calls(path: Path) -> list[dict[str, Any]]:
+    """The run_info of every call before this one in ``path`` (none if it is missing or unreadable)."""
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+    except (FileNotFoundError, json.JSONDecodeError):
+        return []
+    if not isinstance(info, dict) or "wall_s" not in info:
+        return []
+    earlier = info.pop("earlier_calls", [])
+    info.pop("all_calls_wall_s", None)
+    info.pop("all_calls_jobs_computed", None)
+    return [*earlier, info]

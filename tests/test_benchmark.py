@@ -106,7 +106,13 @@ def test_benchmark_resumes_and_redoes_only_a_damaged_result(quick_benchmark, tmp
     assert {path.name: path.stat().st_mtime_ns for path in jobs if path != damaged} == before
     redone = json.loads(damaged.read_text(encoding="utf-8"))
     assert redone["job"] == {"controller": "dqn", "train_env": "truth", "seed": 0}
-    assert json.loads((out / "run_info.json").read_text())["jobs_computed"] == 1
+    info = json.loads((out / "run_info.json").read_text())
+    first_call = json.loads((quick_benchmark / "run_info.json").read_text())
+    assert info["jobs_computed"] == 1 and info["earlier_calls"] == [first_call]  # the resumed call keeps the first's
+    assert info["all_calls_wall_s"] == pytest.approx(first_call["wall_s"] + info["wall_s"])
+    assert info["all_calls_jobs_computed"] == first_call["jobs_computed"] + 1
+    assert f"for {first_call['jobs_computed'] + 1} jobs on 1 workers (local process), over 2 calls (resumed)." in \
+        (out / "report.md").read_text(encoding="utf-8")
     # training is seeded: the redone run acts as the first one did
     first = json.loads((quick_benchmark / "jobs" / "dqn_truth_seed0.json").read_text(encoding="utf-8"))
     assert [row["reward_sum"] for row in redone["rows"]] == [row["reward_sum"] for row in first["rows"]]

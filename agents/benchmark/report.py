@@ -115,8 +115,12 @@ def _curve_figure(curves: pd.DataFrame, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     controllers = sorted(set(curves["controller"]))
-    figure, axes = plt.subplots(1, len(controllers), figsize=(4.5 * len(controllers), 4), squeeze=False)
-    for axis, controller in zip(axes[0], controllers):
+    columns = min(len(controllers), 3)  # a grid, so that nine entries stay readable
+    rows = -(-len(controllers) // columns)
+    figure, axes = plt.subplots(rows, columns, figsize=(4.5 * columns, 3.6 * rows), squeeze=False)
+    for axis in axes.flat[len(controllers):]:
+        axis.set_visible(False)
+    for axis, controller in zip(axes.flat, controllers):
         for train_env, group in curves[curves["controller"] == controller].groupby("train_env", sort=True):
             axis.plot(group["steps"], group["iqm"], marker="o", color=_COLORS.get(train_env), label=f"trained on {train_env}")
             axis.fill_between(group["steps"], group["ci_low"], group["ci_high"], color=_COLORS.get(train_env), alpha=0.2)
@@ -125,7 +129,8 @@ def _curve_figure(curves: pd.DataFrame, path: Path) -> None:
         axis.set_xlabel("env steps (15 min)")
         axis.grid(alpha=0.3)
         axis.legend(fontsize=8)
-    axes[0][0].set_ylabel("IQM score on the truth's days (95 % CI)")
+    for row in axes:
+        row[0].set_ylabel("IQM score on the truth's days\n(95 % CI)")
     _save(figure, path)
 
 
@@ -150,8 +155,10 @@ def _whole_run(out: Path) -> str:
     if not path.is_file():
         return ""
     info = json.loads(path.read_text(encoding="utf-8"))
-    return (f"The whole benchmark: {info['wall_s']:,.0f} s ({info['wall_s'] / 60:.1f} min) of wall time for "
-            f"{info['jobs_computed']} jobs on {info['workers']} workers ({info['executor']}). ")
+    wall_s, jobs = info.get("all_calls_wall_s", info["wall_s"]), info.get("all_calls_jobs_computed", info["jobs_computed"])
+    calls = len(info.get("earlier_calls", [])) + 1
+    return (f"The whole benchmark: {wall_s:,.0f} s ({wall_s / 60:.1f} min) of wall time for {jobs} jobs on "
+            f"{info['workers']} workers ({info['executor']})" + (f", over {calls} calls (resumed). " if calls > 1 else ". "))
 
 
 def _target_lines(check: pd.DataFrame, climate: str) -> list[str]:

@@ -154,11 +154,12 @@ def training_climate(climates: Iterable[str]) -> str:
 
 
 FULL_CONFIG = BenchmarkConfig()
-QUICK_CONFIG = BenchmarkConfig(timesteps={algo: 2048 if algo == "ppo" else 1200 for algo in ALGORITHMS},
+QUICK_CONFIG = BenchmarkConfig(timesteps={algo: 2048 if algo == "ppo" else 1280 for algo in ALGORITHMS},
                                n_envs={"ppo": 8}, days=QUICK_DAYS, mpc_kwargs=QUICK_MPC_KWARGS, curve_points=2,
                                validation_days=VALIDATION_DAYS[:2], eval_points=2)
-"""``--quick``: one PPO rollout (8 x 256 steps), 240 env steps of the off-policy algorithms after their
-learning starts, 2 days, a cheap MPC, 2 validation days."""
+"""``--quick``: one PPO rollout (8 x 256 steps), 320 env steps of the off-policy algorithms after their
+learning starts (20 vector steps of their 16 sub-envs, so that the checkpoints fall on the half and the end),
+2 days, a cheap MPC, 2 validation days."""
 QUICK_ENTRIES = ("ppo", "dqn", "ppo+residual")
 QUICK_SEEDS = 1
 
