@@ -384,6 +384,8 @@ def _benchmark(args: argparse.Namespace) -> int:
     if not args.plant_log and (args.preset or args.model):
         raise ValueError("--preset and --model describe a plant's pair of envs: give its --plant-log too")
     config = QUICK_CONFIG if args.quick else FULL_CONFIG
+    if args.timesteps is not None:
+        config = dataclasses.replace(config, timesteps={**config.timesteps, **_budgets(args.timesteps)})
     if args.weather_variability is not None:
         config = dataclasses.replace(config,
                                      weather_variability=_json_object("--weather-variability", args.weather_variability))
@@ -397,6 +399,19 @@ def _benchmark(args: argparse.Namespace) -> int:
     if args.compare:
         print(f"wrote {write_comparison(args.compare, args.out)}")
     return 0
+
+
+def _budgets(text: str) -> dict[str, int]:
+    """--timesteps of the benchmark: a JSON object of algorithm -> env steps; ValueError naming what is wrong."""
+    from agents.benchmark.run import ALGORITHMS
+
+    budgets = _json_object("--timesteps", text)
+    for algo, steps in budgets.items():
+        if algo not in ALGORITHMS:
+            raise ValueError(f"--timesteps: {algo!r} is not an algorithm; expected one of {', '.join(ALGORITHMS)}")
+        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+            raise ValueError(f"--timesteps: {algo} must have a whole number of env steps >= 1, got {steps!r}")
+    return budgets
 
 
 def _json_object(option: str, text: str) -> dict:
@@ -458,6 +473,9 @@ def add_benchmark_command(commands) -> None:
                        help="train every agent in weather perturbed per episode: the fields of "
                             "coolingtower_env.weather_variability.WeatherVariability, e.g. '{\"dry_bulb_sigma_k\": 3}' "
                             "('{}': its defaults); use another --out")
+    bench.add_argument("--timesteps", default=None, metavar="JSON",
+                       help="env steps of some algorithms instead of their shipped budget, e.g. '{\"td3\": 150000}' "
+                            "(a residual entry trains its algorithm's budget); use another --out")
     bench.add_argument("--compare", default=None, metavar="DIR",
                        help="also write comparison.md: this benchmark against the finished one in DIR")
     bench.add_argument("--plant-log", default=None,

@@ -240,3 +240,28 @@ def test_report_numbers_keep_three_decimals_below_1000():
     values = (-14.121, 0.2394, -999.4444, 327.25, -55_385.4, 1_334.2, "n/a")
     assert [_number(value) for value in values] == ["-14.121", "0.239", "-999.444", "327.250", "-55,385", "1,334", "n/a"]
     assert [_seconds(value) for value in (6.1523, 327.377, 1_334.2, "-")] == ["6.152", "327", "1,334", "-"]
+
+
+@pytest.mark.parametrize("budgets, message", [
+    ('{"a2c": 100}', "--timesteps: 'a2c' is not an algorithm"),
+    ('{"dqn": 0}', "--timesteps: dqn must have a whole number of env steps >= 1, got 0"),
+    ('{"dqn": 1e3}', "got 1000.0"),
+    ("1920", "--timesteps must be a JSON object"),
+])
+def test_benchmark_timesteps_refuses_what_is_no_budget(tmp_path, capsys, budgets, message):
+    assert main(["benchmark", "--quick", "--timesteps", budgets, "--out", str(tmp_path / "out")]) == 2
+    assert message in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def test_benchmark_timesteps_sets_one_algorithms_budget(quick_benchmark, tmp_path):
+    """--timesteps '{"dqn": N}' trains DQN for N env steps, keeps the others' budgets, and reuses the baselines."""
+    out = tmp_path / "longer"
+    (out / "jobs").mkdir(parents=True)
+    for name in BASELINE_CONTROLLERS:
+        shutil.copy(quick_benchmark / "jobs" / f"{name}.json", out / "jobs")
+    assert main(["benchmark", "--quick", "--algorithms", "dqn", "--train-envs", "truth", "--workers", "1",
+                 "--timesteps", '{"dqn": 1920}', "--out", str(out)]) == 0
+    stored = json.loads((out / "jobs" / "dqn_truth_seed0.json").read_text())
+    assert stored["timesteps"] == 1920
+    assert stored["benchmark_config"]["timesteps"] == {**QUICK_CONFIG.timesteps, "dqn": 1920}
+    assert json.loads((out / "run_info.json").read_text())["jobs_computed"] == 1
