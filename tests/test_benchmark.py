@@ -136,6 +136,9 @@ def test_weather_variability_reuses_the_baselines_and_is_compared_with_plain_tra
     base = pd.read_csv(quick_benchmark / "scores.csv").query("controller == 'ppo' and train_env == 'surrogate'")
     assert sorted(comparison["iqm_base"]) == sorted(base["score"])  # one seed: the IQM is its score
     assert "P(a variant run scores above a base run)" in (out / "comparison.md").read_text()
+    report = (out / "report.md").read_text()  # the copied baselines' times are not this benchmark's
+    assert "Total over the 1 runs computed here" in report
+    assert f"{len(BASELINE_CONTROLLERS)} results were copied from another benchmark" in report
     # a baseline from other evaluation days is refused
     moved = json.loads((out / "jobs" / "thermostat.json").read_text())
     moved["benchmark_config"]["days"] = ["2017-01-09"]

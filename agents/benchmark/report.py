@@ -149,6 +149,17 @@ def _wall_times(out: Path, scores: pd.DataFrame, climate: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _computed_here(out: Path, runs: pd.Series) -> pd.Series:
+    """Per run: whether a call of this directory computed it (run_info.json's job_wall_s over every call), not a
+    result copied from another benchmark, such as its baselines; all runs when run_info.json is missing."""
+    path = out / "run_info.json"
+    if not path.is_file():
+        return pd.Series(True, index=runs.index)
+    info = json.loads(path.read_text(encoding="utf-8"))
+    names = {name for call in [*info.get("earlier_calls", []), info] for name in call.get("job_wall_s", {})}
+    return runs.isin(names)
+
+
 def _whole_run(out: Path) -> str:
     """The benchmark call's wall time and workers (run_info.json), or nothing if it is missing."""
     path = out / "run_info.json"
@@ -245,12 +256,16 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
     lines += _target_lines(check, trained_in)
     if not check.empty:
         lines += _transfer_lines(check)
+    here = walls[_computed_here(out, walls["run"])]
+    copied = len(walls) - len(here)
     lines += ["## Wall time", "",
               _whole_run(out) +
-              f"Total over the runs: {walls['wall_s'].sum():,.0f} s of job time "
-              f"(training {walls['train_s'].sum():,.0f} s) and {walls['cpu_s'].sum():,.0f} s of CPU time, so at least "
-              f"{walls['cpu_s'].sum() / 7200:.2f} h on 2 idle cores (each job runs on one thread; a job without a "
-              "recorded CPU time counts 0); per run, with the env steps of the best model the EvalCallback chose on "
+              f"Total over the {len(here)} runs computed here: {here['wall_s'].sum():,.0f} s of job time "
+              f"(training {here['train_s'].sum():,.0f} s) and {here['cpu_s'].sum():,.0f} s of CPU time, so at least "
+              f"{here['cpu_s'].sum() / 7200:.2f} h on 2 idle cores (each job runs on one thread; a job without a "
+              "recorded CPU time counts 0)"
+              + (f"; {copied} results were copied from another benchmark and are left out of it" if copied else "")
+              + ". Per run, with the env steps of the best model the EvalCallback chose on "
               "the validation days (the scored one):", "",
               markdown_table(walls.set_index("run"), "run", _seconds), "",
               "## Figures", "", "![IQM](iqm.png)", "", "![performance profiles](performance_profile.png)", "",
