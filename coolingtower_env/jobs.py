@@ -167,6 +167,15 @@ def store_results(computed: Iterator[tuple[Job, dict[str, Any]]], results: dict[
         atomic_write_text(Path(out_dir) / "run_info.json", json.dumps(run_info, indent=1))
 
 
+_ALL_CALLS_KEYS = ("earlier_calls", "all_calls_wall_s", "all_calls_jobs_computed")
+
+
+def run_info_calls(info: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each call's own run_info in a ``run_info.json`` (:func:`store_results`), oldest first."""
+    latest = {key: value for key, value in info.items() if key not in _ALL_CALLS_KEYS}
+    return [*info.get("earlier_calls", []), latest]
+
+
 def _earlier_calls(path: Path) -> list[dict[str, Any]]:
     """The run_info of every call before this one in ``path`` (none if it is missing or unreadable)."""
     try:
@@ -175,7 +184,4 @@ def _earlier_calls(path: Path) -> list[dict[str, Any]]:
         return []
     if not isinstance(info, dict) or "wall_s" not in info:
         return []
-    earlier = info.pop("earlier_calls", [])
-    info.pop("all_calls_wall_s", None)
-    info.pop("all_calls_jobs_computed", None)
-    return [*earlier, info]
+    return run_info_calls(info)

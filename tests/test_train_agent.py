@@ -35,8 +35,8 @@ def test_the_main_job_trains_on_the_surrogate_and_evaluates_on_the_truth(tmp_pat
     day instead of seven). Progress is on, as in the README; pytest's stdout is no terminal, so it comes as lines."""
     out = tmp_path / "demo"
     assert main(["train-agent", "--env", "surrogate", "--env-version", "v1", "--algo", "td3", "--timesteps", "192",
-                 "--n-envs", "2", "--seed", "0", "--eval-freq", "96", "--checkpoint-freq", "0", "--hyperparams", "learning_starts:64", "batch_size:32",
-                 "--verbose", "0", "--out", str(out)]) == 0
+                 "--n-envs", "2", "--seed", "0", "--eval-freq", "96", "--checkpoint-freq", "0",
+                 "--hyperparams", "learning_starts:64", "batch_size:32", "--verbose", "0", "--out", str(out)]) == 0
     progress = [line for line in capsys.readouterr().out.splitlines() if "steps/s" in line]
     assert len(progress) == 20 and progress[-1].startswith("192/192 steps (100 %)") and "ETA 0:00:00" in progress[-1]
     run = out / "logs" / "td3" / f"{SURROGATE_ID}_1"

@@ -27,6 +27,7 @@ from agents.benchmark.stats import (TARGET_IQM, TRANSFER_IQM_GAP, aggregate_scor
                                     probability_of_improvement, reference_totals, run_scores, target_check)
 from agents.kpi import markdown_table
 from coolingtower_env.files import atomic_write, atomic_write_text
+from coolingtower_env.jobs import run_info_calls
 
 __all__ = ["write_comparison", "write_report"]
 
@@ -149,27 +150,29 @@ def _wall_times(out: Path, scores: pd.DataFrame, climate: str) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _computed_here(out: Path, runs: pd.Series) -> pd.Series:
-    """Per run: whether a call of this directory computed it (run_info.json's job_wall_s over every call), not a
-    result copied from another benchmark, such as its baselines; all runs when run_info.json is missing."""
+def _run_info(out: Path) -> dict[str, Any] | None:
+    """The benchmark's run_info.json (:func:`coolingtower_env.jobs.store_results`), None if it is missing."""
     path = out / "run_info.json"
-    if not path.is_file():
+    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+
+
+def _computed_here(info: dict[str, Any] | None, runs: pd.Series) -> pd.Series:
+    """Per run: whether a call of this directory computed it (the job_wall_s of every call), not a result copied
+    from another benchmark, such as its baselines; all runs without a run_info."""
+    if info is None:
         return pd.Series(True, index=runs.index)
-    info = json.loads(path.read_text(encoding="utf-8"))
-    names = {name for call in [*info.get("earlier_calls", []), info] for name in call.get("job_wall_s", {})}
-    return runs.isin(names)
+    return runs.isin({name for call in run_info_calls(info) for name in call.get("job_wall_s", {})})
 
 
-def _whole_run(out: Path) -> str:
-    """The benchmark call's wall time and workers (run_info.json), or nothing if it is missing."""
-    path = out / "run_info.json"
-    if not path.is_file():
+def _whole_run(info: dict[str, Any] | None) -> str:
+    """The benchmark's wall time over all its calls, and its workers, or nothing without a run_info."""
+    if info is None:
         return ""
-    info = json.loads(path.read_text(encoding="utf-8"))
-    wall_s, jobs = info.get("all_calls_wall_s", info["wall_s"]), info.get("all_calls_jobs_computed", info["jobs_computed"])
-    calls = len(info.get("earlier_calls", [])) + 1
+    calls = run_info_calls(info)
+    wall_s, jobs = sum(call["wall_s"] for call in calls), sum(call["jobs_computed"] for call in calls)
     return (f"The whole benchmark: {wall_s:,.0f} s ({wall_s / 60:.1f} min) of wall time for {jobs} jobs on "
-            f"{info['workers']} workers ({info['executor']})" + (f", over {calls} calls (resumed). " if calls > 1 else ". "))
+            f"{info['workers']} workers ({info['executor']})"
+            + (f", over {len(calls)} calls (resumed). " if len(calls) > 1 else ". "))
 
 
 def _target_lines(check: pd.DataFrame, climate: str) -> list[str]:
@@ -256,10 +259,11 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
     lines += _target_lines(check, trained_in)
     if not check.empty:
         lines += _transfer_lines(check)
-    here = walls[_computed_here(out, walls["run"])]
+    info = _run_info(out)
+    here = walls[_computed_here(info, walls["run"])]
     copied = len(walls) - len(here)
     lines += ["## Wall time", "",
-              _whole_run(out) +
+              _whole_run(info) +
               f"Total over the {len(here)} runs computed here: {here['wall_s'].sum():,.0f} s of job time "
               f"(training {here['train_s'].sum():,.0f} s) and {here['cpu_s'].sum():,.0f} s of CPU time, so at least "
               f"{here['cpu_s'].sum() / 7200:.2f} h on 2 idle cores (each job runs on one thread; a job without a "
