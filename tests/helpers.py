@@ -30,6 +30,7 @@ from agents.baselines import Controller, control_spec
 from agents.evaluation import run_controller
 from agents.kpi import EpisodeLog
 from coolingtower_env.data.generate import generate_dataset
+from coolingtower_env.tower.presets import PRESETS
 from surrogates import save
 from surrogates.training import TrainingConfig, fit
 
@@ -126,6 +127,15 @@ def tiny_ensemble(out_dir: Path, members: int = 3):
         paths.append(save(model, Path(out_dir) / f"member{seed}.safetensors"))
     return frame, paths
 
+
+PLANT_PRESET = PRESETS["paper"].replace(name="plant", basin_volume_m3=600.0, fan_power_max_kw=200.0,
+                                        fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0))
+"""The tower of the tests' plant logs: not the paper's (a smaller basin, 200 kW fans)."""
+PLANT_SPANS = ((0, 4 * 1440 + 100), (4 * 1440 + 400, 8 * 1440))
+"""Two segments from 2017-05-01: the first covers 4 whole days, the last (held out) 3."""
+TINY_SURROGATE_ARGS = ["--adam-iterations", "3", "--lbfgs-evaluations", "2", "--batch-windows", "8", "--lbfgs-windows",
+                       "8", "--segment-minutes", "10", "--no-progress"]
+"""train-surrogate's options of a surrogate trained in seconds (for the plumbing, not the fit)."""
 
 LOG_SPANS = ((0, 2600), (2900, 4700), (4900, 7200))
 """Rows [start, stop) of a 5-day simulation that :func:`plant_log` keeps as its three segments (gaps of 5 h and

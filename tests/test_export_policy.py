@@ -20,12 +20,11 @@ from coolingtower.cli import main
 from coolingtower_env.data.format import save_dataset
 from coolingtower_env.envs.observations import OBSERVATION_VERSIONS
 from coolingtower_env.tower.presets import PRESETS, save_preset
-from helpers import plant_log
+from helpers import PLANT_SPANS, plant_log
 
 ROOT = Path(__file__).parents[1]
 PLANT = PRESETS["synthetic_plant"].replace(name="plant", basin_temp_min_c=12.0, basin_temp_max_c=30.0)
-SPANS = ((0, 4 * 1440 + 100), (4 * 1440 + 400, 8 * 1440))
-"""Two segments from 2017-05-01: the first covers 4 whole days, the last (held out) 3."""
+SPANS = PLANT_SPANS
 TOLERANCE_KW = 1e-5
 
 

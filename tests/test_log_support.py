@@ -15,29 +15,25 @@ from agents.mpc import ModelPredictiveControl
 from coolingtower.cli import main
 from coolingtower_env.data.format import save_dataset
 from coolingtower_env.plant.support import FAN_QUANTILES, SUPPORT_QUANTITIES
-from coolingtower_env.tower.presets import PRESETS, save_preset
-from helpers import plant_log
+from coolingtower_env.tower.presets import save_preset
+from helpers import PLANT_PRESET, PLANT_SPANS, TINY_SURROGATE_ARGS, plant_log
 
-PLANT = PRESETS["paper"].replace(name="plant", basin_volume_m3=600.0, fan_power_max_kw=200.0,
-                                 fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0))
-SPANS = ((0, 4 * 1440 + 100), (4 * 1440 + 400, 8 * 1440))
+PLANT = PLANT_PRESET
 DAY = "2017-05-06"
 KEYS = ["outside_log_range", *(f"outside_log_range_{name}" for name in SUPPORT_QUANTITIES)]
-TINY_SURROGATE = ["--adam-iterations", "3", "--lbfgs-evaluations", "2", "--batch-windows", "8", "--lbfgs-windows", "8",
-                  "--segment-minutes", "10", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory):
     """(log, preset file, the surrogate trained on the log): the BMS ran each fan between 40 and 160 kW."""
     directory = tmp_path_factory.mktemp("plant")
-    log, _, _ = plant_log(SPANS, preset=PLANT)
+    log, _, _ = plant_log(PLANT_SPANS, preset=PLANT)
     for column in ("fan1_kw", "fan2_kw"):
         log[column] = 40.0 + 0.6 * log[column]
     data = save_dataset(log, directory / "plant.parquet")
     preset = save_preset(PLANT, directory / "plant.json")
     assert main(["train-surrogate", "--model", "phylstm_wf", "--data", str(data), "--preset", str(preset),
-                 "--inputs", "weather_load", *TINY_SURROGATE, "--out", str(directory / "wf")]) == 0
+                 "--inputs", "weather_load", *TINY_SURROGATE_ARGS, "--out", str(directory / "wf")]) == 0
     return data, preset, directory / "wf" / "model.safetensors", log
 
 

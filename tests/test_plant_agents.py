@@ -15,18 +15,12 @@ from agents.evaluation import PLANT_VALIDATION_EVERY, plant_days
 from agents.rl import train_agent
 from coolingtower.cli import main
 from coolingtower_env.data.format import save_dataset
-from coolingtower_env.tower.presets import PRESETS, save_preset
-from helpers import LOG_SPANS, plant_log
+from coolingtower_env.tower.presets import save_preset
+from helpers import LOG_SPANS, PLANT_PRESET, PLANT_SPANS, TINY_SURROGATE_ARGS, plant_log
 
-PLANT = PRESETS["paper"].replace(name="plant", basin_volume_m3=600.0, fan_power_max_kw=200.0,
-                                 fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0))
-"""The tower of the log: not the paper's (a smaller basin, 200 kW fans)."""
-SPANS = ((0, 4 * 1440 + 100), (4 * 1440 + 400, 8 * 1440))
-"""Two segments from 2017-05-01: the first covers 4 whole days, the last (held out) 3."""
+PLANT, SPANS, TINY_SURROGATE = PLANT_PRESET, PLANT_SPANS, TINY_SURROGATE_ARGS
 TRAINING_DAYS = ("2017-05-02", "2017-05-03", "2017-05-04")
 EVALUATION_DAYS = ("2017-05-06", "2017-05-07", "2017-05-08")
-TINY_SURROGATE = ["--adam-iterations", "3", "--lbfgs-evaluations", "2", "--batch-windows", "8", "--lbfgs-windows", "8",
-                  "--segment-minutes", "10", "--no-progress"]
 
 
 @pytest.fixture(scope="module")

@@ -20,10 +20,9 @@ from coolingtower_env.envs.task import PHYSICS_BASIN_RANGE_C
 from coolingtower_env.tower import physics
 from coolingtower_env.tower.presets import PRESETS, save_preset
 from coolingtower_env.utils.jobs import JobsFailed, run_jobs, store_results
-from helpers import plant_log
+from helpers import PLANT_PRESET, plant_log
 
-PLANT = PRESETS["paper"].replace(name="plant", basin_volume_m3=600.0, fan_power_max_kw=200.0,
-                                 fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0))
+PLANT = PLANT_PRESET
 """A plant whose free convection carries part of its load (the paper tower's floor)."""
 WEAK = PRESETS["synthetic_plant"].replace(name="weak", basin_volume_m3=600.0, process_heat_w=32e6, fan_power_max_kw=200.0,
                                           fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0), design_fan_power_kw=200.0,

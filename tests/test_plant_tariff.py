@@ -19,7 +19,7 @@ from agents.benchmark.run import FULL_CONFIG, _truth_kwargs
 from coolingtower.cli import main
 from coolingtower_env.data.format import save_dataset
 from coolingtower_env.tower.presets import PRESETS, TowerPreset, preset_from_fields, preset_to_fields
-from helpers import plant_log
+from helpers import PLANT_SPANS, plant_log
 from surrogates.calibration import check_band, proposed_band
 
 LOG_START = "2017-05-01"
@@ -28,7 +28,7 @@ LOG_START = "2017-05-01"
 @pytest.fixture(scope="module")
 def log_file(tmp_path_factory):
     """An 8-day plant log from 1 May 2017 in two segments (the last one held out: 6-8 May)."""
-    log, _, _ = plant_log(((0, 4 * 1440 + 100), (4 * 1440 + 400, 8 * 1440)))
+    log, _, _ = plant_log(PLANT_SPANS)
     return save_dataset(log, tmp_path_factory.mktemp("log") / "plant.parquet")
 
 
