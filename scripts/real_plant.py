@@ -208,17 +208,17 @@ def plant_results(directory: Path, calibration: dict[str, Any]) -> tuple[pd.Data
     errors, records = {}, {}
     grey_errors, grey_runs = held_out_errors(white_box(preset), held_out_rows(directory / "plant.parquet", preset))
     errors["GreyBox"] = grey_errors
-    kinds = {}
+    kinds, baselines = {}, {}
     for folder in MODELS:
         summary = json.loads((directory / folder / "summary.json").read_text())
         kind = summary["model"]
         kinds[folder] = kind
         errors[kind] = summary["held_out"]["errors"][kind]
-        for baseline in BASELINES:
-            errors.setdefault(baseline, summary["held_out"]["errors"][baseline])
+        for baseline in BASELINES:  # fitted on the same training rows by each run: the first run's
+            baselines.setdefault(baseline, summary["held_out"]["errors"][baseline])
         records[kind] = {"training_s": summary["training_seconds"], "config": summary["config"],
                          "log_recipe": summary.get("log_recipe"), "excluded": summary.get("excluded")}
-    table = held_out_table(errors).rename(index=MODEL_LABELS)
+    table = held_out_table({**errors, **baselines}).rename(index=MODEL_LABELS)
     figure = held_out_figure(model_runs(directory, kinds, grey_runs),
                              f"{directory.name}: held-out segment without the excluded days; models and baselines")
     return table, {"models": records, "white_box_calibration_held_out_all_rows": calibration["mae_held_out"]}, figure
