@@ -360,6 +360,10 @@ if __name__ == "__main__":
                                         "exclusion", "mae_held_out")}}
                for label in tables}
     results["wall_s"] = wall_s
+    if args.pair:
+        results["closed_loop"] = {"kendall_tau": closed_summary["kendall_tau"],
+                                  "max_abs_rel_diff_cost": float(closed["rel_diff_cost_eur"].abs().max())}
+        results["benchmark_quick_reward_totals"] = benchmark["reward_sum"].to_dict()
     files = {"report.md": "\n".join(lines), "results.json": json.dumps(results, indent=1, default=str) + "\n",
              "calibration_vs_truth.csv": pd.concat({label: records[label]["calibration_vs_truth"] for label in tables},
                                                    names=["plant", "row"]).to_csv(),
@@ -368,6 +372,8 @@ if __name__ == "__main__":
               for name, _, _ in plants.values()}
     if args.pair:
         copies["closed_loop_cost_diff.png"] = work / "closed_loop" / "rel_cost_diff_per_day.png"
+        files["closed_loop_totals.csv"] = closed_table.to_csv(index=False)
+        files["benchmark_quick_totals.csv"] = benchmark.to_csv()
     atomic_write({**{docs / name: lambda temp, text=text: temp.write_text(text, encoding="utf-8")
                      for name, text in files.items()},
                   **{docs / name: lambda temp, f=figure: f.savefig(temp, dpi=100, format="png")
