@@ -210,6 +210,9 @@ def plant_results(directory: Path, calibration: dict[str, Any]) -> tuple[pd.Data
     errors["GreyBox"] = grey_errors
     kinds, baselines = {}, {}
     for folder in MODELS:
+        if not (directory / folder / "summary.json").is_file():  # a turn that did not finish (--only-done)
+            records[folder] = "not run"
+            continue
         summary = json.loads((directory / folder / "summary.json").read_text())
         kind = summary["model"]
         kinds[folder] = kind
@@ -227,7 +230,7 @@ def plant_results(directory: Path, calibration: dict[str, Any]) -> tuple[pd.Data
 def physics_verdicts(table: pd.DataFrame) -> dict[str, Any]:
     """The issue's model target: the best physics-informed model <= 0.20 K at 24 h and below every other row at
     every horizon."""
-    physics = [MODEL_LABELS["PhyLSTM_WF"], MODEL_LABELS["Hybrid"]]
+    physics = [name for name in (MODEL_LABELS["PhyLSTM_WF"], MODEL_LABELS["Hybrid"]) if name in table.index]
     best = min(physics, key=lambda name: table.loc[name, "24 h"])
     others = [name for name in table.index if name not in physics]
     return {"best": best, "mae_24h_k": float(table.loc[best, "24 h"]),
@@ -250,6 +253,8 @@ if __name__ == "__main__":
     parser.add_argument("--resume", action="store_true",
                         help="skip a stage whose output is in --work (its wall time from wall_s.json there), so the "
                              "plants can run in turns: e.g. --seeds 0 --no-clean --no-pair first")
+    parser.add_argument("--only-done", action="store_true",
+                        help="with --resume: run nothing, report the stages done (the others as not run)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     work, docs = args.work, args.docs
@@ -267,6 +272,9 @@ if __name__ == "__main__":
         """Run a stage (``output``: what it writes last), or with --resume keep an earlier run's."""
         if args.resume and output.exists() and stage in wall_s:
             print(f"== {stage}: kept ({wall_s[stage]:.0f} s when it ran)", flush=True)
+            return
+        if args.only_done:
+            print(f"== {stage}: not run (--only-done)", flush=True)
             return
         start = time.perf_counter()
         run(*command)
@@ -298,7 +306,8 @@ if __name__ == "__main__":
                                                       correlations(calibrations[label]))
         records[label]["verdicts"] = physics_verdicts(tables[label])
     first = work / next(iter(plants.values()))[0]
-    if args.pair:
+    with_pair = args.pair and (not args.only_done or (work / "closed_loop" / "summary.json").is_file())
+    if with_pair:
         pair = ["--plant-log", str(first / "plant.parquet"), "--preset", str(first / "calibration" / "preset.json"),
                 "--model", str(first / "phylstm_wf" / "model.safetensors")]
         timed("benchmark --quick (ppo)", work / "benchmark_quick" / "results.csv", "benchmark", "--quick",
@@ -320,8 +329,8 @@ if __name__ == "__main__":
         truth_table = record["calibration_vs_truth"]
         identifiable = truth_table[truth_table["identifiable"]]
         within = identifiable["within_10_percent"]
-        weights = {kind: (model["log_recipe"] or {}).get("chosen_physics_weight") for kind, model in
-                   record["models"].items()}
+        weights = {kind: (model["log_recipe"] or {}).get("chosen_physics_weight") if isinstance(model, dict) else model
+                   for kind, model in record["models"].items()}
         lines += [f"## {label}", "",
                   f"Calibration: structure {report['nameplate']['heat_rejection']}, fit RMSE {report['fit']['rmse_k']:.3f} K "
                   f"on 6-h stretches, excluded days {', '.join(report['exclusion']['days']) or 'none'}.", "",
@@ -340,7 +349,7 @@ if __name__ == "__main__":
                   f"({verdicts['mae_24h_k']:.3f} K at 24 h; target <= {BEST_24H_TARGET_K} K: "
                   f"{'met' if verdicts['meets_24h_target'] else 'missed'}); below every other row: "
                   + ", ".join(f"{h} {'yes' if ok else 'no'}" for h, ok in verdicts["below_all_others"].items()), ""]
-    if args.pair:
+    if with_pair:
         closed = pd.read_csv(work / "closed_loop" / "totals.csv")
         closed_summary = json.loads((work / "closed_loop" / "summary.json").read_text())
         benchmark = benchmark_totals(pd.read_csv(work / "benchmark_quick" / "results.csv",
@@ -360,7 +369,7 @@ if __name__ == "__main__":
                                         "exclusion", "mae_held_out")}}
                for label in tables}
     results["wall_s"] = wall_s
-    if args.pair:
+    if with_pair:
         results["closed_loop"] = {"kendall_tau": closed_summary["kendall_tau"],
                                   "max_abs_rel_diff_cost": float(closed["rel_diff_cost_eur"].abs().max())}
         results["benchmark_quick_reward_totals"] = benchmark["reward_sum"].to_dict()
@@ -370,7 +379,7 @@ if __name__ == "__main__":
              "held_out_mae.csv": pd.concat(tables, names=["plant", "model"]).to_csv()}
     copies = {f"calibration_{name}.png": work / name / "calibration" / "calibration.png"
               for name, _, _ in plants.values()}
-    if args.pair:
+    if with_pair:
         copies["closed_loop_cost_diff.png"] = work / "closed_loop" / "rel_cost_diff_per_day.png"
         files["closed_loop_totals.csv"] = closed_table.to_csv(index=False)
         files["benchmark_quick_totals.csv"] = benchmark.to_csv()
