@@ -227,10 +227,12 @@ def plant_results(directory: Path, calibration: dict[str, Any]) -> tuple[pd.Data
     return table, {"models": records, "white_box_calibration_held_out_all_rows": calibration["mae_held_out"]}, figure
 
 
-def physics_verdicts(table: pd.DataFrame) -> dict[str, Any]:
+def physics_verdicts(table: pd.DataFrame) -> dict[str, Any] | None:
     """The issue's model target: the best physics-informed model <= 0.20 K at 24 h and below every other row at
     every horizon."""
     physics = [name for name in (MODEL_LABELS["PhyLSTM_WF"], MODEL_LABELS["Hybrid"]) if name in table.index]
+    if not physics:  # neither finished (--only-done)
+        return None
     best = min(physics, key=lambda name: table.loc[name, "24 h"])
     others = [name for name in table.index if name not in physics]
     return {"best": best, "mae_24h_k": float(table.loc[best, "24 h"]),
@@ -345,10 +347,11 @@ if __name__ == "__main__":
                   + f". Missed: {', '.join(flags['missed_fault_days']) or 'none'}; clean days flagged: "
                   f"{', '.join(flags['flagged_clean_days']) or 'none'}.", "",
                   "Held-out MAE [K] (train-surrogate's protocol):", "", markdown_table(table, "model", cell), "",
-                  f"Chosen physics weights: {weights}. Best physics-informed model: {verdicts['best']} "
-                  f"({verdicts['mae_24h_k']:.3f} K at 24 h; target <= {BEST_24H_TARGET_K} K: "
-                  f"{'met' if verdicts['meets_24h_target'] else 'missed'}); below every other row: "
-                  + ", ".join(f"{h} {'yes' if ok else 'no'}" for h, ok in verdicts["below_all_others"].items()), ""]
+                  f"Chosen physics weights: {weights}. " + ("No physics-informed model finished." if verdicts is None else
+                  f"Best physics-informed model: {verdicts['best']} ({verdicts['mae_24h_k']:.3f} K at 24 h; target <= "
+                  f"{BEST_24H_TARGET_K} K: {'met' if verdicts['meets_24h_target'] else 'missed'}); below every other "
+                  "row: " + ", ".join(f"{h} {'yes' if ok else 'no'}" for h, ok in verdicts["below_all_others"].items())),
+                  ""]
     if with_pair:
         closed = pd.read_csv(work / "closed_loop" / "totals.csv")
         closed_summary = json.loads((work / "closed_loop" / "summary.json").read_text())
