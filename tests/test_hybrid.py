@@ -132,8 +132,9 @@ def test_the_physics_weight_penalises_the_correction(frame):
     model = _hybrid(frame, head_seed=2)
     _, _, trained = window_loss(model, windows, 60, True, config, params)
     predicted, prev = model.unroll(windows["features"], windows["measured_c"], 60, free_run=True)
-    assert trained == pytest.approx(float(torch.mean((predicted.detach() - prev - (
-        physics_next_c(prev, model.air(windows["features"][:, 60:]), model._params) - prev)) ** 2)), rel=1e-5)
+    prev = prev.detach()
+    correction = predicted.detach() - physics_next_c(prev, model.air(windows["features"][:, 60:]), model._params)
+    assert trained == pytest.approx(float(torch.mean(correction ** 2)), rel=1e-5)
 
 
 @pytest.mark.parametrize("preset", PRESET_NAMES)
