@@ -39,19 +39,23 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from agents.controllers import BASELINES
+    from agents.controllers import CONTROLLER_NAMES, LOGGED
     from agents.evaluation import ENV_IDS, env_id, evaluate_baselines, evaluation_files
     from agents.kpi import kpi_table
+    from agents.logged import calibration_excluded_days
 
     names = [name.strip() for name in args.baseline.split(",") if name.strip()]
-    unknown = sorted(set(names) - set(list(BASELINES)))
+    unknown = sorted(set(names) - set(CONTROLLER_NAMES))
     if unknown:
-        raise SystemExit(f"error: --baseline: unknown {unknown}; known: {', '.join(list(BASELINES))}")
+        raise SystemExit(f"error: --baseline: unknown {unknown}; known: {', '.join(CONTROLLER_NAMES)}")
     if "constant-mid" not in names:
         names.append("constant-mid")  # the reference of every KPI ratio
     env_kwargs = {"preset": args.preset, "reward": args.reward}
     if args.weather:
         env_kwargs["weather"] = args.weather
+    if args.plant_log:
+        env_kwargs["plant_log"] = args.plant_log
+    baseline_kwargs = {LOGGED: {"excluded_days": calibration_excluded_days(args.preset)}} if LOGGED in names else None
     if args.price is not None:
         env_kwargs["price"] = _price_argument(args.price)
     if args.env not in ENV_IDS:
@@ -59,7 +63,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     agents = _load_agents(args.agent, args.trust_pickle, args.agent_model)
     version = args.env_version or _agents_env_version(agents.values())
     results = evaluate_baselines(names, env_kwargs=env_kwargs, start=args.start, days=args.days,
-                                 out_dir=args.out, controllers=agents, env_id=env_id(args.env, version))
+                                 out_dir=args.out, controllers=agents, env_id=env_id(args.env, version),
+                                 baseline_kwargs=baseline_kwargs)
     print(f"{args.days:g} days from {args.start} on the {args.env} env ({env_id(args.env, version)}), "
           f"preset {args.preset}, reward {args.reward}")
     print(kpi_table(results))
@@ -313,7 +318,9 @@ def _closed_loop(args: argparse.Namespace) -> int:
                              env_kwargs=env_kwargs, env_version=version,
                              mpc_kwargs=QUICK_MPC_KWARGS if args.quick else None)
     summary = write_report(result, args.out, worst_count=args.worst)
-    print(f"closed loop, truth vs surrogate, {len(days)} day(s); totals:")
+    if result.config["skipped_days"]:
+        print(f"left out {', '.join(result.config['skipped_days'])}: days the calibration excluded, which logged skips")
+    print(f"closed loop, truth vs surrogate, {len(result.config['days'])} day(s); totals:")
     print(totals_table(closed_loop_totals(result.per_day)))
     for kpi, agreement in summary["kendall_tau"].items():
         tau = "undefined (one controller)" if agreement["tau"] is None else f"{agreement['tau']:.3f}"
@@ -564,7 +571,9 @@ def add_surrogate_commands(commands) -> None:
                         help="comma-separated start days (default: the 20 evaluation days; with --quick its 2)")
     closed.add_argument("--controllers", default=None,
                         help="comma-separated: constant-<fraction of P_max> or baseline names (default: constant-0.1,"
-                             "constant-0.2,constant-0.3,constant-0.5,thermostat,wet-bulb-approach,mpc)")
+                             "constant-0.2,constant-0.3,constant-0.5,thermostat,wet-bulb-approach,mpc); with "
+                             "--plant-log also logged, the plant's own control (its calibration's excluded days, "
+                             "next to --preset, are then left out)")
     closed.add_argument("--agent", action="append", metavar="DIR", default=None,
                         help="also run a trained agent (run dir or .zip); repeatable")
     closed.add_argument("--model", action="append", default=None,
@@ -786,7 +795,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     evaluate = commands.add_parser("evaluate", help="run baselines on the truth env; print KPIs, save CSV and PNG")
     evaluate.add_argument("--baseline", default="thermostat",
-                          help="comma-separated baseline names (constant-mid is always added as reference)")
+                          help="comma-separated baseline names (constant-mid is always added as reference); with "
+                               "--plant-log also logged, the plant's own control (not on the days its calibration "
+                               "excluded, excluded_days.json next to --preset)")
     evaluate.add_argument("--start", default="2017-07-01", help="first day (date)")
     evaluate.add_argument("--days", type=float, default=7.0)
     evaluate.add_argument("--out", default=None, help="directory for kpis.csv, per-step CSVs and PNGs")
@@ -794,6 +805,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--reward", default="cost", choices=["cost", "fan_energy", "demand_response"])
     evaluate.add_argument("--price", default=None, help="constant EUR/MWh or a price CSV (default: time-of-use)")
     evaluate.add_argument("--weather", default=None)
+    evaluate.add_argument("--plant-log", default=None,
+                          help="run on a plant's log (coolingtower import-log): its weather and load, not --weather")
     evaluate.add_argument("--env", default="truth", help="truth (default) or surrogate")
     evaluate.add_argument("--env-version", default=None,
                           help="v0 or v1 (default: the version the --agent runs were trained on, else v0)")

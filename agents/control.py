@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["ControlSpec", "Controller", "control_spec", "to_env_action"]
+__all__ = ["ControlSpec", "Controller", "control_spec", "controller_days", "to_env_action"]
 
 
 @runtime_checkable
@@ -25,6 +26,9 @@ class Controller(Protocol):
     the days of one continuous run); ``act(obs, info)`` returns the fan powers [kW] for the next
     control step, shape (n_fans,), inside [0, P_max]. ``info`` is the dict the env returned with
     ``obs`` (from ``reset`` or the last ``step``); rule-based controllers may ignore it.
+
+    A controller that cannot run on some days names them (ISO dates) in an ``excluded_days`` attribute
+    (the plant's logged control, :mod:`agents.logged`); :func:`controller_days` leaves them out.
     """
 
     def reset(self) -> None: ...
@@ -88,6 +92,14 @@ def control_spec(source: Any) -> ControlSpec:
     return ControlSpec(n_fans=n_fans, fan_power_max_kw=p_max, basin_temp_min_c=band[0],
                        basin_temp_max_c=band[1], observation_names=tuple(names), discrete_levels_kw=levels,
                        flat_actions=bool(getattr(task, "flat_actions", False)))
+
+
+def controller_days(controller: Any, days: Iterable[Any]) -> tuple[list[str], list[str]]:
+    """(the days of ``days`` that ``controller`` runs on, those it skips: its ``excluded_days``), each as given
+    (as str), in order; a day is compared by its date (its first 10 characters)."""
+    excluded = set(getattr(controller, "excluded_days", ()))
+    days = [str(day) for day in days]
+    return [day for day in days if day[:10] not in excluded], [day for day in days if day[:10] in excluded]
 
 
 def to_env_action(spec: ControlSpec | Any, fan_kw: np.ndarray) -> np.ndarray:

@@ -6,9 +6,12 @@
 | "constant-<fraction>" | both fans at that fraction of P_max, e.g. "constant-0.2" |
 | "thermostat", "wet-bulb-approach" | the rule baselines of :mod:`agents.baselines` |
 | "mpc" | the reference optimum: receding horizon over 24 h with perfect forecasts on the truth model (:mod:`agents.mpc`) |
+| "logged" | on a plant's log only: the plant's own control replayed, the mean logged fan powers of each step (:mod:`agents.logged`) |
 
 The rules (:data:`RULES`) and the MPC (:data:`MPC`) stand apart: a benchmark's score runs from the best rule
-(0) to the MPC (1). Trained agents are loaded from their runs (:func:`agents.rl.load_agent`), not named here.
+(0; on a plant the better of it and "logged") to the MPC (1). "logged" (:data:`PLANT_BASELINES`) needs an env
+on a plant's log, so it is not among :data:`BASELINES`. Trained agents are loaded from their runs
+(:func:`agents.rl.load_agent`), not named here.
 """
 
 from __future__ import annotations
@@ -18,8 +21,10 @@ from typing import Any
 
 from agents.baselines import ConstantPower, Thermostat, WetBulbApproach, constant_max, constant_mid, constant_min
 from agents.control import Controller
+from agents.logged import LOGGED, LoggedControl
 
-__all__ = ["BASELINES", "MPC", "REFERENCE_BASELINE", "RULES", "make_controller", "model_predictive_control"]
+__all__ = ["BASELINES", "CONTROLLER_NAMES", "LOGGED", "MPC", "PLANT_BASELINES", "REFERENCE_BASELINE", "RULES",
+           "make_controller", "model_predictive_control"]
 
 RULES: Mapping[str, Callable[..., Controller]] = {
     "constant-min": constant_min,
@@ -32,7 +37,11 @@ RULES: Mapping[str, Callable[..., Controller]] = {
 MPC = "mpc"
 """The name of the reference optimum."""
 BASELINES: tuple[str, ...] = (*RULES, MPC)
-"""Every named baseline, the rules first and the MPC last."""
+"""Every named baseline of any env, the rules first and the MPC last."""
+PLANT_BASELINES: tuple[str, ...] = (LOGGED,)
+"""The baselines of an env on a plant's log only."""
+CONTROLLER_NAMES: tuple[str, ...] = (*BASELINES, *PLANT_BASELINES)
+"""Every name of the table above but the constant-<fraction> family."""
 REFERENCE_BASELINE = "constant-mid"
 """The baseline all KPI ratios refer to."""
 _CONSTANT_PREFIX = "constant-"
@@ -55,22 +64,26 @@ def _constant_fraction(name: str) -> float | None:
     return fraction if 0.0 <= fraction <= 1.0 else None
 
 
-def make_controller(name: str, env: Any, *, mpc_kwargs: Mapping[str, Any] | None = None, **kwargs: Any) -> Controller:
+def make_controller(name: str, env: Any, *, mpc_kwargs: Mapping[str, Any] | None = None,
+                    logged_kwargs: Mapping[str, Any] | None = None, **kwargs: Any) -> Controller:
     """Controller ``name`` (a name of the table above) for ``env`` (an env, wrapped or not, or its task).
 
     ``kwargs`` go to the controller's constructor (e.g. ``on_above_c=`` for "thermostat"; the constants take
-    none); ``mpc_kwargs`` go to the MPC's alone, so one call can build any name (e.g. ``QUICK_MPC_KWARGS``).
+    none); ``mpc_kwargs`` go to the MPC's alone and ``logged_kwargs`` to "logged"'s alone (e.g. its
+    ``excluded_days``), so one call can build any name (e.g. ``QUICK_MPC_KWARGS``).
     An unknown name, or arguments the controller does not take, raise ValueError naming them.
     """
     if name == MPC:
         factory, kwargs = model_predictive_control, {**(mpc_kwargs or {}), **kwargs}
+    elif name == LOGGED:
+        factory, kwargs = LoggedControl, {**(logged_kwargs or {}), **kwargs}
     elif name in RULES:
         factory = RULES[name]
     elif (fraction := _constant_fraction(name)) is not None and not kwargs:
         return ConstantPower(env, fraction)
     else:
         raise ValueError(f"unknown controller {name!r}: expected constant-<fraction in [0, 1]> (e.g. constant-0.2) "
-                         f"or a baseline ({', '.join(BASELINES)})")
+                         f"or a baseline ({', '.join(CONTROLLER_NAMES)})")
     try:
         return factory(env, **kwargs)
     except TypeError as error:

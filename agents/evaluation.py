@@ -29,7 +29,8 @@ import numpy as np
 from coolingtower_env.utils.figures import pyplot, save_figure
 from agents.baselines import Controller, control_spec, to_env_action
 
-from agents.controllers import REFERENCE_BASELINE, BASELINES, make_controller
+from agents.control import controller_days
+from agents.controllers import REFERENCE_BASELINE, BASELINES, CONTROLLER_NAMES, make_controller
 from agents.kpi import EpisodeLog, kpi_table, kpis
 from coolingtower_env.envs.task import OBSERVATION_VERSIONS
 from coolingtower_env.utils.files import atomic_write, atomic_write_text
@@ -319,6 +320,15 @@ def save_comparison_figure(logs: Mapping[str, EpisodeLog], preset: Any, path: st
     return path
 
 
+def _period_days(start: Any, days: float) -> list[str]:
+    """The dates (ISO) a run of ``days`` from ``start`` touches; [] for a start given as a minute index."""
+    if isinstance(start, (int, np.integer)):
+        return []
+    first = np.datetime64(str(start).replace(" ", "T"), "m")
+    last = first + round(days * 1440) - 1  # the run's last minute
+    return np.arange(first.astype("datetime64[D]"), last.astype("datetime64[D]") + 1).astype(str).tolist()
+
+
 def evaluate_baselines(names: Iterable[str] | None = None, *, env_kwargs: Mapping[str, Any] | None = None,
                        start: Any, days: float = 1.0, out_dir: str | os.PathLike | None = None,
                        env_id: str = "CoolingTower-v0",
@@ -327,7 +337,8 @@ def evaluate_baselines(names: Iterable[str] | None = None, *, env_kwargs: Mappin
     """KPIs of baselines ``names`` (None = all registered), each run for ``days`` from ``start``.
 
     Args:
-        names: baseline names from :data:`~agents.baselines.BASELINES`.
+        names: baseline names from :data:`agents.controllers.CONTROLLER_NAMES` ("logged" needs an env on a
+            plant's log; a period that touches a day it skips is a ValueError naming the days).
         env_kwargs: keyword arguments of ``gymnasium.make(env_id, ...)`` (one env is built
             and shared by the runs).
         start, days: the evaluation period (see :func:`run_controller`).
@@ -347,9 +358,9 @@ def evaluate_baselines(names: Iterable[str] | None = None, *, env_kwargs: Mappin
     names = list(BASELINES) if names is None else list(dict.fromkeys(names))
     if not names:
         raise ValueError("names must list at least one baseline")
-    unknown = [name for name in names if name not in BASELINES]
+    unknown = [name for name in names if name not in CONTROLLER_NAMES]
     if unknown:
-        raise ValueError(f"unknown baseline(s) {unknown}; known baselines: {', '.join(BASELINES)}")
+        raise ValueError(f"unknown baseline(s) {unknown}; known baselines: {', '.join(CONTROLLER_NAMES)}")
     baseline_kwargs = dict(baseline_kwargs or {})
     stray = set(baseline_kwargs) - set(names)
     if stray:
@@ -364,6 +375,11 @@ def evaluate_baselines(names: Iterable[str] | None = None, *, env_kwargs: Mappin
         results: dict[str, dict[str, float]] = {}
         runs = {**{name: make_controller(name, env, **dict(baseline_kwargs.get(name, {}))) for name in names},
                 **controllers}
+        for name, controller in runs.items():
+            skipped = controller_days(controller, _period_days(start, days))[1]
+            if skipped:
+                raise ValueError(f"controller {name!r} skips {', '.join(skipped)} (logged skips the days its "
+                                 f"calibration excluded): choose a period of {days:g} day(s) without them")
         for name, controller in runs.items():
             logs[name] = run_controller(env, controller, start=start, days=days, name=name)
             results[name] = kpis(logs[name])

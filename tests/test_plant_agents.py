@@ -11,12 +11,14 @@ import pandas as pd
 import pytest
 import yaml
 
+from agents.benchmark import stats
 from agents.cli import main
 from agents.evaluation import PLANT_VALIDATION_EVERY, plant_days
 from agents.rl import train_agent
 from coolingtower_env.data.format import save_dataset
 from coolingtower_env.tower.presets import PRESETS, save_preset
 from helpers import LOG_SPANS, plant_log
+from surrogates.exclusion import EXCLUDED_FILE, record
 
 PLANT = PRESETS["paper"].replace(name="plant", basin_volume_m3=600.0, fan_power_max_kw=200.0,
                                  fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0))
@@ -25,17 +27,23 @@ SPANS = ((0, 4 * 1440 + 100), (4 * 1440 + 400, 8 * 1440))
 """Two segments from 2017-05-01: the first covers 4 whole days, the last (held out) 3."""
 TRAINING_DAYS = ("2017-05-02", "2017-05-03", "2017-05-04")
 EVALUATION_DAYS = ("2017-05-06", "2017-05-07", "2017-05-08")
+EXCLUDED_DAY = EVALUATION_DAYS[1]
+"""The day the test's calibration excluded: ``logged`` skips it."""
 TINY_SURROGATE = ["--adam-iterations", "3", "--lbfgs-evaluations", "2", "--batch-windows", "8", "--lbfgs-windows", "8",
                   "--segment-minutes", "10", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory):
-    """(log, preset file, the surrogate's checkpoint trained on the log with that preset)."""
+    """(log, preset file, the surrogate's checkpoint trained on the log with that preset); next to the preset
+    the calibration's excluded_days.json names the evaluation day :data:`EXCLUDED_DAY`."""
     directory = tmp_path_factory.mktemp("plant")
     log, _, _ = plant_log(SPANS, preset=PLANT)
     data = save_dataset(log, directory / "plant.parquet")
     preset = save_preset(PLANT, directory / "calibration" / "preset.json")
+    day = pd.Timestamp(EXCLUDED_DAY)
+    (directory / "calibration" / EXCLUDED_FILE).write_text(json.dumps(record(
+        [{"from": day, "to": day + pd.Timedelta(days=1), "why": "test"}], None)))
     assert main(["train-surrogate", "--model", "phylstm_wf", "--data", str(data), "--preset", str(preset),
                  "--inputs", "weather_load", *TINY_SURROGATE, "--out", str(directory / "wf")]) == 0
     return data, preset, directory / "wf" / "model.safetensors"
@@ -73,10 +81,12 @@ def test_train_agent_on_the_plant_starts_only_on_training_days_and_validates_on_
     # the trained agent beside the rules on the plant's pair (its truth and its surrogate)
     out = tmp_path / "closed_loop"
     assert main(["closed-loop", "--quick", "--plant-log", str(data), "--preset", str(preset), "--model", str(model),
-                 "--controllers", "wet-bulb-approach", "--agent", str(run_dir), "--out", str(out)]) == 0
+                 "--controllers", "wet-bulb-approach,logged", "--agent", str(run_dir), "--out", str(out)]) == 0
+    assert f"left out {EXCLUDED_DAY}" in capsys.readouterr().out
     per_day = pd.read_csv(out / "per_day.csv")
-    assert sorted(per_day["day"].unique()) == list(EVALUATION_DAYS[:2])
-    assert per_day["controller"].nunique() == 2 and per_day["controller"].str.startswith("ppo-").any()
+    assert sorted(per_day["day"].unique()) == [EVALUATION_DAYS[0]]  # every controller without logged's skipped day
+    assert per_day["controller"].nunique() == 3 and per_day["controller"].str.startswith("ppo-").any()
+    assert f"Left out: {EXCLUDED_DAY}" in (out / "report.md").read_text()
     assert np.isfinite(per_day[["truth_cost_eur", "surrogate_cost_eur"]].to_numpy()).all()
 
 
@@ -107,6 +117,32 @@ def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
     per_day, _ = evaluate_on_days(truth, make_controller("wet-bulb-approach", truth), EVALUATION_DAYS[:2])
     for row in per_day:
         assert wet_bulb.loc[row["day"], "reward_sum"] == pytest.approx(row["reward_sum"], rel=1e-12)
+
+    # logged, the plant's own control: a baseline job on the days its calibration did not exclude
+    logged = results[results["controller"] == "logged"]
+    assert logged["day"].tolist() == [EVALUATION_DAYS[0]] and logged["train_env"].isna().all()
+    stored = json.loads((out / "jobs" / "logged.json").read_text())
+    assert stored["skipped_days"] == [EXCLUDED_DAY] and [row["day"] for row in stored["agreement"]] == [EVALUATION_DAYS[0]]
+    assert f"It skipped 1 evaluation day(s) its calibration excluded ({EXCLUDED_DAY}" in report
+    assert "over the 1 day(s) it ran" in report and "P(a surrogate-trained run scores at least as well" in report
+    scores = pd.read_csv(out / "scores.csv")
+    assert (scores["days"] == 1).all()  # every run scored over logged's day only
+    savings = pd.read_csv(out / "savings.csv", dtype={"train_env": "string"})
+    one_day = results[results["day"] == EVALUATION_DAYS[0]]
+    costs = one_day.fillna({"train_env": ""}).groupby(["controller", "train_env"])["cost_eur"].sum()
+    ppo = savings[(savings["controller"] == "ppo") & (savings["train_env"] == "truth") & (savings["against"] == "logged")]
+    assert ppo["saving_eur"].item() == pytest.approx(costs[("logged", "")] - costs[("ppo", "truth")], rel=1e-12)
+    assert set(savings["against"]) == {"logged", stats.best_rule(one_day, "plant")[0]}
+    assert (out / "savings.png").stat().st_size > 0 and (out / "replay.csv").is_file()
+
+    # resumed after logged's job is gone (a benchmark from before it existed): only that job is computed
+    (out / "jobs" / "logged.json").unlink()
+    assert main(["benchmark", "--quick", "--algorithms", "ppo", "--workers", "1", "--plant-log", str(data),
+                 "--preset", str(preset), "--model", str(model), "--out", str(out)]) == 0
+    run_info = json.loads((out / "run_info.json").read_text())
+    assert run_info["jobs_computed"] == 1 and list(run_info["job_wall_s"]) == ["logged"]
+    resumed = pd.read_csv(out / "results.csv", dtype={"train_env": "string"})
+    pd.testing.assert_frame_equal(resumed, results)  # the same rows, logged's recomputed bit for bit
 
 
 def test_refusals_name_the_problem(plant, tmp_path, capsys):

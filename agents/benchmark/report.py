@@ -8,7 +8,10 @@ Files written (atomically) into the benchmark's ``out_dir``:
   truth-trained), wall time per run and in total, and the figures;
 - ``iqm.png`` (IQM and CI per algorithm and train env), ``performance_profile.png`` (fraction of
   runs above each score, training climate), ``learning_curves.png`` (IQM score vs env steps with the
-  CI band over seeds).
+  CI band over seeds);
+- on a plant (a ``logged`` run), the savings against the plant's own control
+  (:mod:`agents.benchmark.plant_report`: ``savings.csv``, ``replay.csv``, ``savings.png``), and every table
+  over the days ``logged`` ran (:func:`agents.benchmark.stats.logged_days`).
 """
 
 from __future__ import annotations
@@ -22,10 +25,12 @@ import numpy as np
 import pandas as pd
 
 from coolingtower_env.utils.figures import pyplot, save_figure
+from agents.benchmark.plant_report import write_plant_section
 from agents.benchmark.run import job_path, training_climate
-from agents.benchmark.stats import (TARGET_IQM, TRANSFER_IQM_GAP, aggregate_scores, bootstrap_ci,
-                                    improvement_probabilities, iqm, learning_curve_scores, performance_profile,
-                                    probability_of_improvement, reference_totals, run_scores, target_check)
+from agents.benchmark.stats import (LOGGED, TARGET_IQM, TRANSFER_IQM_GAP, aggregate_scores, best_rule, bootstrap_ci,
+                                    improvement_probabilities, iqm, learning_curve_scores, logged_days,
+                                    performance_profile, probability_of_improvement, reference_totals, run_scores,
+                                    target_check)
 from agents.kpi import markdown_table
 from coolingtower_env.utils.files import atomic_write, atomic_write_text
 from coolingtower_env.utils.jobs import run_info_calls
@@ -57,7 +62,7 @@ def _by_run(frame: pd.DataFrame) -> pd.DataFrame:
     return labelled.drop(columns=["controller", "train_env"]).set_index("label")
 
 
-def _iqm_figure(aggregates: pd.DataFrame, path: Path) -> None:
+def _iqm_figure(aggregates: pd.DataFrame, path: Path, zero_label: str = "best rule") -> None:
     plt = pyplot()
 
     climates = list(dict.fromkeys(aggregates["climate"]))
@@ -71,7 +76,7 @@ def _iqm_figure(aggregates: pd.DataFrame, path: Path) -> None:
             axis.errorbar(group["iqm"], y, xerr=[group["iqm"] - group["ci_low"], group["ci_high"] - group["iqm"]],
                           fmt="o", capsize=3, color=_COLORS.get(train_env), label=f"trained on {train_env}")
         axis.set_yticks(range(len(controllers)), controllers)
-        for x, label in ((0.0, "best rule"), (1.0, "MPC")):
+        for x, label in ((0.0, zero_label), (1.0, "MPC")):
             axis.axvline(x, color="grey", lw=0.8, ls="--")
             axis.annotate(label, (x, 1.0), xycoords=("data", "axes fraction"), fontsize=8, ha="center", va="bottom")
         axis.set_xlabel("IQM score (95 % CI)")
@@ -82,7 +87,7 @@ def _iqm_figure(aggregates: pd.DataFrame, path: Path) -> None:
     save_figure(figure, path)
 
 
-def _profile_figure(scores: pd.DataFrame, climate: str, path: Path) -> None:
+def _profile_figure(scores: pd.DataFrame, climate: str, path: Path, zero_label: str = "best rule") -> None:
     plt = pyplot()
 
     agents = scores.dropna(subset=["train_env"])
@@ -93,7 +98,7 @@ def _profile_figure(scores: pd.DataFrame, climate: str, path: Path) -> None:
         (line,) = axis.plot(taus, profile, ls="-" if train_env == "truth" else "--", label=f"{controller} ({train_env})")
         axis.fill_between(taus, low, high, color=line.get_color(), alpha=0.12)
     axis.axvline(0.0, color="grey", lw=0.8)
-    axis.set_xlabel("score tau (0 = best rule, 1 = MPC)")
+    axis.set_xlabel(f"score tau (0 = {zero_label}, 1 = MPC)")
     axis.set_ylabel("fraction of runs with score > tau")
     axis.set_title(f"Performance profiles ({climate}, 95 % CI)")
     axis.grid(alpha=0.3)
@@ -219,6 +224,11 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
     curves = pd.read_csv(out / "curves.csv", dtype={"train_env": "string"})
     climates = list(dict.fromkeys(results["climate"]))
     trained_in = training_climate(climates)
+    plant = LOGGED in set(results["controller"])
+    if plant:  # every run over the days the plant's own control ran, the curves too (they are in trained_in)
+        results = logged_days(results)
+        curves = curves[curves["day"].isin(set(results.loc[results["climate"] == trained_in, "day"]))]
+    zero = "best rule or logged" if plant else "best rule"
     scores = pd.concat([run_scores(results, climate).assign(climate=climate) for climate in climates],
                        ignore_index=True)
     aggregates = pd.concat([aggregate_scores(scores[scores["climate"] == climate]).assign(climate=climate)
@@ -229,23 +239,31 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
     walls = _wall_times(out, scores, trained_in)
     atomic_write({out / "scores.csv": lambda temp: scores.to_csv(temp, index=False),
                   out / "aggregates.csv": lambda temp: aggregates.to_csv(temp, index=False)})
-    _iqm_figure(aggregates, out / "iqm.png")
-    _profile_figure(training, trained_in, out / "performance_profile.png")  # the training climate only, as its title says
+    _iqm_figure(aggregates, out / "iqm.png", zero)
+    _profile_figure(training, trained_in, out / "performance_profile.png", zero)  # the training climate only, as its title says
     _curve_figure(curve_scores, out / "learning_curves.png")
 
     lines = ["# Controller benchmark", "",
              f"{results['day'].nunique()} evaluation days on the truth, climates {', '.join(climates)} "
-             f"(agents trained in {trained_in} only). Score = (R - R_best_rule) / (R_mpc - R_best_rule) of "
-             "the reward total R over the days: 0 = the best rule baseline, 1 = the MPC. IQM and 95 % "
-             "stratified-bootstrap CIs over seeds (agents.benchmark.stats).", ""]
+             f"(agents trained in {trained_in} only). Score = (R - R_0) / (R_mpc - R_0) of the reward total R "
+             "over the days: 0 = the best rule baseline"
+             + (" or `logged`, the plant's own control, whichever has the higher total" if plant else "")
+             + ", 1 = the MPC. IQM and 95 % stratified-bootstrap CIs over seeds (agents.benchmark.stats).", ""]
     for climate in climates:
         best, best_total, mpc_total = reference_totals(results, climate)
+        rule, rule_total = best_rule(results, climate)
+        logged_total = (results.loc[(results["climate"] == climate) & (results["controller"] == LOGGED),
+                                    "reward_sum"].sum() if plant else None)
         lines += [f"## {climate}", "",
-                  f"Best rule: {best} ({_number(best_total)}); MPC: {_number(mpc_total)} (reward totals, EUR)."
-                  + ("" if mpc_total > best_total else " **The MPC does not beat the best rule here (a cheap "
+                  f"Best rule: {rule} ({_number(rule_total)}); "
+                  + (f"logged: {_number(logged_total)}; the score's 0: {best}; " if plant else "")
+                  + f"MPC: {_number(mpc_total)} (reward totals, EUR)."
+                  + ("" if mpc_total > best_total else " **The MPC does not beat the score's 0 here (a cheap "
                      "MPC?): the score scale is reversed.**"), "",
                   markdown_table(_by_run(aggregates[aggregates["climate"] == climate].drop(columns="climate")),
                                  "controller (train env)", _number), ""]
+    if plant:
+        lines += write_plant_section(out, results, trained_in, improvement)
     check = target_check(aggregates[aggregates["climate"] == trained_in], improvement)
     lines += _target_lines(check, trained_in)
     if not check.empty:

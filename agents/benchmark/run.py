@@ -11,7 +11,7 @@ Entries (:data:`ENTRIES`): the algorithms of :data:`ALGORITHMS`, and ``<algo>+re
 algorithm's residual policy on the wet-bulb-approach rule (:mod:`agents.residual`). Jobs
 (:class:`BenchmarkJob`): one per entry, train env ("truth", "surrogate") and seed, and one per rule
 baseline and the MPC (:data:`agents.fidelity.closed_loop.CONTROLLERS`, computed once: the MPC takes ~35 s of
-CPU per day). An agent job trains with :func:`agents.rl.train_agent` (the shipped tuned
+CPU per day), on a plant also ``logged``, the plant's own control (:mod:`agents.logged`). An agent job trains with :func:`agents.rl.train_agent` (the shipped tuned
 hyper-parameters and budget of its algorithm) with an EvalCallback on the truth's
 :data:`agents.evaluation.VALIDATION_DAYS` at ``eval_points`` points of the run; its ``best_model``
 (the checkpoint chosen on the validation days, so also the budget) runs deterministically on the
@@ -27,7 +27,9 @@ On a plant (:func:`plant_config`) the pair is the plant's: the truth is the cali
 (CoolingTower-v2 with its ``plant_log`` and ``preset``), the surrogate env the model trained on the log
 (``model_path``); the one climate is :data:`PLANT_CLIMATE` (the log's weather and load), the days are
 the log's (:func:`agents.evaluation.plant_days`: its last segment scores, every 5th earlier day
-validates, the rest are training starts).
+validates, the rest are training starts). The ``logged`` job replays the plant's fans on the days its
+calibration did not exclude (the ``excluded_days.json`` next to the preset; its result lists the skipped
+ones) and measures the replay's T_b against the logged one (:func:`agents.fidelity.logged_replay.replay_agreement`).
 
 Files in ``out_dir``:
 
@@ -61,13 +63,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from agents.control import controller_days
+from agents.controllers import LOGGED, PLANT_BASELINES
 from agents.fidelity.closed_loop import CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS
 from agents.evaluation import ENV_IDS, EVALUATION_DAYS, VALIDATION_DAYS, env_id, plant_days
 from coolingtower_env.utils.files import atomic_write
 from coolingtower_env.utils.jobs import read_result, run_jobs, store_results
 from coolingtower_env.inputs.weather_variability import make_weather_variability
 
-__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG", "PLANT_CLIMATE",
+__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "PLANT_BASELINE_CONTROLLERS", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG", "PLANT_CLIMATE",
            "QUICK_CONFIG", "RESIDUAL_SUFFIX", "RESULT_COLUMNS", "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs",
            "compute_job", "entry_algorithm", "plant_config", "run_benchmark", "training_climate"]
 
@@ -81,6 +85,8 @@ ENTRIES = (*ALGORITHMS, *RESIDUAL_ENTRIES)
 """The default entries: every algorithm and every residual policy."""
 TRAIN_ENVS = tuple(ENV_IDS)
 BASELINE_CONTROLLERS = CONTROLLERS
+PLANT_BASELINE_CONTROLLERS = PLANT_BASELINES
+"""The baseline jobs of a benchmark on a plant only (after :data:`BASELINE_CONTROLLERS`)."""
 DEFAULT_SEEDS = 5
 CURVE_POINTS = 5
 """Checkpoints per agent run for the learning curve (every timesteps / CURVE_POINTS env steps)."""
@@ -202,12 +208,13 @@ class BenchmarkJob:
                 raise ValueError(f"BenchmarkJob.train_env must be one of {TRAIN_ENVS}, got {self.train_env!r}")
             if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
                 raise ValueError(f"BenchmarkJob.seed must be an int >= 0, got {self.seed!r}")
-        elif self.controller in BASELINE_CONTROLLERS:
+        elif self.controller in BASELINE_CONTROLLERS + PLANT_BASELINE_CONTROLLERS:
             if self.train_env is not None or self.seed is not None:
                 raise ValueError(f"BenchmarkJob of baseline {self.controller!r} takes no train_env or seed")
         else:
             raise ValueError(f"BenchmarkJob.controller must be one of "
-                             f"{ALGORITHMS + RESIDUAL_ENTRIES + BASELINE_CONTROLLERS}, got {self.controller!r}")
+                             f"{ALGORITHMS + RESIDUAL_ENTRIES + BASELINE_CONTROLLERS + PLANT_BASELINE_CONTROLLERS}, "
+                             f"got {self.controller!r}")
 
     @property
     def name(self) -> str:
@@ -223,13 +230,15 @@ def entry_algorithm(entry: str) -> tuple[str, str | None]:
 
 
 def benchmark_jobs(algorithms: Iterable[str] = ENTRIES, train_envs: Iterable[str] = TRAIN_ENVS,
-                   seeds: Iterable[int] = range(DEFAULT_SEEDS)) -> list[BenchmarkJob]:
-    """The baselines first (the MPC's days are the longest single jobs), then entry x env x seed."""
+                   seeds: Iterable[int] = range(DEFAULT_SEEDS), *, plant: bool = False) -> list[BenchmarkJob]:
+    """The baselines first (the MPC's days are the longest single jobs; ``plant``: then
+    :data:`PLANT_BASELINE_CONTROLLERS`), then entry x env x seed."""
     algorithms, train_envs, seeds = tuple(algorithms), tuple(train_envs), tuple(seeds)
     for field, values in (("algorithms", algorithms), ("train_envs", train_envs), ("seeds", seeds)):
         if not values:
             raise ValueError(f"{field} must not be empty")
-    return [BenchmarkJob(name) for name in BASELINE_CONTROLLERS] + [
+    baselines = BASELINE_CONTROLLERS + (PLANT_BASELINE_CONTROLLERS if plant else ())
+    return [BenchmarkJob(name) for name in baselines] + [
         BenchmarkJob(algo, env, seed) for algo in algorithms for env in train_envs for seed in seeds]
 
 
@@ -271,16 +280,44 @@ def _day_rows(env: Any, controller: Any, days: Sequence[str]) -> list[dict[str, 
 
 
 def _scored_rows(job: BenchmarkJob, make_controller: Any, config: BenchmarkConfig) -> list[dict[str, Any]]:
-    """Rows of :data:`RESULT_COLUMNS` of ``make_controller(env)`` on the days of every climate."""
+    """Rows of :data:`RESULT_COLUMNS` of ``make_controller(env)`` on the days of every climate that the
+    controller runs on (:func:`agents.control.controller_days`)."""
     rows = []
     for climate in config.climates:
         env = _truth(climate, config)
         try:
+            controller = make_controller(env)
+            days, _ = controller_days(controller, config.days)
             rows += [{"controller": job.controller, "train_env": job.train_env, "seed": job.seed, "climate": climate,
-                      **row} for row in _day_rows(env, make_controller(env), config.days)]
+                      **row} for row in _day_rows(env, controller, days)]
         finally:
             env.close()
     return rows
+
+
+def _logged_replay(config: BenchmarkConfig) -> dict[str, Any]:
+    """The ``logged`` job's extras: the days it skipped (the calibration's) and per day it ran the replay's
+    T_b MAE against the logged one (:func:`agents.fidelity.logged_replay.replay_agreement`)."""
+    from agents.controllers import make_controller
+    from agents.fidelity.logged_replay import replay_agreement
+
+    env = _truth(PLANT_CLIMATE, config)
+    try:
+        controller = make_controller(LOGGED, env, logged_kwargs=_logged_kwargs(config))
+        agreement = replay_agreement(env, controller, config.days)
+        return {"skipped_days": controller_days(controller, config.days)[1],
+                "calibration_excluded_days": list(controller.excluded_days), "agreement": agreement.to_dict(orient="records")}
+    finally:
+        env.close()
+
+
+def _logged_kwargs(config: BenchmarkConfig) -> dict[str, Any]:
+    """``logged``'s constructor arguments on the plant of ``config``: the days its calibration excluded."""
+    from agents.logged import calibration_excluded_days
+
+    if config.plant is None:
+        raise ValueError(f"controller {LOGGED!r} runs on a plant only: the benchmark has no config.plant")
+    return {"excluded_days": calibration_excluded_days(config.plant["preset"])}
 
 
 def _learning_curve(run_dir: Path, job: BenchmarkJob, config: BenchmarkConfig, timesteps: int) -> list[dict[str, Any]]:
@@ -313,9 +350,12 @@ def compute_job(job: BenchmarkJob, shared: Any = None, *, config: BenchmarkConfi
 
     began, cpu = time.perf_counter(), time.process_time()
     if job.train_env is None:
-        rows = _scored_rows(job, lambda env: make_controller(job.controller, env, mpc_kwargs=config.mpc_kwargs), config)
+        logged_kwargs = _logged_kwargs(config) if job.controller == LOGGED else None
+        rows = _scored_rows(job, lambda env: make_controller(job.controller, env, mpc_kwargs=config.mpc_kwargs,
+                                                             logged_kwargs=logged_kwargs), config)
+        extras = _logged_replay(config) if job.controller == LOGGED else {}
         return {"job": dataclasses.asdict(job), "benchmark_config": config.as_json(), "rows": rows, "curve": [],
-                "train_s": 0.0, "wall_s": time.perf_counter() - began, "cpu_s": time.process_time() - cpu}
+                **extras, "train_s": 0.0, "wall_s": time.perf_counter() - began, "cpu_s": time.process_time() - cpu}
 
     from agents.rl import DEFAULT_HYPERPARAMS, load_agent, train_agent, validation_totals
 
@@ -409,7 +449,7 @@ def run_benchmark(out_dir: str | os.PathLike[str], *, quick: bool = False,
         make_weather_variability(dict(config.weather_variability))  # a bad field fails here, not in every job
     algorithms = (QUICK_ENTRIES if quick else ENTRIES) if algorithms is None else tuple(algorithms)
     seeds = range(QUICK_SEEDS if quick else DEFAULT_SEEDS) if seeds is None else tuple(seeds)
-    jobs = benchmark_jobs(algorithms, train_envs, seeds)
+    jobs = benchmark_jobs(algorithms, train_envs, seeds, plant=config.plant is not None)
     out = Path(out_dir)
     results = {job: _stored_result(job_path(out, job), config, job) for job in jobs}
     todo = [job for job, result in results.items() if result is None]

@@ -2,7 +2,13 @@
 
 - Score of a run: its reward total R over the evaluation days, normalised
   (R - R_best_rule) / (R_mpc - R_best_rule): 0 = the best rule baseline (constant powers,
-  thermostat, wet-bulb approach; the highest total), 1 = the MPC.
+  thermostat, wet-bulb approach; the highest total), 1 = the MPC. On a plant with a ``logged`` run
+  (the plant's own control, :mod:`agents.logged`) 0 is the better of the best rule and ``logged``,
+  and every run counts only the days ``logged`` ran (:func:`logged_days`: it skips the days its
+  calibration excluded).
+- Savings (:func:`savings`): per agent entry and train env the mean over seeds of the cost a run saves
+  against a reference run (``logged``, the best rule) over the same days, in EUR and %, with the
+  bootstrap CI of that mean.
 - Aggregates as rliable defines them (Agarwal et al., NeurIPS 2021), computed with scipy: the IQM
   (``scipy.stats.trim_mean`` with 25 % cut at each end, rliable's ``aggregate_iqm``) and the
   probability of improvement P(X > Y) + half the ties (the Mann-Whitney U of X over Y divided by
@@ -23,12 +29,16 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-__all__ = ["BOOTSTRAP_REPS", "RULE_BASELINES", "aggregate_scores", "bootstrap_ci", "improvement_probabilities",
-           "iqm", "learning_curve_scores", "normalised_score", "performance_profile", "probability_of_improvement",
-           "reference_totals", "run_scores", "target_check", "transfer_holds"]
+from agents.logged import LOGGED  # the plant's own control: on a plant, a candidate for the score's 0
+
+__all__ = ["BOOTSTRAP_REPS", "RULE_BASELINES", "aggregate_scores", "best_rule", "bootstrap_ci",
+           "improvement_probabilities", "iqm", "learning_curve_scores", "logged_days", "normalised_score",
+           "performance_profile", "probability_of_improvement", "reference_totals", "run_scores", "savings",
+           "target_check", "transfer_holds"]
 
 RULE_BASELINES = ("constant-0.1", "constant-0.2", "constant-0.3", "constant-0.5", "thermostat", "wet-bulb-approach")
 MPC = "mpc"
+
 BOOTSTRAP_REPS = 2000
 TARGET_IQM = 0.5
 """The benchmark's target: the best surrogate-trained entry reaches this IQM score, with its CI above 0."""
@@ -89,14 +99,34 @@ def _totals(results: pd.DataFrame, climate: str) -> pd.DataFrame:
     return rows.groupby(RUN_KEYS, dropna=False, sort=False)["reward_sum"].agg(["sum", "count"]).reset_index()
 
 
-def reference_totals(results: pd.DataFrame, climate: str) -> tuple[str, float, float]:
-    """(best rule's name, its reward total, the MPC's total) in ``climate``."""
+def logged_days(results: pd.DataFrame) -> pd.DataFrame:
+    """``results`` on the days every baseline ran: with ``logged`` rows, the rows of the (climate, day) pairs
+    that ``logged`` ran on (it skips the days its calibration excluded), else all of them."""
+    logged = results.loc[results["controller"] == LOGGED, ["climate", "day"]]
+    if logged.empty:
+        return results
+    kept = pd.MultiIndex.from_frame(results[["climate", "day"]]).isin(pd.MultiIndex.from_frame(logged))
+    return results[kept]
+
+
+def best_rule(results: pd.DataFrame, climate: str) -> tuple[str, float]:
+    """(the rule baseline with the highest reward total in ``climate``, that total)."""
     totals = _totals(results, climate).set_index("controller")["sum"]
     missing = [name for name in (*RULE_BASELINES, MPC) if name not in totals.index]
     if missing:
         raise ValueError(f"results lack the baselines {missing} in climate {climate!r}")
     rules = totals[list(RULE_BASELINES)]
-    return str(rules.idxmax()), float(rules.max()), float(totals[MPC])
+    return str(rules.idxmax()), float(rules.max())
+
+
+def reference_totals(results: pd.DataFrame, climate: str) -> tuple[str, float, float]:
+    """(the score's 0: the best rule's name, or ``logged`` where it has a higher reward total; that total;
+    the MPC's total) in ``climate``."""
+    name, total = best_rule(results, climate)
+    totals = _totals(results, climate).set_index("controller")["sum"]
+    if LOGGED in totals.index and totals[LOGGED] > total:
+        name, total = LOGGED, float(totals[LOGGED])
+    return name, total, float(totals[MPC])
 
 
 def run_scores(results: pd.DataFrame, climate: str) -> pd.DataFrame:
@@ -190,3 +220,37 @@ def target_check(aggregates: pd.DataFrame, improvement: pd.DataFrame) -> pd.Data
     columns = ["controller", "surrogate_iqm", "surrogate_ci_low", "surrogate_ci_high", "truth_iqm",
                "p_surrogate_beats_truth", "p_ci_low", "p_ci_high", "meets_target", "transfer_holds"]
     return pd.DataFrame(rows, columns=columns).sort_values("surrogate_iqm", ascending=False, ignore_index=True)
+
+
+def savings(results: pd.DataFrame, climate: str, reference: str, *, reps: int = BOOTSTRAP_REPS,
+            seed: int = 0) -> pd.DataFrame:
+    """What each controller saves against the baseline ``reference`` in ``climate``, over the days of
+    ``results`` (:func:`logged_days` first, so that every run covers the reference's days).
+
+    Per controller and train env (empty for a baseline): ``runs``, the mean over runs of the saved cost
+    (reference's ``cost_eur`` total - the run's) with its 95 % bootstrap CI (``saving_eur``, ``ci_low_eur``,
+    ``ci_high_eur``), the same in % of the reference's cost (``saving_pct``...), the mean band violation
+    [K·h] and the reference's cost [EUR]. One run (a baseline): the CI is its value.
+    """
+    rows = results[results["climate"] == climate]
+    totals = rows.groupby(RUN_KEYS, dropna=False, sort=False)[["cost_eur", "violation_kh"]].sum().reset_index()
+    base = totals[totals["controller"] == reference]
+    if len(base) != 1:
+        raise ValueError(f"reference {reference!r} must be one baseline run in climate {climate!r}, found {len(base)}")
+    base_cost = float(base["cost_eur"].iloc[0])
+    if not base_cost > 0:
+        raise ValueError(f"reference {reference!r} costs {base_cost!r} EUR in climate {climate!r}: no saving in % of it")
+    table = []
+    for (controller, train_env), group in totals.groupby(["controller", "train_env"], dropna=False, sort=True):
+        if controller == reference:
+            continue
+        saved = base_cost - group["cost_eur"].to_numpy()
+        low, high = bootstrap_ci([saved], np.mean, reps=reps, seed=seed)
+        table.append({"controller": controller, "train_env": train_env, "runs": len(saved),
+                      "saving_eur": float(saved.mean()), "ci_low_eur": low, "ci_high_eur": high,
+                      "saving_pct": 100.0 * float(saved.mean()) / base_cost, "ci_low_pct": 100.0 * low / base_cost,
+                      "ci_high_pct": 100.0 * high / base_cost, "violation_kh": float(group["violation_kh"].mean()),
+                      "reference_cost_eur": base_cost})
+    return pd.DataFrame(table, columns=["controller", "train_env", "runs", "saving_eur", "ci_low_eur", "ci_high_eur",
+                                        "saving_pct", "ci_low_pct", "ci_high_pct", "violation_kh",
+                                        "reference_cost_eur"])

@@ -12,7 +12,10 @@ minute at mid fan power, hence the same first observation), the controller is re
 day on each (:func:`agents.evaluation.run_on_days`).
 
 Controllers (:data:`CONTROLLERS`): constant 0.1, 0.2, 0.3 and 0.5 x P_max, thermostat,
-wet-bulb-approach and mpc, plus trained agents (the same loaded agent acts on both envs). The MPC
+wet-bulb-approach and mpc, plus trained agents (the same loaded agent acts on both envs). On a plant,
+``logged`` replays the plant's own control (:mod:`agents.logged`); it skips the days its calibration
+excluded (``excluded_days.json`` next to the ``preset`` file), and then every controller runs on the
+remaining days only, so that the totals compare (``config["skipped_days"]``, said in the report). The MPC
 plans with the truth physics and perfect forecasts from the T_b the env reports in ``info``: on the
 surrogate env it observes the surrogate's basin, so it is the truth-optimal response to the
 surrogate's state, not a replay of its truth plan.
@@ -57,10 +60,12 @@ from scipy.stats import kendalltau
 import coolingtower_env  # noqa: F401  (registers the env ids)
 from coolingtower_env.utils.figures import pyplot, save_figure
 from agents.baselines import Controller
+from agents.control import controller_days
 from agents.controllers import make_controller
 from agents.evaluation import EVALUATION_DAYS, env_id, run_on_days, save_comparison_figure
 from agents.kpi import EpisodeLog, markdown_table
 from agents.fidelity.open_loop import COMPARED_KPIS, compare_runs
+from agents.logged import calibration_excluded_days
 from coolingtower_env.utils.files import atomic_write
 
 __all__ = ["CONTROLLERS", "ClosedLoopResult", "QUICK_DAYS", "QUICK_MPC_KWARGS", "RANKING_KPIS", "closed_loop_totals",
@@ -130,10 +135,19 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
         task = envs["truth"].unwrapped.task
         members = len(envs["surrogate"].unwrapped.models)
         steps_per_hour = round(3600.0 / task.control_interval_s)
+        logged_kwargs = {"excluded_days": calibration_excluded_days(kwargs.get("preset"))}
+        built = {name: {side: agents[name] if name in agents else
+                        make_controller(name, env, mpc_kwargs=mpc_kwargs, logged_kwargs=logged_kwargs)
+                        for side, env in envs.items()} for name in names}
+        skipped = {day for pair in built.values() for controller in pair.values()
+                   for day in controller_days(controller, days)[1]}
+        days, skipped_days = [day for day in days if day not in skipped], [day for day in days if day in skipped]
+        if not days:
+            raise ValueError(f"every day of {skipped_days} is one a controller skips (logged: the days its "
+                             "calibration excluded): nothing to compare")
         rows, logs = [], {}
         for name in names:
-            runs = {side: run_on_days(env, agents[name] if name in agents else make_controller(name, env, mpc_kwargs=mpc_kwargs),
-                                      days, name=name) for side, env in envs.items()}
+            runs = {side: run_on_days(env, built[name][side], days, name=name) for side, env in envs.items()}
             for day, truth_log, surrogate_log in zip(days, runs["truth"], runs["surrogate"]):
                 logs[name, day] = (truth_log, surrogate_log)
                 rows.append({"controller": name, "day": day, **compare_runs(truth_log, surrogate_log, steps_per_hour),
@@ -148,7 +162,7 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
             env.close()
     model = ("bundled" if model_path is None else str(model_path) if isinstance(model_path, (str, os.PathLike))
              else [str(path) for path in model_path])
-    config = {"days": days, "controllers": names, "model": model, "ensemble_members": members, "env_version": env_version,
+    config = {"days": days, "skipped_days": skipped_days, "controllers": names, "model": model, "ensemble_members": members, "env_version": env_version,
               "env_kwargs": {key: str(value) for key, value in kwargs.items()}, "mpc_kwargs": dict(mpc_kwargs or {})}
     return ClosedLoopResult(per_day=pd.DataFrame(rows), logs=logs, preset=task.preset, config=config)
 
@@ -285,7 +299,9 @@ def _report_text(result: ClosedLoopResult, totals: pd.DataFrame, agreement: Mapp
              f"Surrogate checkpoint: {config['model']}; env arguments: {env_kwargs}; MPC arguments: "
              f"{config['mpc_kwargs'] or 'defaults'}. Every controller runs one day from each start on both envs, "
              "from the same state, reacting to the env it runs on. Differences are surrogate minus truth, "
-             "relative ones divided by |truth|.", "",
+             "relative ones divided by |truth|."
+             + (f" Left out: {', '.join(config['skipped_days'])}, the days the calibration excluded, which `logged` "
+                "skips." if config.get("skipped_days") else ""), "",
              "## Totals over the days", "", totals_table(totals), "",
              "## Ranking (1 = best: highest total reward, lowest total cost)", "",
              markdown_table(ranks, "controller", str), ""]

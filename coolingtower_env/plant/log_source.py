@@ -8,11 +8,12 @@ spans the log:
   minute, so that every episode's history (a surrogate's warm-up) and forecasts (observation v1/v2,
   up to 4 h ahead) read minutes of the grid, never a wrap to its other end;
 - the minutes the log has carry its weather (dry bulb, dew point, RH, humidity ratio, pressure, wet
-  bulb as logged) and its process heat;
+  bulb as logged), its process heat and what the plant did: its fan powers and its measured basin
+  temperature (what the ``logged`` controller replays, :mod:`agents.logged`);
 - the other minutes (gaps, and the padding) hold the nearest logged minute's values (the last one
   before, or at the grid's start the first one after). No plant ever runs there: an episode lies
   inside one segment. Only a forecast that looks past a segment's end, or a surrogate's warm-up
-  before its start, reads held values.
+  before its start, reads held values. The measured basin temperature is not held: NaN there.
 
 :class:`LogSource` also gives the minutes each segment covers, from which the task allows only episode
 starts whose whole episode lies inside one segment.
@@ -28,7 +29,7 @@ from typing import NamedTuple
 import numpy as np
 import pandas as pd
 
-from coolingtower_env.data.columns import PROCESS_HEAT_COLUMN, WEATHER_COLUMNS
+from coolingtower_env.data.columns import BASIN_TEMP_COLUMN, FAN_COLUMNS, PROCESS_HEAT_COLUMN, WEATHER_COLUMNS
 
 from coolingtower_env.data.format import load_dataset, segment_bounds
 from coolingtower_env.inputs.weather import Weather
@@ -44,13 +45,17 @@ class LogSource(NamedTuple):
     """A log on the env's minute grid (module docstring).
 
     weather: the grid's weather; process_heat_w: Q_p per grid minute [W] (float64); segment_minutes:
-    int64 (n, 2) grid-minute spans [start, stop) of the log's segments; path: the log file.
+    int64 (n, 2) grid-minute spans [start, stop) of the log's segments; path: the log file; fan_kw: the
+    logged fan powers per grid minute, float64 (n_minutes, n_fans) [kW], held like the weather;
+    basin_temp_c: the measured T_b at the end of each grid minute [°C], NaN where the log has no minute.
     """
 
     weather: Weather
     process_heat_w: np.ndarray
     segment_minutes: np.ndarray
     path: str
+    fan_kw: np.ndarray
+    basin_temp_c: np.ndarray
 
 
 @functools.lru_cache(maxsize=4)
@@ -62,13 +67,15 @@ def _load_cached(path: str, _mtime_ns: int, _size: int) -> LogSource:
     last = time[-1].astype("datetime64[D]") + 2 * _DAY
     grid = np.arange(first, last, _MINUTE).astype("datetime64[ns]")
     minute = ((time - first) // _MINUTE).astype(np.int64)
-    columns = [*WEATHER_COLUMNS, PROCESS_HEAT_COLUMN]
-    held = (pd.DataFrame(frame[columns].to_numpy(dtype=np.float64), columns=columns, index=minute)
-            .reindex(np.arange(len(grid))).ffill().bfill())
+    columns = [*WEATHER_COLUMNS, PROCESS_HEAT_COLUMN, *FAN_COLUMNS]
+    logged = pd.DataFrame(frame[[*columns, BASIN_TEMP_COLUMN]].to_numpy(dtype=np.float64),
+                          columns=[*columns, BASIN_TEMP_COLUMN], index=minute).reindex(np.arange(len(grid)))
+    held = logged[columns].ffill().bfill()
     weather = Weather(time=grid, source=f"plant log {path}", **{name: held[name].to_numpy() for name in WEATHER_COLUMNS})
     spans = segment_bounds(frame)
     segment_minutes = np.stack([minute[spans[:, 0]], minute[spans[:, 1] - 1] + 1], axis=-1)
-    return LogSource(weather, held[PROCESS_HEAT_COLUMN].to_numpy(), segment_minutes, path)
+    return LogSource(weather, held[PROCESS_HEAT_COLUMN].to_numpy(), segment_minutes, path,
+                     held[list(FAN_COLUMNS)].to_numpy(), logged[BASIN_TEMP_COLUMN].to_numpy())
 
 
 def load_log_source(path: str | os.PathLike[str]) -> LogSource:
