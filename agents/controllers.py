@@ -6,7 +6,7 @@
 | "constant-<fraction>" | both fans at that fraction of P_max, e.g. "constant-0.2" |
 | "thermostat", "wet-bulb-approach" | the rule baselines of :mod:`agents.baselines` |
 | "mpc" | the reference optimum: receding horizon over 24 h with perfect forecasts on the truth model (:mod:`agents.mpc`) |
-| "logged" | on a plant's log only: the plant's own control replayed, the mean logged fan powers of each step (:mod:`agents.logged`) |
+| "logged" | on a plant's log only: the plant's own control, the mean logged fans per step (:mod:`agents.logged`) |
 
 The rules (:data:`RULES`) and the MPC (:data:`MPC`) stand apart: a benchmark's score runs from the best rule
 (0; on a plant the better of it and "logged") to the MPC (1). "logged" (:data:`PLANT_BASELINES`) needs an env

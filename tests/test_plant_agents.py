@@ -122,7 +122,8 @@ def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
     logged = results[results["controller"] == "logged"]
     assert logged["day"].tolist() == [EVALUATION_DAYS[0]] and logged["train_env"].isna().all()
     stored = json.loads((out / "jobs" / "logged.json").read_text())
-    assert stored["skipped_days"] == [EXCLUDED_DAY] and [row["day"] for row in stored["agreement"]] == [EVALUATION_DAYS[0]]
+    assert stored["skipped_days"] == [EXCLUDED_DAY]
+    assert [row["day"] for row in stored["agreement"]] == [EVALUATION_DAYS[0]]
     assert f"It skipped 1 evaluation day(s) its calibration excluded ({EXCLUDED_DAY}" in report
     assert "over the 1 day(s) it ran" in report and "P(a surrogate-trained run scores at least as well" in report
     scores = pd.read_csv(out / "scores.csv")
@@ -130,7 +131,8 @@ def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
     savings = pd.read_csv(out / "savings.csv", dtype={"train_env": "string"})
     one_day = results[results["day"] == EVALUATION_DAYS[0]]
     costs = one_day.fillna({"train_env": ""}).groupby(["controller", "train_env"])["cost_eur"].sum()
-    ppo = savings[(savings["controller"] == "ppo") & (savings["train_env"] == "truth") & (savings["against"] == "logged")]
+    ppo = savings[(savings["controller"] == "ppo") & (savings["train_env"] == "truth")
+                  & (savings["against"] == "logged")]
     assert ppo["saving_eur"].item() == pytest.approx(costs[("logged", "")] - costs[("ppo", "truth")], rel=1e-12)
     assert set(savings["against"]) == {"logged", stats.best_rule(one_day, "plant")[0]}
     assert (out / "savings.png").stat().st_size > 0 and (out / "replay.csv").is_file()

@@ -121,13 +121,14 @@ def write_plant_section(out: Path, results: pd.DataFrame, climate: str, improvem
     violation = table.drop_duplicates("label").set_index("label")["violation_kh"]
     wide["violation K·h"] = violation.reindex(wide.index).map(lambda value: f"{value:,.2f}")
     costs = table.groupby("against")["reference_cost_eur"].first()
-    lines += [f"Cost saved over the {days} day(s) against `logged` ({costs[LOGGED]:,.0f} EUR) and against the best rule, "
-              f"{rule} ({costs[rule]:,.0f} EUR): per agent entry the mean over its seeds with the 95 % bootstrap CI of "
-              "that mean (savings.csv, savings.png); a baseline is one run. Negative: it costs more.", "",
+    lines += [f"Cost saved over the {days} day(s) against `logged` ({costs[LOGGED]:,.0f} EUR) and against the best "
+              f"rule, {rule} ({costs[rule]:,.0f} EUR): per agent entry the mean over its seeds with the 95 % "
+              "bootstrap CI of that mean (savings.csv, savings.png); a baseline is one run. Negative: it costs "
+              "more.", "",
               markdown_table(wide, "controller (train env)", str), ""]
     if not improvement.empty:
         lines += ["P(a surrogate-trained run scores at least as well as a truth-trained run of the same entry), ties "
                   "half, 95 % bootstrap CI: "
-                  + "; ".join(f"{row.controller} {row.p_surrogate_beats_truth:.2f} ({row.ci_low:.2f} to {row.ci_high:.2f})"
-                              for row in improvement.itertuples()) + ".", ""]
+                  + "; ".join(f"{row.controller} {row.p_surrogate_beats_truth:.2f} ({row.ci_low:.2f} to "
+                              f"{row.ci_high:.2f})" for row in improvement.itertuples()) + ".", ""]
     return lines + ["![savings](savings.png)", ""]

@@ -240,7 +240,8 @@ def write_report(out_dir: str | os.PathLike[str]) -> Path:
     atomic_write({out / "scores.csv": lambda temp: scores.to_csv(temp, index=False),
                   out / "aggregates.csv": lambda temp: aggregates.to_csv(temp, index=False)})
     _iqm_figure(aggregates, out / "iqm.png", zero)
-    _profile_figure(training, trained_in, out / "performance_profile.png", zero)  # the training climate only, as its title says
+    # the training climate only, as its title says
+    _profile_figure(training, trained_in, out / "performance_profile.png", zero)
     _curve_figure(curve_scores, out / "learning_curves.png")
 
     lines = ["# Controller benchmark", "",

@@ -11,17 +11,17 @@ Entries (:data:`ENTRIES`): the algorithms of :data:`ALGORITHMS`, and ``<algo>+re
 algorithm's residual policy on the wet-bulb-approach rule (:mod:`agents.residual`). Jobs
 (:class:`BenchmarkJob`): one per entry, train env ("truth", "surrogate") and seed, and one per rule
 baseline and the MPC (:data:`agents.fidelity.closed_loop.CONTROLLERS`, computed once: the MPC takes ~35 s of
-CPU per day), on a plant also ``logged``, the plant's own control (:mod:`agents.logged`). An agent job trains with :func:`agents.rl.train_agent` (the shipped tuned
-hyper-parameters and budget of its algorithm) with an EvalCallback on the truth's
-:data:`agents.evaluation.VALIDATION_DAYS` at ``eval_points`` points of the run; its ``best_model``
-(the checkpoint chosen on the validation days, so also the budget) runs deterministically on the
-truth (CoolingTower-<env_version>, continuous fans in kW; DQN's flat levels are exact kW values there)
-on each day of :data:`agents.evaluation.EVALUATION_DAYS` from the shared start state, in every
-climate of :data:`CLIMATES` (the second one is never trained on). Its :data:`CURVE_POINTS`
-checkpoints and final model run on the same days in the training climate for the learning curve,
-which only the report shows. With ``weather_variability`` every agent trains in weather perturbed
-per episode (:mod:`coolingtower_env.inputs.weather_variability`); validation and scoring stay in the plain
-weather.
+CPU per day), on a plant also ``logged``, the plant's own control (:mod:`agents.logged`). An agent job
+trains with :func:`agents.rl.train_agent` (the shipped tuned hyper-parameters and budget of its
+algorithm) with an EvalCallback on the truth's :data:`agents.evaluation.VALIDATION_DAYS` at
+``eval_points`` points of the run; its ``best_model`` (the checkpoint chosen on the validation days, so
+also the budget) runs deterministically on the truth (CoolingTower-<env_version>, continuous fans in kW;
+DQN's flat levels are exact kW values there) on each day of :data:`agents.evaluation.EVALUATION_DAYS`
+from the shared start state, in every climate of :data:`CLIMATES` (the second one is never trained on).
+Its :data:`CURVE_POINTS` checkpoints and final model run on the same days in the training climate for
+the learning curve, which only the report shows. With ``weather_variability`` every agent trains in
+weather perturbed per episode (:mod:`coolingtower_env.inputs.weather_variability`); validation and
+scoring stay in the plain weather.
 
 On a plant (:func:`plant_config`) the pair is the plant's: the truth is the calibrated white box
 (CoolingTower-v2 with its ``plant_log`` and ``preset``), the surrogate env the model trained on the log
@@ -29,7 +29,8 @@ On a plant (:func:`plant_config`) the pair is the plant's: the truth is the cali
 the log's (:func:`agents.evaluation.plant_days`: its last segment scores, every 5th earlier day
 validates, the rest are training starts). The ``logged`` job replays the plant's fans on the days its
 calibration did not exclude (the ``excluded_days.json`` next to the preset; its result lists the skipped
-ones) and measures the replay's T_b against the logged one (:func:`agents.fidelity.logged_replay.replay_agreement`).
+ones) and measures the replay's T_b against the logged one
+(:func:`agents.fidelity.logged_replay.replay_agreement`).
 
 Files in ``out_dir``:
 
@@ -71,8 +72,9 @@ from coolingtower_env.utils.files import atomic_write
 from coolingtower_env.utils.jobs import read_result, run_jobs, store_results
 from coolingtower_env.inputs.weather_variability import make_weather_variability
 
-__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "PLANT_BASELINE_CONTROLLERS", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG", "PLANT_CLIMATE",
-           "QUICK_CONFIG", "RESIDUAL_SUFFIX", "RESULT_COLUMNS", "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs",
+__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG",
+           "PLANT_BASELINE_CONTROLLERS", "PLANT_CLIMATE", "QUICK_CONFIG", "RESIDUAL_SUFFIX", "RESULT_COLUMNS",
+           "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs",
            "compute_job", "entry_algorithm", "plant_config", "run_benchmark", "training_climate"]
 
 ALGORITHMS = ("ppo", "sac", "td3", "tqc", "dqn")
@@ -306,7 +308,8 @@ def _logged_replay(config: BenchmarkConfig) -> dict[str, Any]:
         controller = make_controller(LOGGED, env, logged_kwargs=_logged_kwargs(config))
         agreement = replay_agreement(env, controller, config.days)
         return {"skipped_days": controller_days(controller, config.days)[1],
-                "calibration_excluded_days": list(controller.excluded_days), "agreement": agreement.to_dict(orient="records")}
+                "calibration_excluded_days": list(controller.excluded_days),
+                "agreement": agreement.to_dict(orient="records")}
     finally:
         env.close()
 

@@ -239,7 +239,8 @@ def savings(results: pd.DataFrame, climate: str, reference: str, *, reps: int = 
         raise ValueError(f"reference {reference!r} must be one baseline run in climate {climate!r}, found {len(base)}")
     base_cost = float(base["cost_eur"].iloc[0])
     if not base_cost > 0:
-        raise ValueError(f"reference {reference!r} costs {base_cost!r} EUR in climate {climate!r}: no saving in % of it")
+        raise ValueError(f"reference {reference!r} costs {base_cost!r} EUR in climate {climate!r}: no saving in % "
+                         "of it")
     table = []
     for (controller, train_env), group in totals.groupby(["controller", "train_env"], dropna=False, sort=True):
         if controller == reference:

@@ -162,7 +162,8 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
             env.close()
     model = ("bundled" if model_path is None else str(model_path) if isinstance(model_path, (str, os.PathLike))
              else [str(path) for path in model_path])
-    config = {"days": days, "skipped_days": skipped_days, "controllers": names, "model": model, "ensemble_members": members, "env_version": env_version,
+    config = {"days": days, "skipped_days": skipped_days, "controllers": names, "model": model,
+              "ensemble_members": members, "env_version": env_version,
               "env_kwargs": {key: str(value) for key, value in kwargs.items()}, "mpc_kwargs": dict(mpc_kwargs or {})}
     return ClosedLoopResult(per_day=pd.DataFrame(rows), logs=logs, preset=task.preset, config=config)
 

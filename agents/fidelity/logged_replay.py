@@ -21,9 +21,10 @@ __all__ = ["replay_agreement"]
 
 def replay_agreement(env: Any, controller: LoggedControl, days: Iterable[Any]) -> pd.DataFrame:
     """Per day that ``controller`` runs on (:func:`agents.control.controller_days`): the MAE [K] of the replay's
-    T_b at the end of each step on ``env`` (an env on the controller's log) against the logged T_b at that instant, run from the measured T_b
-    at the day's midnight (``mae_measured_start_k``) and from the env's shared start state
-    (``mae_shared_start_k``, what the benchmark scores), and the logged T_b's mean (``measured_mean_c``)."""
+    T_b at the end of each step on ``env`` (an env on the controller's log) against the logged T_b at that
+    instant, run from the measured T_b at the day's midnight (``mae_measured_start_k``) and from the env's
+    shared start state (``mae_shared_start_k``, what the benchmark scores), and the logged T_b's mean
+    (``measured_mean_c``)."""
     log = controller.log
     kept, _ = controller_days(controller, days)
     rows = []
