@@ -16,9 +16,10 @@ from typing import Any
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from agents.controllers import BASELINES
+    from agents.controllers import CONTROLLER_NAMES, LOGGED
     from agents.evaluation import ENV_IDS, env_id, evaluate_baselines, evaluation_files
     from agents.kpi import kpi_table
+    from agents.logged import calibration_excluded_days
 
     names = [name.strip() for name in args.baseline.split(",") if name.strip()]
     unknown = sorted(set(names) - set(BASELINES))
@@ -37,7 +38,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         env_kwargs["price"] = price
     version = args.env_version or _agents_env_version(agents.values())
     results = evaluate_baselines(names, env_kwargs=env_kwargs, start=args.start, days=args.days,
-                                 out_dir=args.out, controllers=agents, env_id=env_id(args.env, version))
+                                 out_dir=args.out, controllers=agents, env_id=env_id(args.env, version),
+                                 baseline_kwargs=baseline_kwargs)
     print(f"{args.days:g} days from {args.start} on the {args.env} env ({env_id(args.env, version)}), "
           f"preset {args.preset}, reward {args.reward}")
     print(kpi_table(results))
@@ -87,7 +89,9 @@ def add_evaluate_command(commands: argparse._SubParsersAction) -> None:
     """The ``evaluate`` subcommand (baselines and trained agents on the truth or the surrogate env)."""
     evaluate = commands.add_parser("evaluate", help="run baselines on the truth env; print KPIs, save CSV and PNG")
     evaluate.add_argument("--baseline", default="thermostat",
-                          help="comma-separated baseline names (constant-mid is always added as reference)")
+                          help="comma-separated baseline names (constant-mid is always added as reference); with "
+                               "--plant-log also logged, the plant's own control (not on the days its calibration "
+                               "excluded, excluded_days.json next to --preset)")
     evaluate.add_argument("--start", default="2017-07-01", help="first day (date)")
     evaluate.add_argument("--days", type=float, default=7.0)
     evaluate.add_argument("--out", default=None, help="directory for kpis.csv, per-step CSVs and PNGs")
@@ -95,6 +99,8 @@ def add_evaluate_command(commands: argparse._SubParsersAction) -> None:
     evaluate.add_argument("--reward", default="cost", choices=["cost", "fan_energy", "demand_response"])
     _add_price(evaluate, "with --agent: default the tariff the agents were trained for")
     evaluate.add_argument("--weather", default=None)
+    evaluate.add_argument("--plant-log", default=None,
+                          help="run on a plant's log (coolingtower import-log): its weather and load, not --weather")
     evaluate.add_argument("--env", default="truth", help="truth (default) or surrogate")
     evaluate.add_argument("--env-version", default=None,
                           help="v0 or v1 (default: the version the --agent runs were trained on, else v0)")
@@ -258,7 +264,9 @@ def _closed_loop(args: argparse.Namespace) -> int:
                              env_kwargs=env_kwargs, env_version=version,
                              mpc_kwargs=QUICK_MPC_KWARGS if args.quick else None)
     summary = write_report(result, args.out, worst_count=args.worst)
-    print(f"closed loop, truth vs surrogate, {len(days)} day(s); totals:")
+    if result.config["skipped_days"]:
+        print(f"left out {', '.join(result.config['skipped_days'])}: days the calibration excluded, which logged skips")
+    print(f"closed loop, truth vs surrogate, {len(result.config['days'])} day(s); totals:")
     print(totals_table(closed_loop_totals(result.per_day)))
     for kpi, agreement in summary["kendall_tau"].items():
         tau = "undefined (one controller)" if agreement["tau"] is None else f"{agreement['tau']:.3f}"
@@ -285,7 +293,9 @@ def add_closed_loop_command(commands: argparse._SubParsersAction) -> None:
                         help="comma-separated start days (default: the 20 evaluation days; with --quick its 2)")
     closed.add_argument("--controllers", default=None,
                         help="comma-separated: constant-<fraction of P_max> or baseline names (default: constant-0.1,"
-                             "constant-0.2,constant-0.3,constant-0.5,thermostat,wet-bulb-approach,mpc)")
+                             "constant-0.2,constant-0.3,constant-0.5,thermostat,wet-bulb-approach,mpc); with "
+                             "--plant-log also logged, the plant's own control (its calibration's excluded days, "
+                             "next to --preset, are then left out)")
     closed.add_argument("--agent", action="append", metavar="DIR", default=None,
                         help="also run a trained agent (run dir or .zip); repeatable")
     closed.add_argument("--model", action="append", default=None,
