@@ -22,14 +22,17 @@ def _evaluate(args: argparse.Namespace) -> int:
     from agents.logged import calibration_excluded_days
 
     names = [name.strip() for name in args.baseline.split(",") if name.strip()]
-    unknown = sorted(set(names) - set(BASELINES))
+    unknown = sorted(set(names) - set(CONTROLLER_NAMES))
     if unknown:
-        raise SystemExit(f"error: --baseline: unknown {unknown}; known: {', '.join(BASELINES)}")
+        raise SystemExit(f"error: --baseline: unknown {unknown}; known: {', '.join(CONTROLLER_NAMES)}")
     if "constant-mid" not in names:
         names.append("constant-mid")  # the reference of every KPI ratio
     env_kwargs = {"preset": args.preset, "reward": args.reward}
     if args.weather:
         env_kwargs["weather"] = args.weather
+    if args.plant_log:
+        env_kwargs["plant_log"] = args.plant_log
+    baseline_kwargs = {LOGGED: {"excluded_days": calibration_excluded_days(args.preset)}} if LOGGED in names else None
     if args.env not in ENV_IDS:
         raise ValueError(f"--env must be one of {sorted(ENV_IDS)}, got {args.env!r}")
     agents = _load_agents(args.agent, args.trust_pickle, args.agent_model)
@@ -319,7 +322,8 @@ def add_closed_loop_command(commands: argparse._SubParsersAction) -> None:
 def _benchmark(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from agents.benchmark.run import FULL_CONFIG, QUICK_CONFIG, TRAIN_ENVS, plant_config, run_benchmark
+    from agents.benchmark.run import (BEST_ENTRY, BEST_TIMESTEPS, FULL_CONFIG, QUICK_CONFIG, TRAIN_ENVS, plant_config,
+                                      run_benchmark)
     from agents.benchmark.report import write_comparison, write_report
 
     algorithms = None if args.algorithms is None else [name.strip() for name in args.algorithms.split(",")]
@@ -328,6 +332,13 @@ def _benchmark(args: argparse.Namespace) -> int:
     if not args.plant_log and (args.preset or args.model):
         raise ValueError("--preset and --model describe a plant's pair of envs: give its --plant-log too")
     config = QUICK_CONFIG if args.quick else FULL_CONFIG
+    if args.plant_log and not args.quick and algorithms is None:
+        # on a plant the full benchmark is its best configuration: hours per entry, not the 9-entry sweep
+        algorithms = [BEST_ENTRY]
+        if args.timesteps is None:
+            config = dataclasses.replace(config, timesteps={BEST_ENTRY: BEST_TIMESTEPS})
+        print(f"on the plant: the benchmark's best configuration, {BEST_ENTRY} at "
+              f"{config.timesteps.get(BEST_ENTRY, 'its shipped'):,} env steps (--algorithms to run others)")
     if args.timesteps is not None:
         config = dataclasses.replace(config, timesteps={**config.timesteps, **_budgets(args.timesteps)})
     if args.weather_variability is not None:
@@ -419,7 +430,8 @@ def add_benchmark_command(commands: argparse._SubParsersAction) -> None:
                        help="tiny budgets, 2 days, ppo, dqn and ppo+residual, 1 seed, a cheap MPC: for tests")
     bench.add_argument("--algorithms", default=None,
                        help="comma-separated entries: algorithms and <algo>+residual (default "
-                            "ppo,sac,td3,tqc,dqn and each continuous one's +residual; quick ppo,dqn,ppo+residual)")
+                            "ppo,sac,td3,tqc,dqn and each continuous one's +residual; quick ppo,dqn,ppo+residual; "
+                            "with --plant-log the best configuration, td3 at 150,000 env steps)")
     bench.add_argument("--weather-variability", default=None, metavar="JSON",
                        help="train every agent in weather perturbed per episode: the fields of "
                             "coolingtower_env.inputs.weather_variability.WeatherVariability, e.g. '{\"dry_bulb_sigma_k\": 3}' "

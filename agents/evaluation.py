@@ -112,9 +112,10 @@ def plant_days(plant_log: str | os.PathLike[str], *, quick: bool = False, exclud
     ValueError naming the covered days; validation and training may be empty (a log of one segment)."""
     from coolingtower_env.plant.log_source import covered_start_minutes, describe_days, load_log_source
 
+    # the held-out part is the log's last segment before any cut: an excluded day inside it must not move it
+    last_begin = load_log_source(plant_log).segment_minutes[-1][0]
     source = load_log_source(plant_log, exclude)
     starts = covered_start_minutes(source, 1440)
-    last_begin = source.segment_minutes[-1][0]
     held_out, earlier = starts[starts >= last_begin], starts[starts < last_begin]
     if not len(held_out):
         raise ValueError(f"plant_log {plant_log}: its last segment covers no whole day (covered days: "

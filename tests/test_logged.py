@@ -12,7 +12,7 @@ import pytest
 
 import coolingtower_env  # noqa: F401  (registers the env ids)
 from agents.benchmark import stats
-from agents.cli import main
+from coolingtower.cli import main
 from agents.control import controller_days, to_env_action
 from agents.controllers import CONTROLLER_NAMES, LOGGED, make_controller
 from agents.evaluation import run_controller

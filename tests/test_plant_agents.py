@@ -90,13 +90,16 @@ def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
     assert main(["benchmark", "--quick", "--algorithms", "ppo", "--workers", "1", "--plant-log", str(data),
                  "--preset", str(preset), "--model", str(model), "--out", str(out)]) == 0
     results = pd.read_csv(out / "results.csv", dtype={"train_env": "string"})
-    assert set(results["climate"]) == {"plant"} and tuple(sorted(results["day"].unique())) == EVALUATION_DAYS[:2]
+    # the calibration's excluded day is cut out of the pair's days: the held-out segment's other two score
+    scored = (EVALUATION_DAYS[0], EVALUATION_DAYS[2])
+    assert set(results["climate"]) == {"plant"} and tuple(sorted(results["day"].unique())) == scored
     assert set(results.loc[results["controller"] == "ppo", "train_env"]) == {"truth", "surrogate"}
     assert {"mpc", "wet-bulb-approach", "thermostat"} <= set(results["controller"])
     assert (results["peak_fan_power_kw"] <= 2 * 200.0 + 1e-6).all()
     stored = json.loads((out / "jobs" / "ppo_surrogate_seed0.json").read_text())
     assert stored["benchmark_config"]["plant"] == {"plant_log": str(data.resolve()), "preset": str(preset.resolve()),
-                                                    "model_path": str(model.resolve())}
+                                                    "model_path": str(model.resolve()),
+                                                    "plant_exclude": [[f"{EXCLUDED_DAY}T00:00:00", "2017-05-08T00:00:00"]]}
     run_dir = next((out / "runs" / "ppo_surrogate_seed0" / "logs" / "ppo").glob("CoolingTowerSurrogateLoad-v0_*"))
     args = yaml.safe_load((run_dir / "CoolingTowerSurrogateLoad-v0" / "args.yml").read_text())
     assert args["eval_days"] == ["2017-05-01"] and args["env_kwargs"]["model_path"] == str(model.resolve())
@@ -108,22 +111,22 @@ def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
     from agents.controllers import make_controller
 
     truth = gym.make("CoolingTowerLoad-v0", plant_log=str(data), preset=str(preset))
-    per_day, _ = evaluate_on_days(truth, make_controller("wet-bulb-approach", truth), EVALUATION_DAYS[:2])
+    per_day, _ = evaluate_on_days(truth, make_controller("wet-bulb-approach", truth), scored)
     for row in per_day:
         assert wet_bulb.loc[row["day"], "reward_sum"] == pytest.approx(row["reward_sum"], rel=1e-12)
 
-    # logged, the plant's own control: a baseline job on the days its calibration did not exclude
+    # logged, the plant's own control: a baseline job on the same days
     logged = results[results["controller"] == "logged"]
-    assert logged["day"].tolist() == [EVALUATION_DAYS[0]] and logged["train_env"].isna().all()
+    assert tuple(logged["day"]) == scored and logged["train_env"].isna().all()
     stored = json.loads((out / "jobs" / "logged.json").read_text())
-    assert stored["skipped_days"] == [EXCLUDED_DAY]
-    assert [row["day"] for row in stored["agreement"]] == [EVALUATION_DAYS[0]]
-    assert f"It skipped 1 evaluation day(s) its calibration excluded ({EXCLUDED_DAY}" in report
-    assert "over the 1 day(s) it ran" in report and "P(a surrogate-trained run scores at least as well" in report
+    assert stored["skipped_days"] == [] and stored["calibration_excluded_days"] == [EXCLUDED_DAY]
+    assert tuple(row["day"] for row in stored["agreement"]) == scored
+    assert "It ran on all 2 evaluation days (its calibration excluded 1 day(s), none of them scored)." in report
+    assert "P(a surrogate-trained run scores at least as well" in report
     scores = pd.read_csv(out / "scores.csv")
-    assert (scores["days"] == 1).all()  # every run scored over logged's day only
+    assert (scores["days"] == 2).all()
     savings = pd.read_csv(out / "savings.csv", dtype={"train_env": "string"})
-    one_day = results[results["day"] == EVALUATION_DAYS[0]]
+    one_day = results
     costs = one_day.fillna({"train_env": ""}).groupby(["controller", "train_env"])["cost_eur"].sum()
     ppo = savings[(savings["controller"] == "ppo") & (savings["train_env"] == "truth")
                   & (savings["against"] == "logged")]

@@ -77,7 +77,7 @@ from coolingtower_env.utils.jobs import read_result, run_jobs, store_results
 from coolingtower_env.inputs.weather_variability import make_weather_variability
 from surrogates.exclusion import preset_exclusions
 
-__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "CLIMATES", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG",
+__all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "BEST_ENTRY", "BEST_TIMESTEPS", "CLIMATES", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG",
            "PLANT_BASELINE_CONTROLLERS", "PLANT_CLIMATE", "QUICK_CONFIG", "RESIDUAL_SUFFIX", "RESULT_COLUMNS",
            "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs", "check_per_algorithm", "compute_job", "entry_algorithm",
            "plant_config", "run_benchmark", "training_climate"]
@@ -90,6 +90,10 @@ RESIDUAL_ENTRIES = tuple(f"{algo}{RESIDUAL_SUFFIX}" for algo in ALGORITHMS if al
 """``<algo>+residual``: the algorithm's policy corrects :data:`RESIDUAL_RULE` (continuous algorithms only)."""
 ENTRIES = (*ALGORITHMS, *RESIDUAL_ENTRIES)
 """The default entries: every algorithm and every residual policy."""
+BEST_ENTRY = "td3"
+BEST_TIMESTEPS = 150_000
+"""The benchmark's best configuration (docs/agents/benchmark: TD3 at 150k env steps, IQM 0.583): what a plant's
+benchmark runs without ``--quick`` unless its entries or budgets are given."""
 TRAIN_ENVS = tuple(ENV_IDS)
 BASELINE_CONTROLLERS = CONTROLLERS
 PLANT_BASELINE_CONTROLLERS = PLANT_BASELINES
