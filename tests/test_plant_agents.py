@@ -96,6 +96,7 @@ def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
     assert set(results.loc[results["controller"] == "ppo", "train_env"]) == {"truth", "surrogate"}
     assert {"mpc", "wet-bulb-approach", "thermostat"} <= set(results["controller"])
     assert (results["peak_fan_power_kw"] <= 2 * 200.0 + 1e-6).all()
+    assert results["outside_log_share"].between(0.0, 1.0).all()  # every step flagged or not: a share on a plant
     stored = json.loads((out / "jobs" / "ppo_surrogate_seed0.json").read_text())
     assert stored["benchmark_config"]["plant"] == {"plant_log": str(data.resolve()), "preset": str(preset.resolve()),
                                                     "model_path": str(model.resolve()),
@@ -122,7 +123,7 @@ def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
     assert stored["skipped_days"] == [] and stored["calibration_excluded_days"] == [EXCLUDED_DAY]
     assert tuple(row["day"] for row in stored["agreement"]) == scored
     assert "It ran on all 2 evaluation days (its calibration excluded 1 day(s), none of them scored)." in report
-    assert "P(a surrogate-trained run scores at least as well" in report
+    assert "P(a surrogate-trained run scores at least as well" in report and "steps outside the log" in report
     scores = pd.read_csv(out / "scores.csv")
     assert (scores["days"] == 2).all()
     savings = pd.read_csv(out / "savings.csv", dtype={"train_env": "string"})

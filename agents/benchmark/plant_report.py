@@ -120,11 +120,15 @@ def write_plant_section(out: Path, results: pd.DataFrame, climate: str, improvem
     wide = wide[[f"{unit} vs {against}" for against in (LOGGED, rule) for unit in ("EUR", "%")]].fillna("-")
     violation = table.drop_duplicates("label").set_index("label")["violation_kh"]
     wide["violation K·h"] = violation.reindex(wide.index).map(lambda value: f"{value:,.2f}")
+    outside = results.assign(label=[_label(row) for row in results.itertuples()]).groupby("label")["outside_log_share"]
+    wide["steps outside the log"] = outside.mean().reindex(wide.index).map(
+        lambda share: "-" if pd.isna(share) else f"{share:.1%}")
     costs = table.groupby("against")["reference_cost_eur"].first()
     lines += [f"Cost saved over the {days} day(s) against `logged` ({costs[LOGGED]:,.0f} EUR) and against the best "
               f"rule, {rule} ({costs[rule]:,.0f} EUR): per agent entry the mean over its seeds with the 95 % "
               "bootstrap CI of that mean (savings.csv, savings.png); a baseline is one run. Negative: it costs "
-              "more.", "",
+              "more. The last column: the share of its steps whose fans, weather or load lie outside what the log "
+              "covered (coolingtower_env/plant/support.py), where neither env of the pair was checked.", "",
               markdown_table(wide, "controller (train env)", str), ""]
     if not improvement.empty:
         lines += ["P(a surrogate-trained run scores at least as well as a truth-trained run of the same entry), ties "

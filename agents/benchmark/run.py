@@ -72,6 +72,7 @@ from agents.control import controller_days
 from agents.controllers import LOGGED, PLANT_BASELINES
 from agents.fidelity.closed_loop import CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS
 from agents.evaluation import ENV_IDS, EVALUATION_DAYS, VALIDATION_DAYS, env_id, plant_days
+from agents.kpi import kpis, outside_log_shares
 from coolingtower_env.utils.files import atomic_write
 from coolingtower_env.utils.jobs import read_result, run_jobs, store_results
 from coolingtower_env.inputs.weather_variability import make_weather_variability
@@ -112,7 +113,7 @@ CLIMATES: dict[str, str | None] = {
 PLANT_CLIMATE = "plant"
 """The one climate of a benchmark on a plant (:attr:`BenchmarkConfig.plant`): its log's weather and load."""
 KPI_COLUMNS = ("reward_sum", "cost_eur", "violation_kh", "fan_energy_mwh", "process_energy_mwh", "peak_fan_power_kw")
-RESULT_COLUMNS = ("controller", "train_env", "seed", "climate", "day", *KPI_COLUMNS)
+RESULT_COLUMNS = ("controller", "train_env", "seed", "climate", "day", *KPI_COLUMNS, "outside_log_share")
 CURVE_COLUMNS = ("controller", "train_env", "seed", "steps", "day", "reward_sum")
 
 
@@ -310,10 +311,13 @@ def _truth(climate: str, config: BenchmarkConfig) -> Any:
 
 
 def _day_rows(env: Any, controller: Any, days: Sequence[str]) -> list[dict[str, float]]:
-    from agents.evaluation import evaluate_on_days
+    """Per day: the KPIs and ``outside_log_share``, the share of its steps outside the log's support (NaN off a
+    plant: :func:`agents.kpi.outside_log_shares`)."""
+    from agents.evaluation import run_on_days
 
-    per_day, _ = evaluate_on_days(env, controller, days)
-    return [{"day": row["day"], **{kpi: row[kpi] for kpi in KPI_COLUMNS}} for row in per_day]
+    return [{"day": str(day), **{kpi: value for kpi, value in kpis(log).items() if kpi in KPI_COLUMNS},
+             "outside_log_share": outside_log_shares({day: [log]})[day]["share"]}
+            for day, log in zip(days, run_on_days(env, controller, days))]
 
 
 def _scored_rows(job: BenchmarkJob, make_controller: Any, config: BenchmarkConfig) -> list[dict[str, Any]]:
