@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import pickle
+import sys
 import warnings
 from pathlib import Path
 from typing import Any
@@ -189,5 +190,6 @@ def load_script(name: str):
     """``scripts/<name>.py`` as a module, without running its ``main``."""
     spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
