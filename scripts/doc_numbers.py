@@ -182,6 +182,12 @@ CALIBRATION_VS_TRUTH = "docs/real_plant/calibration_vs_truth.csv"
 CLOSED_LOOP = "docs/surrogate/closed_loop"
 BUNDLED = "surrogates/checkpoints/phylstm_wf_weather_rich.json"
 MEASURED = "results/measured.json"
+FIGURE = "docs/figures/day_mpc_wet_bulb.json"
+
+
+def figure(controller: str, key: str, fmt: str) -> Number:
+    """A number of the README's figure (scripts/readme_figure.py writes them beside the PNG)."""
+    return Number(FIGURE, json_at(FIGURE, controller, key), fmt)
 
 
 def iqm(directory: str, controller: str, train_env: str, column: str = "iqm", climate: str = "greensboro",
@@ -206,6 +212,18 @@ def tuning(algorithm: str, fmt: str = "{:.3f}") -> Number:
 
 
 NUMBERS: dict[str, Number] = {
+    # the README's figure
+    "figure_mpc_fan_kw": figure("mpc", "mean_fan_power_kw", "{:.0f}"),
+    "figure_rule_fan_kw": figure("wet-bulb-approach", "mean_fan_power_kw", "{:.0f}"),
+    "figure_cooler_min_k": figure("mpc", "cooler_than_rule_min_k", "{:.1f}"),
+    "figure_cooler_max_k": figure("mpc", "cooler_than_rule_max_k", "{:.1f}"),
+    "figure_mpc_fan_mwh": figure("mpc", "fan_energy_mwh", "{:.2f}"),
+    "figure_rule_fan_mwh": figure("wet-bulb-approach", "fan_energy_mwh", "{:.2f}"),
+    "figure_mpc_cost_eur": figure("mpc", "cost_eur", "{:,.0f}"),
+    "figure_rule_cost_eur": figure("wet-bulb-approach", "cost_eur", "{:,.0f}"),
+    "figure_mpc_before_07_kw": figure("mpc", "mean_fan_power_kw_before_07", "{:.0f}"),
+    "figure_mpc_before_17_kw": figure("mpc", "mean_fan_power_kw_before_17", "{:.0f}"),
+    "figure_mpc_late_peak_kw": figure("mpc", "mean_fan_power_kw_late_peak", "{:.0f}"),
     # the benchmark (docs/agents/benchmark and its td3_150k, weather_variability runs)
     "td3_150k_iqm": iqm(TD3_150K, "td3", "surrogate"),
     "td3_150k_ci_low": iqm(TD3_150K, "td3", "surrogate", "ci_low"),

@@ -142,6 +142,20 @@ def test_readme_figure_draws_the_two_controllers_of_its_day(tmp_path):
     results = load_script("readme_figure").day_figure("2017-07-11", out, mpc_kwargs=QUICK_MPC_KWARGS)
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and list(results) == ["mpc", "wet-bulb-approach"]
     env = gym.make("CoolingTower-v0")
+    temps = {}
     for name, kwargs in (("wet-bulb-approach", {}), ("mpc", QUICK_MPC_KWARGS)):
-        direct = kpis(run_controller(env, make_controller(name, env, **kwargs), start="2017-07-11"))
+        log = run_controller(env, make_controller(name, env, **kwargs), start="2017-07-11")
+        direct = kpis(log)
         assert results[name]["cost_eur"] == direct["cost_eur"]
+        steps = log.to_dataframe().set_index("time")
+        fans_kw = steps["fan1_kw"] + steps["fan2_kw"]
+        assert results[name]["mean_fan_power_kw"] == pytest.approx(fans_kw.mean(), rel=1e-12)
+        before_17 = fans_kw[(fans_kw.index > "2017-07-11 16:00") & (fans_kw.index <= "2017-07-11 17:00")]
+        assert len(before_17) == 4 and results[name]["mean_fan_power_kw_before_17"] == pytest.approx(before_17.mean())
+        late_peak = fans_kw[(fans_kw.index > "2017-07-11 19:30") & (fans_kw.index <= "2017-07-11 21:00")]
+        assert len(late_peak) == 6 and results[name]["mean_fan_power_kw_late_peak"] == pytest.approx(late_peak.mean())
+        temps[name] = steps["basin_temp_c"]
+    cooler_k = temps["wet-bulb-approach"] - temps["mpc"]
+    assert (results["mpc"]["cooler_than_rule_min_k"], results["mpc"]["cooler_than_rule_max_k"]) == \
+        pytest.approx((cooler_k.min(), cooler_k.max()))
+    assert json.loads(out.with_suffix(".json").read_text(encoding="utf-8")) == {"day": "2017-07-11", **results}
