@@ -79,6 +79,17 @@ def json_sum(pattern: str, key: str) -> Reader:
     return read
 
 
+def checkpoint_at(path: str, *keys: Any) -> Reader:
+    """The number at ``keys`` in the metadata of the safetensors checkpoint ``path`` (what ``surrogates.load`` reads)."""
+    def read(root: Path) -> float:
+        from safetensors import safe_open
+
+        with safe_open(root / path, "np") as checkpoint:
+            metadata = json.loads(checkpoint.metadata()["coolingtower"])
+        return float(_walk(metadata, keys, path))
+    return read
+
+
 def scaled(read: Reader, factor: float) -> Reader:
     """``read``'s number times ``factor`` (a unit change: s to min, a fraction to %)."""
     return lambda root: read(root) * factor
@@ -181,6 +192,7 @@ REAL_PLANT = "docs/real_plant/results.json"
 CALIBRATION_VS_TRUTH = "docs/real_plant/calibration_vs_truth.csv"
 CLOSED_LOOP = "docs/surrogate/closed_loop"
 BUNDLED = "surrogates/checkpoints/phylstm_wf_weather_rich.json"
+BUNDLED_WEIGHTS = "surrogates/checkpoints/phylstm_wf_weather_rich.safetensors"
 MEASURED = "results/measured.json"
 FIGURE = "docs/figures/day_mpc_wet_bulb.json"
 
@@ -290,6 +302,8 @@ NUMBERS: dict[str, Number] = {
                                   scaled(json_at("docs/study/budget_check/run_info.json", "wall_s"), 1 / 3600), "{:.1f}"),
     # the bundled surrogate
     "bundled_training_s": Number(BUNDLED, json_at(BUNDLED, "training_seconds"), "{:.0f}"),
+    "bundled_fan_range_top_kw": Number(BUNDLED_WEIGHTS, checkpoint_at(
+        BUNDLED_WEIGHTS, "model", "training", "data", "fan_power_range_kw", 1), "{:.2f}"),
     "bundled_rich_1h": measured("bundled_open_loop", "mae_k", "rich", 0, fmt="{:.3f}"),
     "bundled_rich_24h": measured("bundled_open_loop", "mae_k", "rich", 1, fmt="{:.3f}"),
     "bundled_rich_5d": measured("bundled_open_loop", "mae_k", "rich", 2, fmt="{:.3f}"),
@@ -414,10 +428,10 @@ def rewritten(text: str, where: Path, root: Path = ROOT) -> str:
 _NUM = r"[-+−]?\d[\d,]*(?:\.\d+)?k?"
 RESULT_NUMBER = re.compile(
     rf"(?<![\w.,/#-]){_NUM}(?:\s?(?:-|–|/|to|and)\s?{_NUM})*\s?"
-    r"(?:steps/s|env-minutes/s|env-steps/s|ms|µs|s|min|h|K|%|tests)(?![\w/°·])"
+    r"(?:steps/s|env-minutes/s|env-steps/s|ms|µs|s|min|h|K|%|tests|kW|MWh|EUR)(?![\w/°·])"
     r"|(?<![\w.,])\d+(?:\.\d+)?(?:-\d+(?:\.\d+)?)?x\b")
 """A number (or a list or range of numbers) with a unit that results have: a time, a rate, a temperature
-difference, a percentage, a test count, or a speed-up ``2.5x``."""
+difference, a percentage, a test count, a power, an energy, a cost, or a speed-up ``2.5x``."""
 SCORE_WORD = re.compile(r"\b(?:IQM|MAE|score|scores|tau)\b")
 DECIMAL = re.compile(r"(?<![\w.,-])[-+−]?\d+\.\d+(?![\w.])")
 SCORE_REACH = 80
@@ -433,7 +447,14 @@ class NotResult:
 
 
 NOT_RESULTS: tuple[NotResult, ...] = (
-    # the task's definition: the control step, the physics step, horizons and forecast leads
+    # the task's definition: the tower, the reward, the control step, the physics step, horizons and leads
+    NotResult("fans of up to 250 kW each", "the paper tower's fans"),
+    NotResult("a x 125 kW, 0, 250 kW", "the residual policy's action map"),
+    NotResult("a\n250 kW action", "the fans' bound"),
+    NotResult("500 EUR per", "the reward's violation price"),
+    NotResult("1 EUR per kWh", "the demand-response penalty"),
+    NotResult("a 40 kW packaged tower", "the package preset"),
+    NotResult("one fan at 110 kW", "the free convection's definition"),
     NotResult("Every 15 minutes", "the control interval"),
     NotResult("steps of 15 min", "the control interval"),
     NotResult("15 min per step", "the control interval"),

@@ -83,7 +83,8 @@ def test_the_benchmark_cpu_time_is_the_sum_over_its_job_files(tmp_path):
     ("13-21x the rate", ["13-21x"]),
     ("an [IQM](glossary.md#iqm) of 0.583 on", ["0.583"]),
     ("| what | measured |\n|---|---:|\n| a cost | -0.42 |", ["-0.42"]),
-    ("a 2 x 16 network, 250 kW, constant-0.2, v1.4.0, 1 K·h", []),
+    ("fans draw 317 kW, 7.61 MWh, costs 5,238 EUR", ["317 kW", "7.61 MWh", "5,238 EUR"]),
+    ("a 2 x 16 network, 139 kW/K, 60 EUR/MWh, constant-0.2, v1.4.0, 1 K·h", []),
 ])
 def test_result_numbers_finds_what_looks_like_a_result(text, found):
     assert sorted(number for _, number in doc_numbers.result_numbers(text)) == sorted(found)
