@@ -26,6 +26,7 @@ from typing import Any
 
 import pandas as pd
 
+from agents.benchmark.stats import TARGET_IQM
 from coolingtower_env.utils.files import atomic_write_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -220,6 +221,7 @@ def real_plant_mae(plant: str, model: str, horizon: str = "24 h") -> Number:
 
 
 def tuning(algorithm: str, fmt: str = "{:.3f}") -> Number:
+    """The best validation score of ``algorithm``'s tuning trials."""
     return Number(TUNING_TRIALS, tuning_best_score(algorithm), fmt)
 
 
@@ -242,8 +244,8 @@ NUMBERS: dict[str, Number] = {
     "td3_150k_ci_high": iqm(TD3_150K, "td3", "surrogate", "ci_high"),
     "td3_150k_truth_iqm": iqm(TD3_150K, "td3", "truth"),
     "td3_50k_iqm": iqm(BENCHMARK, "td3", "surrogate"),
-    "td3_50k_target_gap": Number(f"{BENCHMARK}/aggregates.csv", scaled(lambda root: iqm(
-        BENCHMARK, "td3", "surrogate").read(root) - 0.5, -1.0), "{:.3f}"),
+    "td3_50k_target_gap": Number(f"{BENCHMARK}/aggregates.csv",
+                                 lambda root: TARGET_IQM - iqm(BENCHMARK, "td3", "surrogate").read(root), "{:.3f}"),
     "wv_tqc_residual_truth_before": iqm(BENCHMARK, "tqc+residual", "truth"),
     "wv_tqc_residual_truth_after": iqm(WEATHER_VARIABILITY, "tqc+residual", "truth"),
     "wv_tqc_residual_surrogate_before": iqm(BENCHMARK, "tqc+residual", "surrogate"),
