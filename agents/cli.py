@@ -1,7 +1,7 @@
 """The agents' subcommands of ``coolingtower`` (assembled by :func:`coolingtower.cli.build_parser`):
 ``evaluate`` (baselines and trained agents on an env), ``train-agent``, ``evaluate-surrogate`` and
 ``closed-loop`` (truth vs surrogate under the same actions, and under each controller), ``benchmark``,
-``tune`` and ``export-policy``.
+``tune``, ``export-policy`` and ``advise`` (an agent in shadow mode over a plant's log).
 
 Building them imports nothing but argparse: each handler imports what it runs (torch, SB3).
 """
@@ -480,6 +480,47 @@ def add_export_policy_command(commands: argparse._SubParsersAction) -> None:
     export.set_defaults(handler=_export_policy)
 
 
+def _advise(args: argparse.Namespace) -> int:
+    from agents.advise import advise, totals_text, write_advice
+
+    agents = _load_agents([args.agent], args.trust_pickle, args.agent_model)
+    price = _agents_price(agents.values(), args.price)
+    began = time.perf_counter()
+    advice = advise(next(iter(agents.values())), plant_log=args.plant_log, preset=args.preset, start=args.start,
+                    stop=args.stop, price=price)
+    files = write_advice(advice, args.out)
+    if advice.skipped_days:
+        print(f"skipped {', '.join(advice.skipped_days)}: day(s) the calibration excluded (the env does not describe "
+              "the plant there)")
+    print(f"shadow mode on {advice.env_id}, {advice.start} to {advice.stop} ({len(advice.days)} day(s), "
+          f"{len(advice.steps)} steps of 15 min), in {time.perf_counter() - began:.1f} s; totals on the truth env:")
+    print(totals_text(advice))
+    print("wrote " + ", ".join(str(path) for path in files))
+    return 0
+
+
+def add_advise_command(commands: argparse._SubParsersAction) -> None:
+    """The ``advise`` subcommand (a trained agent in shadow mode beside the plant's own control over its log)."""
+    shadow = commands.add_parser("advise", help="shadow mode: per 15 min of a plant's log, the agent's fan powers next "
+                                                "to the logged ones, and what the truth env says each costs")
+    shadow.add_argument("--agent", required=True, metavar="RUN",
+                        help="a trained agent of this plant (train-agent --plant-log: a run dir, a .zip or an output "
+                             "root)")
+    shadow.add_argument("--plant-log", required=True, help="the plant's log (coolingtower import-log)")
+    shadow.add_argument("--preset", required=True,
+                        help="the plant's tower: its calibration's preset.json (the days it excluded are skipped)")
+    shadow.add_argument("--from", dest="start", default=None, metavar="DATETIME",
+                        help="the window's start, on the 15-min grid (with --to; default: the log's last segment)")
+    shadow.add_argument("--to", dest="stop", default=None, metavar="DATETIME",
+                        help="the window's end, excluded (a date is its midnight: --from 2017-08-01 --to 2017-08-08 is "
+                             "a week)")
+    shadow.add_argument("--out", required=True, help="directory for advise.csv, totals.csv and advise.png")
+    _add_price(shadow, "default the tariff the agent was trained for")
+    _add_trust_pickle(shadow)
+    _add_agent_model(shadow)
+    shadow.set_defaults(handler=_advise)
+
+
 def _add_trust_pickle(command: argparse.ArgumentParser) -> None:
     command.add_argument("--trust-pickle", action="store_true",
                          help="load agents whose files only unpickling reads (rl_zoo3 runs), which runs any code "
@@ -538,6 +579,7 @@ COMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {
     "benchmark": add_benchmark_command,
     "tune": add_tune_command,
     "export-policy": add_export_policy_command,
+    "advise": add_advise_command,
 }
 """The agents' subcommands: name -> the function that adds it to ``ArgumentParser.add_subparsers()``."""
 

@@ -16,7 +16,15 @@ from agents.control import controller_days
 from agents.evaluation import run_controller
 from agents.logged import LoggedControl
 
-__all__ = ["replay_agreement"]
+__all__ = ["logged_basin_temp_c", "replay_agreement"]
+
+
+def logged_basin_temp_c(controller: LoggedControl, step_ends: np.ndarray) -> np.ndarray:
+    """The T_b [°C] the controller's log holds at the end of each step ending at ``step_ends`` (datetime64): the
+    value logged at the end of the step's last minute, what the env's T_b at that step is compared with (NaN where
+    the log has none)."""
+    minutes = np.asarray(step_ends).astype("datetime64[m]").astype(np.int64) - controller.first_epoch_minute
+    return controller.log.basin_temp_c[minutes - 1]
 
 
 def replay_agreement(env: Any, controller: LoggedControl, days: Iterable[Any]) -> pd.DataFrame:
@@ -35,8 +43,7 @@ def replay_agreement(env: Any, controller: LoggedControl, days: Iterable[Any]) -
         errors = {}
         for label, basin_temp_c in (("measured", start_c), ("shared", None)):
             run = run_controller(env, controller, start=day, days=1.0, basin_temp_c=basin_temp_c).to_dataframe()
-            ends = run["time"].to_numpy().astype("datetime64[m]").astype(np.int64) - controller.first_epoch_minute
-            measured = log.basin_temp_c[ends - 1]  # the T_b logged at the end of the step's last minute
+            measured = logged_basin_temp_c(controller, run["time"].to_numpy())
             errors[label] = float(np.nanmean(np.abs(run["basin_temp_c"].to_numpy() - measured)))
         rows.append({"day": day, "mae_measured_start_k": errors["measured"], "mae_shared_start_k": errors["shared"],
                      "measured_mean_c": float(np.nanmean(log.basin_temp_c[midnight:midnight + 1440]))})
