@@ -12,6 +12,8 @@ import pytest
 import yaml
 
 from agents.benchmark import stats
+from agents.benchmark.report import write_report
+from agents.kpi import outside_log_shares
 from agents.evaluation import PLANT_VALIDATION_EVERY, plant_days
 from agents.rl import train_agent
 from coolingtower.cli import main
@@ -111,9 +113,13 @@ def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
     from agents.controllers import make_controller
 
     truth = gym.make("CoolingTowerLoad-v0", plant_log=str(data), preset=str(preset))
-    per_day, _ = evaluate_on_days(truth, make_controller("wet-bulb-approach", truth), scored)
+    per_day, combined = evaluate_on_days(truth, make_controller("wet-bulb-approach", truth), scored)
     for row in per_day:
         assert wet_bulb.loc[row["day"], "reward_sum"] == pytest.approx(row["reward_sum"], rel=1e-12)
+    # each row's share of steps outside the log's support (issue 39, item 7): the env's flags of that run
+    assert results["outside_log_share"].between(0.0, 1.0).all()
+    direct = outside_log_shares({"wet-bulb-approach": [combined]})["wet-bulb-approach"]["share"]
+    assert wet_bulb["outside_log_share"].mean() == pytest.approx(direct, rel=1e-12)
 
     # logged, the plant's own control: a baseline job on the same days
     logged = results[results["controller"] == "logged"]
@@ -133,6 +139,11 @@ def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
     assert ppo["saving_eur"].item() == pytest.approx(costs[("logged", "")] - costs[("ppo", "truth")], rel=1e-12)
     assert set(savings["against"]) == {"logged", stats.best_rule(one_day, "plant")[0]}
     assert (out / "savings.png").stat().st_size > 0 and (out / "replay.csv").is_file()
+    shares = results.fillna({"train_env": ""}).groupby(["controller", "train_env"])["outside_log_share"].mean()
+    ppo_share = ppo["outside_log_share"].item()
+    assert ppo_share == pytest.approx(shares[("ppo", "truth")], rel=1e-12)
+    assert savings.loc[savings["controller"] == "logged", "outside_log_share"].item() == pytest.approx(shares[("logged", "")])
+    assert "steps outside the log's support" in report and f"{100 * ppo_share:.1f} %" in report
 
     # resumed after logged's job is gone (a benchmark from before it existed): only that job is computed
     (out / "jobs" / "logged.json").unlink()
@@ -142,6 +153,12 @@ def test_benchmark_quick_on_the_plant_pair(plant, tmp_path, capsys):
     assert run_info["jobs_computed"] == 1 and list(run_info["job_wall_s"]) == ["logged"]
     resumed = pd.read_csv(out / "results.csv", dtype={"train_env": "string"})
     pd.testing.assert_frame_equal(resumed, results)  # the same rows, logged's recomputed bit for bit
+
+    # results written before the share existed still make a report, which says it is not recorded
+    resumed.drop(columns="outside_log_share").to_csv(out / "results.csv", index=False)
+    write_report(out)
+    assert "not recorded" in (out / "report.md").read_text()
+    assert pd.read_csv(out / "savings.csv")["outside_log_share"].isna().all()
 
 
 def test_refusals_name_the_problem(plant, tmp_path, capsys):

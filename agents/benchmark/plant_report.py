@@ -6,14 +6,15 @@ plant). It writes into the benchmark's ``out_dir``:
 
 - ``savings.csv``: per controller (agent entry and train env, or baseline) the saving against ``logged``
   and against the best rule (:func:`agents.benchmark.stats.savings`: mean over seeds, EUR and %, 95 %
-  bootstrap CIs; ``against`` names the reference);
+  bootstrap CIs; ``against`` names the reference) and ``outside_log_share`` (:func:`outside_log_share`);
 - ``replay.csv``: per day ``logged`` ran, the MAE of its T_b on the truth against the logged T_b
   (:func:`agents.fidelity.logged_replay.replay_agreement`);
 - ``savings.png``: the savings in % with their CIs;
 
 and returns the report's lines: the days ``logged`` skipped, the replay's agreement next to the
 calibration's held-out 24-h free-run MAE (``calibration.json`` next to the preset, when there is one), the
-savings table, and P(surrogate-trained >= truth-trained) per entry.
+savings table with each controller's share of steps outside the log's support, and P(surrogate-trained >=
+truth-trained) per entry.
 """
 
 from __future__ import annotations
@@ -25,14 +26,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from agents.benchmark.run import BenchmarkJob, job_path
+from agents.benchmark.run import OUTSIDE_LOG_SHARE, BenchmarkJob, job_path
 from agents.benchmark.stats import best_rule, savings
 from agents.kpi import markdown_table
 from agents.logged import LOGGED
 from coolingtower_env.utils.figures import pyplot, save_figure
 from coolingtower_env.utils.files import atomic_write
 
-__all__ = ["REPLAY_MAE_RATIO_TARGET", "calibration_held_out_mae", "write_plant_section"]
+__all__ = ["REPLAY_MAE_RATIO_TARGET", "calibration_held_out_mae", "outside_log_share", "write_plant_section"]
 
 REPLAY_MAE_RATIO_TARGET = 1.2
 """The replay's T_b MAE on the truth may be at most this times the calibration's held-out 24-h MAE."""
@@ -45,6 +46,20 @@ def calibration_held_out_mae(preset: str | None) -> float | None:
     if path is None or not path.is_file():
         return None
     return float(json.loads(path.read_text(encoding="utf-8"))["mae_held_out"]["mae_1440min_k"])
+
+
+def outside_log_share(results: pd.DataFrame, climate: str) -> pd.DataFrame:
+    """Per controller and train env in ``climate``: the share [0-1] of its steps outside the log's support over all its
+    days and seeds (each run-day has the same steps, so the mean of the rows' :data:`OUTSIDE_LOG_SHARE`); NaN for a
+    controller whose rows do not record it (results stored before the column existed)."""
+    rows = results[results["climate"] == climate]
+    shares = rows[OUTSIDE_LOG_SHARE] if OUTSIDE_LOG_SHARE in rows else pd.Series(np.nan, index=rows.index)
+    return (rows.assign(**{OUTSIDE_LOG_SHARE: shares}).groupby(["controller", "train_env"], dropna=False, sort=False)
+            [OUTSIDE_LOG_SHARE].mean().reset_index())
+
+
+def _share(value: float) -> str:
+    return "not recorded" if pd.isna(value) else f"{100.0 * value:.1f} %"
 
 
 def _label(row: Any) -> str:
@@ -86,6 +101,7 @@ def write_plant_section(out: Path, results: pd.DataFrame, climate: str, improvem
     rule, _ = best_rule(results, climate)
     table = pd.concat([savings(results, climate, reference).assign(against=reference) for reference in (LOGGED, rule)],
                       ignore_index=True)
+    table = table.merge(outside_log_share(results, climate), on=["controller", "train_env"], how="left")
     table["label"] = [_label(row) for row in table.itertuples()]
     replay = pd.DataFrame(stored["agreement"])
     atomic_write({out / "savings.csv": lambda temp: table.drop(columns="label").to_csv(temp, index=False),
@@ -120,11 +136,15 @@ def write_plant_section(out: Path, results: pd.DataFrame, climate: str, improvem
     wide = wide[[f"{unit} vs {against}" for against in (LOGGED, rule) for unit in ("EUR", "%")]].fillna("-")
     violation = table.drop_duplicates("label").set_index("label")["violation_kh"]
     wide["violation K·h"] = violation.reindex(wide.index).map(lambda value: f"{value:,.2f}")
+    support = table.drop_duplicates("label").set_index("label")[OUTSIDE_LOG_SHARE]
+    wide["steps outside the log's support"] = support.reindex(wide.index).map(_share)
     costs = table.groupby("against")["reference_cost_eur"].first()
     lines += [f"Cost saved over the {days} day(s) against `logged` ({costs[LOGGED]:,.0f} EUR) and against the best "
               f"rule, {rule} ({costs[rule]:,.0f} EUR): per agent entry the mean over its seeds with the 95 % "
               "bootstrap CI of that mean (savings.csv, savings.png); a baseline is one run. Negative: it costs "
-              "more.", "",
+              "more. The last column is the share of its steps (all days and seeds) whose fans, weather or load lay "
+              "outside what the log covered (coolingtower_env.plant.support), where neither env of the pair was "
+              "compared with the plant.", "",
               markdown_table(wide, "controller (train env)", str), ""]
     if not improvement.empty:
         lines += ["P(a surrogate-trained run scores at least as well as a truth-trained run of the same entry), ties "

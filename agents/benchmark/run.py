@@ -40,7 +40,8 @@ Files in ``out_dir``:
   (:mod:`coolingtower_env.utils.jobs`, the study's runner);
 - ``runs/<name>/logs/...``: the agents' train-agent runs (on the machine that trained them);
 - ``results.csv``: one row per controller run, climate and day, :data:`RESULT_COLUMNS`
-  (``train_env`` and ``seed`` empty for the baselines);
+  (``train_env`` and ``seed`` empty for the baselines; on a plant ``outside_log_share``, the share of the day's
+  steps outside the log's support);
 - ``curves.csv``: per agent run, checkpoint (``steps``, env steps) and day the ``reward_sum``;
 - ``selection.csv``: per agent run the env steps of its best model and its validation reward total;
 - ``run_info.json``: wall seconds of each computed job and of the whole call, workers, executor.
@@ -78,7 +79,8 @@ from coolingtower_env.inputs.weather_variability import make_weather_variability
 from surrogates.exclusion import preset_exclusions
 
 __all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "BEST_ENTRY", "BEST_TIMESTEPS", "CLIMATES", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG",
-           "PLANT_BASELINE_CONTROLLERS", "PLANT_CLIMATE", "QUICK_CONFIG", "RESIDUAL_SUFFIX", "RESULT_COLUMNS",
+           "OUTSIDE_LOG_SHARE", "PLANT_BASELINE_CONTROLLERS", "PLANT_CLIMATE", "QUICK_CONFIG", "RESIDUAL_SUFFIX",
+           "RESULT_COLUMNS",
            "BenchmarkConfig", "BenchmarkJob", "benchmark_jobs", "check_per_algorithm", "compute_job", "entry_algorithm",
            "plant_config", "run_benchmark", "training_climate"]
 
@@ -112,7 +114,11 @@ CLIMATES: dict[str, str | None] = {
 PLANT_CLIMATE = "plant"
 """The one climate of a benchmark on a plant (:attr:`BenchmarkConfig.plant`): its log's weather and load."""
 KPI_COLUMNS = ("reward_sum", "cost_eur", "violation_kh", "fan_energy_mwh", "process_energy_mwh", "peak_fan_power_kw")
-RESULT_COLUMNS = ("controller", "train_env", "seed", "climate", "day", *KPI_COLUMNS)
+OUTSIDE_LOG_SHARE = "outside_log_share"
+"""The result column of the share [0-1] of a run-day's steps outside the log's support (on a plant:
+``info["outside_log_range"]``, :func:`agents.kpi.outside_log_shares`); NaN off a plant, and in the rows of results
+stored before it existed (they stay valid: the report says the share is not recorded)."""
+RESULT_COLUMNS = ("controller", "train_env", "seed", "climate", "day", *KPI_COLUMNS, OUTSIDE_LOG_SHARE)
 CURVE_COLUMNS = ("controller", "train_env", "seed", "steps", "day", "reward_sum")
 
 
@@ -310,10 +316,17 @@ def _truth(climate: str, config: BenchmarkConfig) -> Any:
 
 
 def _day_rows(env: Any, controller: Any, days: Sequence[str]) -> list[dict[str, float]]:
-    from agents.evaluation import evaluate_on_days
+    """Per day of ``days`` (one run each, :func:`agents.evaluation.run_on_days`): its :data:`KPI_COLUMNS` and
+    :data:`OUTSIDE_LOG_SHARE`."""
+    from agents.evaluation import run_on_days
+    from agents.kpi import kpis, outside_log_shares
 
-    per_day, _ = evaluate_on_days(env, controller, days)
-    return [{"day": row["day"], **{kpi: row[kpi] for kpi in KPI_COLUMNS}} for row in per_day]
+    rows = []
+    for day, log in zip(days, run_on_days(env, controller, days)):
+        values = kpis(log)
+        rows.append({"day": str(day), **{kpi: values[kpi] for kpi in KPI_COLUMNS},
+                     OUTSIDE_LOG_SHARE: outside_log_shares({"run": [log]})["run"]["share"]})
+    return rows
 
 
 def _scored_rows(job: BenchmarkJob, make_controller: Any, config: BenchmarkConfig) -> list[dict[str, Any]]:
