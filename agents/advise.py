@@ -300,12 +300,12 @@ def _figure(advice: Advice, path: Path) -> None:
     plt = pyplot()
 
     frame, preset = _on_grid(advice.steps, advice), advice.preset
-    figure, (ax_temp, ax_fan, ax_cost) = plt.subplots(3, 1, figsize=(12, 8), sharex=True,
+    figure, (ax_temp, ax_fan, ax_cost) = plt.subplots(3, 1, figsize=(14, 8), sharex=True,
                                                       gridspec_kw={"height_ratios": [2, 1.4, 1]})
     ax_temp.axhspan(preset.basin_temp_min_c, preset.basin_temp_max_c, color="tab:green", alpha=0.08,
                     label="allowed band")
     ax_temp.plot(frame.index, frame["measured_basin_temp_c"], color="black", lw=0.8, alpha=0.6, label="measured (log)")
-    labels = {LOGGED: "logged (the BMS), truth env", AGENT: f"agent {advice.agent}, truth env"}
+    labels = {LOGGED: "logged (the BMS),\ntruth env", AGENT: f"agent {advice.agent},\ntruth env"}
     colors = {LOGGED: "tab:orange", AGENT: "tab:blue"}
     for controller in CONTROLLERS:
         ax_temp.plot(frame.index, frame[f"{controller}_basin_temp_c"], color=colors[controller], lw=1.2,
@@ -319,7 +319,7 @@ def _figure(advice: Advice, path: Path) -> None:
         share = advice.totals.set_index("controller").loc[controller, "outside_log_share"]
         ax_fan.plot(outside, np.full(len(outside), (-0.03 if controller == AGENT else -0.06) * 2
                                      * preset.fan_power_max_kw), "|", color=colors[controller], ms=6,
-                    label=f"{controller} outside the log's support ({100 * share:.0f} % of steps)")
+                    label=f"{controller}: outside the log's\nsupport ({100 * share:.0f} % of steps)")
     for bound in (preset.basin_temp_min_c, preset.basin_temp_max_c):
         ax_temp.axhline(bound, color="tab:green", lw=0.8, ls="--")
     temps = frame[["measured_basin_temp_c", *(f"{c}_basin_temp_c" for c in CONTROLLERS)]].to_numpy()
@@ -328,9 +328,9 @@ def _figure(advice: Advice, path: Path) -> None:
     ax_temp.set_ylabel("T_b [°C]")
     ax_fan.set_ylabel("total fan power [kW]")
     ax_fan.set_ylim(-0.09 * 2 * preset.fan_power_max_kw, 1.08 * 2 * preset.fan_power_max_kw)
-    ax_fan.legend(loc="upper right", fontsize=7, ncol=2)
+    ax_fan.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax_cost.set_ylabel("cumulative cost [EUR]")
-    ax_cost.legend(loc="upper left", fontsize=8)
+    ax_cost.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax_cost.set_xlabel("time (local standard time)")
     for axis in (ax_temp, ax_fan, ax_cost):
         axis.grid(alpha=0.3)
@@ -338,7 +338,7 @@ def _figure(advice: Advice, path: Path) -> None:
         for axis in (ax_temp, ax_fan, ax_cost):
             axis.axvspan(np.datetime64(day, "m"), np.datetime64(day, "m") + 1440, color="grey", alpha=0.15,
                          label="skipped: the calibration excluded it" if axis is ax_temp and not number else None)
-    ax_temp.legend(loc="best", fontsize=8, ncol=2)
+    ax_temp.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax_temp.set_title(f"Shadow mode on {advice.env_id}, {advice.start} to {advice.stop}: the agent saves "
                       f"{advice.saving_eur:,.0f} EUR ({advice.saving_pct:+.1f} %) against logged\n(each day run from "
                       "midnight from the env's start state, as closed-loop does)", fontsize=10)
