@@ -23,10 +23,10 @@ PACKAGE_CLIS = (coolingtower_env.cli, surrogates.cli, agents.cli)
 
 COMMAND_ORDER = ("simulate", "evaluate", "train-agent", "train-surrogate", "predict", "evaluate-surrogate",
                  "closed-loop", "benchmark", "import-log", "synthetic-plant", "calibrate", "tune", "export-policy",
-                 "study", "advise")
+                 "advise", "study")
 """The order of the subcommands in ``coolingtower --help`` and docs/guide/cli.md: the order they were
-added in (truth data, baselines and agents, surrogates, benchmark, plant logs, tuning, export, study, shadow
-mode), kept across the packages that own them."""
+added in (truth data, baselines and agents, surrogates, benchmark, plant logs, tuning, export), the agents'
+shadow mode beside its export, and the study last, kept across the packages that own them."""
 
 REPORTED_ERRORS = (ValueError, TypeError, FileNotFoundError)
 """Errors of bad input: :func:`main` prints them as ``error: ...`` and returns 2 instead of a traceback."""

@@ -125,7 +125,7 @@ def test_each_package_owns_its_commands_and_the_parser_assembles_them(monkeypatc
     assert set(coolingtower_env.cli.COMMANDS) == {"simulate", "import-log", "synthetic-plant"}
     assert set(surrogates.cli.COMMANDS) == {"train-surrogate", "predict", "calibrate", "study"}
     assert set(agents.cli.COMMANDS) == {"evaluate", "train-agent", "evaluate-surrogate", "closed-loop", "benchmark",
-                                        "tune", "export-policy"}
+                                        "tune", "export-policy", "advise"}
     assert list(coolingtower.cli.package_commands()) != list(coolingtower.cli.COMMAND_ORDER)  # the order is its own
     monkeypatch.setitem(agents.cli.COMMANDS, "simulate", agents.cli.add_tune_command)
     with pytest.raises(ValueError, match="'simulate' is added by both coolingtower_env.cli and agents.cli"):

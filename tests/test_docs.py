@@ -279,8 +279,8 @@ def plant_script(page: Path = PLANT_PAGE) -> str:
 
 
 def test_the_plant_page_runs_on_the_synthetic_plant(tmp_path):
-    """docs/guide/own_plant.md from the map template to the closed loop, on the synthetic plant's export as
-    the engineer's plant_log.csv and plant_map.toml, each block at its marker's tiny budget."""
+    """docs/guide/own_plant.md from the map template to shadow mode and the closed loop, on the synthetic plant's
+    export as the engineer's plant_log.csv and plant_map.toml, each block at its marker's tiny budget."""
     from coolingtower.cli import main
 
     assert main(["synthetic-plant", "--out", str(tmp_path), "--days", str(PLANT_DAYS)]) == 0
@@ -295,7 +295,8 @@ def test_the_plant_page_runs_on_the_synthetic_plant(tmp_path):
     assert re.fullmatch(r"runs/plant/agents/logs/td3/CoolingTowerSurrogateLoad-v0_\d+", run_dir), run_dir
     for written in ("template_map.toml", "data/plant.parquet", "runs/plant/calibration/preset.json",
                     "runs/plant/calibration/calibration.png", "runs/plant/phylstm_wf/model.safetensors",
-                    f"{run_dir}/CoolingTowerSurrogateLoad-v0.zip", "runs/plant/closed_loop/totals.csv"):
+                    f"{run_dir}/CoolingTowerSurrogateLoad-v0.zip", "runs/plant/advise/advise.csv",
+                    "runs/plant/advise/advise.png", "runs/plant/closed_loop/totals.csv"):
         assert (tmp_path / written).is_file(), written
     assert run_dir.rpartition("/")[2] in (tmp_path / "runs/plant/closed_loop/totals.csv").read_text()
 
