@@ -148,3 +148,32 @@ def test_an_agent_that_does_not_fit_the_plant_is_refused_by_name(plant, tmp_path
                  "--out", str(tmp_path / "out")]) == 2
     assert "error: fan_power_low_kw/fan_power_high_kw" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_an_agent_at_full_fans_is_applied_unclipped_and_flagged_outside_the_log(plant, monkeypatch):
+    """Both fans at P_max (the plant's 200 kW): above the log's fan range (its 99.5 % quantile, ~197 kW), so every
+    step is outside the log's support, and the preset's env applies them as they are (no clip to the log's range)."""
+    data, preset, _, run = plant
+    agent = load_agent(run)
+    monkeypatch.setattr(agent, "act", lambda obs, info: agent.high_kw.copy())
+    advice = advise(agent, plant_log=data, preset=preset)
+    steps = advice.steps
+    assert (steps[[f"{AGENT}_fan1_kw", f"{AGENT}_fan2_kw"]] == PLANT_PRESET.fan_power_max_kw).all().all()
+    totals = advice.totals.set_index("controller")
+    assert totals.loc[AGENT, "outside_log_share"] == 1.0 and totals.loc[AGENT, "outside_log_steps"] == len(steps)
+    assert totals.loc[LOGGED, "outside_log_share"] < 0.5
+
+
+def test_an_agent_trained_inside_the_log_fan_range_runs_there_and_logged_does_not(plant, tmp_path):
+    """An agent of ``fan_range="log"`` acts on the log's fan range; ``logged`` keeps the preset's (its replay is not
+    clipped to the log's quantiles), so its rollout is the same as beside an agent of the preset's range."""
+    data, preset, _, run = plant
+    narrowed = load_agent(str(train_agent(
+        out=tmp_path, env="truth", env_version="v2", timesteps=64, n_envs=2, eval_freq=0, checkpoint_freq=0,
+        progress_bar=False, verbose=0, env_kwargs={"plant_log": str(data), "preset": str(preset), "fan_range": "log"})))
+    assert narrowed.high_kw.max() < PLANT_PRESET.fan_power_max_kw
+    advice, beside = (advise(agent, plant_log=data, preset=preset) for agent in (narrowed, load_agent(run)))
+    fans = advice.steps[[f"{AGENT}_fan1_kw", f"{AGENT}_fan2_kw"]].to_numpy()
+    assert fans.min() >= narrowed.low_kw.min() - 1e-3 and fans.max() <= narrowed.high_kw.max() + 1e-3
+    logged = [column for column in STEP_COLUMNS if not column.startswith(AGENT)]
+    pd.testing.assert_frame_equal(advice.steps[logged], beside.steps[logged])
