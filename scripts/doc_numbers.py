@@ -273,6 +273,7 @@ NUMBERS: dict[str, Number] = {
     "main_job_total_s": measured("readme_main_job", "total_s", fmt="{:.0f}"),
     "main_job_install_s": measured("readme_main_job", "install_s", fmt="{:.0f}"),
     "main_job_train_s": measured("readme_main_job", "train_s", fmt="{:.1f}"),
+    "advise_week_wall_s": measured("advise_week", "wall_s", fmt="{:.1f}"),
     "main_job_rate_ksteps_per_s": Number(MEASURED, training_rate_k, "{:.2f}"),
     "main_job_reward_agent": measured("readme_main_job", "week_reward_eur", "agent", fmt="{:,.0f}"),
     "main_job_reward_wet_bulb": measured("readme_main_job", "week_reward_eur", "wet-bulb-approach", fmt="{:,.0f}"),
