@@ -287,6 +287,8 @@ NUMBERS: dict[str, Number] = {
     "plant_white_box_24h_3": real_plant_mae("faulty, seed 0", "calibrated white box"),
     "plant_phylstm_24h": real_plant_mae("faulty, seed 0", "PhyLSTM_WF on its preset"),
     "plant_lstm_24h": real_plant_mae("faulty, seed 0", "LSTM (same inputs and budget)"),
+    "plant3_phylstm_24h": real_plant_mae("faulty, seed 3", "PhyLSTM_WF on its preset"),
+    "plant3_lstm_24h": real_plant_mae("faulty, seed 3", "LSTM (same inputs and budget)"),
     "clean_plant_white_box_24h": real_plant_mae("clean, seed 0", "calibrated white box"),
     "clean_plant_phylstm_24h": real_plant_mae("clean, seed 0", "PhyLSTM_WF on its preset"),
     "plant_seed3_air_flow_low_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
