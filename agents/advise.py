@@ -231,10 +231,10 @@ def advise(agent: Any, *, plant_log: str | os.PathLike[str], preset: str | os.Pa
     import gymnasium as gym
 
     import coolingtower_env  # noqa: F401  (registers the env ids)
-    from surrogates.exclusion import preset_exclusions
+    from surrogates.exclusion import plant_exclude
 
     truth_id = env_id("truth", LOAD_OBSERVATION)  # the only observation an agent that fits a plant has
-    exclude = [[first.isoformat(), last.isoformat()] for first, last in preset_exclusions(preset)]
+    exclude = plant_exclude(preset)
     env_kwargs = {"plant_log": str(plant_log), "preset": str(preset), **({"plant_exclude": exclude} if exclude else {}),
                   **({} if price is None else {"price": price})}
     envs = {"preset": gym.make(truth_id, **env_kwargs)}

@@ -246,9 +246,13 @@ def _closed_loop(args: argparse.Namespace) -> int:
     from agents.fidelity.closed_loop import (CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS, closed_loop_totals,
                                              describe_failure, run_closed_loop, totals_table, write_report)
     from agents.evaluation import EVALUATION_DAYS, plant_days
+    from surrogates.exclusion import plant_exclude
 
     env_kwargs = {key: value for key, value in (("weather", args.weather), ("plant_log", args.plant_log),
                                                 ("preset", args.preset)) if value}
+    exclude = plant_exclude(args.preset) if args.plant_log else []
+    if exclude:  # a calibration's excluded days: neither env runs there, as in the benchmark and advise
+        env_kwargs["plant_exclude"] = exclude
     agents = _load_agents(args.agent, args.trust_pickle, args.agent_model)
     price = _agents_price(agents.values(), args.price)
     if price is not None:
@@ -256,7 +260,7 @@ def _closed_loop(args: argparse.Namespace) -> int:
     if args.days:
         days = [day.strip() for day in args.days.split(",") if day.strip()]
     elif args.plant_log:
-        days = list(plant_days(args.plant_log, quick=args.quick).evaluation)
+        days = list(plant_days(args.plant_log, quick=args.quick, exclude=exclude).evaluation)
     else:
         days = list(QUICK_DAYS if args.quick else EVALUATION_DAYS)
     controllers = ([name.strip() for name in args.controllers.split(",") if name.strip()] if args.controllers

@@ -266,6 +266,12 @@ def preset_exclusions(preset: Any) -> list[tuple[pd.Timestamp, pd.Timestamp]]:
     return excluded_intervals(file) if file.is_file() else []
 
 
+def plant_exclude(preset: Any) -> list[list[str]]:
+    """:func:`preset_exclusions` as the plant envs' ``plant_exclude`` takes them: [from, to] ISO strings (JSON data,
+    so that a benchmark's config and a run's files can store them)."""
+    return [[first.isoformat(), last.isoformat()] for first, last in preset_exclusions(preset)]
+
+
 def drop_excluded(frame: pd.DataFrame, intervals: Sequence[tuple[Any, Any]]) -> tuple[pd.DataFrame, int]:
     """(``frame`` without its rows inside ``intervals``, segments cut at the holes (:func:`drop_rows`), the number
     of rows dropped); ``frame`` itself when no row is inside one."""

@@ -76,8 +76,10 @@ def test_train_agent_on_the_plant_starts_only_on_training_days_and_validates_on_
 
     # the trained agent beside the rules on the plant's pair (its truth and its surrogate)
     out = tmp_path / "closed_loop"
+    # the days given: the calibration's excluded one among them, which every env refuses and logged skips
     assert main(["closed-loop", "--quick", "--plant-log", str(data), "--preset", str(preset), "--model", str(model),
-                 "--controllers", "wet-bulb-approach,logged", "--agent", str(run_dir), "--out", str(out)]) == 0
+                 "--days", ",".join(EVALUATION_DAYS[:2]), "--controllers", "wet-bulb-approach,logged",
+                 "--agent", str(run_dir), "--out", str(out)]) == 0
     assert f"left out {EXCLUDED_DAY}" in capsys.readouterr().out
     per_day = pd.read_csv(out / "per_day.csv")
     assert sorted(per_day["day"].unique()) == [EVALUATION_DAYS[0]]  # every controller without logged's skipped day

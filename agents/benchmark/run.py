@@ -76,7 +76,7 @@ from agents.evaluation import ENV_IDS, EVALUATION_DAYS, VALIDATION_DAYS, env_id,
 from coolingtower_env.utils.files import atomic_write
 from coolingtower_env.utils.jobs import read_result, run_jobs, store_results
 from coolingtower_env.inputs.weather_variability import make_weather_variability
-from surrogates.exclusion import preset_exclusions
+from surrogates.exclusion import plant_exclude
 
 __all__ = ["ALGORITHMS", "BASELINE_CONTROLLERS", "BEST_ENTRY", "BEST_TIMESTEPS", "CLIMATES", "CURVE_POINTS", "ENTRIES", "FULL_CONFIG",
            "OUTSIDE_LOG_SHARE", "PLANT_BASELINE_CONTROLLERS", "PLANT_CLIMATE", "QUICK_CONFIG", "RESIDUAL_SUFFIX",
@@ -223,7 +223,7 @@ def plant_config(plant_log: str | os.PathLike[str], *, preset: str | os.PathLike
     if model_path is not None and not Path(model_path).is_file():
         raise FileNotFoundError(f"model_path: file not found: {model_path}")
     # a calibration's preset file carries its excluded days: no episode of either env touches them
-    exclude = [[first.isoformat(), last.isoformat()] for first, last in preset_exclusions(preset)]
+    exclude = plant_exclude(preset)
     days = plant_days(plant_log, quick=quick, exclude=exclude)
     if not days.validation or not days.training:
         raise ValueError(f"plant_log {plant_log}: before its last segment it covers {len(days.validation)} validation "
