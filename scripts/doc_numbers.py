@@ -190,6 +190,8 @@ WEATHER_VARIABILITY = f"{BENCHMARK}/weather_variability"
 TASK_CHECK = "docs/agents/task_check/task_check.csv"
 TUNING_TRIALS = "docs/agents/tuning/trials.csv"
 REAL_PLANT = "docs/real_plant/results.json"
+PLANT_BENCHMARK = "docs/real_plant/benchmark"
+PLANT_SAVINGS = f"{PLANT_BENCHMARK}/savings.csv"
 CALIBRATION_VS_TRUTH = "docs/real_plant/calibration_vs_truth.csv"
 CLOSED_LOOP = "docs/surrogate/closed_loop"
 BUNDLED = "surrogates/checkpoints/phylstm_wf_weather_rich.json"
@@ -292,6 +294,18 @@ NUMBERS: dict[str, Number] = {
     "plant_phylstm_24h": real_plant_mae("faulty, seed 0", "PhyLSTM_WF on its preset"),
     "plant_lstm_24h": real_plant_mae("faulty, seed 0", "LSTM (same inputs and budget)"),
     "plant3_phylstm_24h": real_plant_mae("faulty, seed 3", "PhyLSTM_WF on its preset"),
+    # the full plant benchmark of issue 39 (docs/real_plant/benchmark)
+    "plant_td3_surrogate_iqm": iqm(PLANT_BENCHMARK, "td3", "surrogate", climate="plant"),
+    "plant_td3_truth_iqm": iqm(PLANT_BENCHMARK, "td3", "truth", climate="plant"),
+    "plant_td3_truth_saving_pct": Number(PLANT_SAVINGS, csv_cell(PLANT_SAVINGS, "saving_pct", controller="td3",
+                                                                 train_env="truth", against="logged"), "{:.1f}"),
+    "plant_td3_surrogate_saving_pct": Number(PLANT_SAVINGS, csv_cell(PLANT_SAVINGS, "saving_pct", controller="td3",
+                                                                     train_env="surrogate", against="logged"),
+                                             "{:.1f}"),
+    "plant_mpc_saving_pct": Number(PLANT_SAVINGS, csv_cell(PLANT_SAVINGS, "saving_pct", controller="mpc",
+                                                           against="logged"), "{:.1f}"),
+    "plant_benchmark_wall_min": Number(f"{PLANT_BENCHMARK}/run_info.json",
+                                       scaled(json_at(f"{PLANT_BENCHMARK}/run_info.json", "wall_s"), 1 / 60), "{:.0f}"),
     "plant3_lstm_24h": real_plant_mae("faulty, seed 3", "LSTM (same inputs and budget)"),
     "clean_plant_white_box_24h": real_plant_mae("clean, seed 0", "calibrated white box"),
     "clean_plant_phylstm_24h": real_plant_mae("clean, seed 0", "PhyLSTM_WF on its preset"),
@@ -513,6 +527,7 @@ NOT_RESULTS: tuple[NotResult, ...] = (
     NotResult("target 0.20 K", "issue 38's target"),
     NotResult("target IQM of 0.5", "the benchmark's target"),
     NotResult("target of 0.5", "the benchmark's target"),
+    NotResult("target 0.5", "issue 39's target of the plant benchmark"),
     NotResult("differ by at most\n0.1", "the transfer rule"),
 )
 """The short list of numbers with a result's unit that are settings, definitions or targets."""
