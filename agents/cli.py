@@ -336,15 +336,18 @@ def _benchmark(args: argparse.Namespace) -> int:
     if not args.plant_log and (args.preset or args.model):
         raise ValueError("--preset and --model describe a plant's pair of envs: give its --plant-log too")
     config = QUICK_CONFIG if args.quick else FULL_CONFIG
-    if args.plant_log and not args.quick and algorithms is None:
+    best_on_plant = bool(args.plant_log) and not args.quick and algorithms is None
+    if best_on_plant:
         # on a plant the full benchmark is its best configuration: hours per entry, not the 9-entry sweep
         algorithms = [BEST_ENTRY]
         if args.timesteps is None:
             config = dataclasses.replace(config, timesteps={BEST_ENTRY: BEST_TIMESTEPS})
-        print(f"on the plant: the benchmark's best configuration, {BEST_ENTRY} at "
-              f"{config.timesteps.get(BEST_ENTRY, 'its shipped'):,} env steps (--algorithms to run others)")
     if args.timesteps is not None:
         config = dataclasses.replace(config, timesteps={**config.timesteps, **_budgets(args.timesteps)})
+    if best_on_plant:
+        budget = config.timesteps.get(BEST_ENTRY)
+        print(f"on the plant: the benchmark's best configuration, {BEST_ENTRY} at "
+              + ("its shipped budget" if budget is None else f"{budget:,} env steps") + " (--algorithms to run others)")
     if args.weather_variability is not None:
         config = dataclasses.replace(config,
                                      weather_variability=_json_object("--weather-variability", args.weather_variability))

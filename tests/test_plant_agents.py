@@ -195,3 +195,38 @@ def test_on_a_log_only_its_own_last_segment_is_refused_as_an_eval_day():
         _check_eval_days(["2017-06-23", "2017-08-31"], log)
     with pytest.raises(ValueError, match=r"agents\.evaluation\.EVALUATION_DAYS"):
         _check_eval_days(["2017-06-23"])  # the year's, without a log
+
+
+def test_benchmark_on_a_plant_runs_the_best_configuration_unless_told_otherwise(plant, tmp_path, monkeypatch, capsys):
+    """Without --quick, a plant's benchmark is TD3 at 150k env steps (hours per entry, not the 9-entry sweep);
+    --algorithms or --timesteps given are kept."""
+    data, preset, model = plant
+    seen: dict = {}
+
+    class Stop(Exception):
+        pass
+
+    def capture(out_dir, **kwargs):
+        seen.clear()
+        seen.update(kwargs)
+        raise Stop
+
+    monkeypatch.setattr("agents.benchmark.run.run_benchmark", capture)
+    pair = ["benchmark", "--plant-log", str(data), "--preset", str(preset), "--model", str(model), "--out", str(tmp_path)]
+    with pytest.raises(Stop):
+        main(pair)
+    assert seen["algorithms"] == ["td3"] and dict(seen["config"].timesteps) == {"td3": 150_000}
+    assert "the benchmark's best configuration, td3 at 150,000 env steps" in capsys.readouterr().out
+    with pytest.raises(Stop):
+        main([*pair, "--timesteps", '{"td3": 1000}'])
+    assert seen["algorithms"] == ["td3"] and dict(seen["config"].timesteps) == {"td3": 1000}
+    with pytest.raises(Stop):
+        main([*pair, "--timesteps", '{"sac": 1000}'])
+    assert seen["algorithms"] == ["td3"] and dict(seen["config"].timesteps) == {"sac": 1000}
+    assert "td3 at its shipped budget" in capsys.readouterr().out
+    with pytest.raises(Stop):
+        main([*pair, "--algorithms", "sac"])
+    assert seen["algorithms"] == ["sac"] and dict(seen["config"].timesteps) == {}
+    with pytest.raises(Stop):
+        main(["benchmark", "--out", str(tmp_path / "greensboro")])  # off a plant: every entry, as before
+    assert seen["algorithms"] is None
