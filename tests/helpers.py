@@ -8,12 +8,15 @@
 - :func:`tiny_ensemble`: checkpoints of a few PhyLSTM_WF trained a few Adam steps (an ensemble).
 - :func:`load_agent_unpickling_nothing`: ``load_agent`` with every unpickler made to fail.
 - :func:`load_script`: a file of scripts/ as a module (scripts/ is not a package).
+- :func:`plant_with_excluded_day` / :func:`tiny_plant_surrogate`: a plant's log, its calibration's preset file with
+  an excluded day, and a surrogate trained on them in seconds.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib.util
+import json
 import pickle
 import sys
 import warnings
@@ -22,6 +25,7 @@ from typing import Any
 
 import cloudpickle
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env as gym_check_env
@@ -30,9 +34,11 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from agents.baselines import Controller, control_spec
 from agents.evaluation import run_controller
 from agents.kpi import EpisodeLog
+from coolingtower_env.data.format import save_dataset
 from coolingtower_env.data.generate import generate_dataset
-from coolingtower_env.tower.presets import PRESETS
+from coolingtower_env.tower.presets import PRESETS, save_preset
 from surrogates import save
+from surrogates.exclusion import EXCLUDED_FILE, record
 from surrogates.training import TrainingConfig, fit
 
 TINY_TRAINING = TrainingConfig(adam_iterations=4, lbfgs_max_evaluations=2, batch_windows=4, lbfgs_windows=4,
@@ -165,6 +171,28 @@ def plant_log(spans=LOG_SPANS, *, seed: int = 11, preset: Any = "paper", start: 
     log.attrs["metadata"] = {**{key: simulation.attrs["metadata"][key] for key in keys}, "source": "plant_log",
                              "segments": [{"segment": i, "minutes": stop - first} for i, (first, stop) in enumerate(spans)]}
     return log, simulation, kept
+
+
+def plant_with_excluded_day(directory: Path, day: str, spans=PLANT_SPANS) -> tuple[Path, Path]:
+    """(a plant's log file: :func:`plant_log` of ``spans`` on :data:`PLANT_PRESET`; a calibration's preset.json whose
+    excluded_days.json beside it names the whole ``day``, as ``calibrate --exclude`` writes it) under ``directory``."""
+    log, _, _ = plant_log(spans, preset=PLANT_PRESET)
+    data = save_dataset(log, directory / "plant.parquet")
+    preset = save_preset(PLANT_PRESET, directory / "calibration" / "preset.json")
+    first = pd.Timestamp(day)
+    (directory / "calibration" / EXCLUDED_FILE).write_text(json.dumps(record(
+        [{"from": first, "to": first + pd.Timedelta(days=1), "why": "test"}], None)))
+    return data, preset
+
+
+def tiny_plant_surrogate(data: Path, preset: Path, out: Path) -> Path:
+    """The checkpoint of a PhyLSTM_WF on weather_load trained on the log ``data`` with ``preset`` at
+    :data:`TINY_SURROGATE_ARGS` (``train-surrogate`` in-process)."""
+    from coolingtower.cli import main
+
+    assert main(["train-surrogate", "--model", "phylstm_wf", "--data", str(data), "--preset", str(preset),
+                 "--inputs", "weather_load", *TINY_SURROGATE_ARGS, "--out", str(out)]) == 0
+    return out / "model.safetensors"
 
 
 def load_agent_unpickling_nothing(path: Path, monkeypatch: pytest.MonkeyPatch) -> Any:

@@ -3,8 +3,6 @@ a window of its log; its totals are a closed-loop run's of the same days, and it
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -14,10 +12,7 @@ from agents.fidelity.closed_loop import run_closed_loop
 from agents.logged import LOGGED
 from agents.rl import load_agent, train_agent
 from coolingtower.cli import main
-from coolingtower_env.data.format import save_dataset
-from coolingtower_env.tower.presets import save_preset
-from helpers import PLANT_PRESET, PLANT_SPANS, TINY_SURROGATE_ARGS, plant_log
-from surrogates.exclusion import EXCLUDED_FILE, record
+from helpers import PLANT_PRESET, plant_with_excluded_day, tiny_plant_surrogate
 
 EVALUATION_DAYS = ("2017-05-06", "2017-05-07", "2017-05-08")
 """The held-out days of the log of PLANT_SPANS (its last segment)."""
@@ -38,15 +33,9 @@ def plant(tmp_path_factory):
     """(log, preset file whose calibration excluded :data:`EXCLUDED_DAY`, the surrogate trained on the log, a tiny
     PPO of this plant)."""
     directory = tmp_path_factory.mktemp("plant")
-    log, _, _ = plant_log(PLANT_SPANS, preset=PLANT_PRESET)
-    data = save_dataset(log, directory / "plant.parquet")
-    preset = save_preset(PLANT_PRESET, directory / "calibration" / "preset.json")
-    day = pd.Timestamp(EXCLUDED_DAY)
-    (directory / "calibration" / EXCLUDED_FILE).write_text(json.dumps(record(
-        [{"from": day, "to": day + pd.Timedelta(days=1), "why": "test"}], None)))
-    assert main(["train-surrogate", "--model", "phylstm_wf", "--data", str(data), "--preset", str(preset),
-                 "--inputs", "weather_load", *TINY_SURROGATE_ARGS, "--out", str(directory / "wf")]) == 0
-    return data, preset, directory / "wf" / "model.safetensors", _tiny_ppo(directory / "agent", data, preset)
+    data, preset = plant_with_excluded_day(directory, EXCLUDED_DAY)
+    return (data, preset, tiny_plant_surrogate(data, preset, directory / "wf"),
+            _tiny_ppo(directory / "agent", data, preset))
 
 
 def test_advise_totals_equal_a_closed_loop_run_of_the_same_days(plant):

@@ -18,11 +18,8 @@ from agents.evaluation import PLANT_VALIDATION_EVERY, plant_days
 from agents.rl import train_agent
 from coolingtower.cli import main
 from coolingtower_env.data.format import save_dataset
-from coolingtower_env.tower.presets import save_preset
-from helpers import LOG_SPANS, PLANT_PRESET, PLANT_SPANS, TINY_SURROGATE_ARGS, plant_log
-from surrogates.exclusion import EXCLUDED_FILE, record
+from helpers import LOG_SPANS, PLANT_PRESET, plant_log, plant_with_excluded_day, tiny_plant_surrogate
 
-PLANT, SPANS, TINY_SURROGATE = PLANT_PRESET, PLANT_SPANS, TINY_SURROGATE_ARGS
 TRAINING_DAYS = ("2017-05-02", "2017-05-03", "2017-05-04")
 EVALUATION_DAYS = ("2017-05-06", "2017-05-07", "2017-05-08")
 EXCLUDED_DAY = EVALUATION_DAYS[1]
@@ -34,15 +31,8 @@ def plant(tmp_path_factory):
     """(log, preset file, the surrogate's checkpoint trained on the log with that preset); next to the preset
     the calibration's excluded_days.json names the evaluation day :data:`EXCLUDED_DAY`."""
     directory = tmp_path_factory.mktemp("plant")
-    log, _, _ = plant_log(SPANS, preset=PLANT)
-    data = save_dataset(log, directory / "plant.parquet")
-    preset = save_preset(PLANT, directory / "calibration" / "preset.json")
-    day = pd.Timestamp(EXCLUDED_DAY)
-    (directory / "calibration" / EXCLUDED_FILE).write_text(json.dumps(record(
-        [{"from": day, "to": day + pd.Timedelta(days=1), "why": "test"}], None)))
-    assert main(["train-surrogate", "--model", "phylstm_wf", "--data", str(data), "--preset", str(preset),
-                 "--inputs", "weather_load", *TINY_SURROGATE, "--out", str(directory / "wf")]) == 0
-    return data, preset, directory / "wf" / "model.safetensors"
+    data, preset = plant_with_excluded_day(directory, EXCLUDED_DAY)
+    return data, preset, tiny_plant_surrogate(data, preset, directory / "wf")
 
 
 def test_the_log_splits_into_evaluation_validation_and_training_days(plant):
@@ -175,7 +165,7 @@ def test_refusals_name_the_problem(plant, tmp_path, capsys):
         train_agent(out=tmp_path, env="truth", env_version="v2", env_kwargs={"plant_log": str(data)},
                     eval_days=["2017-05-07"], timesteps=8)
     # the three-segment log of the other tests: one whole day before its last segment, none to train on
-    short = save_dataset(plant_log(LOG_SPANS, preset=PLANT)[0], tmp_path / "short.parquet")
+    short = save_dataset(plant_log(LOG_SPANS, preset=PLANT_PRESET)[0], tmp_path / "short.parquet")
     assert main(["benchmark", "--quick", "--plant-log", str(short), "--out", str(tmp_path / "c")]) == 2
     assert "covers 1 validation and 0 training day(s)" in capsys.readouterr().err
     assert not (tmp_path / "logs").exists() and not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
