@@ -52,7 +52,7 @@ from agents.controllers import LOGGED, make_controller
 from agents.evaluation import env_id, plant_days, run_on_days
 from agents.fidelity.logged_replay import logged_basin_temp_c
 from agents.kpi import EpisodeLog, kpis, markdown_table, outside_log_shares
-from agents.logged import calibration_excluded_days
+from surrogates.exclusion import preset_excluded_days
 from coolingtower_env.envs.ids import LOAD_OBSERVATION, observation_of
 from coolingtower_env.plant.log_source import covered_start_minutes, describe_days
 from coolingtower_env.utils.figures import pyplot, save_figure
@@ -246,7 +246,7 @@ def advise(agent: Any, *, plant_log: str | os.PathLike[str], preset: str | os.Pa
         task = envs[LOGGED].unwrapped.task
         step_minutes = int(task.control_minutes)
         first, last = _window(plant_log, start, stop, step_minutes)
-        logged = make_controller(LOGGED, envs[LOGGED], logged_kwargs={"excluded_days": calibration_excluded_days(preset)})
+        logged = make_controller(LOGGED, envs[LOGGED], logged_kwargs={"excluded_days": preset_excluded_days(preset)})
         days, skipped = _window_days(envs[LOGGED], logged, first, last)
         runs = {LOGGED: _in_window(run_on_days(envs[LOGGED], logged, days, name=LOGGED), first, last, step_minutes,
                                    LOGGED),

@@ -19,7 +19,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from agents.controllers import CONTROLLER_NAMES, LOGGED
     from agents.evaluation import ENV_IDS, env_id, evaluate_baselines, evaluation_files
     from agents.kpi import kpi_table
-    from agents.logged import calibration_excluded_days
+    from surrogates.exclusion import preset_excluded_days
 
     names = [name.strip() for name in args.baseline.split(",") if name.strip()]
     unknown = sorted(set(names) - set(CONTROLLER_NAMES))
@@ -32,7 +32,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         env_kwargs["weather"] = args.weather
     if args.plant_log:
         env_kwargs["plant_log"] = args.plant_log
-    baseline_kwargs = {LOGGED: {"excluded_days": calibration_excluded_days(args.preset)}} if LOGGED in names else None
+    baseline_kwargs = {LOGGED: {"excluded_days": preset_excluded_days(args.preset)}} if LOGGED in names else None
     if args.env not in ENV_IDS:
         raise ValueError(f"--env must be one of {sorted(ENV_IDS)}, got {args.env!r}")
     agents = _load_agents(args.agent, args.trust_pickle, args.agent_model)

@@ -22,9 +22,7 @@ logged T_b.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -32,7 +30,7 @@ import pandas as pd
 
 from agents.control import control_spec
 
-__all__ = ["LOGGED", "LoggedControl", "calibration_excluded_days"]
+__all__ = ["LOGGED", "LoggedControl"]
 
 LOGGED = "logged"
 """The controller's name in :mod:`agents.controllers`."""
@@ -50,22 +48,12 @@ def _iso_day(value: Any, field: str) -> str:
         raise ValueError(f"{field}: expected dates, got {value!r}") from None
 
 
-def calibration_excluded_days(preset: str | os.PathLike[str] | None) -> tuple[str, ...]:
-    """The days (ISO dates) the calibration that wrote the preset file ``preset`` excluded: its
-    ``excluded_days.json`` next to it; () for a preset name, None, or a preset file without that file."""
-    from surrogates.exclusion import EXCLUDED_FILE, excluded_days
-
-    if preset is None or not Path(preset).is_file() or not (Path(preset).parent / EXCLUDED_FILE).is_file():
-        return ()
-    return tuple(day.isoformat() for day in excluded_days(Path(preset).parent / EXCLUDED_FILE))
-
-
 class LoggedControl:
     """The plant's own control: per step the mean of the logged fan powers over its minutes (module docstring).
 
     Args:
         env: an env on a plant's log (``plant_log=``), wrapped or not, or its task.
-        excluded_days: days not to replay (e.g. :func:`calibration_excluded_days`), as dates or ISO strings.
+        excluded_days: days not to replay (e.g. :func:`surrogates.exclusion.preset_excluded_days`), as dates or ISO strings.
     """
 
     def __init__(self, env: Any, *, excluded_days: Iterable[Any] = ()) -> None:

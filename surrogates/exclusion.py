@@ -257,13 +257,26 @@ def record(intervals: Sequence[dict[str, Any]], rule: dict[str, Any] | None) -> 
             "rule": rule}
 
 
-def preset_exclusions(preset: Any) -> list[tuple[pd.Timestamp, pd.Timestamp]]:
-    """The spans [from, to) a calibration excluded, when ``preset`` is a preset file (a str ending in ``.json`` or
-    a PathLike) with :data:`EXCLUDED_FILE` beside it; [] for anything else (module docstring: the rule)."""
+def _beside(preset: Any) -> Path | None:
+    """The :data:`EXCLUDED_FILE` beside ``preset`` when it is a preset file (a str ending in ``.json`` or a PathLike)
+    and that file exists, else None (module docstring: the rule)."""
     if not (isinstance(preset, os.PathLike) or (isinstance(preset, str) and preset.endswith(".json"))):
-        return []
+        return None
     file = Path(preset).with_name(EXCLUDED_FILE)
-    return excluded_intervals(file) if file.is_file() else []
+    return file if file.is_file() else None
+
+
+def preset_exclusions(preset: Any) -> list[tuple[pd.Timestamp, pd.Timestamp]]:
+    """The spans [from, to) a calibration excluded, when ``preset`` is a preset file with :data:`EXCLUDED_FILE`
+    beside it; [] for anything else (a preset name, None)."""
+    file = _beside(preset)
+    return [] if file is None else excluded_intervals(file)
+
+
+def preset_excluded_days(preset: Any) -> tuple[str, ...]:
+    """The days (ISO dates) a calibration excluded, by the rule of :func:`preset_exclusions`; () for anything else."""
+    file = _beside(preset)
+    return () if file is None else tuple(day.isoformat() for day in excluded_days(file))
 
 
 def plant_exclude(preset: Any) -> list[list[str]]:

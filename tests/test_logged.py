@@ -3,8 +3,6 @@ days its calibration excluded, its refusals, and the benchmark statistics it ent
 
 from __future__ import annotations
 
-import json
-
 import gymnasium as gym
 import numpy as np
 import pandas as pd
@@ -17,14 +15,11 @@ from agents.control import controller_days, to_env_action
 from agents.controllers import CONTROLLER_NAMES, LOGGED, make_controller
 from agents.evaluation import run_controller
 from agents.fidelity.logged_replay import replay_agreement
-from agents.logged import LoggedControl, calibration_excluded_days
-from coolingtower_env.data.format import load_dataset, save_dataset
-from coolingtower_env.tower.presets import PRESETS, save_preset
-from helpers import plant_log
-from surrogates.exclusion import EXCLUDED_FILE, record
+from agents.logged import LoggedControl
+from surrogates.exclusion import preset_excluded_days
+from coolingtower_env.data.format import load_dataset
+from helpers import plant_with_excluded_day
 
-PLANT = PRESETS["paper"].replace(name="plant", basin_volume_m3=600.0, fan_power_max_kw=200.0,
-                                 fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0))
 SPANS = ((0, 2 * 1440 + 100), (2 * 1440 + 400, 5 * 1440))
 """Two segments from 2017-05-01: the first covers 2017-05-01 and -02, the last -04 and -05 (and a part of -03)."""
 EXCLUDED = "2017-05-05"
@@ -33,14 +28,7 @@ EXCLUDED = "2017-05-05"
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory):
     """(log file, preset file with an excluded_days.json naming 2017-05-05 next to it)."""
-    directory = tmp_path_factory.mktemp("logged")
-    log, _, _ = plant_log(SPANS, preset=PLANT)
-    data = save_dataset(log, directory / "plant.parquet")
-    preset = save_preset(PLANT, directory / "calibration" / "preset.json")
-    excluded = record([{"from": pd.Timestamp(EXCLUDED), "to": pd.Timestamp(EXCLUDED) + pd.Timedelta(days=1),
-                        "why": "test"}], None)
-    (directory / "calibration" / EXCLUDED_FILE).write_text(json.dumps(excluded))
-    return data, preset
+    return plant_with_excluded_day(tmp_path_factory.mktemp("logged"), EXCLUDED, SPANS)
 
 
 def test_logged_equals_a_direct_replay_of_the_logged_fans(plant):
@@ -73,10 +61,10 @@ def test_logged_equals_a_direct_replay_of_the_logged_fans(plant):
 
 def test_the_days_the_calibration_excluded_are_skipped(plant):
     data, preset = plant
-    assert calibration_excluded_days(preset) == (EXCLUDED,)
-    assert calibration_excluded_days("paper") == () and calibration_excluded_days(None) == ()
+    assert preset_excluded_days(preset) == (EXCLUDED,)
+    assert preset_excluded_days("paper") == () and preset_excluded_days(None) == ()
     env = gym.make("CoolingTower-v2", plant_log=str(data), preset=str(preset))
-    logged = make_controller(LOGGED, env, logged_kwargs={"excluded_days": calibration_excluded_days(preset)})
+    logged = make_controller(LOGGED, env, logged_kwargs={"excluded_days": preset_excluded_days(preset)})
     assert controller_days(logged, ["2017-05-04", "2017-05-05"]) == (["2017-05-04"], ["2017-05-05"])
     assert controller_days(make_controller("thermostat", env), ["2017-05-05"]) == (["2017-05-05"], [])
     with pytest.raises(ValueError, match="2017-05-05 is a day the calibration excluded"):

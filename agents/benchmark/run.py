@@ -364,11 +364,11 @@ def _logged_replay(config: BenchmarkConfig) -> dict[str, Any]:
 
 def _logged_kwargs(config: BenchmarkConfig) -> dict[str, Any]:
     """``logged``'s constructor arguments on the plant of ``config``: the days its calibration excluded."""
-    from agents.logged import calibration_excluded_days
+    from surrogates.exclusion import preset_excluded_days
 
     if config.plant is None:
         raise ValueError(f"controller {LOGGED!r} runs on a plant only: the benchmark has no config.plant")
-    return {"excluded_days": calibration_excluded_days(config.plant["preset"])}
+    return {"excluded_days": preset_excluded_days(config.plant["preset"])}
 
 
 def _learning_curve(run_dir: Path, job: BenchmarkJob, config: BenchmarkConfig, timesteps: int) -> list[dict[str, Any]]:

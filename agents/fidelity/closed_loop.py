@@ -67,7 +67,7 @@ from agents.controllers import COMPARED_CONTROLLERS, make_controller
 from agents.evaluation import EVALUATION_DAYS, env_id, run_on_days, save_comparison_figure
 from agents.kpi import EpisodeLog, markdown_table, outside_log_shares
 from agents.fidelity.open_loop import COMPARED_KPIS, compare_runs
-from agents.logged import calibration_excluded_days
+from surrogates.exclusion import preset_excluded_days
 from coolingtower_env.utils.files import atomic_write
 
 __all__ = ["CONTROLLERS", "ClosedLoopResult", "QUICK_DAYS", "QUICK_MPC_KWARGS", "RANKING_KPIS", "closed_loop_totals",
@@ -142,7 +142,7 @@ def run_closed_loop(*, controllers: Sequence[str] = CONTROLLERS, agents: Mapping
         task = envs["truth"].unwrapped.task
         members = len(envs["surrogate"].unwrapped.models)
         steps_per_hour = round(3600.0 / task.control_interval_s)
-        logged_kwargs = {"excluded_days": calibration_excluded_days(kwargs.get("preset"))}
+        logged_kwargs = {"excluded_days": preset_excluded_days(kwargs.get("preset"))}
         built = {name: {side: agents[name] if name in agents else
                         make_controller(name, env, mpc_kwargs=mpc_kwargs, logged_kwargs=logged_kwargs)
                         for side, env in envs.items()} for name in names}
