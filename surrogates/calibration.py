@@ -79,7 +79,8 @@ from coolingtower_env.utils.files import atomic_write
 from coolingtower_env.tower.presets import (PRESETS, WATER_DENSITY_KG_M3, WATER_SPECIFIC_HEAT_J_KG_K, TowerPreset,
                                       preset_to_fields)
 from surrogates.exclusion import (AUTO_ROUNDS, BIAS_FLOOR_K, EXCLUDED_FILE, MAD_K, MIN_JUDGED_MINUTES, RMSE_FLOOR_K,
-                                  days_of, drop_rows, exclusion_mask, flagged, parse_interval, record, residual_table,
+                                  STUCK_MIN_MINUTES, STUCK_RUN_FACTOR, STUCK_WHY, days_of, drop_rows, exclusion_mask,
+                                  flagged, parse_interval, record, residual_table, stuck_spans,
                                   segment_table, thresholds)
 from surrogates.greybox import BOOTSTRAP_RESAMPLES, BOUNDS, ROBUST_F_SCALE_K, GreyBox, calibration_names
 from surrogates.held_out import PROTOCOL, held_out_errors, split_by_time
@@ -267,15 +268,19 @@ def _piece_intervals(table: pd.DataFrame, why: str) -> list[dict[str, Any]]:
 def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPreset, *, fit_load: bool,
                    stretch_minutes: int, loss: str, f_scale_k: float, by_hand: list[dict[str, Any]], auto: bool,
                    fix: bool) -> dict[str, Any]:
-    """The fit of one structure: the rows by hand left out, with ``auto`` the exclusion rule
-    (:mod:`surrogates.exclusion`), with ``fix`` the non-identifiable unknowns held (:func:`_identified_fit`).
+    """The fit of one structure: the rows by hand left out, with ``auto`` the stuck sensor's spans and the
+    exclusion rule (:mod:`surrogates.exclusion`), with ``fix`` the non-identifiable unknowns held
+    (:func:`_identified_fit`).
 
     Returns the model, the rows it was fitted on, the reasons of the held unknowns, the residual table
-    (``part`` train / held_out, ``excluded`` None / "by hand" / "auto"), the rule's limits and rounds, and
-    the excluded intervals."""
+    (``part`` train / held_out, ``excluded`` None / "by hand" / "stuck sensor" / "auto"), the rule's limits
+    and rounds, and the excluded intervals."""
     names = calibration_names(start, fit_load)
     parts = {"train": train, "held_out": held_out}
-    manual = {part: _excluded_rows(rows, by_hand) for part, rows in parts.items()}
+    # known before any fit: what the hand and the stuck-sensor check leave out
+    stuck = [{**span, "part": part} for part, rows in parts.items() for span in stuck_spans(rows)] if auto else []
+    known = by_hand + stuck
+    manual = {part: _excluded_rows(rows, known) for part, rows in parts.items()}
 
     def fit(drop: np.ndarray, fit_loss: str) -> tuple[GreyBox, dict[str, str], pd.DataFrame]:
         rows = drop_rows(train, drop)
@@ -289,9 +294,9 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
         # the pieces depend on the rows only, so every round's table has the same pieces in the same order
         table = _tables(model, parts, stretch_minutes)
         if not round_:
-            by_hand_piece, flags = _overlaps(table, by_hand), np.zeros(len(table), dtype=bool)
-        limits = thresholds(table[(table["part"] == "train").to_numpy() & ~by_hand_piece])
-        new = flagged(table, limits) & ~by_hand_piece & ~flags
+            known_piece, flags = _overlaps(table, known), np.zeros(len(table), dtype=bool)
+        limits = thresholds(table[(table["part"] == "train").to_numpy() & ~known_piece])
+        new = flagged(table, limits) & ~known_piece & ~flags
         if round_ and not new.any():
             break
         flags |= new
@@ -301,11 +306,12 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
         rounds += 1
     table = _tables(model, parts, stretch_minutes)
     auto_intervals = _piece_intervals(table[flags], "auto") if flags.size else []
-    table["excluded"] = np.where(_overlaps(table, by_hand), "by hand", np.where(flags if flags.size else False, "auto",
-                                                                                None))
+    table["excluded"] = np.where(_overlaps(table, by_hand), "by hand",
+                                 np.where(_overlaps(table, stuck), STUCK_WHY, np.where(flags if flags.size else False,
+                                                                                        "auto", None)))
     table["flagged"] = table["excluded"].notna()
     return {"model": model, "rows": rows, "fixed_why": fixed_why, "table": table, "limits": limits, "rounds": rounds,
-            "intervals": sorted(by_hand + auto_intervals, key=lambda item: item["from"])}
+            "intervals": sorted(known + auto_intervals, key=lambda item: item["from"])}
 
 
 def _overlaps(table: pd.DataFrame, intervals: list[dict[str, Any]]) -> np.ndarray:
@@ -475,7 +481,8 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
                | {"seconds": fit_seconds},
         "exclusion": {"rule": None if not auto else {
                           "mad_k": MAD_K, "rmse_floor_k": RMSE_FLOOR_K, "bias_floor_k": BIAS_FLOOR_K,
-                          "min_judged_minutes": MIN_JUDGED_MINUTES, "limits": result["limits"],
+                          "min_judged_minutes": MIN_JUDGED_MINUTES, "stuck_min_minutes": STUCK_MIN_MINUTES,
+                          "stuck_run_factor": STUCK_RUN_FACTOR, "limits": result["limits"],
                           "refits": result["rounds"], "first_fit_loss": AUTO_LOSS},
                       "intervals": [{**item, "from": item["from"].isoformat(), "to": item["to"].isoformat()}
                                     for item in result["intervals"]],

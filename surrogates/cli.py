@@ -240,6 +240,7 @@ def add_study_command(commands: argparse._SubParsersAction) -> None:
 
 def _calibrate(args: argparse.Namespace) -> int:
     from surrogates.calibration import calibrate_file
+    from surrogates.exclusion import STUCK_WHY
 
     began = time.perf_counter()
     exclude = args.exclude or None
@@ -287,6 +288,10 @@ def _calibrate(args: argparse.Namespace) -> int:
         limits = exclusion["rule"]["limits"]
         print(f"exclude auto: a day's rmse above {limits['rmse_k']:.3f} K or |bias| above {limits['abs_bias_k']:.3f} K "
               f"({exclusion['rule']['refits']} refit(s))")
+        for span in exclusion["intervals"]:
+            if span["why"] == STUCK_WHY:
+                print(f"  stuck sensor: T_b held at {span['value_c']:.2f} °C for {span['minutes']} min from "
+                      f"{span['from'][:16]} ({span['part'].replace('_', '-')})")
     print(f"excluded {len(exclusion['days'])} day(s) ({exclusion['excluded_train_minutes']} training minutes)"
           + (": " + ", ".join(exclusion["days"]) if exclusion["days"] else ""))
     band = report["band"]
@@ -341,9 +346,9 @@ def add_calibrate_command(commands: argparse._SubParsersAction) -> None:
     calibrate.add_argument("--f-scale-k", type=float, default=0.5,
                            help="residual scale of the robust losses [K] (default 0.5)")
     calibrate.add_argument("--exclude", action="append", default=[], metavar="auto|FROM..TO",
-                           help="leave days out of the fit, listed in excluded_days.json: 'auto' (days the structure "
-                                "cannot explain, surrogates/exclusion.py) or FROM..TO (dates or datetimes; a date TO "
-                                "is the end of that day); repeatable")
+                           help="leave days out of the fit, listed in excluded_days.json: 'auto' (a stuck sensor's "
+                                "spans and the days the structure cannot explain, surrogates/exclusion.py) or "
+                                "FROM..TO (dates or datetimes; a date TO is the end of that day); repeatable")
     calibrate.add_argument("--keep-non-identifiable", action="store_true",
                            help="report unknowns at a bound, insensitive or correlated beyond 0.99 instead of holding "
                                 "them at their nameplate start (default: held, the rest refitted)")

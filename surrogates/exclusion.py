@@ -17,6 +17,15 @@ robustly first (soft_l1), flags, refits without the flagged days and flags again
 :data:`AUTO_ROUNDS` refits; flags only accumulate. A segment is flagged when every judged piece of it is.
 Held-out pieces are judged with the training pieces' thresholds and listed too (never fitted on).
 
+Stuck sensors (also ``--exclude auto``, :func:`stuck_spans`, before any fit and whatever the model): a run
+of at least :data:`STUCK_MIN_MINUTES` minutes in one segment over which the logged T_b does not change at all
+(consecutive values within :data:`FLAT_TOLERANCE_K`), and at least :data:`STUCK_RUN_FACTOR` times the log's
+typical flat run (the median over the minutes of the length of the run each minute is in: about a minute in a
+log with sensor noise, hours in a coarse or change-of-value log, which is then judged against its own). A
+sensor's noise never holds a value that long; a frozen reading does. The span itself is left out (why
+"stuck sensor") and the pieces it touches are listed as excluded; a model 1 K off everywhere hides a stuck
+day from the residual rule, never from this one.
+
 By hand (``--exclude FROM..TO``, :func:`parse_interval`): the minutes from FROM up to TO; a TO given as a
 date means the end of that day, so ``2017-06-03..2017-06-05`` is three whole days.
 
@@ -50,9 +59,10 @@ import pandas as pd
 from coolingtower_env.data.columns import PROCESS_HEAT_COLUMN, SEGMENT_COLUMN
 from surrogates.held_out import with_segments
 
-__all__ = ["AUTO_ROUNDS", "BIAS_FLOOR_K", "EXCLUDED_FILE", "MAD_K", "MIN_JUDGED_MINUTES", "RMSE_FLOOR_K",
-           "drop_excluded", "drop_rows", "excluded_days", "excluded_intervals", "exclusion_mask", "flagged",
-           "parse_interval", "preset_exclusions", "residual_table", "segment_table", "thresholds"]
+__all__ = ["AUTO_ROUNDS", "BIAS_FLOOR_K", "EXCLUDED_FILE", "FLAT_TOLERANCE_K", "MAD_K", "MIN_JUDGED_MINUTES",
+           "RMSE_FLOOR_K", "STUCK_MIN_MINUTES", "STUCK_RUN_FACTOR", "STUCK_WHY", "drop_excluded", "drop_rows",
+           "excluded_days", "excluded_intervals", "exclusion_mask", "flagged", "parse_interval", "preset_exclusions",
+           "residual_table", "segment_table", "stuck_spans", "thresholds"]
 
 EXCLUDED_FILE = "excluded_days.json"
 FILE_VERSION = 1
@@ -67,6 +77,15 @@ MIN_JUDGED_MINUTES = 120
 AUTO_ROUNDS = 2
 """Refits of the auto rule after the robust fit."""
 _MAD_TO_SIGMA = 1.4826  # MAD of a normal distribution x this = its standard deviation
+STUCK_MIN_MINUTES = 120
+"""A flat run of the logged T_b shorter than this is never called stuck [min]."""
+STUCK_RUN_FACTOR = 10.0
+"""A stuck run lasts at least this many times the log's typical flat run (module docstring)."""
+FLAT_TOLERANCE_K = 1e-9
+"""Consecutive logged T_b values this close are the same reading [K] (an imported log interpolates between equal
+samples exactly)."""
+STUCK_WHY = "stuck sensor"
+"""The ``why`` of a span :func:`stuck_spans` finds."""
 
 
 def parse_interval(text: str) -> tuple[pd.Timestamp, pd.Timestamp]:
@@ -124,6 +143,25 @@ def _pieces(frame: pd.DataFrame) -> np.ndarray:
     day = pd.to_datetime(frame["time"]).dt.normalize().to_numpy()
     segment = with_segments(frame)[SEGMENT_COLUMN].to_numpy()
     return np.cumsum(np.r_[False, (day[1:] != day[:-1]) | (segment[1:] != segment[:-1])]).astype(np.int64)
+
+
+def stuck_spans(frame: pd.DataFrame, column: str = "basin_temp_noisy_c") -> list[dict[str, Any]]:
+    """The spans [from, to) of ``frame`` where the logged ``column`` is stuck (module docstring), each
+    ``{"from", "to", "why": STUCK_WHY, "segment", "minutes", "value_c"}``, in time order."""
+    if not len(frame):
+        return []
+    reading = frame[column].to_numpy(dtype=np.float64)
+    segment = with_segments(frame)[SEGMENT_COLUMN].to_numpy()
+    # a new run wherever the reading moves or a segment starts: no run crosses a gap of the log
+    starts = np.flatnonzero(np.r_[True, (np.abs(np.diff(reading)) > FLAT_TOLERANCE_K) | (segment[1:] != segment[:-1])])
+    lengths = np.diff(np.r_[starts, reading.size])
+    typical = float(np.median(np.repeat(lengths, lengths)))
+    limit = max(STUCK_MIN_MINUTES, STUCK_RUN_FACTOR * typical)
+    times = pd.to_datetime(frame["time"]).to_numpy()
+    return [{"from": pd.Timestamp(times[start]), "to": pd.Timestamp(times[start + length - 1]) + pd.Timedelta(minutes=1),
+             "why": STUCK_WHY, "segment": int(segment[start]), "minutes": int(length),
+             "value_c": float(reading[start])}
+            for start, length in zip(starts, lengths) if length >= limit]
 
 
 def residual_table(model: Any, frame: pd.DataFrame, stretch_minutes: int) -> pd.DataFrame:

@@ -19,7 +19,8 @@ from coolingtower_env import PRESETS, load_weather, simulate
 from coolingtower_env.data.format import save_dataset
 from coolingtower_env.data.generate import generate_dataset
 from surrogates.calibration import calibrate
-from surrogates.exclusion import drop_rows, excluded_days, excluded_intervals, exclusion_mask, parse_interval
+from surrogates.exclusion import (STUCK_MIN_MINUTES, drop_rows, excluded_days, excluded_intervals, exclusion_mask,
+                                  parse_interval, stuck_spans)
 from surrogates.greybox import GreyBox
 from surrogates.uncertainty import correlation, covariance
 
@@ -276,6 +277,61 @@ def test_exclude_auto_flags_an_injected_regime_and_the_refit_is_the_clean_one(re
     _, none_flagged, _ = calibrate(clean, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, exclude="auto",
                                    bootstrap=0)
     assert none_flagged["exclusion"]["days"] == []
+
+
+def _series(values, segment=None):
+    times = pd.date_range("2017-06-01", periods=len(values), freq="min")
+    return pd.DataFrame({"time": times, "basin_temp_noisy_c": values,
+                         "segment": np.zeros(len(values), np.int64) if segment is None else segment})
+
+
+def test_a_frozen_reading_is_stuck_and_a_quiet_or_coarse_one_is_not(rng):
+    noisy = 20.0 + rng.normal(0.0, 0.1, 2000).round(2)  # a logged 0.01 K resolution: short flat runs of its own
+    frozen = noisy.copy()
+    frozen[500:500 + 180] = frozen[499]
+    frozen[1200:1200 + STUCK_MIN_MINUTES - 2] = frozen[1199]  # with minute 1199: one minute short
+    spans = stuck_spans(_series(frozen))
+    # the reading froze at minute 499: the run holds that minute and the 180 after it; the shorter run is no verdict
+    assert [(span["from"], span["to"], span["minutes"]) for span in spans] == [
+        (pd.Timestamp("2017-06-01 08:19"), pd.Timestamp("2017-06-01 11:20"), 181)]
+    assert spans[0]["value_c"] == frozen[499] and spans[0]["why"] == "stuck sensor"
+    assert stuck_spans(_series(noisy)) == []
+    # a run across a gap of the log is two runs, each judged alone
+    split = np.where(np.arange(2000) < 590, 0, 1)
+    assert [span["minutes"] for span in stuck_spans(_series(frozen, split))] == []
+    # a coarse log (0.5 K steps, a value held for an hour) has long flat runs of its own: three flat hours are
+    # ordinary there, two frozen days are not
+    coarse = np.repeat(np.round((20.0 + np.cumsum(rng.normal(0.0, 0.3, 150))) * 2) / 2, 60)
+    coarse[1000:1180] = coarse[999]
+    assert stuck_spans(_series(coarse)) == []
+    coarse[1000:3880] = coarse[999]
+    (span,) = stuck_spans(_series(coarse))
+    assert span["from"] <= pd.Timestamp("2017-06-01") + pd.Timedelta(minutes=999) and span["minutes"] >= 2881
+
+
+def test_exclude_auto_leaves_a_stuck_sensor_out_before_any_fit(regime_frames, tmp_path, capsys):
+    clean, _ = regime_frames
+    stuck = clean.copy()
+    stuck.attrs["metadata"] = clean.attrs["metadata"]
+    frozen = np.flatnonzero(((stuck["time"] >= "2017-06-04 10:00") & (stuck["time"] < "2017-06-04 14:00")).to_numpy())
+    stuck.loc[frozen, "basin_temp_noisy_c"] = stuck.loc[frozen[0] - 1, "basin_temp_noisy_c"]
+    data = save_dataset(stuck, tmp_path / "stuck.parquet")
+    out = tmp_path / "calibration"
+    assert main(["calibrate", "--data", str(data), "--rated-fan-kw", "11", "--water-flow-kg-s", "85",
+                 "--exclude", "auto", "--bootstrap", "0", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    report = json.loads((out / "calibration.json").read_text())
+    spans = report["exclusion"]["intervals"]
+    assert [(span["from"], span["to"], span["why"], span["part"]) for span in spans] == [
+        ("2017-06-04T09:59:00", "2017-06-04T14:00:00", "stuck sensor", "train")]
+    assert excluded_intervals(out) == [(pd.Timestamp("2017-06-04 09:59"), pd.Timestamp("2017-06-04 14:00"))]
+    assert report["exclusion"]["excluded_train_minutes"] == 241 and excluded_days(out) == [dt.date(2017, 6, 4)]
+    days = pd.read_csv(out / "residual_days.csv")
+    assert days.loc[days["excluded"].notna(), ["day", "excluded"]].values.tolist() == [["2017-06-04", "stuck sensor"]]
+    assert "stuck sensor: T_b held at" in printed and "for 241 min from 2017-06-04T09:59 (train)" in printed
+    # without the rule the frozen span is fitted on
+    _, kept, _ = calibrate(stuck, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, bootstrap=0)
+    assert kept["exclusion"]["intervals"] == [] and kept["exclusion"]["excluded_train_minutes"] == 0
 
 
 def test_exclude_by_hand_and_the_file_later_steps_read(regime_frames, tmp_path):
