@@ -17,7 +17,8 @@ Starting point (:func:`nameplate_preset`), from what a plant's owner knows or th
 | basin and circuit volume | 5 minutes of m_w | a basin holds a few minutes of circulation |
 
 Fitted (:func:`surrogates.greybox.calibration_names`): the design air flow, the free-convection floor,
-NTU c and n (or the range), the volume, and with ``fit_load`` a scale and offset of the metered load,
+NTU c and n (or the range), the volume, with ``fit_load`` a scale and offset of the metered load, with
+``sensor_lag`` the logged sensor's first-order lag (a property of the measurement: reported, not in the preset),
 within :data:`surrogates.greybox.BOUNDS` around the starting values (a factor 20 either way for the
 scales). The fit is :class:`~surrogates.greybox.GreyBox`'s: least squares on the free-run error of
 stretches of ``stretch_minutes`` (6 h by default) inside the training segments, each restarted from the
@@ -82,7 +83,7 @@ from surrogates.exclusion import (AUTO_ROUNDS, BIAS_FLOOR_K, EXCLUDED_FILE, MAD_
                                   STUCK_MIN_MINUTES, STUCK_RUN_FACTOR, STUCK_WHY, days_of, drop_rows, exclusion_mask,
                                   flagged, parse_interval, record, residual_table, stuck_spans,
                                   segment_table, thresholds)
-from surrogates.greybox import BOOTSTRAP_RESAMPLES, BOUNDS, ROBUST_F_SCALE_K, GreyBox, calibration_names
+from surrogates.greybox import BOOTSTRAP_RESAMPLES, BOUNDS, INITIAL_GUESS, ROBUST_F_SCALE_K, GreyBox, calibration_names
 from surrogates.held_out import PROTOCOL, held_out_errors, split_by_time
 
 __all__ = ["AUTO_LOSS", "DESIGN_RANGE_K", "FIX_CORRELATION", "HIGH_CORRELATION", "IDENTIFIABLE_RELATIVE_STD",
@@ -118,7 +119,8 @@ BAND_ROUNDING_K = 0.5
 _FIELDS = {"airflow_scale": ("design_air_flow_kg_s", "scale"), "natural_flow_scale": ("natural_air_flow_kg_s", "scale"),
            "ntu_c": ("ntu_c", "value"), "ntu_n": ("ntu_n", "value"), "range_k": ("range_k", "value"),
            "thermal_mass_scale": ("basin_volume_m3", "scale"), "load_scale": ("load_scale", "value"),
-           "load_offset_fraction": ("load_offset_w", "scale_by_design_load")}
+           "load_offset_fraction": ("load_offset_w", "scale_by_design_load"),
+           "sensor_lag_min": ("sensor_lag_min", "value")}
 
 
 def nameplate_preset(rated_fan_kw: float, design_load_w: float, *, water_flow_kg_s: float | None = None,
@@ -170,7 +172,8 @@ def _unit_base(name: str, start: TowerPreset) -> float:
 
 def _nameplate_initial(start: TowerPreset, names: tuple[str, ...]) -> dict[str, float]:
     """The unknowns at the nameplate preset: scales 1, NTU c and n, the range and the load as the start's."""
-    values = {"ntu_c": start.ntu_c, "ntu_n": start.ntu_n, "range_k": start.range_k, "load_offset_fraction": 0.0}
+    values = {"ntu_c": start.ntu_c, "ntu_n": start.ntu_n, "range_k": start.range_k, "load_offset_fraction": 0.0,
+              "sensor_lag_min": INITIAL_GUESS["sensor_lag_min"]}
     return {name: float(values.get(name, 1.0)) for name in names}
 
 
@@ -266,8 +269,8 @@ def _piece_intervals(table: pd.DataFrame, why: str) -> list[dict[str, Any]]:
 
 
 def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPreset, *, fit_load: bool,
-                   stretch_minutes: int, loss: str, f_scale_k: float, by_hand: list[dict[str, Any]], auto: bool,
-                   fix: bool) -> dict[str, Any]:
+                   sensor_lag: bool, stretch_minutes: int, loss: str, f_scale_k: float,
+                   by_hand: list[dict[str, Any]], auto: bool, fix: bool) -> dict[str, Any]:
     """The fit of one structure: the rows by hand left out, with ``auto`` the stuck sensor's spans and the
     exclusion rule (:mod:`surrogates.exclusion`), with ``fix`` the non-identifiable unknowns held
     (:func:`_identified_fit`).
@@ -275,7 +278,7 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
     Returns the model, the rows it was fitted on, the reasons of the held unknowns, the residual table
     (``part`` train / held_out, ``excluded`` None / "by hand" / "stuck sensor" / "auto"), the rule's limits
     and rounds, and the excluded intervals."""
-    names = calibration_names(start, fit_load)
+    names = calibration_names(start, fit_load, sensor_lag)
     parts = {"train": train, "held_out": held_out}
     # known before any fit: what the hand and the stuck-sensor check leave out
     stuck = [{**span, "part": part} for part, rows in parts.items() for span in stuck_spans(rows)] if auto else []
@@ -381,7 +384,8 @@ def _choose_structure(train: pd.DataFrame, design_load_w: float, options: dict[s
 
 def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float | None = None,
               water_flow_kg_s: float | None = None, heat_rejection: str = "effectiveness_ntu",
-              fit_load: bool = False, validate_from: Any = None, stretch_minutes: int = STRETCH_MINUTES,
+              fit_load: bool = False, sensor_lag: bool = False, validate_from: Any = None,
+              stretch_minutes: int = STRETCH_MINUTES,
               name: str = "calibrated", loss: str = "linear", f_scale_k: float = ROBUST_F_SCALE_K,
               exclude: Any = None, fix_non_identifiable: bool = True, bootstrap: int = BOOTSTRAP_RESAMPLES,
               bootstrap_refit: bool = False, seed: int = 0,
@@ -391,6 +395,8 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     ``frame``: a dataset with segments (an import-log file); its rows before ``validate_from`` (or all but
     the last segments, :func:`surrogates.held_out.split_by_time`) are fitted, the rest held out.
     ``heat_rejection``: a structure of :data:`STRUCTURES` or "auto" (chosen on validation days).
+    ``sensor_lag``: also fit the logged sensor's first-order lag [min] (``sensor_lag_min`` of
+    :mod:`surrogates.greybox`; reported with the others, not part of the preset).
     ``loss``, ``f_scale_k``: the fit's loss (:data:`surrogates.greybox.LOSSES`) and robust scale [K].
     ``exclude``: None, "auto" (the rule of :mod:`surrogates.exclusion`), "FROM..TO", or a list of those.
     ``fix_non_identifiable``: hold an unknown the data do not determine at its nameplate start.
@@ -422,7 +428,8 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     # the start preset replaces whatever preset the log's metadata names: GreyBox's guard against a mix-up steps aside
     for part in (train, held_out):
         part.attrs["metadata"] = {key: value for key, value in part.attrs.get("metadata", {}).items() if key != "preset"}
-    options = {"fit_load": fit_load, "stretch_minutes": stretch_minutes, "loss": loss, "f_scale_k": f_scale_k,
+    options = {"fit_load": fit_load, "sensor_lag": sensor_lag, "stretch_minutes": stretch_minutes, "loss": loss,
+               "f_scale_k": f_scale_k,
                "by_hand": by_hand, "auto": auto, "fix": fix_non_identifiable}
     began = time.perf_counter()
     structure = None

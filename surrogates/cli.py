@@ -247,7 +247,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     report = calibrate_file(args.data, args.out, rated_fan_kw=args.rated_fan_kw,
                             design_load_w=None if args.design_load_kw is None else 1000.0 * args.design_load_kw,
                             water_flow_kg_s=args.water_flow_kg_s, heat_rejection=args.heat_rejection,
-                            fit_load=args.fit_load, validate_from=args.validate_from,
+                            fit_load=args.fit_load, sensor_lag=args.sensor_lag, validate_from=args.validate_from,
                             stretch_minutes=round(60 * args.stretch_hours), name=args.name, loss=args.loss,
                             f_scale_k=args.f_scale_k, exclude=exclude,
                             fix_non_identifiable=not args.keep_non_identifiable, bootstrap=args.bootstrap,
@@ -336,6 +336,9 @@ def add_calibrate_command(commands: argparse._SubParsersAction) -> None:
                            help="the structure; auto: each fitted, the best on every 4th training day kept "
                                 "(default effectiveness_ntu)")
     calibrate.add_argument("--fit-load", action="store_true", help="also fit a scale and offset of the load meter")
+    calibrate.add_argument("--sensor-lag", action="store_true",
+                           help="also fit the basin sensor's first-order lag [min] (a sensor in the supply line or a "
+                                "thermowell; reported, not part of the preset)")
     calibrate.add_argument("--validate-from", default=None, metavar="DATE",
                            help="hold the rows from DATE out (default: the last whole segments, >= 20 %% of minutes)")
     calibrate.add_argument("--stretch-hours", type=float, default=6.0,

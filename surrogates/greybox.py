@@ -18,6 +18,11 @@ rollout costs one compiled batch simulation. The unknowns (:data:`UNKNOWNS`):
   really taking part in the basin balance over the preset's volume.
 - ``load_scale`` [-] and ``load_offset_fraction`` [-]: a biased load meter, Q_p,true = scale x
   Q_p,metered + fraction x the preset's ``process_heat_w`` (the design load).
+- ``sensor_lag_min`` [min]: the logged sensor's first-order time constant tau (a sensor in the supply line,
+  a thermowell): the residuals compare the measurement with the simulated T_b seen through the lag,
+  y_k = a y_(k-1) + (1 - a) T_b,k with a = exp(-1 min / tau), from the measured value at each stretch's start.
+  A property of the measurement, not of the tower: it stays out of :meth:`GreyBox.fitted_preset`;
+  :meth:`GreyBox.rollout` predicts what the sensor logs, as every identified model does.
 
 The default set (:func:`parameter_names`) is the first three that fit the preset's mode: airflow,
 range or c, thermal mass. :func:`calibration_names` is the set ``coolingtower calibrate`` fits
@@ -80,6 +85,7 @@ from coolingtower_env.tower.presets import (
 )
 from coolingtower_env.tower.simulation import inlet_air_table
 from coolingtower_env.inputs.weather import Weather
+from coolingtower_env.plant.faults import first_order_lag
 from surrogates.models import rollout_inputs
 from surrogates.segments import describe, segment_of
 from surrogates.uncertainty import ar1_inflation, correlation, covariance
@@ -127,6 +133,7 @@ UNKNOWNS = {
     "thermal_mass_scale": Unknown("-", (0.05, 20.0), 1.0),
     "load_scale": Unknown("-", (0.5, 2.0), 1.0),
     "load_offset_fraction": Unknown("-", (-0.5, 0.5), 0.0, log=False),
+    "sensor_lag_min": Unknown("min", (0.05, 60.0), 3.0),
 }
 """Every unknown a GreyBox can fit (module docstring); bounds are physically plausible, the starts generic."""
 PARAMETER_UNITS = {name: unknown.unit for name, unknown in UNKNOWNS.items()}
@@ -146,13 +153,14 @@ def parameter_names(preset: str | TowerPreset) -> tuple[str, ...]:
     return ("airflow_scale", middle, "thermal_mass_scale")
 
 
-def calibration_names(preset: str | TowerPreset, fit_load: bool = False) -> tuple[str, ...]:
+def calibration_names(preset: str | TowerPreset, fit_load: bool = False, sensor_lag: bool = False) -> tuple[str, ...]:
     """The unknowns of a calibration on ``preset``: air flow, free-convection floor, range or NTU c and n,
-    thermal mass, and with ``fit_load`` the load meter's scale and offset."""
+    thermal mass, with ``fit_load`` the load meter's scale and offset, with ``sensor_lag`` the sensor's lag."""
     tower = get_preset(preset)
     exchange = ("range_k",) if tower.heat_rejection == "saturated_hot_water" else ("ntu_c", "ntu_n")
     load = ("load_scale", "load_offset_fraction") if fit_load else ()
-    return ("airflow_scale", "natural_flow_scale", *exchange, "thermal_mass_scale", *load)
+    lag = ("sensor_lag_min",) if sensor_lag else ()
+    return ("airflow_scale", "natural_flow_scale", *exchange, "thermal_mass_scale", *load, *lag)
 
 
 def _check_loss(loss: Any, f_scale_k: Any) -> None:
@@ -278,6 +286,13 @@ class GreyBox:
             changes["fan_efficiency"] = tower.fan_efficiency * airflow**3
         changes.update({key: value[key] for key in ("range_k", "ntu_c", "ntu_n") if key in value})
         return tower.replace(name=tower.name if name is None else name, **changes)
+
+    def _seen(self, basin_c: np.ndarray, reading0_c: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Simulated T_b (batch, minutes) [°C] as the sensor logs it: through its lag (``sensor_lag_min``) from the
+        reading ``reading0_c`` (batch,) before the first minute, or as is without that unknown."""
+        if "sensor_lag_min" not in self.names:
+            return basin_c
+        return first_order_lag(basin_c, reading0_c, float(values[self.names.index("sensor_lag_min")]))
 
     def _to_fit_space(self, values: np.ndarray) -> np.ndarray:
         return np.array([math.log(v) if UNKNOWNS[name].log else v for name, v in zip(self.names, values)])
@@ -566,7 +581,8 @@ class GreyBox:
         (:func:`surrogates.models.rollout_inputs`).
 
         Returns:
-            T_b [°C], shape (horizon,) or (batch, horizon).
+            T_b [°C] (as the sensor logs it, through its lag when ``sensor_lag_min`` is an unknown), shape
+            (horizon,) or (batch, horizon).
         """
         values = self._fitted_values()
         # the validation and broadcasting shared with the neural models, so the contract is one
@@ -588,6 +604,7 @@ class GreyBox:
                                np.ascontiguousarray(weather.pressure_pa, dtype=np.float64),
                                np.ascontiguousarray(inputs.minute_index[:, k], dtype=np.int64), heat, DT_S,
                                physics.METHOD_RK4, self.params_vector(values), out, scratch_heat, scratch_flow)
+        out = self._seen(out, inputs.history_c[:, -1], values)
         return out[0] if inputs.single else out
 
     # ------------------------------------------------------------------ checkpoint
@@ -683,7 +700,7 @@ class _SegmentProblem:
         heat = self.model.process_heat(self.heat, values)
         physics.simulate_batch(self.temp0, self.fan_w, self.air_table, self.pressure, self.starts, heat, DT_S,
                                physics.METHOD_RK4, params, self._out, self._scratch_heat, self._scratch_flow)
-        residual = self._out[self.mask] - self.measured
+        residual = self.model._seen(self._out, self.temp0, values)[self.mask] - self.measured
         residual[~np.isfinite(residual)] = _DIVERGED_RESIDUAL_K
         return residual
 

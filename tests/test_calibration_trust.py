@@ -18,6 +18,7 @@ from coolingtower.cli import main
 from coolingtower_env import PRESETS, load_weather, simulate
 from coolingtower_env.data.format import save_dataset
 from coolingtower_env.data.generate import generate_dataset
+from coolingtower_env.plant.faults import first_order_lag
 from surrogates.calibration import calibrate
 from surrogates.exclusion import (STUCK_MIN_MINUTES, drop_rows, excluded_days, excluded_intervals, exclusion_mask,
                                   parse_interval, stuck_spans)
@@ -332,6 +333,60 @@ def test_exclude_auto_leaves_a_stuck_sensor_out_before_any_fit(regime_frames, tm
     # without the rule the frozen span is fitted on
     _, kept, _ = calibrate(stuck, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, bootstrap=0)
     assert kept["exclusion"]["intervals"] == [] and kept["exclusion"]["excluded_train_minutes"] == 0
+
+
+# ------------------------------------------------------------------ sensor lag
+LAG_MIN = 8.0
+
+
+@pytest.fixture(scope="module")
+def lagged_frame():
+    """The 12-day plant logged by a sensor with an 8-min first-order lag (the noise on the reading; the noise-free
+    column, which the held-out protocol scores against, is the sensor's reading too, as in an imported log)."""
+    clean = _plant(12, 9.0, seed=6)
+    lagged = clean.copy()
+    lagged.attrs["metadata"] = clean.attrs["metadata"]
+    noise = (clean["basin_temp_noisy_c"] - clean["basin_temp_c"]).to_numpy()
+    for segment in np.unique(clean["segment"]):
+        rows = np.flatnonzero(clean["segment"].to_numpy() == segment)
+        basin = clean["basin_temp_c"].to_numpy()[rows]
+        reading = first_order_lag(basin, basin[0], LAG_MIN)
+        lagged.loc[rows, "basin_temp_c"] = reading
+        lagged.loc[rows, "basin_temp_noisy_c"] = reading + noise[rows]
+    return lagged
+
+
+def test_the_sensor_lag_is_fitted_and_the_tower_is_found_behind_it(lagged_frame, tmp_path, capsys):
+    data = save_dataset(lagged_frame, tmp_path / "lagged.parquet")
+    fits = {}
+    for lag in (False, True):
+        out = tmp_path / f"calibration_{lag}"
+        assert main(["calibrate", "--data", str(data), "--rated-fan-kw", "11", "--water-flow-kg-s", "85",
+                     "--bootstrap", "0", "--out", str(out), *(["--sensor-lag"] if lag else [])]) == 0
+        fits[lag] = json.loads((out / "calibration.json").read_text())
+    assert "sensor_lag_min" in capsys.readouterr().out
+    lag_fit = fits[True]["fitted"]["sensor_lag_min"]
+    assert lag_fit["value"] == pytest.approx(LAG_MIN, rel=0.15) and lag_fit["std_error"] > 0  # 7.26 min measured
+    assert "sensor_lag_min" not in fits[True]["preset"] and "sensor_lag_min" not in fits[False]["fitted"]
+    volume = {lag: fit["preset"]["basin_volume_m3"] / TRUTH.basin_volume_m3 - 1.0 for lag, fit in fits.items()}
+    # the lag fitted, the volume is the tower's; without it the fit slows the basin to mimic the sensor
+    assert abs(volume[True]) < 0.05 < abs(volume[False])
+    assert fits[True]["mae_held_out"]["mae_1440min_k"] < fits[False]["mae_held_out"]["mae_1440min_k"]
+
+
+def test_a_lagged_greybox_predicts_the_reading_through_its_lag(weather):
+    model = GreyBox(TRUTH, parameters={"airflow_scale": 1.0, "thermal_mass_scale": 1.0, "ntu_c": TRUTH.ntu_c,
+                                       "sensor_lag_min": LAG_MIN},
+                    unknowns=("airflow_scale", "ntu_c", "thermal_mass_scale", "sensor_lag_min"))
+    basin = GreyBox(TRUTH, parameters={"airflow_scale": 1.0, "thermal_mass_scale": 1.0, "ntu_c": TRUTH.ntu_c})
+    fans = np.tile([[11.0, 0.0]], (240, 1))
+    history = np.array([30.0, 30.5])
+    seen = model.rollout(fans, weather, 5000, 240, history)
+    expected = first_order_lag(basin.rollout(fans, weather, 5000, 240, history), 30.5, LAG_MIN)
+    np.testing.assert_array_equal(seen, expected)
+    assert abs(seen[0] - 30.5) < abs(expected[0] - 30.5) + 1e-12 and not np.allclose(seen, basin.rollout(
+        fans, weather, 5000, 240, history))
+    assert model.fitted_preset() == basin.fitted_preset()
 
 
 def test_exclude_by_hand_and_the_file_later_steps_read(regime_frames, tmp_path):

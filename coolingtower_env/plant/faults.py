@@ -537,6 +537,17 @@ def faulty_truth(truth: pd.DataFrame, plan: FaultPlan, tower: TowerPreset) -> pd
     return frame
 
 
+def first_order_lag(values: np.ndarray, initial: float | np.ndarray, tau_min: float) -> np.ndarray:
+    """``values`` (one per minute, along the last axis) seen through a first-order lag of time constant ``tau_min``
+    [min]: y_k = a y_(k-1) + (1 - a) x_k, a = exp(-1 min / tau), from y_(-1) = ``initial`` (a scalar or one per row)."""
+    from scipy import signal  # ~1 s to import (with scipy.stats): only a lagged sensor pays it
+
+    a = math.exp(-1.0 / tau_min)
+    state = a * np.asarray(initial, dtype=np.float64)[..., None]
+    lagged, _ = signal.lfilter([1.0 - a], [1.0, -a], values, axis=-1, zi=state)
+    return lagged
+
+
 def sensor_reading_c(basin_temp_c: np.ndarray, basin_temp0_c: float, plan: FaultPlan) -> np.ndarray:
     """The logged sensor's noise-free reading at each minute's end [°C]: T_b delayed and lagged (sensor_lag),
     plus the offset on its minutes, held at its first value on the stuck minutes."""
@@ -544,12 +555,8 @@ def sensor_reading_c(basin_temp_c: np.ndarray, basin_temp0_c: float, plan: Fault
     reading = np.asarray(basin_temp_c, dtype=np.float64)
     if "sensor_lag" in sizes:
         ends = np.r_[np.full(SENSOR_DELAY_MIN, basin_temp0_c), basin_temp0_c, reading][:reading.size + 1]
-        from scipy import signal  # ~1 s to import (with scipy.stats): only a lagged sensor pays it
-
-        a = math.exp(-1.0 / sizes["sensor_lag"])
-        # y[k] = a y[k-1] + (1 - a) x[k], a = exp(-1 min / tau), from the steady state before the first minute
-        lagged, _ = signal.lfilter([1.0 - a], [1.0, -a], ends[1:], zi=[a * basin_temp0_c])
-        reading = lagged
+        # from the steady state before the first minute
+        reading = first_order_lag(ends[1:], basin_temp0_c, sizes["sensor_lag"])
     else:
         reading = reading.copy()
     if "offset" in sizes:
