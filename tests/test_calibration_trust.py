@@ -340,10 +340,10 @@ LAG_MIN = 8.0
 
 
 @pytest.fixture(scope="module")
-def lagged_frame():
-    """The 12-day plant logged by a sensor with an 8-min first-order lag (the noise on the reading; the noise-free
+def lagged_frame(plant_frame):
+    """The 6-day plant logged by a sensor with an 8-min first-order lag (the noise on the reading; the noise-free
     column, which the held-out protocol scores against, is the sensor's reading too, as in an imported log)."""
-    clean = _plant(12, 9.0, seed=6)
+    clean = plant_frame
     lagged = clean.copy()
     lagged.attrs["metadata"] = clean.attrs["metadata"]
     noise = (clean["basin_temp_noisy_c"] - clean["basin_temp_c"]).to_numpy()
@@ -366,7 +366,7 @@ def test_the_sensor_lag_is_fitted_and_the_tower_is_found_behind_it(lagged_frame,
         fits[lag] = json.loads((out / "calibration.json").read_text())
     assert "sensor_lag_min" in capsys.readouterr().out
     lag_fit = fits[True]["fitted"]["sensor_lag_min"]
-    assert lag_fit["value"] == pytest.approx(LAG_MIN, rel=0.15) and lag_fit["std_error"] > 0  # 7.26 min measured
+    assert lag_fit["value"] == pytest.approx(LAG_MIN, rel=0.15) and lag_fit["std_error"] > 0  # 7.69 min measured
     assert "sensor_lag_min" not in fits[True]["preset"] and "sensor_lag_min" not in fits[False]["fitted"]
     volume = {lag: fit["preset"]["basin_volume_m3"] / TRUTH.basin_volume_m3 - 1.0 for lag, fit in fits.items()}
     # the lag fitted, the volume is the tower's; without it the fit slows the basin to mimic the sensor
