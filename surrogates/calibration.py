@@ -47,7 +47,13 @@ residual per day and per segment with each day's conditions.
 
 Structure: ``heat_rejection="auto"`` fits each of :data:`STRUCTURES` on the training rows without every
 :data:`VALIDATION_EVERY_DAYS`-th training day and keeps the one with the lowest free-run stretch RMSE on
-those days (the held-out rows play no part), then fits it on all the training rows.
+those days (the held-out rows play no part), then fits it on all the training rows. When a rival's
+validation RMSE is within :data:`STRUCTURE_TIE` of the chosen one's, the data do not single out the
+structure, and a value that hinges on it is the structure's, not the plant's: a field the chosen
+structure calls identifiable stays so only if every such rival fits it too, identifiable, within
+:data:`STRUCTURE_AGREEMENT` of the chosen structure's value (both on the same rows; a field only one
+structure has, the range or NTU c and n, is judged by its own). Such a field stays in the preset (the
+chosen structure predicts best with it) and the report says why it is not identifiable.
 
 Band: the fitted preset's band of T_b (``basin_temp_min_c``, ``basin_temp_max_c``: the reward's band and
 the SoC's and process energy's reference) is the plant's, not the paper's 9-36 °C: ``band`` if given
@@ -87,7 +93,8 @@ from surrogates.greybox import BOOTSTRAP_RESAMPLES, BOUNDS, INITIAL_GUESS, ROBUS
 from surrogates.held_out import PROTOCOL, held_out_errors, split_by_time
 
 __all__ = ["AUTO_LOSS", "DESIGN_RANGE_K", "FIX_CORRELATION", "HIGH_CORRELATION", "IDENTIFIABLE_RELATIVE_STD",
-           "STRETCH_MINUTES", "STRUCTURES", "VALIDATION_EVERY_DAYS", "calibrate", "calibrate_file", "nameplate_preset"]
+           "STRETCH_MINUTES", "STRUCTURE_AGREEMENT", "STRUCTURE_TIE", "STRUCTURES", "VALIDATION_EVERY_DAYS", "calibrate",
+           "calibrate_file", "nameplate_preset"]
 
 DESIGN_RANGE_K = 5.6
 """Water range at design load [K] when no water flow is given (10 °F)."""
@@ -105,6 +112,10 @@ AUTO_LOSS = "soft_l1"
 STRUCTURES = ("effectiveness_ntu", "saturated_hot_water")
 """The heat-rejection structures a calibration fits (``heat_rejection="auto"`` picks one)."""
 VALIDATION_EVERY_DAYS = 4
+STRUCTURE_TIE = 1.25
+"""A rival structure whose validation RMSE is at most this times the chosen one's is not ruled out by the data."""
+STRUCTURE_AGREEMENT = 0.10
+"""Structures the data do not separate must agree on a field this closely (relative) for it to be identifiable."""
 """``heat_rejection="auto"`` scores the structures on every this-many-th training day, fitted without them."""
 STRETCH_MINUTES = 360
 """Length of the free-run stretches the calibration fits [min]."""
@@ -204,6 +215,34 @@ def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str],
         out[field] = {"value": fitted, "std_error": std, "std_error_bootstrap": None if boot is None else boot * base,
                       "relative_std_error": relative, "initial": initial, "bounds": [low, high], "status": status,
                       "identifiable": not reasons, "why_not": "; ".join(reasons) or None}
+    return out
+
+
+def _structure_checked(physical: dict[str, dict[str, Any]], structure: dict[str, Any] | None
+                       ) -> dict[str, dict[str, Any]]:
+    """``physical`` with the identifiable fields that hinge on a structure the data do not single out called
+    not identifiable (module docstring: Structure); as is without ``heat_rejection="auto"``."""
+    if structure is None:
+        return physical
+    candidates, chosen = structure["candidates"], structure["chosen"]
+    tie_k = STRUCTURE_TIE * candidates[chosen]["validation_rmse_k"]
+    rivals = [mode for mode, entry in candidates.items() if mode != chosen and entry["validation_rmse_k"] <= tie_k]
+    out = {}
+    for field, entry in physical.items():
+        mine = candidates[chosen]["fitted"].get(field)
+        disagree = [(mode, candidates[mode]["fitted"][field]) for mode in rivals
+                    if entry["identifiable"] and mine and field in candidates[mode]["fitted"]
+                    and not (candidates[mode]["fitted"][field]["identifiable"]
+                             and abs(candidates[mode]["fitted"][field]["value"] / mine["value"] - 1.0)
+                             <= STRUCTURE_AGREEMENT)]
+        if disagree:
+            rival = "; ".join(f"{other['value']:.4g}{'' if other['identifiable'] else ' (not identifiable)'} under "
+                              f"{mode} ({candidates[mode]['validation_rmse_k']:.3f} K)" for mode, other in disagree)
+            entry = {**entry, "identifiable": False,
+                     "why_not": f"depends on a structure the data do not single out (validation RMSEs within "
+                                f"{STRUCTURE_TIE - 1:.0%}): {mine['value']:.4g} under {chosen} "
+                                f"({candidates[chosen]['validation_rmse_k']:.3f} K) against {rival}"}
+        out[field] = entry
     return out
 
 
@@ -313,7 +352,8 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
                                  np.where(_overlaps(table, stuck), STUCK_WHY, np.where(flags if flags.size else False,
                                                                                         "auto", None)))
     table["flagged"] = table["excluded"].notna()
-    return {"model": model, "rows": rows, "fixed_why": fixed_why, "table": table, "limits": limits, "rounds": rounds,
+    return {"model": model, "start": start, "rows": rows, "fixed_why": fixed_why, "table": table, "limits": limits,
+            "rounds": rounds,
             "intervals": sorted(known + auto_intervals, key=lambda item: item["from"])}
 
 
@@ -374,7 +414,11 @@ def _choose_structure(train: pd.DataFrame, design_load_w: float, options: dict[s
         results[mode] = _fit_structure(fit_rows, validation, start, **options)
     excluded = np.logical_or.reduce([result["table"]["flagged"].to_numpy() for result in results.values()])
     candidates = {mode: {**_validation_rmse(result["table"], excluded),
-                         "fit_rmse_k": result["model"].fit_report["rmse_k"]} for mode, result in results.items()}
+                         "fit_rmse_k": result["model"].fit_report["rmse_k"],
+                         "fitted": {field: {"value": entry["value"], "identifiable": entry["identifiable"]}
+                                    for field, entry in _physical(result["model"], result["start"],
+                                                                  result["fixed_why"], None).items()}}
+                  for mode, result in results.items()}
     chosen = min(candidates, key=lambda mode: candidates[mode]["validation_rmse_k"])
     return {"chosen": chosen, "candidates": candidates,
             "validation_days": [str(np.datetime_as_string(day, unit="D")) for day in validation_days],
@@ -451,7 +495,7 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     report_fit = model.fit_report
     train_errors, _ = held_out_errors(model, fit_rows)
     held_errors, table = held_out_errors(model, held_out)
-    physical = _physical(model, start, result["fixed_why"], boot)
+    physical = _structure_checked(_physical(model, start, result["fixed_why"], boot), structure)
     pieces = result["table"]
     report = {
         "nameplate": {"rated_fan_kw": float(rated_fan_kw), "design_load_w": float(design_load_w),

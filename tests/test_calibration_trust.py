@@ -19,7 +19,7 @@ from coolingtower_env import PRESETS, load_weather, simulate
 from coolingtower_env.data.format import save_dataset
 from coolingtower_env.data.generate import generate_dataset
 from coolingtower_env.plant.faults import first_order_lag
-from surrogates.calibration import calibrate
+from surrogates.calibration import _structure_checked, calibrate
 from surrogates.exclusion import (STUCK_MIN_MINUTES, drop_rows, excluded_days, excluded_intervals, exclusion_mask,
                                   parse_interval, stuck_spans)
 from surrogates.greybox import GreyBox
@@ -333,6 +333,30 @@ def test_exclude_auto_leaves_a_stuck_sensor_out_before_any_fit(regime_frames, tm
     # without the rule the frozen span is fitted on
     _, kept, _ = calibrate(stuck, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, bootstrap=0)
     assert kept["exclusion"]["intervals"] == [] and kept["exclusion"]["excluded_train_minutes"] == 0
+
+
+def _structures(rival_rmse_k: float, rival: dict) -> dict:
+    return {"chosen": "saturated_hot_water", "candidates": {
+        "saturated_hot_water": {"validation_rmse_k": 1.0, "fitted": {
+            "design_air_flow_kg_s": {"value": 50.0, "identifiable": True},
+            "range_k": {"value": 5.0, "identifiable": True}}},
+        "effectiveness_ntu": {"validation_rmse_k": rival_rmse_k, "fitted": rival}}}
+
+
+@pytest.mark.parametrize("rival_rmse_k, rival_flow, identifiable", [
+    (1.2, {"value": 85.0, "identifiable": True}, False),   # tied, disagree
+    (1.2, {"value": 52.0, "identifiable": False}, False),  # tied, the rival does not identify it
+    (1.2, {"value": 52.0, "identifiable": True}, True),    # tied, agree within 10 %
+    (1.3, {"value": 85.0, "identifiable": True}, True)])   # the data rule the rival out
+def test_a_value_that_hinges_on_an_unresolved_structure_is_not_identifiable(rival_rmse_k, rival_flow, identifiable):
+    physical = {field: {"value": value, "identifiable": True, "why_not": None}
+                for field, value in (("design_air_flow_kg_s", 51.0), ("range_k", 5.0))}
+    checked = _structure_checked(physical, _structures(rival_rmse_k, {"design_air_flow_kg_s": rival_flow}))
+    assert checked["design_air_flow_kg_s"]["identifiable"] is identifiable
+    assert checked["range_k"]["identifiable"]  # only the chosen structure has it: judged by its own
+    if not identifiable:
+        assert "depends on a structure the data do not single out" in checked["design_air_flow_kg_s"]["why_not"]
+    assert _structure_checked(physical, None) == physical
 
 
 # ------------------------------------------------------------------ sensor lag
