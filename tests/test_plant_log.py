@@ -92,8 +92,9 @@ def test_minutes_between_the_samples_fans_held_the_rest_linear(tmp_path, capsys)
     np.testing.assert_allclose(frame["dry_bulb_c"], 20.0 + 0.01 * minute, rtol=0, atol=1e-9)  # at the minute's start
     np.testing.assert_allclose(frame["basin_temp_c"], 25.0 + 0.005 * (minute + 1), rtol=0, atol=1e-9)  # at its end
     assert np.array_equal(frame["basin_temp_noisy_c"], frame["basin_temp_c"])
-    # zero-order hold: a sample taken during minute m sets minute m, held until the next sample's minute
-    assert np.all(frame["fan1_kw"][minute < 122] == 5.0) and np.all(frame["fan1_kw"][minute >= 122] == 8.0)
+    # the sample nearest each minute's middle: 01:55 (5 kW) and 02:02:30 (8 kW) meet at 01:58:45, so the minute
+    # 01:58 (middle 01:58:30) has 5 kW and 01:59 has 8 kW
+    assert np.all(frame["fan1_kw"][minute < 119] == 5.0) and np.all(frame["fan1_kw"][minute >= 119] == 8.0)
     assert np.all(frame["process_heat_w"] == 1e6)
     # the humidity comes through the dew point: RH stays at 50 % +- the curvature between samples
     np.testing.assert_allclose(frame["rel_humidity"], 0.5, atol=2e-4)

@@ -39,10 +39,14 @@ that nothing is written:
 6. Resampling onto the minute grid, following the dataset's row convention (inputs held during
    [time, time + 1 min), the basin temperature at time + 1 min):
 
-   - fans: zero-order hold of the last sample: a sample taken during minute m gives minute m its
-     value, which holds until the next sample's minute. A variable-speed drive holds its speed until
-     it is told otherwise, and a change-of-value log records exactly those changes, so a ramp
-     between two samples (linear interpolation) would invent fan powers the drive never ran.
+   - fans: each minute the sample nearest its middle (a hold from the midpoint after the previous sample
+     to the midpoint before the next). A variable-speed drive holds its speed until it is told otherwise,
+     so a ramp between two samples (linear interpolation) would invent fan powers the drive never ran;
+     and in a periodic log (which the linear interpolation and the gap rule assume) a change happened
+     at an unknown time since the previous sample, half a step earlier on average: holding each sample
+     from its own minute would delay every change by that much. On the synthetic plant's 5-minute log
+     that delay made the calibration fit a faster basin (the clean plant's volume 4.5 % low, 11 of its
+     standard errors).
    - dry bulb, dew point, pressure, process heat: linear in time, at the minute's start (they move
      continuously; relative humidity is never interpolated, it is not linear in the others; W, RH
      and the wet bulb are then computed per minute as for weather files).
@@ -410,7 +414,7 @@ def _stamp(minute: int) -> str:
 
 
 def _minute_frame(samples: _Samples, segments: _Segments, source: str) -> pd.DataFrame:
-    """Resample onto each segment's minutes: fans held (ZOH), the rest linear; T_b at the minute's end."""
+    """Resample onto each segment's minutes: fans the nearest sample, the rest linear; T_b at the minute's end."""
     minutes = np.concatenate([np.arange(a, b + 1) for a, b in zip(segments.first_min, segments.last_min)])
     bounds = np.r_[0, np.cumsum(segments.minutes)]
     origin = samples.time_ns[0]
@@ -418,7 +422,11 @@ def _minute_frame(samples: _Samples, segments: _Segments, source: str) -> pd.Dat
     sample_at = (samples.time_ns - origin) / _MINUTE_NS
     # Within a segment its minutes lie between its first and last sample, so np.interp over all samples
     # only ever uses the two samples of the same segment around each minute.
-    held = np.searchsorted(samples.time_ns // _MINUTE_NS, minutes, side="right") - 1
+    # the sample nearest each minute's middle, a later one on a tie; a segment's minutes lie between its own first
+    # and last sample, so the nearest sample is always of the same segment
+    middle = at + 0.5
+    later = np.clip(np.searchsorted(sample_at, middle), 1, sample_at.size - 1)
+    held = later - (middle - sample_at[later - 1] < sample_at[later] - middle)
     linear = {name: np.interp(at, sample_at, getattr(samples, name))
               for name in ("dry_bulb_c", "dew_point_c", "pressure_pa", PROCESS_HEAT_COLUMN)}
     basin = np.interp(at + 1.0, sample_at, samples.basin_temp_c)
