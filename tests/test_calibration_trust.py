@@ -246,16 +246,22 @@ def regime_frames():
     return clean, bad
 
 
+def _calibrated(frame: pd.DataFrame, tmp_path: Path, name: str, *options: str) -> tuple[Path, dict]:
+    """``coolingtower calibrate`` of ``frame`` (saved as NAME.parquet) into tmp_path/NAME with the plant's nameplate,
+    no bootstrap and ``options``: (the directory, its calibration.json)."""
+    data = save_dataset(frame, tmp_path / f"{name}.parquet")
+    out = tmp_path / name
+    assert main(["calibrate", "--data", str(data), "--rated-fan-kw", "11", "--water-flow-kg-s", "85", "--bootstrap",
+                 "0", "--out", str(out), *options]) == 0
+    return out, json.loads((out / "calibration.json").read_text())
+
+
 def test_exclude_auto_flags_an_injected_regime_and_the_refit_is_the_clean_one(regime_frames, tmp_path, capsys):
     clean, bad = regime_frames
     _, clean_report, _ = calibrate(clean, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, bootstrap=0)
     _, through, _ = calibrate(bad, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, bootstrap=0)
-    data = save_dataset(bad, tmp_path / "bad.parquet")
-    out = tmp_path / "calibration"
-    assert main(["calibrate", "--data", str(data), "--rated-fan-kw", "11", "--water-flow-kg-s", "85",
-                 "--exclude", "auto", "--bootstrap", "0", "--out", str(out)]) == 0
+    out, report = _calibrated(bad, tmp_path, "bad", "--exclude", "auto")
     printed = capsys.readouterr().out
-    report = json.loads((out / "calibration.json").read_text())
     assert excluded_days(out) == excluded_days(out / "preset.json") == BAD_DAYS
     assert report["exclusion"]["days"] == [day.isoformat() for day in BAD_DAYS]
     assert all(item["why"] == "auto" and item["part"] == "train" for item in report["exclusion"]["intervals"])
@@ -316,12 +322,8 @@ def test_exclude_auto_leaves_a_stuck_sensor_out_before_any_fit(regime_frames, tm
     stuck.attrs["metadata"] = clean.attrs["metadata"]
     frozen = np.flatnonzero(((stuck["time"] >= "2017-06-04 10:00") & (stuck["time"] < "2017-06-04 14:00")).to_numpy())
     stuck.loc[frozen, "basin_temp_noisy_c"] = stuck.loc[frozen[0] - 1, "basin_temp_noisy_c"]
-    data = save_dataset(stuck, tmp_path / "stuck.parquet")
-    out = tmp_path / "calibration"
-    assert main(["calibrate", "--data", str(data), "--rated-fan-kw", "11", "--water-flow-kg-s", "85",
-                 "--exclude", "auto", "--bootstrap", "0", "--out", str(out)]) == 0
+    out, report = _calibrated(stuck, tmp_path, "stuck", "--exclude", "auto")
     printed = capsys.readouterr().out
-    report = json.loads((out / "calibration.json").read_text())
     spans = report["exclusion"]["intervals"]
     assert [(span["from"], span["to"], span["why"], span["part"]) for span in spans] == [
         ("2017-06-04T09:59:00", "2017-06-04T14:00:00", "stuck sensor", "train")]
@@ -381,13 +383,8 @@ def lagged_frame(plant_frame):
 
 
 def test_the_sensor_lag_is_fitted_and_the_tower_is_found_behind_it(lagged_frame, tmp_path, capsys):
-    data = save_dataset(lagged_frame, tmp_path / "lagged.parquet")
-    fits = {}
-    for lag in (False, True):
-        out = tmp_path / f"calibration_{lag}"
-        assert main(["calibrate", "--data", str(data), "--rated-fan-kw", "11", "--water-flow-kg-s", "85",
-                     "--bootstrap", "0", "--out", str(out), *(["--sensor-lag"] if lag else [])]) == 0
-        fits[lag] = json.loads((out / "calibration.json").read_text())
+    fits = {lag: _calibrated(lagged_frame, tmp_path, f"lag_{lag}", *(["--sensor-lag"] if lag else []))[1]
+            for lag in (False, True)}
     assert "sensor_lag_min" in capsys.readouterr().out
     lag_fit = fits[True]["fitted"]["sensor_lag_min"]
     assert lag_fit["value"] == pytest.approx(LAG_MIN, rel=0.15) and lag_fit["std_error"] > 0  # 7.69 min measured
