@@ -119,3 +119,24 @@ def test_benchmark_totals_sum_each_controller_and_train_env_over_the_days(real_p
     assert totals.index.tolist() == ["mpc", "ppo (truth)", "ppo (surrogate)"]
     assert totals["reward_sum"].tolist() == [-3.0, -7.0, -11.5] and totals["violation_kh"].tolist() == [0.5] * 3
     assert totals.attrs["days"] == ["2017-07-30", "2017-07-31"]
+
+
+def test_the_coverage_counts_the_identifiable_fields_within_two_standard_errors():
+    spec = importlib.util.spec_from_file_location("calibration_coverage", SCRIPT.with_name("calibration_coverage.py"))
+    coverage = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(coverage)
+    truth = PRESETS["synthetic_plant"]
+
+    def entry(value, std_error, identifiable=True):
+        return {"value": value, "std_error": std_error, "initial": value, "identifiable": identifiable}
+
+    clean = coverage.against_truth({"basin_volume_m3": entry(truth.basin_volume_m3 * 1.01, 0.2),  # 2.5 errors off
+                                    "ntu_c": entry(truth.ntu_c + 0.01, 0.02),  # 0.5
+                                    "ntu_n": entry(-0.9, None, identifiable=False)}, "clean", 1)
+    faulty = coverage.against_truth({"design_air_flow_kg_s": entry(truth.design_air_flow_kg_s * 0.99, 1.0),  # 0.8
+                                     "range_k": entry(6.0, 0.1)}, "faulty", 1)  # no truth equivalent: never within
+    table = pd.concat([clean, faulty], ignore_index=True)
+    np.testing.assert_allclose(table["errors_in_std"].iloc[:2], [2.5, 0.5])
+    assert coverage.shares(table) == {
+        "clean": {"identifiable": 2, "within_2_std": 1, "share": 0.5, "within_10_percent": 2},
+        "faulty": {"identifiable": 2, "within_2_std": 1, "share": 0.5, "within_10_percent": 1}}

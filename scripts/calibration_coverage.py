@@ -1,0 +1,101 @@
+"""Do the calibration's standard errors cover the truth? Issue 38's target over seeds of the clean and the faulty plant.
+
+    python scripts/calibration_coverage.py --work runs/coverage --seeds 1,2,4,5,6
+
+Per seed and plant (``synthetic-plant --faults none`` and ``--faults default``): ``synthetic-plant``,
+``import-log`` and ``calibrate`` with docs/real_plant's settings (scripts/real_plant.py: the nameplate, ``--exclude
+auto --heat-rejection auto --loss soft_l1``), then each fitted field against the plant's truth
+(:func:`real_plant.calibration_vs_truth`): its error in standard errors, and whether it lies within 2 of them.
+The target: at least 90 % of the identifiable fields within 2 standard errors, over the seeds of each plant.
+
+The work directory holds each plant's data and calibration (``--resume`` keeps those done); ``coverage.json`` and
+``coverage.csv`` there get the table and the shares.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from real_plant import RATED_FAN_KW, WATER_FLOW_KG_S, calibration_vs_truth, run  # noqa: E402
+
+from coolingtower_env.tower.presets import PRESETS  # noqa: E402
+from coolingtower_env.utils.files import atomic_write_text  # noqa: E402
+
+PLANTS = {"clean": "none", "faulty": "default"}
+"""Plant label -> synthetic-plant --faults."""
+COVERAGE_TARGET = 0.90
+"""Issue 38: at least this share of the identifiable fields within 2 standard errors of their truth."""
+STANDARD_ERRORS = 2.0
+
+
+def calibrated(directory: Path, seed: int, faults: str, resume: bool) -> dict:
+    """The calibration.json of one plant, running synthetic-plant, import-log and calibrate unless resumed."""
+    report = directory / "calibration" / "calibration.json"
+    if not (resume and report.exists()):
+        plant_dir = directory / "plant"
+        run("synthetic-plant", "--out", str(plant_dir), "--seed", str(seed), "--faults", faults)
+        run("import-log", str(plant_dir / "plant_log.csv"), "--map", str(plant_dir / "plant_map.toml"), "--out",
+            str(directory / "plant.parquet"))
+        run("calibrate", "--data", str(directory / "plant.parquet"), "--rated-fan-kw", str(RATED_FAN_KW),
+            "--water-flow-kg-s", str(WATER_FLOW_KG_S), "--exclude", "auto", "--heat-rejection", "auto", "--loss",
+            "soft_l1", "--out", str(directory / "calibration"))
+    return json.loads(report.read_text(encoding="utf-8"))
+
+
+def against_truth(fitted: dict[str, dict], plant: str, seed: int) -> pd.DataFrame:
+    """:func:`real_plant.calibration_vs_truth` of a calibration.json's ``fitted``, with each field's error in standard
+    errors (NaN without one) and whether it lies within :data:`STANDARD_ERRORS` of them."""
+    table = calibration_vs_truth(fitted, PRESETS["synthetic_plant"]).assign(plant=plant, seed=seed)
+    table["errors_in_std"] = (table["calibrated"] - table["true"]) / table["std_error"].astype(float)
+    table["within_2_std"] = table["errors_in_std"].abs() <= STANDARD_ERRORS
+    return table
+
+
+def shares(table: pd.DataFrame) -> dict[str, dict]:
+    """Per plant, over its identifiable fields: how many, how many within 2 standard errors (and the share), and
+    how many within 10 % of the truth."""
+    identifiable = table[table["identifiable"].astype(bool)]
+    return {plant: {"identifiable": int(len(part)), "within_2_std": int(part["within_2_std"].sum()),
+                    "share": float(part["within_2_std"].mean()),
+                    "within_10_percent": int(part["within_10_percent"].sum())}
+            for plant, part in identifiable.groupby("plant")}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--work", type=Path, default=Path("runs/coverage"), help="data and calibrations")
+    parser.add_argument("--seeds", default="1,2,4,5,6", help="synthetic-plant seeds (docs/real_plant has 0 and 3)")
+    parser.add_argument("--resume", action="store_true", help="keep the plants already calibrated")
+    args = parser.parse_args()
+    seeds = [int(seed) for seed in args.seeds.split(",")]
+    tables = []
+    for seed in seeds:
+        for plant, faults in PLANTS.items():
+            began = time.perf_counter()
+            directory = args.work / f"{plant}{seed}"
+            report = calibrated(directory, seed, faults, args.resume)
+            tables.append(against_truth(report["fitted"], plant, seed))
+            print(f"{plant} seed {seed}: {time.perf_counter() - began:.0f} s", flush=True)
+    table = pd.concat(tables, ignore_index=True)
+    by_plant = shares(table)
+    result = {"seeds": seeds, "target": COVERAGE_TARGET, "shares": by_plant,
+              "rows": json.loads(table.to_json(orient="records"))}
+    atomic_write_text(args.work / "coverage.json", json.dumps(result, indent=2) + "\n")
+    atomic_write_text(args.work / "coverage.csv", table.to_csv(index=False))
+    print(table[["plant", "seed", "field", "calibrated", "std_error", "true", "errors_in_std", "identifiable"]]
+          .to_string(index=False, float_format=lambda value: f"{value:.4g}"))
+    for plant, share in by_plant.items():
+        print(f"{plant}: {share['within_2_std']} of {share['identifiable']} identifiable fields within 2 standard "
+              f"errors (target >= {COVERAGE_TARGET:.0%}), {share['within_10_percent']} within 10 %")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
