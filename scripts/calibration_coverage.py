@@ -59,13 +59,15 @@ def against_truth(fitted: dict[str, dict], plant: str, seed: int) -> pd.DataFram
 
 
 def shares(table: pd.DataFrame) -> dict[str, dict]:
-    """Per plant, over its identifiable fields: how many, how many within 2 standard errors (and the share), and
-    how many within 10 % of the truth."""
-    identifiable = table[table["identifiable"].astype(bool)]
-    return {plant: {"identifiable": int(len(part)), "within_2_std": int(part["within_2_std"].sum()),
-                    "share": float(part["within_2_std"].mean()),
-                    "within_10_percent": int(part["within_10_percent"].sum())}
-            for plant, part in identifiable.groupby("plant")}
+    """Per plant, over its identifiable fields: how many, how many within 2 standard errors (and the share, None
+    when none is identifiable), and how many within 10 % of the truth."""
+    out = {}
+    for plant, rows in table.groupby("plant", sort=False):
+        part = rows[rows["identifiable"].astype(bool)]
+        out[plant] = {"identifiable": int(len(part)), "within_2_std": int(part["within_2_std"].sum()),
+                      "share": float(part["within_2_std"].mean()) if len(part) else None,
+                      "within_10_percent": int(part["within_10_percent"].sum())}
+    return out
 
 
 def main() -> int:

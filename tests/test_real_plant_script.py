@@ -137,6 +137,9 @@ def test_the_coverage_counts_the_identifiable_fields_within_two_standard_errors(
                                      "range_k": entry(6.0, 0.1)}, "faulty", 1)  # no truth equivalent: never within
     table = pd.concat([clean, faulty], ignore_index=True)
     np.testing.assert_allclose(table["errors_in_std"].iloc[:2], [2.5, 0.5])
+    none = coverage.against_truth({"ntu_c": entry(1.0, None, identifiable=False)}, "none", 1)
+    assert coverage.shares(none)["none"] == {"identifiable": 0, "within_2_std": 0, "share": None,
+                                             "within_10_percent": 0}
     assert coverage.shares(table) == {
         "clean": {"identifiable": 2, "within_2_std": 1, "share": 0.5, "within_10_percent": 2},
         "faulty": {"identifiable": 2, "within_2_std": 1, "share": 0.5, "within_10_percent": 1}}
