@@ -33,6 +33,7 @@ import torch
 from coolingtower_env.tower import physics
 from coolingtower_env.tower.presets import (
     AIRFLOW_FAN_LAW,
+    HEAT_MERKEL,
     HEAT_SATURATED_HOT_WATER,
     P_AIRFLOW_MODEL,
     P_DENSITY_EXP,
@@ -57,7 +58,7 @@ from coolingtower_env.inputs.weather import Weather
 
 __all__ = [
     "air_side", "basin_temp_rate_k_per_min", "basin_temp_rate_k_s", "cbrt", "dry_air_flow_kg_s", "fan_term",
-    "heat_rejection_w", "hum_ratio_from_vapor_pressure", "inlet_air", "moist_air_density",
+    "heat_rejection_w", "hum_ratio_from_vapor_pressure", "inlet_air", "merkel_heat_w", "moist_air_density",
     "moist_air_enthalpy", "rk4_step", "rk4_step_at_air", "sat_air_enthalpy", "sat_hum_ratio", "sat_vapor_pressure_pa",
     "simulate_torch", "weather_window",
 ]
@@ -196,7 +197,7 @@ def heat_rejection_w(basin_temp_c: torch.Tensor, air_flow_kg_s: torch.Tensor, ai
 
     "saturated_hot_water": m_a (h_sat(T_b + range) - h_in). "effectiveness_ntu": Braun's
     effectiveness with c_s from three fixed-point passes from T_wo = T_wi - 3 K, the chord
-    kept >= 1e-3 K and eps = NTU/(1 + NTU) when |1 - m*| < 1e-6.
+    kept >= 1e-3 K and eps = NTU/(1 + NTU) when |1 - m*| < 1e-6. "merkel": :func:`merkel_heat_w`.
     """
     if int(params[P_HEAT_MODE]) == HEAT_SATURATED_HOT_WATER:
         leaving = sat_air_enthalpy(basin_temp_c + params[P_RANGE], pressure_pa)
@@ -205,6 +206,17 @@ def heat_rejection_w(basin_temp_c: torch.Tensor, air_flow_kg_s: torch.Tensor, ai
     water_in_c = basin_temp_c + process_heat_w / water_capacity_w_k
     sat_in = sat_air_enthalpy(water_in_c, pressure_pa)
     ntu = params[P_NTU_C] * (params[P_WATER_FLOW] / air_flow_kg_s) ** (1.0 + params[P_NTU_N])
+    heat_w = _effectiveness_heat_w(water_in_c, sat_in, ntu, air_flow_kg_s, air_enthalpy_j_kg, pressure_pa,
+                                   water_capacity_w_k)
+    if int(params[P_HEAT_MODE]) == HEAT_MERKEL:
+        return merkel_heat_w(water_in_c, sat_in, ntu, heat_w, air_flow_kg_s, air_enthalpy_j_kg, pressure_pa, params)
+    return heat_w
+
+
+def _effectiveness_heat_w(water_in_c: torch.Tensor, sat_in: torch.Tensor, ntu: torch.Tensor,
+                          air_flow_kg_s: torch.Tensor, air_enthalpy_j_kg: torch.Tensor, pressure_pa: torch.Tensor,
+                          water_capacity_w_k: torch.Tensor) -> torch.Tensor:
+    """Braun's e-NTU Q_t [W], as the truth's ``_effectiveness_heat_w``."""
     water_out_c = water_in_c - _NTU_FIRST_DROP_K
     for _ in range(_NTU_PASSES):
         drop_k = water_in_c - water_out_c
@@ -215,6 +227,66 @@ def heat_rejection_w(basin_temp_c: torch.Tensor, air_flow_kg_s: torch.Tensor, ai
         heat_w = _effectiveness(ntu, capacity_ratio) * air_flow_kg_s * (sat_in - air_enthalpy_j_kg)
         water_out_c = water_in_c - heat_w / water_capacity_w_k
     return heat_w
+
+
+def _merkel_residual(range_k: torch.Tensor, water_in_c: torch.Tensor, potential_j_kg: torch.Tensor,
+                     merkel_number: torch.Tensor, air_line_slope: torch.Tensor, air_enthalpy_j_kg: torch.Tensor,
+                     pressure_pa: torch.Tensor, water_cp: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(Merkel integral - Me, its derivative w.r.t. the range, driving force positive), as
+    :func:`coolingtower_env.tower.physics.merkel_residual`; where the force is not positive the first two are
+    finite stand-ins (the caller masks them), so that gradients stay finite."""
+    water_out_c = water_in_c - range_k
+    force_out = sat_air_enthalpy(water_out_c, pressure_pa) - air_enthalpy_j_kg
+    force_in = potential_j_kg - air_line_slope * range_k
+    feasible = (force_out > 0.0) & (force_in > 0.0)
+    one = torch.ones_like(force_out)
+    force_out = torch.where(feasible, force_out, one)
+    log_ratio = torch.log(torch.where(feasible, force_in, one) / force_out)
+    plain = log_ratio.abs() < physics.MERKEL_PLAIN_LOG_RATIO
+    log_ratio = torch.where(plain, one, log_ratio)  # the map's 0/0 at L = 0 never reaches the graph
+    spread = torch.expm1(log_ratio)
+    inverse_sum = torch.zeros_like(force_out)
+    inverse_square_sum = torch.zeros_like(force_out)
+    for fraction, node_weight in zip(physics.MERKEL_NODE_FRACTIONS.tolist(), physics.MERKEL_NODE_WEIGHTS.tolist()):
+        position = torch.where(plain, fraction * one, torch.expm1(fraction * log_ratio) / spread)
+        stretch = torch.where(plain, one, torch.exp(fraction * log_ratio))
+        offset_k = range_k * position
+        force = (sat_air_enthalpy(water_out_c + offset_k, pressure_pa) - air_enthalpy_j_kg
+                 - air_line_slope * offset_k)
+        feasible = feasible & (force > 0.0)
+        weight = node_weight * stretch / torch.where(force > 0.0, force, one)
+        inverse_sum = inverse_sum + weight
+        inverse_square_sum = inverse_square_sum + weight / torch.where(force > 0.0, force, one)
+    jacobian = water_cp * range_k * torch.where(plain, one, log_ratio / spread)
+    return (jacobian * inverse_sum - merkel_number,
+            water_cp / force_out + air_line_slope * jacobian * inverse_square_sum, feasible)
+
+
+def merkel_heat_w(water_in_c: torch.Tensor, sat_in: torch.Tensor, ntu: torch.Tensor, start_heat_w: torch.Tensor,
+                  air_flow_kg_s: torch.Tensor, air_enthalpy_j_kg: torch.Tensor, pressure_pa: torch.Tensor,
+                  params: torch.Tensor) -> torch.Tensor:
+    """Merkel Q_t [W] from the e-NTU heat ``start_heat_w`` [W], as :func:`coolingtower_env.tower.physics.merkel_heat_w`:
+    the same :data:`~coolingtower_env.tower.physics.MERKEL_ITERATIONS` safeguarded Newton steps, branch by branch
+    with ``torch.where``; the e-NTU value where h_in >= h_sat(T_wi)."""
+    potential = sat_in - air_enthalpy_j_kg
+    cools = potential > 0.0
+    potential = torch.where(cools, potential, torch.ones_like(potential))
+    water_cp = params[P_WATER_CP]
+    water_capacity_w_k = params[P_WATER_FLOW] * water_cp
+    air_line_slope = water_capacity_w_k / air_flow_kg_s
+    merkel_number = ntu * air_flow_kg_s / params[P_WATER_FLOW]
+    low, high = torch.zeros_like(potential), potential / air_line_slope
+    range_k = start_heat_w / water_capacity_w_k
+    range_k = torch.where((low < range_k) & (range_k < high), range_k, 0.5 * (low + high))
+    for _ in range(physics.MERKEL_ITERATIONS):
+        value, slope, feasible = _merkel_residual(range_k, water_in_c, potential, merkel_number, air_line_slope,
+                                                  air_enthalpy_j_kg, pressure_pa, water_cp)
+        below = feasible & (value < 0.0)
+        low, high = torch.where(below, range_k, low), torch.where(below, high, range_k)
+        step = range_k - value / slope
+        range_k = torch.where(feasible & (low <= step) & (step <= high), step, 0.5 * (low + high))
+    return torch.where(cools, water_capacity_w_k * range_k, start_heat_w)
 
 
 def air_side(fan1_kw: torch.Tensor, fan2_kw: torch.Tensor, dry_bulb_c: torch.Tensor, hum_ratio: torch.Tensor,

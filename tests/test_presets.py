@@ -46,7 +46,7 @@ BAD_FILES = {
     "levels above the maximum": (lambda f: f.update(fan_levels_kw=[0.0, 0.5]), "fan_levels_kw .* must lie in"),
     "text for a number": (lambda f: f.update(ntu_c="1.5"), r"field 'ntu_c' must be a finite number, got '1.5'"),
     "NaN": (lambda f: f.update(ntu_n=math.nan), r"field 'ntu_n' must be a finite number, got nan"),
-    "unknown mode": (lambda f: f.update(heat_rejection="merkel"), "heat_rejection must be"),
+    "unknown mode": (lambda f: f.update(heat_rejection="poppe"), "heat_rejection must be"),
 }
 
 

@@ -7,6 +7,28 @@ implementation of the tower equations: the scalar env, the vector env (``prange`
 over sub-envs of the same scalar code), data generation and the baselines call them.
 
     C dT_b/dt = Q_p - Q_t(T_b, m_a, air),   C = rho_w V_w c_w           (SPEC §2)
+
+Heat rejection Q_t, by the preset's ``heat_rejection`` (:func:`heat_rejection_w`; the air enters with
+h_in = h(T_db, W), the water at T_wi = T_b + Q_p / (m_w c_w) in the NTU modes):
+
+- "saturated_hot_water": the air leaves saturated at T_b + range: Q_t = m_a (h_sat(T_b + range, p) - h_in).
+- "effectiveness_ntu" (Braun, Klein & Mitchell 1989): NTU = c (m_w/m_a)^(1+n); c_s the chord slope of h_sat
+  between T_wo and T_wi (three fixed-point passes from T_wo = T_wi - 3 K), m* = m_a c_s / (m_w c_w),
+  eps = (1 - exp(-NTU (1 - m*))) / (1 - m* exp(-NTU (1 - m*))), Q_t = eps m_a (h_sat(T_wi) - h_in).
+- "merkel" (the counterflow fill of Merkel 1925, as EnergyPlus's variable-speed Merkel tower and Modelica
+  Buildings): Lewis factor 1, no evaporation loss in the water balance, the air's state its enthalpy h_a.
+  Along the fill m_w c_w dT_w = h_d a dV (h_sat(T_w, p) - h_a) and m_a dh_a = m_w c_w dT_w, so
+  h_a(T) = h_in + (m_w c_w / m_a)(T - T_wo) and T_wo solves
+      Me = integral from T_wo to T_wi of c_w dT / (h_sat(T, p) - h_a(T)),   Me = NTU m_a / m_w = c (m_w/m_a)^n
+  (the fill correlation KaV/L = c (L/G)^n, the preset's ntu_c and ntu_n); Q_t = m_w c_w (T_wi - T_wo).
+  Numerics (:func:`merkel_heat_w`): the integral by :data:`MERKEL_NODES`-point Gauss-Legendre over
+  [T_wo, T_wi] in the variable ln D_lin(T), D_lin the chord of the driving force (:func:`merkel_residual`: the
+  nodes crowd where the driving force is smallest, so a pinch at either end costs no accuracy); the range
+  r = T_wi - T_wo by :data:`MERKEL_ITERATIONS` safeguarded Newton steps from the e-NTU range, inside the bracket (0, (h_sat(T_wi) - h_in) m_a / (m_w c_w)) (the air leaving saturated at
+  T_wi) narrowed by each step's sign, a point where the driving force h_sat - h_a is not positive at
+  T_wo or a node counting as beyond the root, a step leaving the bracket replaced by its midpoint. When
+  h_in >= h_sat(T_wi) no range cools the water: Q_t is then the e-NTU value (<= 0), which like Merkel's
+  tends to 0 as h_in -> h_sat(T_wi), so Q_t is continuous there.
 """
 
 from __future__ import annotations
@@ -19,6 +41,7 @@ import numpy as np
 from coolingtower_env.tower import psychrometrics as psy
 from coolingtower_env.tower.presets import (
     AIRFLOW_FAN_LAW,
+    HEAT_MERKEL,
     HEAT_SATURATED_HOT_WATER,
     P_AIRFLOW_MODEL,
     P_DENSITY_EXP,
@@ -38,6 +61,20 @@ METHOD_EULER = 1
 METHODS = {"rk4": METHOD_RK4, "euler": METHOD_EULER}
 
 _jit = numba.njit(cache=True, nogil=True)
+
+MERKEL_NODES = 8
+"""Gauss-Legendre order of the Merkel integral: within 1e-6 relative of scipy.integrate.quad's Q_t over the
+operating range (tests/test_merkel.py)."""
+MERKEL_ITERATIONS = 6
+"""Safeguarded Newton steps on the Merkel range from the e-NTU start (a fixed count: the numba and torch paths
+take the same steps)."""
+_LEGENDRE_X, _LEGENDRE_W = np.polynomial.legendre.leggauss(MERKEL_NODES)
+MERKEL_NODE_FRACTIONS = (1.0 + _LEGENDRE_X) / 2.0
+"""The Legendre nodes x_k on [-1, 1] mapped to u_k = (1 + x_k) / 2 on [0, 1]."""
+MERKEL_NODE_WEIGHTS = _LEGENDRE_W / 2.0
+"""Weights on [0, 1]: the integral of g over [0, 1] is sum_k w_k g(u_k)."""
+MERKEL_PLAIN_LOG_RATIO = 1e-12
+"""|ln(D(T_wi) / D(T_wo))| below which the Merkel integral takes the plain nodes (the log map's limit, 0/0 at 0)."""
 
 
 @_jit
@@ -89,7 +126,8 @@ def heat_rejection_w(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j_k
 
     "saturated_hot_water": air leaves saturated at the hot-water temperature T_b + range.
     "effectiveness_ntu": Braun's effectiveness with the saturation-enthalpy slope c_s found
-    by three fixed-point passes from T_wo = T_wi - 3 K.
+    by three fixed-point passes from T_wo = T_wi - 3 K. "merkel": the Merkel integral solved for
+    T_wo (:func:`merkel_heat_w`), from the e-NTU value.
     """
     if params[P_HEAT_MODE] == HEAT_SATURATED_HOT_WATER:
         leaving = psy.sat_air_enthalpy_scalar(basin_temp_c + params[P_RANGE], pressure_pa)
@@ -98,6 +136,18 @@ def heat_rejection_w(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j_k
     water_in_c = basin_temp_c + process_heat_w / water_capacity_w_k
     sat_in = psy.sat_air_enthalpy_scalar(water_in_c, pressure_pa)
     ntu = params[P_NTU_C] * (params[P_WATER_FLOW] / air_flow_kg_s) ** (1.0 + params[P_NTU_N])
+    heat_w = _effectiveness_heat_w(water_in_c, sat_in, ntu, air_flow_kg_s, air_enthalpy_j_kg, pressure_pa,
+                                   water_capacity_w_k)
+    if params[P_HEAT_MODE] == HEAT_MERKEL:
+        return merkel_heat_w(water_in_c, sat_in, ntu, heat_w, air_flow_kg_s, air_enthalpy_j_kg, pressure_pa,
+                             params)
+    return heat_w
+
+
+@_jit
+def _effectiveness_heat_w(water_in_c: float, sat_in: float, ntu: float, air_flow_kg_s: float,
+                          air_enthalpy_j_kg: float, pressure_pa: float, water_capacity_w_k: float) -> float:
+    """Braun's e-NTU Q_t [W] for hot water at ``water_in_c`` [°C] with h_sat there ``sat_in`` [J/kg_da]."""
     water_out_c = water_in_c - 3.0
     heat_w = 0.0
     for _ in range(3):
@@ -114,6 +164,81 @@ def heat_rejection_w(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j_k
         heat_w = effectiveness * air_flow_kg_s * (sat_in - air_enthalpy_j_kg)
         water_out_c = water_in_c - heat_w / water_capacity_w_k
     return heat_w
+
+
+@_jit
+def merkel_residual(range_k: float, water_in_c: float, potential_j_kg: float, merkel_number: float,
+                    air_line_slope: float, air_enthalpy_j_kg: float, pressure_pa: float, water_cp: float
+                    ) -> tuple[float, float, bool]:
+    """(Merkel integral - Me [-], its derivative w.r.t. the range [1/K], driving force positive) at one range.
+
+    The driving force is D(T) = h_sat(T) - h_a(T), h_a(T) = h_in + slope (T - T_wo), slope = m_w c_w / m_a
+    [J/kg_da/K], so D(T_wi) = ``potential_j_kg`` - slope r with the potential h_sat(T_wi) - h_in. Near a pinch D
+    nearly vanishes at one end and 1/D is sharply peaked there, so the integral of c_w dT / D is taken in
+    sigma = ln D_lin(T), D_lin the chord of D between T_wo and T_wi, L = ln(D(T_wi) / D(T_wo)):
+    integral = c_w r L / expm1(L) x sum_k w_k e^(u_k L) / D(T_k), T_k = T_wo + r expm1(u_k L) / expm1(L)
+    (D_lin / D is smooth; L -> 0 is the plain rule). The derivative is the exact integral's (Leibniz): c_w / D(T_wo) + slope x
+    the integral of c_w / D² (the same nodes). ``False`` (and zeros) when D is not positive at either end or at a
+    node: r is then beyond the root.
+    """
+    water_out_c = water_in_c - range_k
+    force_out = psy.sat_air_enthalpy_scalar(water_out_c, pressure_pa) - air_enthalpy_j_kg
+    force_in = potential_j_kg - air_line_slope * range_k
+    if not (force_out > 0.0 and force_in > 0.0):
+        return 0.0, 0.0, False
+    log_ratio = math.log(force_in / force_out)
+    spread = math.expm1(log_ratio)
+    plain = abs(log_ratio) < MERKEL_PLAIN_LOG_RATIO
+    inverse_sum = 0.0
+    inverse_square_sum = 0.0
+    for k in range(MERKEL_NODES):
+        fraction = MERKEL_NODE_FRACTIONS[k]
+        if plain:
+            position, stretch = fraction, 1.0
+        else:
+            position, stretch = math.expm1(fraction * log_ratio) / spread, math.exp(fraction * log_ratio)
+        offset_k = range_k * position
+        force = (psy.sat_air_enthalpy_scalar(water_out_c + offset_k, pressure_pa) - air_enthalpy_j_kg
+                 - air_line_slope * offset_k)
+        if not force > 0.0:
+            return 0.0, 0.0, False
+        weight = MERKEL_NODE_WEIGHTS[k] * stretch / force
+        inverse_sum += weight
+        inverse_square_sum += weight / force
+    jacobian = water_cp * range_k * (1.0 if plain else log_ratio / spread)
+    return (jacobian * inverse_sum - merkel_number,
+            water_cp / force_out + air_line_slope * jacobian * inverse_square_sum, True)
+
+
+@_jit
+def merkel_heat_w(water_in_c: float, sat_in: float, ntu: float, start_heat_w: float, air_flow_kg_s: float,
+                  air_enthalpy_j_kg: float, pressure_pa: float, params: np.ndarray) -> float:
+    """Merkel Q_t [W] (module docstring) from the e-NTU heat ``start_heat_w`` [W] at the same NTU.
+
+    ``start_heat_w`` is also the value when h_in >= h_sat(T_wi) = ``sat_in``: no range then cools the water.
+    """
+    potential = sat_in - air_enthalpy_j_kg
+    if not potential > 0.0:
+        return start_heat_w
+    water_cp = params[P_WATER_CP]
+    water_capacity_w_k = params[P_WATER_FLOW] * water_cp
+    air_line_slope = water_capacity_w_k / air_flow_kg_s
+    merkel_number = ntu * air_flow_kg_s / params[P_WATER_FLOW]
+    low, high = 0.0, potential / air_line_slope
+    range_k = start_heat_w / water_capacity_w_k
+    if not low < range_k < high:
+        range_k = 0.5 * (low + high)
+    for _ in range(MERKEL_ITERATIONS):
+        value, slope, feasible = merkel_residual(range_k, water_in_c, potential, merkel_number, air_line_slope,
+                                                 air_enthalpy_j_kg, pressure_pa, water_cp)
+        if feasible and value < 0.0:
+            low = range_k
+        else:
+            high = range_k
+        step = range_k - value / slope if feasible else high
+        # inclusive: at the root the step does not move, and a midpoint would leave it
+        range_k = step if feasible and low <= step <= high else 0.5 * (low + high)
+    return water_capacity_w_k * range_k
 
 
 @_jit

@@ -31,14 +31,27 @@ AIRFLOW_FAN_LAW = 0  # V = (2 eta A_fr^2 P / (K rho))^(1/3) per fan, from eta P 
 AIRFLOW_DESIGN_POINT = 1  # m = m_des/n (P/P_des)^(1/3) (rho/rho_des)^(2/3) per fan
 HEAT_SATURATED_HOT_WATER = 0
 HEAT_EFFECTIVENESS_NTU = 1
+HEAT_MERKEL = 2
 
 AirflowModel = Literal["fan_law", "design_point"]
-HeatRejectionMode = Literal["saturated_hot_water", "effectiveness_ntu"]
+HeatRejectionMode = Literal["saturated_hot_water", "effectiveness_ntu", "merkel"]
+HEAT_REJECTION_MODES: dict[str, int] = {"saturated_hot_water": HEAT_SATURATED_HOT_WATER,
+                                        "effectiveness_ntu": HEAT_EFFECTIVENESS_NTU, "merkel": HEAT_MERKEL}
+"""Each heat-rejection mode and its code in the preset vector (``P_HEAT_MODE``; SPEC §2, physics module docstring)."""
+NTU_MODES = ("effectiveness_ntu", "merkel")
+"""The modes whose exchange is NTU = c (m_w / m_a)^(1 + n) (``water_flow_kg_s``, ``ntu_c``, ``ntu_n``)."""
 
 
 @dataclasses.dataclass(frozen=True)
 class TowerPreset:
-    """Physical constants of one induced-draft tower (all SI unless the name says otherwise)."""
+    """Physical constants of one induced-draft tower (all SI unless the name says otherwise).
+
+    ``heat_rejection`` (:mod:`coolingtower_env.tower.physics` has the equations): "saturated_hot_water", the air
+    leaves saturated at T_b + ``range_k``; "effectiveness_ntu", Braun's effectiveness with NTU = c (m_w / m_a)^(1 + n);
+    "merkel", the counterflow Merkel fill integrated over its height, Me = NTU m_a / m_w = c (m_w / m_a)^n =
+    the integral from T_wo to T_wi of c_w dT / (h_sat(T) - h_a(T)) (Lewis factor 1, no evaporation loss), with
+    the same ``water_flow_kg_s``, ``ntu_c`` and ``ntu_n``.
+    """
 
     name: str
     basin_volume_m3: float
@@ -73,10 +86,11 @@ class TowerPreset:
     range_k: float = 0.0
     """Hot-water range dT_range above the basin for 'saturated_hot_water' [K]."""
     water_flow_kg_s: float = 0.0
-    """Circulating water flow m_w for 'effectiveness_ntu' (and T_wi = T_b + Q_p/(m_w c_w)) [kg/s]."""
+    """Circulating water flow m_w for 'effectiveness_ntu' and 'merkel' (and T_wi = T_b + Q_p/(m_w c_w)) [kg/s]."""
     ntu_c: float = 0.0
     ntu_n: float = 0.0
-    """NTU = c (m_w / m_a)^(1 + n) (Braun, Klein & Mitchell 1989)."""
+    """NTU = c (m_w / m_a)^(1 + n) (Braun, Klein & Mitchell 1989); for 'merkel' the Merkel number
+    Me = KaV/L = c (L/G)^n, the same c and n."""
     # operating band and flexibility (paper eqs. 6-7)
     basin_temp_min_c: float = 9.0
     basin_temp_max_c: float = 36.0
@@ -95,11 +109,10 @@ class TowerPreset:
             raise ValueError(f"airflow_model must be 'fan_law' or 'design_point', got {self.airflow_model!r}")
         if self.heat_rejection == "saturated_hot_water":
             positive += ["range_k"]
-        elif self.heat_rejection == "effectiveness_ntu":
+        elif self.heat_rejection in NTU_MODES:
             positive += ["water_flow_kg_s", "ntu_c"]
         else:
-            raise ValueError("heat_rejection must be 'saturated_hot_water' or 'effectiveness_ntu', "
-                             f"got {self.heat_rejection!r}")
+            raise ValueError(f"heat_rejection must be one of {list(HEAT_REJECTION_MODES)}, got {self.heat_rejection!r}")
         for field in positive:
             value = getattr(self, field)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -132,8 +145,7 @@ class TowerPreset:
         """The flat float64 parameter vector the numba kernels read (indices ``P_*``)."""
         vector = np.zeros(N_PARAMS)
         vector[P_AIRFLOW_MODEL] = AIRFLOW_FAN_LAW if self.airflow_model == "fan_law" else AIRFLOW_DESIGN_POINT
-        vector[P_HEAT_MODE] = (HEAT_SATURATED_HOT_WATER if self.heat_rejection == "saturated_hot_water"
-                               else HEAT_EFFECTIVENESS_NTU)
+        vector[P_HEAT_MODE] = HEAT_REJECTION_MODES[self.heat_rejection]
         vector[P_THERMAL_MASS] = self.thermal_mass_j_k
         vector[P_WATER_CP] = self.water_specific_heat_j_kg_k
         # dry-air flow = P_FLOW_COEF (P_1^(1/3) + P_2^(1/3)) x air factor (physics.inlet_air)
