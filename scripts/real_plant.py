@@ -55,7 +55,7 @@ WATER_FLOW_KG_S = 85.0
 """The plant's nameplate, what its owner would give: the fans' rated power and the pump's water flow."""
 
 
-MODE_FIELDS = {"saturated_hot_water": ("range_k",), "effectiveness_ntu": ("ntu_c", "ntu_n")}
+MODE_FIELDS = {"saturated_hot_water": ("range_k",), "effectiveness_ntu": ("ntu_c", "ntu_n"), "merkel": ("ntu_c", "ntu_n")}
 """The preset fields only one heat-rejection structure has."""
 
 
@@ -70,7 +70,7 @@ def calibration_vs_truth(fitted: dict[str, dict[str, Any]], truth: TowerPreset) 
     value and the relative error, identifiability, and whether it meets the 10 % target. A field of the other
     heat-rejection structure than the truth's (the range of a saturated fit of an e-NTU plant, NTU c and n of the
     reverse) has no truth equivalent: NaN, and never within."""
-    other = MODE_FIELDS["effectiveness_ntu" if truth.heat_rejection == "saturated_hot_water" else "saturated_hot_water"]
+    other = {field for fields in MODE_FIELDS.values() for field in fields} - set(MODE_FIELDS[truth.heat_rejection])
     rows = []
     for field, entry in fitted.items():
         true = float("nan") if field in other else float(getattr(truth, field))

@@ -12,7 +12,7 @@ Starting point (:func:`nameplate_preset`), from what a plant's owner knows or th
 | water flow m_w | ``--water-flow-kg-s``, else Q_des / (c_w x 5.6 K) | a 10 °F design range, the CTI rating's |
 | design air flow m_a,des | m_w (L/G = 1) | towers are rated at L/G 0.75-1.5 |
 | free convection floor | 0.1 m_a,des | a few per cent of design flow move with the fans off |
-| NTU = c (m_w/m_a)^(1+n) | c = 1.0, n = -0.5 | generic (Braun et al.'s towers: c 1-3, n -0.4 to -0.8) |
+| NTU = c (m_w/m_a)^(1+n) (e-NTU and Merkel) | c = 1.0, n = -0.5 | generic (Braun et al.'s towers: c 1-3, n -0.4 to -0.8) |
 | range (saturated mode) | 5.6 K | the design range |
 | basin and circuit volume | 5 minutes of m_w | a basin holds a few minutes of circulation |
 
@@ -101,7 +101,7 @@ FIX_CORRELATION = 0.99
 """Of a pair correlated beyond this, the less determined one is held at its nameplate start."""
 AUTO_LOSS = "soft_l1"
 """The loss of the exclusion rule's first fit, before any day is flagged (:data:`surrogates.greybox.ROBUST_F_SCALE_K`)."""
-STRUCTURES = ("effectiveness_ntu", "saturated_hot_water")
+STRUCTURES = ("effectiveness_ntu", "saturated_hot_water", "merkel")
 """The heat-rejection structures a calibration fits (``heat_rejection="auto"`` picks one)."""
 VALIDATION_EVERY_DAYS = 4
 """``heat_rejection="auto"`` scores the structures on every this-many-th training day, fitted without them."""

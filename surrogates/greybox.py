@@ -12,8 +12,8 @@ rollout costs one compiled batch simulation. The unknowns (:data:`UNKNOWNS`):
   ``airflow_scale``, which otherwise scales it too.
 - ``range_k`` [K] ("saturated_hot_water" towers): the hot-water range dT_range; the air leaves
   saturated at T_b + dT_range (``P_RANGE``).
-- ``ntu_c`` [-] and ``ntu_n`` [-] ("effectiveness_ntu" towers): c and n in NTU = c (m_w / m_a)^(1 + n)
-  (``P_NTU_C``, ``P_NTU_N``).
+- ``ntu_c`` [-] and ``ntu_n`` [-] ("effectiveness_ntu" and "merkel" towers): c and n in
+  NTU = c (m_w / m_a)^(1 + n) (``P_NTU_C``, ``P_NTU_N``; Merkel's number is NTU m_a / m_w = c (m_w / m_a)^n).
 - ``thermal_mass_scale`` [-]: multiplies C = rho_w V_w c_w (``P_THERMAL_MASS``): the water
   really taking part in the basin balance over the preset's volume.
 - ``load_scale`` [-] and ``load_offset_fraction`` [-]: a biased load meter, Q_p,true = scale x
@@ -75,6 +75,7 @@ from coolingtower_env.tower.presets import (
     P_RANGE,
     P_THERMAL_MASS,
     PRESETS,
+    NTU_MODES,
     TowerPreset,
     get_preset,
 )
@@ -114,16 +115,16 @@ class Unknown:
     bounds: tuple[float, float]
     initial: float
     log: bool = True
-    mode: str | None = None
-    """The heat-rejection mode it belongs to (None: any)."""
+    modes: tuple[str, ...] | None = None
+    """The heat-rejection modes it belongs to (None: any)."""
 
 
 UNKNOWNS = {
     "airflow_scale": Unknown("-", (0.05, 20.0), 1.0),
     "natural_flow_scale": Unknown("-", (0.01, 20.0), 1.0),
-    "range_k": Unknown("K", (0.5, 30.0), 6.0, mode="saturated_hot_water"),
-    "ntu_c": Unknown("-", (0.05, 20.0), 1.0, mode="effectiveness_ntu"),
-    "ntu_n": Unknown("-", (-1.5, 0.5), -0.5, log=False, mode="effectiveness_ntu"),
+    "range_k": Unknown("K", (0.5, 30.0), 6.0, modes=("saturated_hot_water",)),
+    "ntu_c": Unknown("-", (0.05, 20.0), 1.0, modes=NTU_MODES),
+    "ntu_n": Unknown("-", (-1.5, 0.5), -0.5, log=False, modes=NTU_MODES),
     "thermal_mass_scale": Unknown("-", (0.05, 20.0), 1.0),
     "load_scale": Unknown("-", (0.5, 2.0), 1.0),
     "load_offset_fraction": Unknown("-", (-0.5, 0.5), 0.0, log=False),
@@ -185,7 +186,8 @@ def _checked_names(names: Any, preset: TowerPreset) -> tuple[str, ...]:
     unknown = [name for name in names if name not in UNKNOWNS]
     if unknown or not names or len(set(names)) != len(names):
         raise ValueError(f"unknowns must be distinct names of {sorted(UNKNOWNS)}, got {list(names)}")
-    wrong_mode = [name for name in names if UNKNOWNS[name].mode not in (None, preset.heat_rejection)]
+    wrong_mode = [name for name in names
+                  if UNKNOWNS[name].modes is not None and preset.heat_rejection not in UNKNOWNS[name].modes]
     if wrong_mode:
         raise ValueError(f"unknowns {wrong_mode} do not apply to preset {preset.name!r}, whose heat rejection is "
                          f"{preset.heat_rejection!r}")

@@ -21,7 +21,7 @@ weather and is refused.
 The physics residual of the training loss (``physics_weight``) is the correction itself,
 T_b[k] - RK4(T_b[k-1]): the weight penalises departing from the white box. The gradient runs through the
 RK4 step in free run: its derivative dT_new/dT_b comes from the compiled step (exact in the saturated mode,
-a central difference of 1e-3 K in the e-NTU mode), not from autograd through the heat balance.
+a forward difference of 1e-4 K in the e-NTU and Merkel modes), not from autograd through the heat balance.
 
 Engines: in free run the fused engines of :mod:`surrogates.lstm_autograd` (what training uses) carry the white
 box's step in their recursion (:class:`WindowPhysics`: the step's value forward, its slope in the backward
@@ -48,7 +48,7 @@ PHYSICS_TEMP_RANGE_C = (-100.0, 70.0)
 """T_b [°C] the step is taken from: a previous T_b outside is clamped (slope 0 there), as the residual of
 :mod:`surrogates.training` clamps it: saturated air's humidity diverges near boiling and one NaN poisons L-BFGS."""
 SLOPE_STEP_K = 1e-4
-"""Step of the forward difference of dT_new/dT_b in the e-NTU mode [K]: truncation ~1e-6 of the slope (its
+"""Step of the forward difference of dT_new/dT_b in the e-NTU and Merkel modes [K]: truncation ~1e-6 of the slope (its
 curvature is ~1e-2 /K), rounding ~1e-11."""
 _PHYSICS_FEATURES = ("fan1_kw", "fan2_kw", "dry_bulb_c", "hum_ratio", "pressure_pa")
 
