@@ -246,18 +246,21 @@ def _merkel_residual(range_k: torch.Tensor, water_in_c: torch.Tensor, potential_
     plain = log_ratio.abs() < physics.MERKEL_PLAIN_LOG_RATIO
     log_ratio = torch.where(plain, one, log_ratio)  # the map's 0/0 at L = 0 never reaches the graph
     spread = torch.expm1(log_ratio)
-    inverse_sum = torch.zeros_like(force_out)
-    inverse_square_sum = torch.zeros_like(force_out)
-    for fraction, node_weight in zip(physics.MERKEL_NODE_FRACTIONS.tolist(), physics.MERKEL_NODE_WEIGHTS.tolist()):
-        position = torch.where(plain, fraction * one, torch.expm1(fraction * log_ratio) / spread)
-        stretch = torch.where(plain, one, torch.exp(fraction * log_ratio))
-        offset_k = range_k * position
-        force = (sat_air_enthalpy(water_out_c + offset_k, pressure_pa) - air_enthalpy_j_kg
-                 - air_line_slope * offset_k)
-        feasible = feasible & (force > 0.0)
-        weight = node_weight * stretch / torch.where(force > 0.0, force, one)
-        inverse_sum = inverse_sum + weight
-        inverse_square_sum = inverse_square_sum + weight / torch.where(force > 0.0, force, one)
+    # the nodes on a last axis: one evaluation of h_sat for all of them (the truth loops and sums in node order)
+    fraction = torch.as_tensor(physics.MERKEL_NODE_FRACTIONS, dtype=force_out.dtype, device=force_out.device)
+    node_weight = torch.as_tensor(physics.MERKEL_NODE_WEIGHTS, dtype=force_out.dtype, device=force_out.device)
+    node_plain, node_log_ratio = plain[..., None], log_ratio[..., None]
+    partial = torch.expm1(fraction * node_log_ratio)
+    position = torch.where(node_plain, fraction, partial / spread[..., None])
+    stretch = torch.where(node_plain, torch.ones_like(position), 1.0 + partial)
+    offset_k = range_k[..., None] * position
+    force = (sat_air_enthalpy(water_out_c[..., None] + offset_k, pressure_pa[..., None]) - air_enthalpy_j_kg[..., None]
+             - air_line_slope[..., None] * offset_k)
+    positive = force > 0.0
+    feasible = feasible & positive.all(dim=-1)
+    force = torch.where(positive, force, torch.ones_like(force))
+    weight = node_weight * stretch / force
+    inverse_sum, inverse_square_sum = weight.sum(dim=-1), (weight / force).sum(dim=-1)
     jacobian = water_cp * range_k * torch.where(plain, one, log_ratio / spread)
     return (jacobian * inverse_sum - merkel_number,
             water_cp / force_out + air_line_slope * jacobian * inverse_square_sum, feasible)

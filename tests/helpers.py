@@ -10,6 +10,7 @@
 - :func:`load_script`: a file of scripts/ as a module (scripts/ is not a package).
 - :func:`plant_with_excluded_day` / :func:`tiny_plant_surrogate`: a plant's log, its calibration's preset file with
   an excluded day, and a surrogate trained on them in seconds.
+- :data:`MERKEL_PACKAGE`: a tower of the third heat-rejection mode, for the tests parametrised over the modes.
 """
 
 from __future__ import annotations
@@ -135,6 +136,8 @@ def tiny_ensemble(out_dir: Path, members: int = 3):
     return frame, paths
 
 
+MERKEL_PACKAGE = PRESETS["package"].replace(name="package_merkel", heat_rejection="merkel")
+"""The "package" tower with the Merkel fill in place of Braun's e-NTU (the same c and n)."""
 PLANT_PRESET = PRESETS["paper"].replace(name="plant", basin_volume_m3=600.0, fan_power_max_kw=200.0,
                                         fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0))
 """The tower of the tests' plant logs: not the paper's (a smaller basin, 200 kW fans)."""

@@ -8,9 +8,12 @@ from scipy.integrate import solve_ivp
 from coolingtower_env import PRESETS, simulate
 from coolingtower_env.tower import physics
 from coolingtower_env.tower import psychrometrics as psy
-from coolingtower_env.tower.presets import TowerPreset
+from coolingtower_env.tower.presets import TowerPreset, get_preset
+from helpers import MERKEL_PACKAGE
 
 JULY = 181 * 1440
+TOWERS = ["paper", "package", pytest.param(MERKEL_PACKAGE, id="package_merkel")]
+"""A tower of each heat-rejection mode."""
 psychrolib.SetUnitSystem(psychrolib.SI)
 
 
@@ -19,14 +22,14 @@ def stepped_fans(rng, n_minutes, p_max_kw, hold_minutes=180):
     return np.repeat(levels, hold_minutes, axis=0)[:n_minutes]
 
 
-@pytest.mark.parametrize("preset", ["paper", "package"])
+@pytest.mark.parametrize("preset", TOWERS)
 @pytest.mark.parametrize("method", ["rk4", "euler"])
 def test_energy_bookkeeping_closes(weather, rng, preset, method):
     """Bookkeeping: the reported step-mean Q_t, times dt, accounts for the stored heat C dT_b,
     step by step and over two days. physics_step returns its own stage weighting of Q_t, so
     this holds by construction; it guards units, dt and sums, not the physics (the next test
     checks the reported Q_t against an independent integral)."""
-    tower = PRESETS[preset]
+    tower = get_preset(preset)
     fans = stepped_fans(rng, 2 * 1440, tower.fan_power_max_kw)
     temp0 = 34.0
     traj = simulate(fans, weather, preset=preset, basin_temp0_c=temp0, start=JULY, method=method,
@@ -49,12 +52,12 @@ def _air(weather, minute, fan_kw, params):
     return flow, enthalpy
 
 
-@pytest.mark.parametrize("preset", ["paper", "package"])
+@pytest.mark.parametrize("preset", TOWERS)
 def test_step_heat_is_the_integral_of_q_t_along_the_step(weather, rng, preset):
     """Energy balance against an independent integral: each RK4 step's reported Q_t x 60 s equals
     the integral of Q_t(T_b(t)) over that minute along the exact solution from the step's start
     (scipy's DOP853 with the heat as a second state), within 1e-5 Q_p dt (RK4's own error is ~5e-7)."""
-    tower = PRESETS[preset]
+    tower = get_preset(preset)
     params = tower.as_vector()
     fans = stepped_fans(rng, 240, tower.fan_power_max_kw, hold_minutes=60)
     traj = simulate(fans, weather, preset=preset, basin_temp0_c=34.0, start=JULY, return_details=True)
@@ -75,9 +78,9 @@ def test_step_heat_is_the_integral_of_q_t_along_the_step(weather, rng, preset):
                                atol=1e-5 * tower.process_heat_w * 60.0)
 
 
-@pytest.mark.parametrize("preset", ["paper", "package"])
+@pytest.mark.parametrize("preset", TOWERS)
 def test_rk4_matches_solve_ivp_over_a_week(weather, rng, preset):
-    tower = PRESETS[preset]
+    tower = get_preset(preset)
     params = tower.as_vector()
     n_minutes = 7 * 1440
     fans_kw = stepped_fans(rng, n_minutes, tower.fan_power_max_kw, hold_minutes=240)
@@ -95,9 +98,9 @@ def test_rk4_matches_solve_ivp_over_a_week(weather, rng, preset):
     assert np.max(np.abs(ours - reference)) <= 1e-6
 
 
-@pytest.mark.parametrize("preset", ["paper", "package"])
+@pytest.mark.parametrize("preset", TOWERS)
 def test_steady_state_balances_heat(weather, preset):
-    tower = PRESETS[preset]
+    tower = get_preset(preset)
     params = tower.as_vector()
     fan_w = 0.5 * tower.fan_power_max_kw * 1e3
     m = JULY + 600
@@ -121,18 +124,18 @@ def test_steady_state_balances_heat(weather, preset):
     np.testing.assert_allclose(default, steady, atol=1e-8)
 
 
-@pytest.mark.parametrize("preset", ["paper", "package"])
+@pytest.mark.parametrize("preset", TOWERS)
 def test_more_fan_power_gives_colder_water(weather, preset):
-    tower = PRESETS[preset]
+    tower = get_preset(preset)
     settings = np.linspace(0.0, tower.fan_power_max_kw, 6)
     fans = np.repeat(settings[:, None, None], 2, axis=2) * np.ones((1, 3 * 1440, 1))
     temps = simulate(fans, weather, preset=preset, basin_temp0_c=25.0, start=np.full(len(settings), JULY))
     assert np.all(np.diff(temps, axis=0) < 0)
 
 
-@pytest.mark.parametrize("preset", ["paper", "package"])
+@pytest.mark.parametrize("preset", TOWERS)
 def test_a_year_at_any_constant_fan_setting_stays_finite(weather, preset):
-    tower = PRESETS[preset]
+    tower = get_preset(preset)
     settings = np.r_[np.asarray(tower.fan_levels_kw), 0.37 * tower.fan_power_max_kw]
     fans = np.repeat(settings[:, None, None], 2, axis=2) * np.ones((1, len(weather), 1))
     temps = simulate(fans, weather, preset=preset, start=np.zeros(len(settings), dtype=int))

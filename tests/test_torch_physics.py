@@ -11,6 +11,7 @@ from coolingtower_env.tower import physics
 from coolingtower_env.tower import psychrometrics as psy
 from coolingtower_env.data.generate import rich_schedule
 from coolingtower_env.tower.presets import P_FLOW_COEF, P_NATURAL_FLOW, P_NTU_C, P_NTU_N, P_RANGE, P_WATER_CP, P_WATER_FLOW
+from helpers import MERKEL_PACKAGE
 from surrogates import torch_physics as tp
 
 torch.set_num_threads(1)
@@ -21,6 +22,7 @@ TOWERS = {
     "paper-e1": PRESETS["paper"].replace(density_exponent=1.0),
     "paper-e2": PRESETS["paper"],
     "package": PRESETS["package"],
+    "package-merkel": MERKEL_PACKAGE,
 }
 
 
@@ -210,10 +212,10 @@ def test_rk4_step_equals_physics_step(name, dt_s):
     assert np.max(np.abs(got - basin)) > 1e-3  # the step moved: not a vacuous comparison
 
 
-@pytest.mark.parametrize("name", ["paper-e2", "package"])
-def test_simulate_torch_equals_simulate(name, weather):
+# Merkel's torch step is ~300 small ops (Newton steps over Gauss nodes): four hours keep the test short
+@pytest.mark.parametrize("name, n", [("paper-e2", 1440), ("package", 1440), ("package-merkel", 240)])
+def test_simulate_torch_equals_simulate(name, n, weather):
     tower = TOWERS[name]
-    n = 1440
     starts = np.array([0, 180 * 1440 + 7, len(weather) - 300])  # winter, summer, across the year's end
     rng = np.random.default_rng(5)
     fans = np.stack([rich_schedule(n, rng, tower) for _ in starts])
@@ -256,7 +258,7 @@ def test_simulate_torch_rejects_bad_shapes():
         tp.basin_temp_rate_k_s(*[one] * 7, params[None])
 
 
-@pytest.mark.parametrize("name", ["paper-e1", "package"])
+@pytest.mark.parametrize("name", ["paper-e1", "package", "package-merkel"])
 def test_gradients_finite_at_fans_off_and_triple_point(name):
     tower = TOWERS[name]
     p_max = tower.fan_power_max_kw

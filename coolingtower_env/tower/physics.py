@@ -62,12 +62,14 @@ METHODS = {"rk4": METHOD_RK4, "euler": METHOD_EULER}
 
 _jit = numba.njit(cache=True, nogil=True)
 
-MERKEL_NODES = 8
-"""Gauss-Legendre order of the Merkel integral: within 1e-6 relative of scipy.integrate.quad's Q_t over the
-operating range (tests/test_merkel.py)."""
-MERKEL_ITERATIONS = 6
+MERKEL_NODES = 6
+"""Gauss-Legendre order of the Merkel integral (in ln of the driving force's chord): Q_t within 1e-9 relative of
+scipy.integrate.quad's and brentq's at 142 random operating points of two towers and three (c, n), water above
+0.01 °C (4 nodes: 8e-7, 8 nodes: 1e-12); tests/test_merkel.py checks 1e-6."""
+MERKEL_ITERATIONS = 5
 """Safeguarded Newton steps on the Merkel range from the e-NTU start (a fixed count: the numba and torch paths
-take the same steps)."""
+take the same steps). The start lies within ~5 % of the root: 3 steps leave 3e-7 relative, 4 steps 1e-9 (the
+quadrature's), one more is margin for a start the safeguard bisects."""
 _LEGENDRE_X, _LEGENDRE_W = np.polynomial.legendre.leggauss(MERKEL_NODES)
 MERKEL_NODE_FRACTIONS = (1.0 + _LEGENDRE_X) / 2.0
 """The Legendre nodes x_k on [-1, 1] mapped to u_k = (1 + x_k) / 2 on [0, 1]."""
@@ -196,7 +198,8 @@ def merkel_residual(range_k: float, water_in_c: float, potential_j_kg: float, me
         if plain:
             position, stretch = fraction, 1.0
         else:
-            position, stretch = math.expm1(fraction * log_ratio) / spread, math.exp(fraction * log_ratio)
+            partial = math.expm1(fraction * log_ratio)  # D_lin(T_k) / D(T_wo) - 1
+            position, stretch = partial / spread, 1.0 + partial
         offset_k = range_k * position
         force = (psy.sat_air_enthalpy_scalar(water_out_c + offset_k, pressure_pa) - air_enthalpy_j_kg
                  - air_line_slope * offset_k)
