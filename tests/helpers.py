@@ -138,6 +138,8 @@ def tiny_ensemble(out_dir: Path, members: int = 3):
 
 MERKEL_PACKAGE = PRESETS["package"].replace(name="package_merkel", heat_rejection="merkel")
 """The "package" tower with the Merkel fill in place of Braun's e-NTU (the same c and n)."""
+MERKEL_PLANT = PRESETS["synthetic_plant"].replace(name="synthetic_plant_merkel", heat_rejection="merkel")
+"""The synthetic plant's tower with the Merkel fill (the same c and n)."""
 PLANT_PRESET = PRESETS["paper"].replace(name="plant", basin_volume_m3=600.0, fan_power_max_kw=200.0,
                                         fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0))
 """The tower of the tests' plant logs: not the paper's (a smaller basin, 200 kW fans)."""

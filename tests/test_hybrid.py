@@ -10,8 +10,8 @@ import torch
 
 import surrogates
 from coolingtower_env.data.generate import generate_dataset
-from coolingtower_env.tower.presets import PRESETS
-from helpers import TINY_TRAINING
+from coolingtower_env.tower.presets import PRESETS, get_preset
+from helpers import MERKEL_PLANT, TINY_TRAINING
 from surrogates.features import frame_features, weather_features
 from surrogates.greybox import GreyBox
 from surrogates.hybrid import Hybrid, physics_next_c
@@ -22,8 +22,8 @@ from surrogates.training import TrainingConfig, WindowData, _physics_params, fit
 
 torch.set_num_threads(1)
 START_INDEX = 40 * 1440 + 7
-PRESET_NAMES = ("paper", "synthetic_plant")
-"""A saturated-hot-water tower and an e-NTU one: the two branches of the step's slope."""
+PRESET_NAMES = ("paper", "synthetic_plant", pytest.param(MERKEL_PLANT, id="synthetic_plant_merkel"))
+"""A saturated-hot-water tower, an e-NTU one and a Merkel one: the branches of the step's slope (exact; a difference)."""
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +45,7 @@ def _hybrid(frame, preset="paper", input_set="weather", head_seed=None):
 @pytest.mark.parametrize("preset", PRESET_NAMES)
 def test_an_untrained_hybrid_is_the_white_box(preset, frame, weather, rng):
     """The head starts at zero: the rollout is GreyBox's on the same preset (the same RK4), to float64 rounding."""
-    tower = PRESETS[preset]
+    tower = get_preset(preset)
     model = _hybrid(frame, tower, "weather_load")
     fans = rng.uniform(0.0, tower.fan_power_max_kw, (3, 90, 2))
     heat = rng.uniform(0.5, 1.5, (3, 90)) * tower.process_heat_w
@@ -59,11 +59,11 @@ def test_an_untrained_hybrid_is_the_white_box(preset, frame, weather, rng):
 @pytest.mark.parametrize("preset", PRESET_NAMES)
 def test_the_steps_value_and_slope_are_the_torch_physics(preset):
     """physics_next_c is torch_physics.rk4_step, and its gradient autograd's through that step."""
-    params = torch.as_tensor(PRESETS[preset].as_vector())
+    params = torch.as_tensor(get_preset(preset).as_vector())
     temp = torch.tensor([12.0, 25.0, 31.5, 38.0], dtype=torch.float64, requires_grad=True)
-    fan1, fan2 = torch.tensor([0.0, 50.0, 120.0, 11.0]) * PRESETS[preset].fan_power_max_kw / 250, torch.full((4,), 3.0)
+    fan1, fan2 = torch.tensor([0.0, 50.0, 120.0, 11.0]) * get_preset(preset).fan_power_max_kw / 250, torch.full((4,), 3.0)
     dry_bulb, hum_ratio = torch.tensor([5.0, 20.0, 28.0, 33.0]), torch.tensor([0.004, 0.010, 0.014, 0.020])
-    pressure, heat = torch.full((4,), 100_000.0), torch.full((4,), PRESETS[preset].process_heat_w)
+    pressure, heat = torch.full((4,), 100_000.0), torch.full((4,), get_preset(preset).process_heat_w)
     inputs = [value.double() for value in (fan1, fan2, dry_bulb, hum_ratio, pressure)]
     reference = rk4_step(temp, *inputs[:2], *inputs[2:], heat.double(), 60.0, params)
     (slope,) = torch.autograd.grad(reference.sum(), temp)
@@ -141,7 +141,7 @@ def test_the_physics_weight_penalises_the_correction(frame):
 def test_the_fused_free_run_equals_the_autograd_reference_in_value_and_gradient(preset, weather):
     """Training's engine (the white box inside the fused unroll) against autograd through each minute's step, with
     the physics residual (the correction, from the unroll's cached steps) in the loss."""
-    tower = PRESETS[preset]
+    tower = get_preset(preset)
     frame = generate_dataset(schedule="rich", days=1, seed=4, preset=tower, weather=weather, start=START_INDEX)
     model = _hybrid(frame, tower, "weather_load", head_seed=3)
     windows = WindowData(frame, "weather_load", tower).gather(np.array([0, 333, 800]), 100)

@@ -11,7 +11,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 import coolingtower_env  # noqa: F401
 from coolingtower_env import CoolingTowerVectorEnv
 from coolingtower_env.envs.sb3 import SB3VecEnv
-from helpers import actor_parameters, assert_ppo_trained
+from helpers import MERKEL_PACKAGE, actor_parameters, assert_ppo_trained
 
 N_ENVS = 6
 
@@ -23,7 +23,8 @@ def make_vec(env_id="CoolingTower-v0", num_envs=N_ENVS, **kwargs):
 
 
 @pytest.mark.parametrize("env_id, kwargs", [("CoolingTower-v0", {}), ("CoolingTowerDiscrete-v0", {}),
-                                            ("CoolingTower-v0", {"preset": "package", "reward": "demand_response"})])
+                                            ("CoolingTower-v0", {"preset": "package", "reward": "demand_response"}),
+                                            ("CoolingTower-v0", {"preset": MERKEL_PACKAGE})])
 def test_vector_env_reproduces_single_envs_bit_for_bit(env_id, kwargs):
     vector = make_vec(env_id, **kwargs)
     assert isinstance(vector, CoolingTowerVectorEnv)
