@@ -11,6 +11,7 @@
 - :func:`plant_with_excluded_day` / :func:`tiny_plant_surrogate`: a plant's log, its calibration's preset file with
   an excluded day, and a surrogate trained on them in seconds.
 - :data:`MERKEL_PACKAGE`: a tower of the third heat-rejection mode, for the tests parametrised over the modes.
+- :func:`gapped_plant_log`: the synthetic plant's log of a few days with a gap, for calibrations.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from typing import Any
 import cloudpickle
 import numpy as np
 import pandas as pd
+import pvlib
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env as gym_check_env
@@ -140,6 +142,23 @@ MERKEL_PACKAGE = PRESETS["package"].replace(name="package_merkel", heat_rejectio
 """The "package" tower with the Merkel fill in place of Braun's e-NTU (the same c and n)."""
 MERKEL_PLANT = PRESETS["synthetic_plant"].replace(name="synthetic_plant_merkel", heat_rejection="merkel")
 """The synthetic plant's tower with the Merkel fill (the same c and n)."""
+SAND_POINT = Path(pvlib.__file__).parent / "data" / "703165TY.csv"
+"""The TMY3 file of Seattle Sand Point that ships with pvlib: the calibration tests' weather."""
+
+
+def gapped_plant_log(truth: Any, days: float, gap_from_day: float, seed: int = 5,
+                     noise_std_k: float = 0.05) -> pd.DataFrame:
+    """A plant of tower ``truth`` (rich fans, chiller load, Sand Point, from 2017-06-01) with the minutes of one
+    tenth of a day removed from ``gap_from_day`` on: segments 0 and 1 (the held-out one)."""
+    frame = generate_dataset(schedule="rich", days=days, seed=seed, preset=truth, start="2017-06-01",
+                             noise_std_k=noise_std_k, load_profile="chiller", weather=SAND_POINT)
+    minutes = np.arange(len(frame))
+    keep = (minutes < gap_from_day * 1440) | (minutes >= (gap_from_day + 0.1) * 1440)
+    cut = frame[keep].reset_index(drop=True).assign(segment=(minutes[keep] >= gap_from_day * 1440).astype(np.int64))
+    cut.attrs["metadata"] = frame.attrs["metadata"]
+    return cut
+
+
 PLANT_PRESET = PRESETS["paper"].replace(name="plant", basin_volume_m3=600.0, fan_power_max_kw=200.0,
                                         fan_levels_kw=(0.0, 50.0, 100.0, 150.0, 200.0))
 """The tower of the tests' plant logs: not the paper's (a smaller basin, 200 kW fans)."""

@@ -7,17 +7,16 @@ from __future__ import annotations
 import datetime as dt
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pvlib
 import pytest
 
 from coolingtower.cli import main
 from coolingtower_env import PRESETS, load_weather, simulate
 from coolingtower_env.data.format import save_dataset
 from coolingtower_env.data.generate import generate_dataset
+from helpers import SAND_POINT, gapped_plant_log
 from surrogates.calibration import calibrate
 from surrogates.exclusion import (STUCK_MIN_MINUTES, drop_rows, excluded_days, excluded_intervals, exclusion_mask,
                                   parse_interval, stuck_spans)
@@ -25,20 +24,12 @@ from surrogates.greybox import GreyBox
 from surrogates.uncertainty import correlation, covariance
 
 TRUTH = PRESETS["synthetic_plant"]
-SAND_POINT = Path(pvlib.__file__).parent / "data" / "703165TY.csv"
 BAD_DAYS = [dt.date(2017, 6, 3), dt.date(2017, 6, 4), dt.date(2017, 6, 5)]
 
 
 def _plant(days: float, gap_from_day: float, seed: int = 5, noise_std_k: float = 0.05):
-    """The synthetic plant (rich fans, chiller load, Sand Point) with the minutes of one tenth of a day
-    removed from ``gap_from_day`` on: segments 0 and 1 (the held-out one)."""
-    frame = generate_dataset(schedule="rich", days=days, seed=seed, preset=TRUTH, start="2017-06-01",
-                             noise_std_k=noise_std_k, load_profile="chiller", weather=SAND_POINT)
-    minutes = np.arange(len(frame))
-    keep = (minutes < gap_from_day * 1440) | (minutes >= (gap_from_day + 0.1) * 1440)
-    cut = frame[keep].reset_index(drop=True).assign(segment=(minutes[keep] >= gap_from_day * 1440).astype(np.int64))
-    cut.attrs["metadata"] = frame.attrs["metadata"]
-    return cut
+    """The synthetic plant's log with a gap (:func:`helpers.gapped_plant_log`)."""
+    return gapped_plant_log(TRUTH, days, gap_from_day, seed, noise_std_k)
 
 
 def _resimulated(frame, truth, fans=None, noise=None):
