@@ -19,8 +19,9 @@ Precision: float64 agrees with the numba kernels to ~1e-12. In float32 the rate 
 in float64 for that), except that Braun's effectiveness, written as in the truth, cancels as
 m* -> 1 (float32 error ~1e-7 / |1 - m*|).
 
-Branches of the truth (ice/liquid saturation pressure, the natural-flow floor, the chord guard
-and the m* = 1 limit of the effectiveness) are taken exactly as in the truth with
+Branches of the truth (ice/liquid saturation pressure, the natural-flow floor, the chord guard,
+the m* = 1 limit of the effectiveness, and Merkel's safeguarded Newton steps, its plain-node limit
+and its e-NTU fallback) are taken exactly as in the truth with
 ``torch.where``/``torch.maximum``; where an unselected branch could be non-finite its operand is
 replaced by a safe value first, so gradients stay finite.
 """

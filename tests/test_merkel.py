@@ -15,7 +15,7 @@ import torch
 from scipy.integrate import quad
 from scipy.optimize import brentq, minimize_scalar
 
-import coolingtower_env  # noqa: F401
+import coolingtower_env  # noqa: F401  (registers the envs)
 from coolingtower_env.data.generate import generate_dataset
 from coolingtower_env.tower import physics
 from coolingtower_env.tower import psychrometrics as psy
@@ -154,21 +154,25 @@ def test_the_fallback_where_the_air_cannot_cool_the_water_is_continuous():
 
 
 def test_the_heat_is_finite_wherever_the_other_modes_are():
-    """Random states over the torch tests' ranges (T_b -10 to 60 °C, dry bulb -20 to 45 °C, any humidity, fans off
-    to twice the design air, loads 0 to 1.5 x design)."""
+    """Random states beyond the envs' range (T_b -60 to 85 °C, dry bulb -40 to 50 °C, 80-105 kPa, any humidity,
+    5 % to 3 x the design air, loads 0 to 2 x design): Merkel's Q_t is finite wherever e-NTU's is (which fails
+    near boiling, where saturated air stops being defined)."""
     rng = np.random.default_rng(7)
-    n = 3000
-    basin, dry_bulb = rng.uniform(-10.0, 60.0, n), rng.uniform(-20.0, 45.0, n)
-    pressure = rng.uniform(90e3, 104e3, n)
-    enthalpy = psy.moist_air_enthalpy(dry_bulb, psy.hum_ratio_from_rel_humidity(dry_bulb, rng.uniform(0.05, 1.0, n),
+    n = 4000
+    basin, dry_bulb = rng.uniform(-60.0, 85.0, n), rng.uniform(-40.0, 50.0, n)
+    pressure = rng.uniform(80e3, 105e3, n)
+    enthalpy = psy.moist_air_enthalpy(dry_bulb, psy.hum_ratio_from_rel_humidity(dry_bulb, rng.uniform(0.01, 1.0, n),
                                                                                  pressure))
-    flow = MERKEL_PACKAGE.design_air_flow_kg_s * rng.uniform(0.1, 2.0, n)
-    load = MERKEL_PACKAGE.process_heat_w * rng.uniform(0.0, 1.5, n)
+    flow = MERKEL_PACKAGE.design_air_flow_kg_s * rng.uniform(0.05, 3.0, n)
+    load = MERKEL_PACKAGE.process_heat_w * rng.uniform(0.0, 2.0, n)
     braun = MERKEL_PACKAGE.replace(heat_rejection="effectiveness_ntu")
+    finite = 0
     for i in range(n):
         args = (basin[i], flow[i], enthalpy[i], load[i], pressure[i])
-        assert math.isfinite(_heat(braun, *args))
-        assert math.isfinite(_heat(MERKEL_PACKAGE, *args)), args
+        if math.isfinite(_heat(braun, *args)):
+            finite += 1
+            assert math.isfinite(_heat(MERKEL_PACKAGE, *args)), args
+    assert finite > 0.95 * n
 
 
 def _grid() -> list[np.ndarray]:
