@@ -333,8 +333,9 @@ def add_calibrate_command(commands: argparse._SubParsersAction) -> None:
                            help="circulating water flow [kg/s] (default: design load / (c_w x 5.6 K))")
     calibrate.add_argument("--heat-rejection", default="effectiveness_ntu",
                            choices=["effectiveness_ntu", "saturated_hot_water", "merkel", "auto"],
-                           help="the structure (merkel: the counterflow Merkel fill integrated over its height); "
-                                "auto: each fitted, the best on every 4th training day kept (default effectiveness_ntu)")
+                           help="the structure (merkel: the counterflow Merkel fill integrated over its "
+                                "height); auto: each fitted, the best on every 4th training day kept "
+                                "(default effectiveness_ntu)")
     calibrate.add_argument("--fit-load", action="store_true", help="also fit a scale and offset of the load meter")
     calibrate.add_argument("--validate-from", default=None, metavar="DATE",
                            help="hold the rows from DATE out (default: the last whole segments, >= 20 %% of minutes)")

@@ -237,7 +237,8 @@ def test_heat_rejection_auto_scores_three_structures_and_picks_merkel_on_a_merke
     """Six days of the plant's Merkel tower (chiller load, Sand Point weather, 0.05 K noise; the held-out day and a
     half after a gap): auto fits each structure and the Merkel one wins on the validation day (0.051 K against
     e-NTU's 0.066 K and the saturated structure's 2.3 K when written), its c and n near the truth's."""
-    _, report, _ = calibrate(gapped_plant_log(MERKEL_PLANT, 6, 3.5), rated_fan_kw=11.0, water_flow_kg_s=MERKEL_PLANT.water_flow_kg_s,
+    _, report, _ = calibrate(gapped_plant_log(MERKEL_PLANT, 6, 3.5), rated_fan_kw=11.0,
+                             water_flow_kg_s=MERKEL_PLANT.water_flow_kg_s,
                              heat_rejection="auto", bootstrap=0)
     candidates = report["structure"]["candidates"]
     assert set(candidates) == set(STRUCTURES) == {"effectiveness_ntu", "saturated_hot_water", "merkel"}

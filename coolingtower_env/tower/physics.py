@@ -24,11 +24,13 @@ h_in = h(T_db, W), the water at T_wi = T_b + Q_p / (m_w c_w) in the NTU modes):
   Numerics (:func:`merkel_heat_w`): the integral by :data:`MERKEL_NODES`-point Gauss-Legendre over
   [T_wo, T_wi] in the variable ln D_lin(T), D_lin the chord of the driving force (:func:`merkel_residual`: the
   nodes crowd where the driving force is smallest, so a pinch at either end costs no accuracy); the range
-  r = T_wi - T_wo by :data:`MERKEL_ITERATIONS` safeguarded Newton steps from the e-NTU range, inside the bracket (0, (h_sat(T_wi) - h_in) m_a / (m_w c_w)) (the air leaving saturated at
-  T_wi) narrowed by each step's sign, a point where the driving force h_sat - h_a is not positive at
-  T_wo or a node counting as beyond the root, a step leaving the bracket replaced by its midpoint. When
-  h_in >= h_sat(T_wi) no range cools the water: Q_t is then the e-NTU value (<= 0), which like Merkel's
-  tends to 0 as h_in -> h_sat(T_wi), so Q_t is continuous there.
+  r = T_wi - T_wo by :data:`MERKEL_ITERATIONS` safeguarded Newton steps from the e-NTU range, inside the
+  bracket (0, (h_sat(T_wi) - h_in) m_a / (m_w c_w)) (the air leaving saturated at T_wi) narrowed by each
+  step's sign, a range where the driving force h_sat - h_a is not positive at T_wo, T_wi or a node counting
+  as beyond the root, a step leaving the bracket replaced by its midpoint. Where the fill's water crosses
+  0.01 °C, h_sat's switch from liquid to ice is a kink inside the integral that the nodes do not see (~1e-5
+  relative there). When h_in >= h_sat(T_wi) no range cools the water: Q_t is then the e-NTU value (<= 0),
+  which like Merkel's tends to 0 as h_in -> h_sat(T_wi), so Q_t is continuous there.
 """
 
 from __future__ import annotations
@@ -179,9 +181,9 @@ def merkel_residual(range_k: float, water_in_c: float, potential_j_kg: float, me
     nearly vanishes at one end and 1/D is sharply peaked there, so the integral of c_w dT / D is taken in
     sigma = ln D_lin(T), D_lin the chord of D between T_wo and T_wi, L = ln(D(T_wi) / D(T_wo)):
     integral = c_w r L / expm1(L) x sum_k w_k e^(u_k L) / D(T_k), T_k = T_wo + r expm1(u_k L) / expm1(L)
-    (D_lin / D is smooth; L -> 0 is the plain rule). The derivative is the exact integral's (Leibniz): c_w / D(T_wo) + slope x
-    the integral of c_w / D² (the same nodes). ``False`` (and zeros) when D is not positive at either end or at a
-    node: r is then beyond the root.
+    (D_lin / D is smooth; L -> 0 is the plain rule). The derivative is the exact integral's (Leibniz):
+    c_w / D(T_wo) + slope x the integral of c_w / D² (the same nodes). ``False`` (and zeros) when D is not
+    positive at either end or at a node: r is then beyond the root.
     """
     water_out_c = water_in_c - range_k
     force_out = psy.sat_air_enthalpy_scalar(water_out_c, pressure_pa) - air_enthalpy_j_kg
