@@ -65,9 +65,9 @@ METHODS = {"rk4": METHOD_RK4, "euler": METHOD_EULER}
 _jit = numba.njit(cache=True, nogil=True)
 
 MERKEL_NODES = 6
-"""Gauss-Legendre order of the Merkel integral (in ln of the driving force's chord): Q_t within 1e-9 relative of
-scipy.integrate.quad's and brentq's at 142 random operating points of two towers and three (c, n), water above
-0.01 °C (4 nodes: 8e-7, 8 nodes: 1e-12); tests/test_merkel.py checks 1e-6."""
+"""Gauss-Legendre order of the Merkel integral (in ln of the driving force's chord): Q_t within 7e-9 relative (median
+2e-14) of scipy.integrate.quad's and brentq's at 145 random operating points of two towers and three (c, n), water
+above 0.01 °C (with 4 nodes 8e-7, with 8 nodes 1e-12 at 1.3 x the cost); tests/test_merkel.py checks 1e-6."""
 MERKEL_ITERATIONS = 5
 """Safeguarded Newton steps on the Merkel range from the e-NTU start (a fixed count: the numba and torch paths
 take the same steps). The start lies within ~5 % of the root: 3 steps leave 3e-7 relative, 4 steps 1e-9 (the
