@@ -137,6 +137,10 @@ def test_more_fan_power_gives_colder_water(weather, preset):
 def test_a_year_at_any_constant_fan_setting_stays_finite(weather, preset):
     tower = get_preset(preset)
     settings = np.r_[np.asarray(tower.fan_levels_kw), 0.37 * tower.fan_power_max_kw]
+    if tower.heat_rejection == "merkel":
+        # 7x the e-NTU step's cost: the extremes of the air flow only (the free-convection pinch, the most air);
+        # test_merkel holds the kernel finite over every state between them
+        settings = settings[[0, -2]]
     fans = np.repeat(settings[:, None, None], 2, axis=2) * np.ones((1, len(weather), 1))
     temps = simulate(fans, weather, preset=preset, start=np.zeros(len(settings), dtype=int))
     assert np.all(np.isfinite(temps))
