@@ -45,7 +45,8 @@ Bad stretches: ``loss`` "soft_l1" or "huber" (scale ``f_scale_k``,
 by hand ("FROM..TO") or by the rule of :mod:`surrogates.exclusion` ("auto"), and the report has the
 residual per day and per segment with each day's conditions.
 
-Structure: ``heat_rejection="auto"`` fits each of :data:`STRUCTURES` on the training rows without every
+Structure: ``heat_rejection="auto"`` fits each of ``structures`` (:data:`AUTO_STRUCTURES` by default, any of
+:data:`STRUCTURES`) on the training rows without every
 :data:`VALIDATION_EVERY_DAYS`-th training day and keeps the one with the lowest free-run stretch RMSE on
 those days (the held-out rows play no part), then fits it on all the training rows. When a rival's
 validation RMSE is within :data:`STRUCTURE_TIE` of the chosen one's, the data do not single out the
@@ -93,7 +94,8 @@ from surrogates.greybox import BOOTSTRAP_RESAMPLES, BOUNDS, INITIAL_GUESS, ROBUS
 from surrogates.held_out import PROTOCOL, held_out_errors, split_by_time
 
 __all__ = ["AUTO_LOSS", "DESIGN_RANGE_K", "FIX_CORRELATION", "HIGH_CORRELATION", "IDENTIFIABLE_RELATIVE_STD",
-           "STRETCH_MINUTES", "STRUCTURE_AGREEMENT", "STRUCTURE_TIE", "STRUCTURES", "VALIDATION_EVERY_DAYS", "calibrate",
+           "AUTO_STRUCTURES", "STRETCH_MINUTES", "STRUCTURE_AGREEMENT", "STRUCTURE_TIE", "STRUCTURES",
+           "VALIDATION_EVERY_DAYS", "calibrate",
            "calibrate_file", "nameplate_preset"]
 
 DESIGN_RANGE_K = 5.6
@@ -110,6 +112,10 @@ FIX_CORRELATION = 0.99
 AUTO_LOSS = "soft_l1"
 """The loss of the exclusion rule's first fit, before any day is flagged (:data:`surrogates.greybox.ROBUST_F_SCALE_K`)."""
 STRUCTURES = ("effectiveness_ntu", "saturated_hot_water", "merkel")
+AUTO_STRUCTURES = ("effectiveness_ntu", "saturated_hot_water")
+"""The candidates of ``heat_rejection="auto"`` by default (``structures`` widens them): Merkel's fit costs ~7x an e-NTU
+one (its step is 7.4x dearer), and on the faulty plant of seed 0 it won the validation days (1.06 against 1.55 K)
+without predicting the held-out segment better (1.234 against 1.222 K at 24 h; BENCHMARKS.md, issue 38)."""
 """The heat-rejection structures a calibration fits (``heat_rejection="auto"`` picks one)."""
 VALIDATION_EVERY_DAYS = 4
 STRUCTURE_TIE = 1.25
@@ -396,8 +402,8 @@ def _validation_rmse(table: pd.DataFrame, excluded: np.ndarray) -> dict[str, Any
 
 
 def _choose_structure(train: pd.DataFrame, design_load_w: float, options: dict[str, Any], *, rated_fan_kw: float,
-                      water_flow_kg_s: float | None, name: str) -> dict[str, Any]:
-    """``heat_rejection="auto"``: each of :data:`STRUCTURES` fitted on the training rows without every
+                      water_flow_kg_s: float | None, name: str, structures: tuple[str, ...]) -> dict[str, Any]:
+    """``heat_rejection="auto"``: each of ``structures`` fitted on the training rows without every
     :data:`VALIDATION_EVERY_DAYS`-th day, scored on those days (the free-run stretches' RMSE, the days any
     structure's rule flags or the hand excludes left out); the lowest wins. The held-out rows play no part."""
     day = pd.to_datetime(train["time"]).dt.normalize().to_numpy()
@@ -408,7 +414,7 @@ def _choose_structure(train: pd.DataFrame, design_load_w: float, options: dict[s
     is_validation = np.isin(day, validation_days)
     fit_rows, validation = drop_rows(train, is_validation), drop_rows(train, ~is_validation)
     results = {}
-    for mode in STRUCTURES:
+    for mode in structures:
         start = nameplate_preset(rated_fan_kw, design_load_w, water_flow_kg_s=water_flow_kg_s, heat_rejection=mode,
                                  name=name)
         results[mode] = _fit_structure(fit_rows, validation, start, **options)
@@ -428,7 +434,8 @@ def _choose_structure(train: pd.DataFrame, design_load_w: float, options: dict[s
 
 def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float | None = None,
               water_flow_kg_s: float | None = None, heat_rejection: str = "effectiveness_ntu",
-              fit_load: bool = False, sensor_lag: bool = False, validate_from: Any = None,
+              structures: tuple[str, ...] = AUTO_STRUCTURES, fit_load: bool = False, sensor_lag: bool = False,
+              validate_from: Any = None,
               stretch_minutes: int = STRETCH_MINUTES,
               name: str = "calibrated", loss: str = "linear", f_scale_k: float = ROBUST_F_SCALE_K,
               exclude: Any = None, fix_non_identifiable: bool = True, bootstrap: int = BOOTSTRAP_RESAMPLES,
@@ -438,7 +445,8 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
 
     ``frame``: a dataset with segments (an import-log file); its rows before ``validate_from`` (or all but
     the last segments, :func:`surrogates.held_out.split_by_time`) are fitted, the rest held out.
-    ``heat_rejection``: a structure of :data:`STRUCTURES` or "auto" (chosen on validation days).
+    ``heat_rejection``: a structure of :data:`STRUCTURES` or "auto" (chosen on validation days among
+    ``structures``, two or more of :data:`STRUCTURES`; :data:`AUTO_STRUCTURES` by default).
     ``sensor_lag``: also fit the logged sensor's first-order lag [min] (``sensor_lag_min`` of
     :mod:`surrogates.greybox`; reported with the others, not part of the preset).
     ``loss``, ``f_scale_k``: the fit's loss (:data:`surrogates.greybox.LOSSES`) and robust scale [K].
@@ -459,6 +467,9 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
                              f"{over.size} rows above it): give the fans' real rated power")
     if heat_rejection not in (*STRUCTURES, "auto"):
         raise ValueError(f"heat_rejection must be one of {[*STRUCTURES, 'auto']}, got {heat_rejection!r}")
+    structures = tuple(structures)
+    if len(set(structures)) < 2 or len(set(structures)) != len(structures) or not set(structures) <= set(STRUCTURES):
+        raise ValueError(f"structures must be two or more different ones of {list(STRUCTURES)}, got {list(structures)}")
     if isinstance(bootstrap, bool) or not isinstance(bootstrap, int) or bootstrap < 0 or bootstrap == 1:
         raise ValueError(f"bootstrap must be 0 (none) or an int >= 2 (resamples), got {bootstrap!r}")
     by_hand, auto = _checked_exclude(exclude)
@@ -479,7 +490,7 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     structure = None
     if heat_rejection == "auto":
         structure = _choose_structure(train, design_load_w, options, rated_fan_kw=rated_fan_kw,
-                                      water_flow_kg_s=water_flow_kg_s, name=name)
+                                      water_flow_kg_s=water_flow_kg_s, name=name, structures=structures)
         heat_rejection = structure["chosen"]
     start = nameplate_preset(rated_fan_kw, design_load_w, water_flow_kg_s=water_flow_kg_s,
                              heat_rejection=heat_rejection, name=name)

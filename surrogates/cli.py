@@ -247,6 +247,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     report = calibrate_file(args.data, args.out, rated_fan_kw=args.rated_fan_kw,
                             design_load_w=None if args.design_load_kw is None else 1000.0 * args.design_load_kw,
                             water_flow_kg_s=args.water_flow_kg_s, heat_rejection=args.heat_rejection,
+                            structures=tuple(part.strip() for part in args.structures.split(",")),
                             fit_load=args.fit_load, sensor_lag=args.sensor_lag, validate_from=args.validate_from,
                             stretch_minutes=round(60 * args.stretch_hours), name=args.name, loss=args.loss,
                             f_scale_k=args.f_scale_k, exclude=exclude,
@@ -334,8 +335,11 @@ def add_calibrate_command(commands: argparse._SubParsersAction) -> None:
     calibrate.add_argument("--heat-rejection", default="effectiveness_ntu",
                            choices=["effectiveness_ntu", "saturated_hot_water", "merkel", "auto"],
                            help="the structure (merkel: the counterflow Merkel fill integrated over its "
-                                "height); auto: each fitted, the best on every 4th training day kept "
-                                "(default effectiveness_ntu)")
+                                "height); auto: each of --structures fitted, the best on every 4th training day "
+                                "kept (default effectiveness_ntu)")
+    calibrate.add_argument("--structures", default="effectiveness_ntu,saturated_hot_water", metavar="A,B[,C]",
+                           help="the candidates of --heat-rejection auto (default effectiveness_ntu,"
+                                "saturated_hot_water; add merkel to fit it too, at ~7x the time)")
     calibrate.add_argument("--fit-load", action="store_true", help="also fit a scale and offset of the load meter")
     calibrate.add_argument("--sensor-lag", action="store_true",
                            help="also fit the basin sensor's first-order lag [min] (a sensor in the supply line or a "

@@ -233,13 +233,20 @@ def test_greybox_fits_a_merkel_towers_own_data_back(weather):
     assert model.fit_report["rmse_k"] == pytest.approx(0.05, rel=0.1)  # the measurement noise
 
 
+@pytest.mark.parametrize("structures", [("merkel",), ("merkel", "merkel"), ("merkel", "poppe")])
+def test_auto_needs_two_or_more_known_structures(structures):
+    with pytest.raises(ValueError, match="structures must be two or more different ones"):
+        calibrate(gapped_plant_log(MERKEL_PLANT, 1, 0.5), rated_fan_kw=11.0, heat_rejection="auto",
+                  structures=structures)
+
+
 def test_heat_rejection_auto_scores_three_structures_and_picks_merkel_on_a_merkel_plant():
     """Six days of the plant's Merkel tower (chiller load, Sand Point weather, 0.05 K noise; the held-out day and a
     half after a gap): auto fits each structure and the Merkel one wins on the validation day (0.051 K against
     e-NTU's 0.066 K and the saturated structure's 2.3 K when written), its c and n near the truth's."""
     _, report, _ = calibrate(gapped_plant_log(MERKEL_PLANT, 6, 3.5), rated_fan_kw=11.0,
                              water_flow_kg_s=MERKEL_PLANT.water_flow_kg_s,
-                             heat_rejection="auto", bootstrap=0)
+                             heat_rejection="auto", structures=STRUCTURES, bootstrap=0)
     candidates = report["structure"]["candidates"]
     assert set(candidates) == set(STRUCTURES) == {"effectiveness_ntu", "saturated_hot_water", "merkel"}
     assert report["structure"]["chosen"] == "merkel" == report["nameplate"]["heat_rejection"]
