@@ -529,6 +529,8 @@ NOT_RESULTS: tuple[NotResult, ...] = (
     NotResult("target of 0.5", "the benchmark's target"),
     NotResult("target 0.5", "issue 39's target of the plant benchmark"),
     NotResult("differ by at most\n0.1", "the transfer rule"),
+    NotResult("(within 25 %)", "the structure rule's tie (calibration.STRUCTURE_TIE)"),
+    NotResult("(beyond 10 %)", "the structure rule's agreement (calibration.STRUCTURE_AGREEMENT)"),
 )
 """The short list of numbers with a result's unit that are settings, definitions or targets."""
 
