@@ -18,7 +18,7 @@ Starting point (:func:`nameplate_preset`), from what a plant's owner knows or th
 
 Fitted (:func:`surrogates.greybox.calibration_names`): the design air flow, the free-convection floor,
 NTU c and n (or the range), the volume, with ``fit_load`` a scale and offset of the metered load, with
-``sensor_lag`` the logged sensor's first-order lag (a property of the measurement: reported, not in the preset),
+``sensor_lag`` the logged sensor's delay and first-order lag (of the measurement: reported, not in the preset),
 within :data:`surrogates.greybox.BOUNDS` around the starting values (a factor 20 either way for the
 scales). The fit is :class:`~surrogates.greybox.GreyBox`'s: least squares on the free-run error of
 stretches of ``stretch_minutes`` (6 h by default) inside the training segments, each restarted from the
@@ -137,7 +137,7 @@ _FIELDS = {"airflow_scale": ("design_air_flow_kg_s", "scale"), "natural_flow_sca
            "ntu_c": ("ntu_c", "value"), "ntu_n": ("ntu_n", "value"), "range_k": ("range_k", "value"),
            "thermal_mass_scale": ("basin_volume_m3", "scale"), "load_scale": ("load_scale", "value"),
            "load_offset_fraction": ("load_offset_w", "scale_by_design_load"),
-           "sensor_lag_min": ("sensor_lag_min", "value")}
+           "sensor_delay_min": ("sensor_delay_min", "value"), "sensor_lag_min": ("sensor_lag_min", "value")}
 
 
 def nameplate_preset(rated_fan_kw: float, design_load_w: float, *, water_flow_kg_s: float | None = None,
@@ -190,7 +190,7 @@ def _unit_base(name: str, start: TowerPreset) -> float:
 def _nameplate_initial(start: TowerPreset, names: tuple[str, ...]) -> dict[str, float]:
     """The unknowns at the nameplate preset: scales 1, NTU c and n, the range and the load as the start's."""
     values = {"ntu_c": start.ntu_c, "ntu_n": start.ntu_n, "range_k": start.range_k, "load_offset_fraction": 0.0,
-              "sensor_lag_min": INITIAL_GUESS["sensor_lag_min"]}
+              **{name: INITIAL_GUESS[name] for name in ("sensor_delay_min", "sensor_lag_min")}}
     return {name: float(values.get(name, 1.0)) for name in names}
 
 
@@ -447,7 +447,8 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     the last segments, :func:`surrogates.held_out.split_by_time`) are fitted, the rest held out.
     ``heat_rejection``: a structure of :data:`STRUCTURES` or "auto" (chosen on validation days among
     ``structures``, two or more of :data:`STRUCTURES`; :data:`AUTO_STRUCTURES` by default).
-    ``sensor_lag``: also fit the logged sensor's first-order lag [min] (``sensor_lag_min`` of
+    ``sensor_lag``: also fit the logged sensor's transport delay and first-order lag [min] (``sensor_delay_min`` and
+    ``sensor_lag_min`` of
     :mod:`surrogates.greybox`; reported with the others, not part of the preset).
     ``loss``, ``f_scale_k``: the fit's loss (:data:`surrogates.greybox.LOSSES`) and robust scale [K].
     ``exclude``: None, "auto" (the rule of :mod:`surrogates.exclusion`), "FROM..TO", or a list of those.

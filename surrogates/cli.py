@@ -342,8 +342,8 @@ def add_calibrate_command(commands: argparse._SubParsersAction) -> None:
                                 "saturated_hot_water; add merkel to fit it too, at ~7x the time)")
     calibrate.add_argument("--fit-load", action="store_true", help="also fit a scale and offset of the load meter")
     calibrate.add_argument("--sensor-lag", action="store_true",
-                           help="also fit the basin sensor's first-order lag [min] (a sensor in the supply line or a "
-                                "thermowell; reported, not part of the preset)")
+                           help="also fit the basin sensor's transport delay and first-order lag [min] (a sensor in "
+                                "the supply line or a thermowell; reported, not part of the preset)")
     calibrate.add_argument("--validate-from", default=None, metavar="DATE",
                            help="hold the rows from DATE out (default: the last whole segments, >= 20 %% of minutes)")
     calibrate.add_argument("--stretch-hours", type=float, default=6.0,

@@ -18,9 +18,10 @@ rollout costs one compiled batch simulation. The unknowns (:data:`UNKNOWNS`):
   really taking part in the basin balance over the preset's volume.
 - ``load_scale`` [-] and ``load_offset_fraction`` [-]: a biased load meter, Q_p,true = scale x
   Q_p,metered + fraction x the preset's ``process_heat_w`` (the design load).
-- ``sensor_lag_min`` [min]: the logged sensor's first-order time constant tau (a sensor in the supply line,
-  a thermowell): the residuals compare the measurement with the simulated T_b seen through the lag,
-  y_k = a y_(k-1) + (1 - a) T_b,k with a = exp(-1 min / tau), from the measured value at each stretch's start.
+- ``sensor_delay_min`` [min] and ``sensor_lag_min`` [min]: the logged sensor's transport delay d and first-order
+  time constant tau (a sensor in the supply line, a thermowell): the residuals compare the measurement with the
+  simulated T_b delayed by d (linear between whole minutes) and seen through the lag, y_k = a y_(k-1) + (1 - a)
+  T_b,k-d with a = exp(-1 min / tau), both from the measured value at each stretch's start.
   A property of the measurement, not of the tower: it stays out of :meth:`GreyBox.fitted_preset`;
   :meth:`GreyBox.rollout` predicts what the sensor logs, as every identified model does.
 
@@ -134,6 +135,7 @@ UNKNOWNS = {
     "thermal_mass_scale": Unknown("-", (0.05, 20.0), 1.0),
     "load_scale": Unknown("-", (0.5, 2.0), 1.0),
     "load_offset_fraction": Unknown("-", (-0.5, 0.5), 0.0, log=False),
+    "sensor_delay_min": Unknown("min", (0.0, 30.0), 1.0, log=False),
     "sensor_lag_min": Unknown("min", (0.05, 60.0), 3.0),
 }
 """Every unknown a GreyBox can fit (module docstring); bounds are physically plausible, the starts generic."""
@@ -156,11 +158,11 @@ def parameter_names(preset: str | TowerPreset) -> tuple[str, ...]:
 
 def calibration_names(preset: str | TowerPreset, fit_load: bool = False, sensor_lag: bool = False) -> tuple[str, ...]:
     """The unknowns of a calibration on ``preset``: air flow, free-convection floor, range or NTU c and n,
-    thermal mass, with ``fit_load`` the load meter's scale and offset, with ``sensor_lag`` the sensor's lag."""
+    thermal mass, with ``fit_load`` the load meter's scale and offset, with ``sensor_lag`` the sensor's delay and lag."""
     tower = get_preset(preset)
     exchange = ("range_k",) if tower.heat_rejection == "saturated_hot_water" else ("ntu_c", "ntu_n")
     load = ("load_scale", "load_offset_fraction") if fit_load else ()
-    lag = ("sensor_lag_min",) if sensor_lag else ()
+    lag = ("sensor_delay_min", "sensor_lag_min") if sensor_lag else ()
     return ("airflow_scale", "natural_flow_scale", *exchange, "thermal_mass_scale", *load, *lag)
 
 
@@ -290,11 +292,22 @@ class GreyBox:
         return tower.replace(name=tower.name if name is None else name, **changes)
 
     def _seen(self, basin_c: np.ndarray, reading0_c: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """Simulated T_b (batch, minutes) [°C] as the sensor logs it: through its lag (``sensor_lag_min``) from the
-        reading ``reading0_c`` (batch,) before the first minute, or as is without that unknown."""
-        if "sensor_lag_min" not in self.names:
-            return basin_c
-        return first_order_lag(basin_c, reading0_c, float(values[self.names.index("sensor_lag_min")]))
+        """Simulated T_b (batch, minutes) [°C] as the sensor logs it: delayed (``sensor_delay_min``) and through its
+        lag (``sensor_lag_min``), both from the reading ``reading0_c`` (batch,) before the first minute; as is
+        without those unknowns."""
+        value = dict(zip(self.names, values))
+        seen = basin_c
+        if "sensor_delay_min" in value:
+            delay = float(value["sensor_delay_min"])
+            whole, part = int(math.floor(delay)), delay - math.floor(delay)
+            minutes = basin_c.shape[-1]
+            # the reading before the first minute stands for every earlier one
+            padded = np.concatenate([np.repeat(reading0_c[:, None], whole + 2, axis=1), basin_c], axis=1)
+            at = 2  # padded[:, at + k] is T_b at minute k - whole
+            seen = ((1.0 - part) * padded[:, at:at + minutes] + part * padded[:, at - 1:at - 1 + minutes])
+        if "sensor_lag_min" in value:
+            seen = first_order_lag(seen, reading0_c, float(value["sensor_lag_min"]))
+        return seen
 
     def _to_fit_space(self, values: np.ndarray) -> np.ndarray:
         return np.array([math.log(v) if UNKNOWNS[name].log else v for name, v in zip(self.names, values)])

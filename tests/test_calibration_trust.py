@@ -355,12 +355,14 @@ def test_a_value_that_hinges_on_an_unresolved_structure_is_not_identifiable(riva
 
 # ------------------------------------------------------------------ sensor lag
 LAG_MIN = 8.0
+DELAY_MIN = 2
 
 
 @pytest.fixture(scope="module")
 def lagged_frame(plant_frame):
-    """The 6-day plant logged by a sensor with an 8-min first-order lag (the noise on the reading; the noise-free
-    column, which the held-out protocol scores against, is the sensor's reading too, as in an imported log)."""
+    """The 6-day plant logged by a sensor 2 min behind the basin with an 8-min first-order lag (the noise on the
+    reading; the noise-free column, which the held-out protocol scores against, is the sensor's reading too, as in
+    an imported log)."""
     clean = plant_frame
     lagged = clean.copy()
     lagged.attrs["metadata"] = clean.attrs["metadata"]
@@ -368,7 +370,7 @@ def lagged_frame(plant_frame):
     for segment in np.unique(clean["segment"]):
         rows = np.flatnonzero(clean["segment"].to_numpy() == segment)
         basin = clean["basin_temp_c"].to_numpy()[rows]
-        reading = first_order_lag(basin, basin[0], LAG_MIN)
+        reading = first_order_lag(np.r_[np.full(DELAY_MIN, basin[0]), basin[:-DELAY_MIN]], basin[0], LAG_MIN)
         lagged.loc[rows, "basin_temp_c"] = reading
         lagged.loc[rows, "basin_temp_noisy_c"] = reading + noise[rows]
     return lagged
@@ -378,8 +380,9 @@ def test_the_sensor_lag_is_fitted_and_the_tower_is_found_behind_it(lagged_frame,
     fits = {lag: _calibrated(lagged_frame, tmp_path, f"lag_{lag}", *(["--sensor-lag"] if lag else []))[1]
             for lag in (False, True)}
     assert "sensor_lag_min" in capsys.readouterr().out
-    lag_fit = fits[True]["fitted"]["sensor_lag_min"]
-    assert lag_fit["value"] == pytest.approx(LAG_MIN, rel=0.15) and lag_fit["std_error"] > 0  # 7.69 min measured
+    lag_fit, delay_fit = fits[True]["fitted"]["sensor_lag_min"], fits[True]["fitted"]["sensor_delay_min"]
+    assert lag_fit["value"] == pytest.approx(LAG_MIN, rel=0.15) and lag_fit["std_error"] > 0
+    assert delay_fit["value"] == pytest.approx(DELAY_MIN, abs=0.5) and delay_fit["std_error"] > 0
     assert "sensor_lag_min" not in fits[True]["preset"] and "sensor_lag_min" not in fits[False]["fitted"]
     volume = {lag: fit["preset"]["basin_volume_m3"] / TRUTH.basin_volume_m3 - 1.0 for lag, fit in fits.items()}
     # the lag fitted, the volume is the tower's; without it the fit slows the basin to mimic the sensor
@@ -389,16 +392,18 @@ def test_the_sensor_lag_is_fitted_and_the_tower_is_found_behind_it(lagged_frame,
 
 def test_a_lagged_greybox_predicts_the_reading_through_its_lag(weather):
     model = GreyBox(TRUTH, parameters={"airflow_scale": 1.0, "thermal_mass_scale": 1.0, "ntu_c": TRUTH.ntu_c,
-                                       "sensor_lag_min": LAG_MIN},
-                    unknowns=("airflow_scale", "ntu_c", "thermal_mass_scale", "sensor_lag_min"))
+                                       "sensor_delay_min": 2.25, "sensor_lag_min": LAG_MIN},
+                    unknowns=("airflow_scale", "ntu_c", "thermal_mass_scale", "sensor_delay_min", "sensor_lag_min"))
     basin = GreyBox(TRUTH, parameters={"airflow_scale": 1.0, "thermal_mass_scale": 1.0, "ntu_c": TRUTH.ntu_c})
     fans = np.tile([[11.0, 0.0]], (240, 1))
     history = np.array([30.0, 30.5])
     seen = model.rollout(fans, weather, 5000, 240, history)
-    expected = first_order_lag(basin.rollout(fans, weather, 5000, 240, history), 30.5, LAG_MIN)
-    np.testing.assert_array_equal(seen, expected)
-    assert abs(seen[0] - 30.5) < abs(expected[0] - 30.5) + 1e-12 and not np.allclose(seen, basin.rollout(
-        fans, weather, 5000, 240, history))
+    plain = basin.rollout(fans, weather, 5000, 240, history)
+    # 2.25 min behind: a quarter of the way from 2 to 3 minutes back, the reading before the run standing for earlier
+    behind = 0.75 * np.r_[30.5, 30.5, plain[:-2]] + 0.25 * np.r_[30.5, 30.5, 30.5, plain[:-3]]
+    expected = first_order_lag(behind, 30.5, LAG_MIN)
+    np.testing.assert_allclose(seen, expected, rtol=0, atol=1e-12)
+    assert not np.allclose(seen, plain, atol=0.01)
     assert model.fitted_preset() == basin.fitted_preset()
 
 
