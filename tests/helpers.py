@@ -245,3 +245,13 @@ def load_script(name: str):
     sys.modules[name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
+
+
+def tell_pid_and_sleep(pid_file: str, shared: object) -> dict:
+    """A job function for the job runner's tests: writes its process id to ``pid_file``, then sleeps two minutes."""
+    import os
+    import time
+
+    Path(pid_file).write_text(str(os.getpid()), encoding="utf-8")
+    time.sleep(120.0)
+    return {}

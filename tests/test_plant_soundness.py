@@ -4,7 +4,11 @@ keep what finished before a failure and name the run that failed."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import time
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -162,3 +166,32 @@ def test_the_job_runner_stores_the_others_and_names_the_failed_job(tmp_path):
     assert results == {0: {"half": 0.0}, 1: None, 2: {"half": 1.0}}
     assert sorted(path.name for path in tmp_path.glob("?.json")) == ["0.json", "2.json"]
     assert "job one cannot" in failed.value.failures["1"].traceback
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie (Linux /proc)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+    except (FileNotFoundError, IndexError):
+        return False
+
+
+def test_a_killed_runner_leaves_no_worker_running_its_job(tmp_path):
+    pid_file = tmp_path / "worker.pid"
+    script = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+              "from helpers import tell_pid_and_sleep\nfrom coolingtower_env.utils.jobs import run_jobs\n"
+              f"list(run_jobs(tell_pid_and_sleep, [{str(pid_file)!r}], workers=1))")
+    runner = subprocess.Popen([sys.executable, "-c", script])
+    try:
+        deadline = time.monotonic() + 120.0
+        while not pid_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        worker = int(pid_file.read_text())
+        assert _running(worker)
+    finally:
+        runner.kill()
+        runner.wait()
+    deadline = time.monotonic() + 20.0
+    while _running(worker) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _running(worker)

@@ -14,6 +14,8 @@ survive an interruption. The pattern they share lives here:
   ``(job, result)`` as each one ends. ``shared`` is what ``setup()`` returns: built once per
   local worker process (e.g. a data frame read from disk), or once by the parent and put in
   Ray's object store, so Ray workers need no shared disk. The parent writes the result files.
+- a local worker whose parent dies (a SIGTERM or SIGKILL to the runner alone) exits within
+  :data:`PARENT_POLL_S` instead of running its job on as an orphan;
 - a job that raises does not stop the others: its worker returns a :class:`JobFailure` (the error and
   its traceback), :func:`store_results` stores every other result as it ends and then raises
   :class:`JobsFailed` naming each failed job; a rerun computes only those.
@@ -25,6 +27,8 @@ import concurrent.futures
 import dataclasses
 import json
 import multiprocessing
+import os
+import threading
 import time
 import traceback
 import warnings
@@ -89,10 +93,20 @@ def _guarded(function: Callable[[Any, Any], dict[str, Any]], job: Any, shared: A
 
 # Worker state of a local process: what setup() returned, built once per process.
 _SHARED: Any = None
+PARENT_POLL_S = 1.0
+"""How often a local worker checks that the process that started it is alive [s]."""
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """Exit this process once its parent is gone (it is then re-parented, so its parent id changes)."""
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
 
 
 def _init_worker(setup: Callable[[], Any] | None) -> None:
     global _SHARED
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), name="exit-with-parent", daemon=True).start()
     import torch
 
     torch.set_num_threads(1)
