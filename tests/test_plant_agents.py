@@ -168,7 +168,10 @@ def test_refusals_name_the_problem(plant, tmp_path, capsys):
     short = save_dataset(plant_log(LOG_SPANS, preset=PLANT_PRESET)[0], tmp_path / "short.parquet")
     assert main(["benchmark", "--quick", "--plant-log", str(short), "--out", str(tmp_path / "c")]) == 2
     assert "covers 1 validation and 0 training day(s)" in capsys.readouterr().err
-    assert not (tmp_path / "logs").exists() and not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
+    assert main(["benchmark", "--quick", "--plant-log", str(data), "--preset", str(tmp_path / "missing.json"),
+                 "--out", str(tmp_path / "d")]) == 2
+    assert "missing.json" in capsys.readouterr().err
+    assert not any((tmp_path / name).exists() for name in ("logs", "b", "c", "d"))
 
 
 def test_on_a_log_only_its_own_last_segment_is_refused_as_an_eval_day():

@@ -73,6 +73,7 @@ from agents.control import controller_days
 from agents.controllers import LOGGED, PLANT_BASELINES
 from agents.fidelity.closed_loop import CONTROLLERS, QUICK_DAYS, QUICK_MPC_KWARGS
 from agents.evaluation import ENV_IDS, EVALUATION_DAYS, VALIDATION_DAYS, env_id, plant_days
+from coolingtower_env.tower.presets import get_preset
 from coolingtower_env.utils.files import atomic_write
 from coolingtower_env.utils.jobs import read_result, run_jobs, store_results
 from coolingtower_env.inputs.weather_variability import make_weather_variability
@@ -222,6 +223,7 @@ def plant_config(plant_log: str | os.PathLike[str], *, preset: str | os.PathLike
     validation days (:func:`agents.evaluation.plant_days`; ``quick``: two of each)."""
     if model_path is not None and not Path(model_path).is_file():
         raise FileNotFoundError(f"model_path: file not found: {model_path}")
+    get_preset(preset)  # a missing or bad preset is refused here, not by each of the jobs it would start
     # a calibration's preset file carries its excluded days: no episode of either env touches them
     exclude = plant_exclude(preset)
     days = plant_days(plant_log, quick=quick, exclude=exclude)
