@@ -236,11 +236,13 @@ def _structure_checked(physical: dict[str, dict[str, Any]], structure: dict[str,
     out = {}
     for field, entry in physical.items():
         mine = candidates[chosen]["fitted"].get(field)
-        disagree = [(mode, candidates[mode]["fitted"][field]) for mode in rivals
-                    if entry["identifiable"] and mine and field in candidates[mode]["fitted"]
-                    and not (candidates[mode]["fitted"][field]["identifiable"]
-                             and abs(candidates[mode]["fitted"][field]["value"] / mine["value"] - 1.0)
-                             <= STRUCTURE_AGREEMENT)]
+        disagree = []
+        for mode in rivals if entry["identifiable"] and mine is not None else ():
+            other = candidates[mode]["fitted"].get(field)
+            agrees = other is not None and other["identifiable"] and abs(other["value"] / mine["value"] - 1.0) \
+                <= STRUCTURE_AGREEMENT
+            if other is not None and not agrees:
+                disagree.append((mode, other))
         if disagree:
             rival = "; ".join(f"{other['value']:.4g}{'' if other['identifiable'] else ' (not identifiable)'} under "
                               f"{mode} ({candidates[mode]['validation_rmse_k']:.3f} K)" for mode, other in disagree)
