@@ -8,8 +8,9 @@ nothing was tuned on; and the clean plant of issue 27, ``--faults none``, as a r
 
 1. ``synthetic-plant``: a ~2 MW tower's BMS log (92 days, gaps, 0.1 K noise) and its hidden truth;
 2. ``import-log``: the log into a dataset with segments;
-3. ``calibrate --exclude auto --heat-rejection auto --loss soft_l1`` from the nameplate (11 kW fans, 85 kg/s):
-   the flagged days against the truth's fault days, the fitted values against the plant's preset;
+3. ``calibrate --exclude auto --heat-rejection auto --fit-load auto --loss soft_l1`` from the nameplate (11 kW fans,
+   85 kg/s): the flagged days against the truth's fault days, the fitted values against the plant's preset (the load
+   meter's scale against 1 / (1 + the ``load_meter`` fault's error));
 4. ``train-surrogate`` of PhyLSTM_WF, the Hybrid and the plain LSTM on weather_load with the calibrated preset
    and the defaults on a log (:mod:`surrogates.log_recipe`: free run, a 6-h horizon, the physics weight chosen
    on validation rows inside the training rows), held out by time (the last segment), the calibration's
@@ -65,16 +66,28 @@ def run(*args: str) -> None:
         raise SystemExit(f"coolingtower {' '.join(args)} failed")
 
 
-def calibration_vs_truth(fitted: dict[str, dict[str, Any]], truth: TowerPreset) -> pd.DataFrame:
+def truth_preset(truth: pd.DataFrame) -> TowerPreset:
+    """The synthetic plant's preset with the load meter a calibration would find for its ``load_meter`` fault (the
+    log's load reads 1 + error times the true one: ``load_scale`` 1 / (1 + error)); a truth.parquet's frame."""
+    error = truth.attrs["metadata"].get("faults", {}).get("sizes", {}).get("load_meter", 0.0)
+    return PRESETS["synthetic_plant"].replace(load_scale=1.0 / (1.0 + error))
+
+
+def calibration_vs_truth(fitted: dict[str, dict[str, Any]], truth: TowerPreset,
+                         design_load_w: float | None = None) -> pd.DataFrame:
     """One row per fitted preset field of a calibration.json's ``fitted``: value, standard error, the true
     value and the relative error, identifiability, and whether it meets the 10 % target. A field of the other
     heat-rejection structure than the truth's (the range of a saturated fit of an e-NTU plant, NTU c and n of the
-    reverse) has no truth equivalent: NaN, and never within."""
+    reverse) has no truth equivalent: NaN, and never within. The load meter's offset (true 0) is relative to the
+    calibration's ``design_load_w`` [W]."""
     other = {field for fields in MODE_FIELDS.values() for field in fields} - set(MODE_FIELDS[truth.heat_rejection])
     rows = []
     for field, entry in fitted.items():
         true = float("nan") if field in other else float(getattr(truth, field))
-        error = entry["value"] / true - 1.0 if true else float("nan")
+        if field == "load_offset_w":
+            error = (entry["value"] - true) / design_load_w if design_load_w else float("nan")
+        else:
+            error = entry["value"] / true - 1.0 if true else float("nan")
         rows.append({"field": field, "calibrated": entry["value"], "std_error": entry["std_error"],
                      "start": entry["initial"], "true": true, "relative_error": error,
                      "identifiable": entry["identifiable"],
@@ -149,7 +162,7 @@ FLAG_TARGETS = {"fault_days_flagged": 0.90, "clean_days_flagged": 0.05}
 BEST_24H_TARGET_K = 0.20
 """Issue 38: the best physics-informed model (PhyLSTM_WF or the Hybrid) <= 0.20 K at 24 h, faulty plant."""
 CALIBRATE = ("--rated-fan-kw", str(RATED_FAN_KW), "--water-flow-kg-s", str(WATER_FLOW_KG_S), "--exclude", "auto",
-             "--heat-rejection", "auto", "--loss", "soft_l1")
+             "--heat-rejection", "auto", "--fit-load", "auto", "--loss", "soft_l1")
 
 
 def held_out_rows(log: Path, preset: Path) -> pd.DataFrame:
@@ -302,8 +315,8 @@ if __name__ == "__main__":
         truth = load_dataset(directory / "plant" / "truth.parquet")
         tables[label], records[label], figures[f"held_out_{name}.png"] = plant_results(directory, calibrations[label])
         records[label]["flags"] = flag_summary(calibrations[label]["residual_days"], fault_days(truth))
-        records[label]["calibration_vs_truth"] = calibration_vs_truth(calibrations[label]["fitted"],
-                                                                      PRESETS["synthetic_plant"])
+        records[label]["calibration_vs_truth"] = calibration_vs_truth(
+            calibrations[label]["fitted"], truth_preset(truth), calibrations[label]["nameplate"]["design_load_w"])
         records[label]["correlations_in_range"] = all(-1.0 <= value <= 1.0 for value in
                                                       correlations(calibrations[label]))
         records[label]["verdicts"] = physics_verdicts(tables[label])

@@ -17,7 +17,8 @@ Starting point (:func:`nameplate_preset`), from what a plant's owner knows or th
 | basin and circuit volume | 5 minutes of m_w | a basin holds a few minutes of circulation |
 
 Fitted (:func:`surrogates.greybox.calibration_names`): the design air flow, the free-convection floor,
-NTU c and n (or the range), the volume, with ``fit_load`` a scale and offset of the metered load, with
+NTU c and n (or the range), the volume, with ``fit_load`` a scale and offset of the metered load (the preset's
+``load_scale`` and ``load_offset_w``: every physics path applies them to the loads it is given), with
 ``sensor_lag`` the logged sensor's delay and first-order lag (of the measurement: reported, not in the preset),
 within :data:`surrogates.greybox.BOUNDS` around the starting values (a factor 20 either way for the
 scales). The fit is :class:`~surrogates.greybox.GreyBox`'s: least squares on the free-run error of
@@ -55,6 +56,10 @@ structure calls identifiable stays so only if every such rival fits it too, iden
 :data:`STRUCTURE_AGREEMENT` of the chosen structure's value (both on the same rows; a field only one
 structure has, the range or NTU c and n, is judged by its own). Such a field stays in the preset (the
 chosen structure predicts best with it) and the report says why it is not identifiable.
+
+Load meter: ``fit_load="auto"`` fits the chosen structure with and without the load meter's scale and offset on
+the same rows and days and keeps the meter only when it lowers the validation days' RMSE by :data:`LOAD_GAIN`
+(the report's ``load_meter`` has both).
 
 Band: the fitted preset's band of T_b (``basin_temp_min_c``, ``basin_temp_max_c``: the reward's band and
 the SoC's and process energy's reference) is the plant's, not the paper's 9-36 °C: ``band`` if given
@@ -112,17 +117,22 @@ FIX_CORRELATION = 0.99
 AUTO_LOSS = "soft_l1"
 """The loss of the exclusion rule's first fit, before any day is flagged (:data:`surrogates.greybox.ROBUST_F_SCALE_K`)."""
 STRUCTURES = ("effectiveness_ntu", "saturated_hot_water", "merkel")
+"""The heat-rejection structures a calibration fits (``heat_rejection="auto"`` picks one)."""
 AUTO_STRUCTURES = ("effectiveness_ntu", "saturated_hot_water")
 """The candidates of ``heat_rejection="auto"`` by default (``structures`` widens them): Merkel's fit costs ~7x an e-NTU
 one (its step is 7.4x dearer), and on the faulty plant of seed 0 it won the validation days (1.06 against 1.55 K)
 without predicting the held-out segment better (1.234 against 1.222 K at 24 h; BENCHMARKS.md, issue 38)."""
-"""The heat-rejection structures a calibration fits (``heat_rejection="auto"`` picks one)."""
 VALIDATION_EVERY_DAYS = 4
+"""``heat_rejection="auto"`` and ``fit_load="auto"`` score their candidates on every this-many-th training day,
+fitted without them."""
 STRUCTURE_TIE = 1.25
 """A rival structure whose validation RMSE is at most this times the chosen one's is not ruled out by the data."""
 STRUCTURE_AGREEMENT = 0.10
 """Structures the data do not separate must agree on a field this closely (relative) for it to be identifiable."""
-"""``heat_rejection="auto"`` scores the structures on every this-many-th training day, fitted without them."""
+LOAD_GAIN = 0.10
+"""``fit_load="auto"`` fits the load meter when it lowers the validation days' RMSE by at least this share: two
+more unknowns always fit a little better, and on a plant whose meter is right they trade off with NTU c and the
+volume (the clean plant: validation RMSE unchanged, the air flow and volume 2-4 % off) for nothing."""
 STRETCH_MINUTES = 360
 """Length of the free-run stretches the calibration fits [min]."""
 FAN_TOLERANCE = 1e-6
@@ -403,40 +413,74 @@ def _validation_rmse(table: pd.DataFrame, excluded: np.ndarray) -> dict[str, Any
             "validation_minutes": int(count.sum())}
 
 
-def _choose_structure(train: pd.DataFrame, design_load_w: float, options: dict[str, Any], *, rated_fan_kw: float,
-                      water_flow_kg_s: float | None, name: str, structures: tuple[str, ...]) -> dict[str, Any]:
-    """``heat_rejection="auto"``: each of ``structures`` fitted on the training rows without every
-    :data:`VALIDATION_EVERY_DAYS`-th day, scored on those days (the free-run stretches' RMSE, the days any
-    structure's rule flags or the hand excludes left out); the lowest wins. The held-out rows play no part."""
+def _validation_split(train: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame, np.ndarray]:
+    """(the training rows without every :data:`VALIDATION_EVERY_DAYS`-th day, those days' rows, the days)."""
     day = pd.to_datetime(train["time"]).dt.normalize().to_numpy()
     days = np.unique(day)
     validation_days = days[VALIDATION_EVERY_DAYS - 1::VALIDATION_EVERY_DAYS]
     if not len(validation_days):
-        raise ValueError(f"heat_rejection 'auto' needs at least {VALIDATION_EVERY_DAYS} training days, got {len(days)}")
+        raise ValueError(f"heat_rejection or fit_load 'auto' needs at least {VALIDATION_EVERY_DAYS} training days, "
+                         f"got {len(days)}")
     is_validation = np.isin(day, validation_days)
-    fit_rows, validation = drop_rows(train, is_validation), drop_rows(train, ~is_validation)
+    return drop_rows(train, is_validation), drop_rows(train, ~is_validation), validation_days
+
+
+def _scored(results: dict[Any, dict[str, Any]]) -> dict[Any, dict[str, Any]]:
+    """Each fit's validation RMSE (the days any fit's rule flags or the hand excludes left out), fit RMSE and
+    fitted values."""
+    excluded = np.logical_or.reduce([result["table"]["flagged"].to_numpy() for result in results.values()])
+    return {key: {**_validation_rmse(result["table"], excluded),
+                  "fit_rmse_k": result["model"].fit_report["rmse_k"],
+                  "fitted": {field: {"value": entry["value"], "identifiable": entry["identifiable"]}
+                             for field, entry in _physical(result["model"], result["start"],
+                                                           result["fixed_why"], None).items()}}
+            for key, result in results.items()}
+
+
+def _days(days: np.ndarray) -> list[str]:
+    return [str(np.datetime_as_string(day, unit="D")) for day in days]
+
+
+def _choose_structure(train: pd.DataFrame, design_load_w: float, options: dict[str, Any], *, rated_fan_kw: float,
+                      water_flow_kg_s: float | None, name: str, structures: tuple[str, ...]
+                      ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``heat_rejection="auto"``: each of ``structures`` fitted on the training rows without every
+    :data:`VALIDATION_EVERY_DAYS`-th day, scored on those days (the free-run stretches' RMSE, the days any
+    structure's rule flags or the hand excludes left out); the lowest wins. The held-out rows play no part.
+    Returns (the record, the chosen structure's fit on those rows)."""
+    fit_rows, validation, validation_days = _validation_split(train)
     results = {}
     for mode in structures:
         start = nameplate_preset(rated_fan_kw, design_load_w, water_flow_kg_s=water_flow_kg_s, heat_rejection=mode,
                                  name=name)
         results[mode] = _fit_structure(fit_rows, validation, start, **options)
-    excluded = np.logical_or.reduce([result["table"]["flagged"].to_numpy() for result in results.values()])
-    candidates = {mode: {**_validation_rmse(result["table"], excluded),
-                         "fit_rmse_k": result["model"].fit_report["rmse_k"],
-                         "fitted": {field: {"value": entry["value"], "identifiable": entry["identifiable"]}
-                                    for field, entry in _physical(result["model"], result["start"],
-                                                                  result["fixed_why"], None).items()}}
-                  for mode, result in results.items()}
+    candidates = _scored(results)
     chosen = min(candidates, key=lambda mode: candidates[mode]["validation_rmse_k"])
-    return {"chosen": chosen, "candidates": candidates,
-            "validation_days": [str(np.datetime_as_string(day, unit="D")) for day in validation_days],
-            "rule": f"every {VALIDATION_EVERY_DAYS}th training day held aside; the lowest free-run stretch RMSE "
-                    "on them wins"}
+    return ({"chosen": chosen, "candidates": candidates, "validation_days": _days(validation_days),
+             "rule": f"every {VALIDATION_EVERY_DAYS}th training day held aside; the lowest free-run stretch RMSE "
+                     "on them wins"}, results[chosen])
+
+
+def _choose_load(train: pd.DataFrame, start: TowerPreset, options: dict[str, Any],
+                 without: dict[str, Any] | None) -> dict[str, Any]:
+    """``fit_load="auto"``: ``start``'s structure fitted with and without the load meter on the training rows
+    without every :data:`VALIDATION_EVERY_DAYS`-th day (``without``: that fit, when the structure's choice made
+    it), scored on those days; the meter is fitted when it lowers their RMSE by :data:`LOAD_GAIN` or more."""
+    fit_rows, validation, validation_days = _validation_split(train)
+    results = {"without": without if without is not None else _fit_structure(fit_rows, validation, start, **options),
+               "with": _fit_structure(fit_rows, validation, start, **{**options, "fit_load": True})}
+    candidates = _scored(results)
+    fitted = (candidates["with"]["validation_rmse_k"]
+              <= (1.0 - LOAD_GAIN) * candidates["without"]["validation_rmse_k"])
+    return {"chosen": "with" if fitted else "without", "candidates": candidates,
+            "validation_days": _days(validation_days),
+            "rule": f"every {VALIDATION_EVERY_DAYS}th training day held aside; the load meter fitted when it lowers "
+                    f"the free-run stretch RMSE on them by {LOAD_GAIN:.0%} or more"}
 
 
 def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float | None = None,
               water_flow_kg_s: float | None = None, heat_rejection: str = "effectiveness_ntu",
-              structures: tuple[str, ...] = AUTO_STRUCTURES, fit_load: bool = False, sensor_lag: bool = False,
+              structures: tuple[str, ...] = AUTO_STRUCTURES, fit_load: bool | str = False, sensor_lag: bool = False,
               validate_from: Any = None,
               stretch_minutes: int = STRETCH_MINUTES,
               name: str = "calibrated", loss: str = "linear", f_scale_k: float = ROBUST_F_SCALE_K,
@@ -449,6 +493,8 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     the last segments, :func:`surrogates.held_out.split_by_time`) are fitted, the rest held out.
     ``heat_rejection``: a structure of :data:`STRUCTURES` or "auto" (chosen on validation days among
     ``structures``, two or more of :data:`STRUCTURES`; :data:`AUTO_STRUCTURES` by default).
+    ``fit_load``: also fit the load meter's scale and offset (the preset's ``load_scale`` and ``load_offset_w``);
+    "auto": only when it predicts the validation days :data:`LOAD_GAIN` better (the report's ``load_meter``).
     ``sensor_lag``: also fit the logged sensor's transport delay and first-order lag [min] (``sensor_delay_min`` and
     ``sensor_lag_min`` of
     :mod:`surrogates.greybox`; reported with the others, not part of the preset).
@@ -470,6 +516,8 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
                              f"{over.size} rows above it): give the fans' real rated power")
     if heat_rejection not in (*STRUCTURES, "auto"):
         raise ValueError(f"heat_rejection must be one of {[*STRUCTURES, 'auto']}, got {heat_rejection!r}")
+    if not (isinstance(fit_load, bool) or fit_load == "auto"):
+        raise ValueError(f"fit_load must be True, False or 'auto', got {fit_load!r}")
     structures = tuple(structures)
     if len(set(structures)) < 2 or len(set(structures)) != len(structures) or not set(structures) <= set(STRUCTURES):
         raise ValueError(f"structures must be two or more different ones of {list(STRUCTURES)}, got {list(structures)}")
@@ -486,17 +534,21 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     # the start preset replaces whatever preset the log's metadata names: GreyBox's guard against a mix-up steps aside
     for part in (train, held_out):
         part.attrs["metadata"] = {key: value for key, value in part.attrs.get("metadata", {}).items() if key != "preset"}
-    options = {"fit_load": fit_load, "sensor_lag": sensor_lag, "stretch_minutes": stretch_minutes, "loss": loss,
+    options = {"fit_load": fit_load is True, "sensor_lag": sensor_lag, "stretch_minutes": stretch_minutes, "loss": loss,
                "f_scale_k": f_scale_k,
                "by_hand": by_hand, "auto": auto, "fix": fix_non_identifiable}
     began = time.perf_counter()
-    structure = None
+    structure, chosen_fit = None, None
     if heat_rejection == "auto":
-        structure = _choose_structure(train, design_load_w, options, rated_fan_kw=rated_fan_kw,
-                                      water_flow_kg_s=water_flow_kg_s, name=name, structures=structures)
+        structure, chosen_fit = _choose_structure(train, design_load_w, options, rated_fan_kw=rated_fan_kw,
+                                                  water_flow_kg_s=water_flow_kg_s, name=name, structures=structures)
         heat_rejection = structure["chosen"]
     start = nameplate_preset(rated_fan_kw, design_load_w, water_flow_kg_s=water_flow_kg_s,
                              heat_rejection=heat_rejection, name=name)
+    load_meter = None
+    if fit_load == "auto":
+        load_meter = _choose_load(train, start, options, chosen_fit)
+        options["fit_load"] = load_meter["chosen"] == "with"
     result = _fit_structure(train, held_out, start, **options)
     model, fit_rows = result["model"], result["rows"]
     fit_seconds = time.perf_counter() - began
@@ -517,6 +569,7 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
                       "water_flow_from": "given" if water_flow_kg_s is not None else
                       f"design load / (c_w x {DESIGN_RANGE_K} K)", "heat_rejection": heat_rejection},
         "structure": structure,
+        "load_meter": load_meter,
         "start_preset": preset_to_fields(start),
         "preset": preset_to_fields(fitted),
         "band": {"basin_temp_min_c": band[0], "basin_temp_max_c": band[1], "from": band_from},

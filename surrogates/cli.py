@@ -248,7 +248,7 @@ def _calibrate(args: argparse.Namespace) -> int:
                             design_load_w=None if args.design_load_kw is None else 1000.0 * args.design_load_kw,
                             water_flow_kg_s=args.water_flow_kg_s, heat_rejection=args.heat_rejection,
                             structures=tuple(part.strip() for part in args.structures.split(",")),
-                            fit_load=args.fit_load, sensor_lag=args.sensor_lag, validate_from=args.validate_from,
+                            fit_load={"yes": True, "no": False}.get(args.fit_load, args.fit_load), sensor_lag=args.sensor_lag, validate_from=args.validate_from,
                             stretch_minutes=round(60 * args.stretch_hours), name=args.name, loss=args.loss,
                             f_scale_k=args.f_scale_k, exclude=exclude,
                             fix_non_identifiable=not args.keep_non_identifiable, bootstrap=args.bootstrap,
@@ -262,6 +262,11 @@ def _calibrate(args: argparse.Namespace) -> int:
             print(f"  structure {mode:20s} validation rmse {entry['validation_rmse_k']:.3f} K "
                   f"({entry['validation_minutes']} min of {len(structure['validation_days'])} days)"
                   f"{'   <- chosen' if mode == structure['chosen'] else ''}")
+    meter = report["load_meter"]
+    if meter is not None:
+        for option, entry in meter["candidates"].items():
+            print(f"  load meter {option:19s} validation rmse {entry['validation_rmse_k']:.3f} K"
+                  f"{'   <- chosen' if option == meter['chosen'] else ''}")
     boot = report["bootstrap"]
     print(f"  {'field':24s} {'value':>10s}   std error (AR(1) x{report['std_inflation'] or float('inf'):.2f})"
           + (f"   bootstrap over days ({boot['n_resamples']} resamples)" if boot else ""))
@@ -340,7 +345,10 @@ def add_calibrate_command(commands: argparse._SubParsersAction) -> None:
     calibrate.add_argument("--structures", default="effectiveness_ntu,saturated_hot_water", metavar="A,B[,C]",
                            help="the candidates of --heat-rejection auto (default effectiveness_ntu,"
                                 "saturated_hot_water; add merkel to fit it too, at ~7x the time)")
-    calibrate.add_argument("--fit-load", action="store_true", help="also fit a scale and offset of the load meter")
+    calibrate.add_argument("--fit-load", nargs="?", const="yes", default="no", choices=("yes", "no", "auto"),
+                           help="also fit a scale and offset of the load meter (the preset's load_scale and "
+                                "load_offset_w, which the plant's envs and models apply to its logged load); auto: "
+                                "only when it predicts the validation days 10%% better (default no; the flag alone: yes)")
     calibrate.add_argument("--sensor-lag", action="store_true",
                            help="also fit the basin sensor's transport delay and first-order lag [min] (a sensor in "
                                 "the supply line or a thermowell; reported, not part of the preset)")

@@ -3,7 +3,7 @@
 The structure and the known constants (psychrometrics, fan law, process heat, water flow,
 NTU exponent, ...) come from a :class:`~coolingtower_env.tower.presets.TowerPreset`; a few scalar
 unknowns come from data. They scale or replace entries of the preset vector that the numba
-kernels of :mod:`coolingtower_env.tower.physics` integrate (or correct the metered load), so a fit or a
+kernels of :mod:`coolingtower_env.tower.physics` integrate, so a fit or a
 rollout costs one compiled batch simulation. The unknowns (:data:`UNKNOWNS`):
 
 - ``airflow_scale`` [-]: multiplies the fan-law coefficient and the natural-draft flow
@@ -16,8 +16,10 @@ rollout costs one compiled batch simulation. The unknowns (:data:`UNKNOWNS`):
   NTU = c (m_w / m_a)^(1 + n) (``P_NTU_C``, ``P_NTU_N``; Merkel's number is NTU m_a / m_w = c (m_w / m_a)^n).
 - ``thermal_mass_scale`` [-]: multiplies C = rho_w V_w c_w (``P_THERMAL_MASS``): the water
   really taking part in the basin balance over the preset's volume.
-- ``load_scale`` [-] and ``load_offset_fraction`` [-]: a biased load meter, Q_p,true = scale x
-  Q_p,metered + fraction x the preset's ``process_heat_w`` (the design load).
+- ``load_scale`` [-] and ``load_offset_fraction`` [-]: a biased load meter, Q_p,true = max(scale x
+  Q_p,metered + fraction x the preset's ``process_heat_w`` (the design load), 0): they replace the preset's
+  ``load_scale`` and ``load_offset_w`` (``P_LOAD_SCALE``, ``P_LOAD_OFFSET_W``), which every physics path applies
+  to the loads it is given, so the fitted preset carries the meter to the envs and models of the plant.
 - ``sensor_delay_min`` [min] and ``sensor_lag_min`` [min]: the logged sensor's transport delay d and first-order
   time constant tau (a sensor in the supply line, a thermowell): the residuals compare the measurement with the
   simulated T_b delayed by d (linear between whole minutes) and seen through the lag, y_k = a y_(k-1) + (1 - a)
@@ -75,6 +77,8 @@ from coolingtower_env.tower import physics
 from coolingtower_env.data.format import segment_bounds
 from coolingtower_env.tower.presets import (
     P_FLOW_COEF,
+    P_LOAD_OFFSET_W,
+    P_LOAD_SCALE,
     P_NATURAL_FLOW,
     P_NTU_C,
     P_NTU_N,
@@ -260,19 +264,16 @@ class GreyBox:
             if name in value:
                 vector[entry] = value[name]
         vector[P_THERMAL_MASS] *= value.get("thermal_mass_scale", 1.0)
+        # the load unknowns replace the preset's load meter (the physics applies it: physics.true_load_w)
+        if "load_scale" in value:
+            vector[P_LOAD_SCALE] = value["load_scale"]
+        if "load_offset_fraction" in value:
+            vector[P_LOAD_OFFSET_W] = value["load_offset_fraction"] * self.preset.process_heat_w
         return vector
 
-    def process_heat(self, metered_w: np.ndarray, values: np.ndarray | None = None) -> np.ndarray:
-        """The process heat [W] the ODE sees for a metered one: the load unknowns applied (if any)."""
-        value = dict(zip(self.names, self._fitted_values() if values is None else values))
-        if "load_scale" not in value and "load_offset_fraction" not in value:
-            return metered_w
-        offset_w = value.get("load_offset_fraction", 0.0) * self.preset.process_heat_w
-        return np.ascontiguousarray(np.maximum(value.get("load_scale", 1.0) * metered_w + offset_w, 0.0))
-
     def fitted_preset(self, name: str | None = None) -> TowerPreset:
-        """The preset with the fitted air flow, free-convection floor, range or NTU constants and water
-        volume folded into its fields (the load unknowns are not tower constants and stay out).
+        """The preset with the fitted air flow, free-convection floor, range or NTU constants, water
+        volume and load meter (``load_scale``, ``load_offset_w``) folded into its fields.
 
         Air flow: "design_point" presets scale ``design_air_flow_kg_s``; "fan_law" presets scale
         ``fan_efficiency`` by the cube (the flow goes with its cube root). The floor scales with the air
@@ -288,7 +289,9 @@ class GreyBox:
             changes["design_air_flow_kg_s"] = tower.design_air_flow_kg_s * airflow
         else:
             changes["fan_efficiency"] = tower.fan_efficiency * airflow**3
-        changes.update({key: value[key] for key in ("range_k", "ntu_c", "ntu_n") if key in value})
+        changes.update({key: value[key] for key in ("range_k", "ntu_c", "ntu_n", "load_scale") if key in value})
+        if "load_offset_fraction" in value:
+            changes["load_offset_w"] = value["load_offset_fraction"] * tower.process_heat_w
         return tower.replace(name=tower.name if name is None else name, **changes)
 
     def _seen(self, basin_c: np.ndarray, reading0_c: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -609,7 +612,7 @@ class GreyBox:
         if inputs.process_heat_w is None:
             heat = np.full((batch, horizon), self.preset.process_heat_w)
         else:
-            heat = self.process_heat(np.ascontiguousarray(inputs.process_heat_w, dtype=np.float64), values)
+            heat = np.ascontiguousarray(inputs.process_heat_w, dtype=np.float64)
         out = np.empty((batch, horizon))
         scratch_heat = np.empty((batch, horizon))
         scratch_flow = np.empty((batch, horizon))
@@ -712,8 +715,7 @@ class _SegmentProblem:
         for the log unknowns)."""
         values = self.model._from_fit_space(fit_values)
         params = self.model.params_vector(values)
-        heat = self.model.process_heat(self.heat, values)
-        physics.simulate_batch(self.temp0, self.fan_w, self.air_table, self.pressure, self.starts, heat, DT_S,
+        physics.simulate_batch(self.temp0, self.fan_w, self.air_table, self.pressure, self.starts, self.heat, DT_S,
                                physics.METHOD_RK4, params, self._out, self._scratch_heat, self._scratch_flow)
         residual = self.model._seen(self._out, self.temp0, values)[self.mask] - self.measured
         residual[~np.isfinite(residual)] = _DIVERGED_RESIDUAL_K

@@ -40,6 +40,8 @@ from coolingtower_env.tower.presets import (
     P_DENSITY_EXP,
     P_FLOW_COEF,
     P_HEAT_MODE,
+    P_LOAD_OFFSET_W,
+    P_LOAD_SCALE,
     P_NATURAL_FLOW,
     P_NTU_C,
     P_NTU_N,
@@ -61,7 +63,7 @@ __all__ = [
     "air_side", "basin_temp_rate_k_per_min", "basin_temp_rate_k_s", "cbrt", "dry_air_flow_kg_s", "fan_term",
     "heat_rejection_w", "hum_ratio_from_vapor_pressure", "inlet_air", "merkel_heat_w", "moist_air_density",
     "moist_air_enthalpy", "rk4_step", "rk4_step_at_air", "sat_air_enthalpy", "sat_hum_ratio", "sat_vapor_pressure_pa",
-    "simulate_torch", "weather_window",
+    "simulate_torch", "true_load_w", "weather_window",
 ]
 
 # Coefficients that are literals inside the numba functions of coolingtower_env.tower.psychrometrics
@@ -313,6 +315,11 @@ def _params_like(params: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
     return params.to(dtype=state.dtype, device=state.device)
 
 
+def true_load_w(process_heat_w: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
+    """Q_p [W] the water takes for a load as given: max(s Q + b, 0) (:func:`coolingtower_env.tower.physics.true_load_w`)."""
+    return torch.clamp(params[P_LOAD_SCALE] * process_heat_w + params[P_LOAD_OFFSET_W], min=0.0)
+
+
 def basin_temp_rate_k_s(basin_temp_c: torch.Tensor, fan1_kw: torch.Tensor, fan2_kw: torch.Tensor,
                         dry_bulb_c: torch.Tensor, hum_ratio: torch.Tensor, pressure_pa: torch.Tensor,
                         process_heat_w: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
@@ -322,6 +329,7 @@ def basin_temp_rate_k_s(basin_temp_c: torch.Tensor, fan1_kw: torch.Tensor, fan2_
     Computed in the dtype of ``basin_temp_c``.
     """
     params = _params_like(params, basin_temp_c)
+    process_heat_w = true_load_w(process_heat_w, params)
     flow, enthalpy = air_side(fan1_kw, fan2_kw, dry_bulb_c, hum_ratio, pressure_pa, params)
     heat = heat_rejection_w(basin_temp_c, flow, enthalpy, pressure_pa, process_heat_w, params)
     return (process_heat_w - heat) / params[P_THERMAL_MASS]
@@ -386,6 +394,7 @@ class _CompiledRk4Step(torch.autograd.Function):
 
 def _rk4_stages(basin_temp_c: torch.Tensor, flow: torch.Tensor, enthalpy: torch.Tensor, pressure_pa: torch.Tensor,
                 process_heat_w: torch.Tensor, dt_s: float, params: torch.Tensor) -> torch.Tensor:
+    process_heat_w = true_load_w(process_heat_w, params)
     inv_mass = 1.0 / params[P_THERMAL_MASS]
 
     def heat(temp_c: torch.Tensor) -> torch.Tensor:

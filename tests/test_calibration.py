@@ -93,11 +93,43 @@ def test_a_biased_load_meter_is_found_with_fit_load(plant_frame):
     metered = plant_frame.copy()
     metered.attrs["metadata"] = plant_frame.attrs["metadata"]
     metered["process_heat_w"] = plant_frame["process_heat_w"] / 1.15  # the meter reads 13 % low
-    _, report, _ = calibrate(metered, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, fit_load=True,
-                             design_load_w=2.0e6)
+    model, report, _ = calibrate(metered, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, fit_load=True,
+                                 design_load_w=2.0e6)
     assert report["fitted"]["load_scale"]["value"] == pytest.approx(1.15, rel=0.03)
     assert abs(report["fitted"]["load_offset_w"]["value"]) < 0.03 * 2.0e6
-    assert "load_scale" not in report["preset"]  # a meter's bias is not a tower constant
+    # the preset carries the meter, so the plant's envs and models correct the logged load as the fit did
+    fitted = model.fitted_preset()
+    for field in ("load_scale", "load_offset_w"):
+        assert report["preset"][field] == getattr(fitted, field) == report["fitted"][field]["value"]
+    held = metered[metered["segment"] == 1]
+    weather = load_weather(SAND_POINT)
+
+    def held_out_mae_k(preset):
+        rerun = simulate(held[["fan1_kw", "fan2_kw"]].to_numpy()[1:], weather, preset=preset,
+                         basin_temp0_c=held["basin_temp_c"].iloc[0], start=int(weather.index_of(held["time"].iloc[1])),
+                         process_heat_w=held["process_heat_w"].to_numpy()[1:])
+        return np.abs(rerun - held["basin_temp_c"].to_numpy()[1:]).mean()
+
+    assert held_out_mae_k(fitted) < 0.02
+    assert held_out_mae_k(fitted.replace(load_scale=1.0, load_offset_w=0.0)) > 0.1
+
+
+@pytest.mark.parametrize("meter_scale", [1.0, 1.15])
+def test_fit_load_auto_fits_the_meter_only_where_it_predicts_better(plant_frame, meter_scale):
+    metered = plant_frame.copy()
+    metered.attrs["metadata"] = plant_frame.attrs["metadata"]
+    metered["process_heat_w"] = plant_frame["process_heat_w"] / meter_scale
+    _, report, _ = calibrate(metered, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, fit_load="auto",
+                             design_load_w=2.0e6, bootstrap=0)
+    meter = report["load_meter"]
+    rmse = {option: entry["validation_rmse_k"] for option, entry in meter["candidates"].items()}
+    biased = meter_scale != 1.0
+    assert meter["chosen"] == ("with" if biased else "without"), rmse
+    assert (rmse["with"] <= 0.9 * rmse["without"]) == biased
+    assert ("load_scale" in report["fitted"]) == biased
+    assert report["preset"]["load_scale"] == (pytest.approx(1.15, rel=0.03) if biased else 1.0)
+    with pytest.raises(ValueError, match="fit_load must be True, False or 'auto', got 'yes'"):
+        calibrate(metered, rated_fan_kw=11.0, fit_load="yes")
 
 
 def test_the_cli_writes_a_preset_every_env_takes(plant_frame, tmp_path, capsys):

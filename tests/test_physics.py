@@ -286,3 +286,36 @@ def test_preset_validation_names_the_field():
     assert isinstance(PRESETS["package"], TowerPreset)
     with pytest.raises(AttributeError):
         PRESETS["paper"].basin_volume_m3 = 1.0
+
+
+@pytest.mark.parametrize("preset", TOWERS)
+def test_a_load_meter_is_the_same_tower_given_the_true_load(weather, rng, preset):
+    """load_scale and load_offset_w: every step function takes the load as a meter gives it, and equals the
+    tower without the meter given Q_p = max(s Q + b, 0), bit for bit (the offset zeroes the smallest loads)."""
+    tower = get_preset(preset)
+    metered = tower.replace(load_scale=0.7, load_offset_w=-0.05 * tower.process_heat_w)
+    params, plain = metered.as_vector(), tower.as_vector()
+    meter_w = tower.process_heat_w * rng.uniform(0.0, 1.5, 300)
+    meter_w[:20] = 0.0
+    true_w = np.maximum(0.7 * meter_w - 0.05 * tower.process_heat_w, 0.0)
+    assert np.count_nonzero(true_w == 0.0) > 20
+    fans = stepped_fans(rng, 300, tower.fan_power_max_kw, hold_minutes=30)
+    start = JULY + 600
+    assert np.array_equal(simulate(fans, weather, preset=metered, start=start, process_heat_w=meter_w),
+                          simulate(fans, weather, preset=tower, start=start, process_heat_w=true_w))
+    table = physics.inlet_air_table(weather.dry_bulb_c, weather.hum_ratio, weather.pressure_pa, plain)
+    load_table_w, true_table_w = np.zeros(len(weather)), np.zeros(len(weather))
+    load_table_w[start:start + 300], true_table_w[start:start + 300] = meter_w, true_w
+    for k in range(0, 300, 15):
+        fan1_w, fan2_w = fans[k] * 1000.0
+        got = physics.advance_control_step(24.0, fan1_w, fan2_w, table, weather.pressure_pa, start + k, 15, 60.0,
+                                           load_table_w, physics.METHOD_RK4, params, 25.0, 10.0, 35.0)
+        want = physics.advance_control_step(24.0, fan1_w, fan2_w, table, weather.pressure_pa, start + k, 15, 60.0,
+                                            true_table_w, physics.METHOD_RK4, plain, 25.0, 10.0, 35.0)
+        # T_b, Q_t, m_a, the band integrals and the end rate; the mean Q_p is reported as given
+        assert got[:6] == want[:6]
+        args = (fan1_w, fan2_w, weather.dry_bulb_c[start + k], weather.hum_ratio[start + k],
+                weather.pressure_pa[start + k])
+        assert physics.steady_basin_temp_c(*args, meter_w[k], params) == physics.steady_basin_temp_c(
+            *args, true_w[k], plain)
+    assert physics.true_load_w(1.0e6, PRESETS["paper"].as_vector()) == 1.0e6  # true loads pass unchanged

@@ -29,6 +29,19 @@ def test_a_custom_preset_round_trips_and_get_preset_takes_its_path(tmp_path):
         get_preset(str(tmp_path / "missing.json"))
 
 
+def test_a_file_written_before_the_load_meter_reads_as_true_loads(tmp_path):
+    metered = PRESETS["package"].replace(name="metered", load_scale=0.9, load_offset_w=-1500.0)
+    path = save_preset(metered, tmp_path / "preset.json")
+    assert load_preset(path) == metered
+    fields = preset_to_fields(metered)
+    for field in ("load_scale", "load_offset_w"):
+        fields.pop(field)
+    path.write_text(json.dumps(fields))
+    older = load_preset(path)
+    assert (older.load_scale, older.load_offset_w) == (1.0, 0.0) and older == metered.replace(load_scale=1.0,
+                                                                                               load_offset_w=0.0)
+
+
 def _written(tmp_path, change) -> str:
     fields = preset_to_fields(PRESETS["package"])
     change(fields)
@@ -47,6 +60,7 @@ BAD_FILES = {
     "text for a number": (lambda f: f.update(ntu_c="1.5"), r"field 'ntu_c' must be a finite number, got '1.5'"),
     "NaN": (lambda f: f.update(ntu_n=math.nan), r"field 'ntu_n' must be a finite number, got nan"),
     "unknown mode": (lambda f: f.update(heat_rejection="poppe"), "heat_rejection must be"),
+    "a meter scale of zero": (lambda f: f.update(load_scale=0.0), "TowerPreset.load_scale must be a positive"),
 }
 
 

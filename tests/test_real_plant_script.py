@@ -54,6 +54,21 @@ def test_calibration_vs_truth_takes_the_relative_error_against_the_true_preset(r
     assert table["identifiable"].tolist() == [True, False]
 
 
+def test_the_load_meter_is_judged_against_the_faults_meter(real_plant):
+    truth_frame = pd.DataFrame({"time": []})
+    truth_frame.attrs["metadata"] = {"faults": {"sizes": {"load_meter": 0.1}}}
+    truth = real_plant.truth_preset(truth_frame)
+    assert truth.load_scale == pytest.approx(1 / 1.1) and truth.load_offset_w == 0.0
+    entry = {"std_error": 0.01, "initial": 1.0, "identifiable": True}
+    table = real_plant.calibration_vs_truth({"load_scale": {**entry, "value": 0.70},
+                                             "load_offset_w": {**entry, "value": -0.02 * 2e6}}, truth, 2e6)
+    np.testing.assert_allclose(table["relative_error"], [0.70 * 1.1 - 1.0, -0.02], rtol=1e-9)
+    assert table["within_10_percent"].tolist() == [False, True]
+    clean = pd.DataFrame({"time": []})
+    clean.attrs["metadata"] = {}
+    assert real_plant.truth_preset(clean) == PRESETS["synthetic_plant"]
+
+
 def test_the_physics_verdict_names_the_best_physics_model_and_judges_it_against_every_other_row(real_plant):
     table = real_plant.held_out_table({name: _errors(values) for name, values in ERRORS.items()}).rename(
         index=real_plant.MODEL_LABELS)

@@ -8,6 +8,11 @@ over sub-envs of the same scalar code), data generation and the baselines call t
 
     C dT_b/dt = Q_p - Q_t(T_b, m_a, air),   C = rho_w V_w c_w           (SPEC §2)
 
+Q_p is the process heat the water takes: for a load Q given to a step (a log's, a profile's), Q_p = max(s Q + b,
+0) with the preset's load meter ``load_scale`` s and ``load_offset_w`` b (:func:`true_load_w`; 1 and 0 but for a
+calibration's ``--fit-load``). The step functions apply it once, at their entry; every other function here
+takes the true Q_p.
+
 Heat rejection Q_t, by the preset's ``heat_rejection`` (:func:`heat_rejection_w`; the air enters with
 h_in = h(T_db, W), the water at T_wi = T_b + Q_p / (m_w c_w) in the NTU modes):
 
@@ -50,6 +55,8 @@ from coolingtower_env.tower.presets import (
     P_FLOW_COEF,
     P_HEAT_MODE,
     P_NATURAL_FLOW,
+    P_LOAD_OFFSET_W,
+    P_LOAD_SCALE,
     P_NTU_C,
     P_NTU_N,
     P_RANGE,
@@ -247,14 +254,21 @@ def merkel_heat_w(water_in_c: float, sat_in: float, ntu: float, start_heat_w: fl
 
 
 @_jit
+def true_load_w(process_heat_w: float, params: np.ndarray) -> float:
+    """Q_p [W] the water takes for a load [W] as given (a meter's): max(s Q + b, 0) (module docstring)."""
+    return max(params[P_LOAD_SCALE] * process_heat_w + params[P_LOAD_OFFSET_W], 0.0)
+
+
+@_jit
 def physics_step(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j_kg: float,
                  pressure_pa: float, process_heat_w: float, dt_s: float, method: int,
                  params: np.ndarray) -> tuple[float, float]:
     """One fixed step of the basin balance: returns (T_b after dt [°C], step-mean Q_t [W]).
 
     The step-mean Q_t is the integrator's own weighting of its stage values, so that
-    C (T_b,new - T_b) = (Q_p - Q_t) dt holds to rounding.
+    C (T_b,new - T_b) = (Q_p - Q_t) dt holds to rounding, Q_p = :func:`true_load_w` of ``process_heat_w``.
     """
+    process_heat_w = true_load_w(process_heat_w, params)
     inv_mass = 1.0 / params[P_THERMAL_MASS]
     q1 = heat_rejection_w(basin_temp_c, air_flow_kg_s, air_enthalpy_j_kg, pressure_pa, process_heat_w, params)
     if method == METHOD_EULER:
@@ -289,6 +303,7 @@ def rk4_step_and_slope(basin_temp_c: float, air_flow_kg_s: float, air_enthalpy_j
     its dT_s/dT = 1 - c_s dq_{s-1}/dT. For the physics residual of training, whose gradient
     w.r.t. the model's T_b runs through this step.
     """
+    process_heat_w = true_load_w(process_heat_w, params)
     inv_mass = 1.0 / params[P_THERMAL_MASS]
     half = 0.5 * dt_s
     flow, enthalpy, pressure = air_flow_kg_s, air_enthalpy_j_kg, pressure_pa
@@ -318,7 +333,8 @@ def rk4_step_and_slope_array(basin_temp_c: np.ndarray, air_flow_kg_s: np.ndarray
 def basin_temp_rate_k_s(basin_temp_c: float, fan1_w: float, fan2_w: float, dry_bulb_c: float,
                         hum_ratio: float, pressure_pa: float, process_heat_w: float,
                         params: np.ndarray) -> float:
-    """dT_b/dt [K/s] at one state, fan setting and weather (the ODE right-hand side)."""
+    """dT_b/dt [K/s] at one state, fan setting, weather and load as given (the ODE right-hand side)."""
+    process_heat_w = true_load_w(process_heat_w, params)
     factor, enthalpy = inlet_air(dry_bulb_c, hum_ratio, pressure_pa, params)
     flow = dry_air_flow_kg_s(fan_term(fan1_w, fan2_w, params), factor, params)
     heat = heat_rejection_w(basin_temp_c, flow, enthalpy, pressure_pa, process_heat_w, params)
@@ -451,8 +467,9 @@ def advance_control_step(basin_temp_c: float, fan1_w: float, fan2_w: float, air_
         excess_load_deviation += step_excess_ks * (load_w - first_load_w)
         excess_prev = excess
         violation_prev = violation
-    rate = (load_w - heat_rejection_w(temp, flow, air_table[minute, 1], pressure_pa[minute],
-                                      load_w, params)) / params[P_THERMAL_MASS]
+    true_w = true_load_w(load_w, params)
+    rate = (true_w - heat_rejection_w(temp, flow, air_table[minute, 1], pressure_pa[minute],
+                                      true_w, params)) / params[P_THERMAL_MASS]
     return (temp, heat_sum / n_steps, flow_sum / n_steps, excess_ks, violation_ks, rate,
             first_load_w + load_deviation_sum / n_steps, excess_load_deviation)
 

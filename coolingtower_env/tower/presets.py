@@ -98,9 +98,17 @@ class TowerPreset:
     """k = 1/eta in SoC = k (T_b - T_b,min) and RoC = k dT_b/dt [K/h]."""
     water_specific_heat_j_kg_k: float = WATER_SPECIFIC_HEAT_J_KG_K
     water_density_kg_m3: float = WATER_DENSITY_KG_M3
+    # the load meter (``calibrate --fit-load``)
+    load_scale: float = 1.0
+    """The heat the water takes per watt of the load it is given [-]: Q_p,true = max(load_scale Q_p +
+    load_offset_w, 0), a calibrated load meter's correction applied by every physics path to every load (a
+    log's, a profile's, ``process_heat_w``); 1 and 0 where the loads are true."""
+    load_offset_w: float = 0.0
+    """The load meter's offset [W] (``load_scale``)."""
 
     def __post_init__(self) -> None:
-        positive = ["basin_volume_m3", "fan_power_max_kw", "water_specific_heat_j_kg_k", "water_density_kg_m3"]
+        positive = ["basin_volume_m3", "fan_power_max_kw", "water_specific_heat_j_kg_k", "water_density_kg_m3",
+                    "load_scale"]
         if self.airflow_model == "fan_law":
             positive += ["frontal_area_m2", "fan_diameter_m", "fan_efficiency", "motor_efficiency"]
         elif self.airflow_model == "design_point":
@@ -117,6 +125,8 @@ class TowerPreset:
             value = getattr(self, field)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"TowerPreset.{field} must be a positive finite number, got {value!r}")
+        if not (isinstance(self.load_offset_w, (int, float)) and math.isfinite(self.load_offset_w)):
+            raise ValueError(f"TowerPreset.load_offset_w must be a finite number [W], got {self.load_offset_w!r}")
         if self.n_fans != 2:
             raise ValueError(f"TowerPreset.n_fans must be 2 (the env has two fan actions), got {self.n_fans!r}")
         if not self.basin_temp_min_c < self.basin_temp_max_c:
@@ -163,12 +173,14 @@ class TowerPreset:
         vector[P_WATER_FLOW] = self.water_flow_kg_s
         vector[P_NTU_C] = self.ntu_c
         vector[P_NTU_N] = self.ntu_n
+        vector[P_LOAD_SCALE] = self.load_scale
+        vector[P_LOAD_OFFSET_W] = self.load_offset_w
         return vector
 
 
 (P_AIRFLOW_MODEL, P_HEAT_MODE, P_THERMAL_MASS, P_WATER_CP, P_FLOW_COEF, P_DENSITY_EXP,
- P_NATURAL_FLOW, P_RANGE, P_WATER_FLOW, P_NTU_C, P_NTU_N) = range(11)
-N_PARAMS = 11
+ P_NATURAL_FLOW, P_RANGE, P_WATER_FLOW, P_NTU_C, P_NTU_N, P_LOAD_SCALE, P_LOAD_OFFSET_W) = range(13)
+N_PARAMS = 13
 
 
 def _design_density_kg_m3() -> float:
@@ -271,6 +283,8 @@ def get_preset(preset: str | os.PathLike[str] | TowerPreset) -> TowerPreset:
 
 PRESET_FILE_SUFFIX = ".json"
 _TEXT_FIELDS = ("name", "airflow_model", "heat_rejection")
+_LATER_FIELDS = ("load_scale", "load_offset_w")
+"""Fields a preset file may lack (they take their defaults): files written before the fields existed."""
 
 
 def preset_to_fields(preset: TowerPreset) -> dict[str, Any]:
@@ -303,8 +317,8 @@ def _field_value(name: str, value: Any, source: str) -> Any:
 def preset_from_fields(fields: Any, *, source: str = "preset fields", complete: bool = True) -> TowerPreset:
     """A :class:`TowerPreset` from :func:`preset_to_fields` output, checked field by field.
 
-    ``complete``: every field must be present (a preset file); False lets absent fields take the
-    dataclass defaults (metadata of older files). An unknown or missing field, a value of the
+    ``complete``: every field must be present (a preset file), but for the load meter's (:data:`_LATER_FIELDS`,
+    default: true loads); False lets absent fields take the dataclass defaults (metadata of older files). An unknown or missing field, a value of the
     wrong type or a non-physical one (``TowerPreset.__post_init__``) is a ValueError naming
     ``source`` and the field. Returns the shared ``PRESETS`` instance when the fields equal a named preset.
     """
@@ -314,7 +328,7 @@ def preset_from_fields(fields: Any, *, source: str = "preset fields", complete: 
     unknown = sorted(set(fields) - set(names))
     if unknown:
         raise ValueError(f"{source}: unknown preset fields {unknown}; a preset has {names}")
-    missing = [name for name in names if name not in fields]
+    missing = [name for name in names if name not in fields and name not in _LATER_FIELDS]
     required = [field.name for field in dataclasses.fields(TowerPreset) if field.default is dataclasses.MISSING]
     if missing and (complete or set(missing) & set(required)):
         raise ValueError(f"{source}: preset field(s) {missing if complete else sorted(set(missing) & set(required))} "
