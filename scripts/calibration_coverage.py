@@ -3,9 +3,10 @@
     python scripts/calibration_coverage.py --work runs/coverage --seeds 1,2,4,5,6
 
 Per seed and plant (``synthetic-plant --faults none`` and ``--faults default``): ``synthetic-plant``,
-``import-log`` and ``calibrate`` with docs/real_plant's settings (scripts/real_plant.py: the nameplate, ``--exclude
-auto --heat-rejection auto --loss soft_l1``), then each fitted field against the plant's truth
-(:func:`real_plant.calibration_vs_truth`): its error in standard errors, and whether it lies within 2 of them.
+``import-log`` and ``calibrate`` with docs/real_plant's settings (``real_plant.CALIBRATE``: the nameplate, ``--exclude
+auto --heat-rejection auto --fit-load auto --loss soft_l1``), then each fitted field against the plant's truth
+(:func:`real_plant.calibration_vs_truth`, the load meter against :func:`real_plant.truth_preset`'s): its error in
+standard errors, and whether it lies within 2 of them.
 The target: at least 90 % of the identifiable fields within 2 standard errors, over the seeds of each plant.
 
 The work directory holds each plant's data and calibration (``--resume`` keeps those done); ``coverage.json`` and
@@ -23,9 +24,10 @@ from pathlib import Path
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from real_plant import RATED_FAN_KW, WATER_FLOW_KG_S, calibration_vs_truth, run  # noqa: E402
+from real_plant import CALIBRATE, calibration_vs_truth, run, truth_preset  # noqa: E402
 
-from coolingtower_env.tower.presets import PRESETS  # noqa: E402
+from coolingtower_env.data.format import load_dataset  # noqa: E402
+from coolingtower_env.tower.presets import PRESETS, TowerPreset  # noqa: E402
 from coolingtower_env.utils.files import atomic_write_text  # noqa: E402
 
 PLANTS = {"clean": "none", "faulty": "default"}
@@ -43,16 +45,16 @@ def calibrated(directory: Path, seed: int, faults: str, resume: bool) -> dict:
         run("synthetic-plant", "--out", str(plant_dir), "--seed", str(seed), "--faults", faults)
         run("import-log", str(plant_dir / "plant_log.csv"), "--map", str(plant_dir / "plant_map.toml"), "--out",
             str(directory / "plant.parquet"))
-        run("calibrate", "--data", str(directory / "plant.parquet"), "--rated-fan-kw", str(RATED_FAN_KW),
-            "--water-flow-kg-s", str(WATER_FLOW_KG_S), "--exclude", "auto", "--heat-rejection", "auto", "--loss",
-            "soft_l1", "--out", str(directory / "calibration"))
+        run("calibrate", "--data", str(directory / "plant.parquet"), *CALIBRATE, "--out", str(directory / "calibration"))
     return json.loads(report.read_text(encoding="utf-8"))
 
 
-def against_truth(fitted: dict[str, dict], plant: str, seed: int) -> pd.DataFrame:
-    """:func:`real_plant.calibration_vs_truth` of a calibration.json's ``fitted``, with each field's error in standard
-    errors (NaN without one) and whether it lies within :data:`STANDARD_ERRORS` of them."""
-    table = calibration_vs_truth(fitted, PRESETS["synthetic_plant"]).assign(plant=plant, seed=seed)
+def against_truth(fitted: dict[str, dict], plant: str, seed: int, truth: TowerPreset = PRESETS["synthetic_plant"],
+                  design_load_w: float | None = None) -> pd.DataFrame:
+    """:func:`real_plant.calibration_vs_truth` of a calibration.json's ``fitted`` against ``truth`` (the load meter's
+    offset relative to ``design_load_w``), with each field's error in standard errors (NaN without one) and whether it
+    lies within :data:`STANDARD_ERRORS` of them."""
+    table = calibration_vs_truth(fitted, truth, design_load_w).assign(plant=plant, seed=seed)
     table["errors_in_std"] = (table["calibrated"] - table["true"]) / table["std_error"].astype(float)
     table["within_2_std"] = table["errors_in_std"].abs() <= STANDARD_ERRORS
     return table
@@ -83,7 +85,8 @@ def main() -> int:
             began = time.perf_counter()
             directory = args.work / f"{plant}{seed}"
             report = calibrated(directory, seed, faults, args.resume)
-            tables.append(against_truth(report["fitted"], plant, seed))
+            truth = truth_preset(load_dataset(directory / "plant" / "truth.parquet"))
+            tables.append(against_truth(report["fitted"], plant, seed, truth, report["nameplate"]["design_load_w"]))
             print(f"{plant} seed {seed}: {time.perf_counter() - began:.0f} s", flush=True)
     table = pd.concat(tables, ignore_index=True)
     by_plant = shares(table)

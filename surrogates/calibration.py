@@ -57,8 +57,9 @@ structure calls identifiable stays so only if every such rival fits it too, iden
 structure has, the range or NTU c and n, is judged by its own). Such a field stays in the preset (the
 chosen structure predicts best with it) and the report says why it is not identifiable.
 
-Load meter: ``fit_load="auto"`` fits the chosen structure with and without the load meter's scale and offset on
-the same rows and days and keeps the meter only when it lowers the validation days' RMSE by :data:`LOAD_GAIN`
+Load meter: ``fit_load="auto"`` fits the structure (given, or the one ``heat_rejection="auto"`` chose without the
+meter, whose rivals the Structure rule then judges) with and without the load meter's scale and offset on the same
+rows and days and keeps the meter only when it lowers the validation days' RMSE by :data:`LOAD_GAIN`
 (the report's ``load_meter`` has both).
 
 Band: the fitted preset's band of T_b (``basin_temp_min_c``, ``basin_temp_max_c``: the reward's band and
@@ -516,7 +517,7 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
                              f"{over.size} rows above it): give the fans' real rated power")
     if heat_rejection not in (*STRUCTURES, "auto"):
         raise ValueError(f"heat_rejection must be one of {[*STRUCTURES, 'auto']}, got {heat_rejection!r}")
-    if not (isinstance(fit_load, bool) or fit_load == "auto"):
+    if not (isinstance(fit_load, (bool, np.bool_)) or fit_load == "auto"):
         raise ValueError(f"fit_load must be True, False or 'auto', got {fit_load!r}")
     structures = tuple(structures)
     if len(set(structures)) < 2 or len(set(structures)) != len(structures) or not set(structures) <= set(STRUCTURES):
@@ -534,7 +535,7 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     # the start preset replaces whatever preset the log's metadata names: GreyBox's guard against a mix-up steps aside
     for part in (train, held_out):
         part.attrs["metadata"] = {key: value for key, value in part.attrs.get("metadata", {}).items() if key != "preset"}
-    options = {"fit_load": fit_load is True, "sensor_lag": sensor_lag, "stretch_minutes": stretch_minutes, "loss": loss,
+    options = {"fit_load": fit_load != "auto" and bool(fit_load), "sensor_lag": sensor_lag, "stretch_minutes": stretch_minutes, "loss": loss,
                "f_scale_k": f_scale_k,
                "by_hand": by_hand, "auto": auto, "fix": fix_non_identifiable}
     began = time.perf_counter()

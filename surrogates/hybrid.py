@@ -31,12 +31,10 @@ teacher forcing); :meth:`rollout` runs the reference in float64 without autograd
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import torch
 
 from coolingtower_env.tower import physics
-from coolingtower_env.tower.presets import HEAT_SATURATED_HOT_WATER, P_HEAT_MODE
 from surrogates.features import INPUT_SETS, LOAD_FEATURE
 from surrogates.models import UNROLL_ENGINES, RecurrentSurrogate
 from surrogates.torch_physics import air_side
@@ -53,29 +51,6 @@ curvature is ~1e-2 /K), rounding ~1e-11."""
 _PHYSICS_FEATURES = ("fan1_kw", "fan2_kw", "dry_bulb_c", "hum_ratio", "pressure_pa")
 
 
-@numba.njit(cache=True, nogil=True)
-def _step_and_slope(temp_c: np.ndarray, flow: np.ndarray, enthalpy: np.ndarray, pressure: np.ndarray,
-                    heat: np.ndarray, params: np.ndarray, slope: bool, out_temp_c: np.ndarray,
-                    out_slope: np.ndarray) -> None:
-    """One RK4 minute of every element and, with ``slope``, its derivative w.r.t. the start T_b (1-D float64)."""
-    saturated = params[P_HEAT_MODE] == HEAT_SATURATED_HOT_WATER
-    low, high = PHYSICS_TEMP_RANGE_C
-    for i in range(temp_c.shape[0]):
-        start = min(max(temp_c[i], low), high)
-        if saturated and slope:
-            out_temp_c[i], out_slope[i] = physics.rk4_step_and_slope(start, flow[i], enthalpy[i], pressure[i],
-                                                                     heat[i], DT_S, params)
-        else:
-            out_temp_c[i] = physics.physics_step(start, flow[i], enthalpy[i], pressure[i], heat[i], DT_S,
-                                                 physics.METHOD_RK4, params)[0]
-            if slope:
-                up = physics.physics_step(start + SLOPE_STEP_K, flow[i], enthalpy[i], pressure[i], heat[i], DT_S,
-                                          physics.METHOD_RK4, params)[0]
-                out_slope[i] = (up - out_temp_c[i]) / SLOPE_STEP_K
-        if slope and start != temp_c[i]:
-            out_slope[i] = 0.0
-
-
 def white_box_step(temp_c: torch.Tensor, air: tuple[torch.Tensor, ...], params: np.ndarray, slope: bool = True
                    ) -> tuple[torch.Tensor, torch.Tensor | None]:
     """(T_b [°C] one minute after ``temp_c`` under the white box of ``params``, d of it / d ``temp_c`` or None),
@@ -84,7 +59,8 @@ def white_box_step(temp_c: torch.Tensor, air: tuple[torch.Tensor, ...], params: 
     arrays = [np.ascontiguousarray(torch.broadcast_to(t.detach(), shape).reshape(-1).cpu().numpy(), dtype=np.float64)
               for t in (temp_c, *air)]
     value, slopes = np.empty_like(arrays[0]), np.empty_like(arrays[0]) if slope else np.empty(0)
-    _step_and_slope(*arrays, params, slope, value, slopes)
+    physics.rk4_minutes_and_slopes(*arrays, DT_S, params, slope, PHYSICS_TEMP_RANGE_C[0], PHYSICS_TEMP_RANGE_C[1],
+                                   SLOPE_STEP_K, value, slopes)
 
     def tensor(array: np.ndarray) -> torch.Tensor:
         return torch.from_numpy(array).view(shape).to(temp_c.dtype)

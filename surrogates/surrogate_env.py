@@ -16,7 +16,8 @@ and start (RoC at reset is the truth's rate at that state, as in the truth env).
 Per control step, from the predicted minute ends T_1..T_n (n = 15; an ensemble's: the members'
 mean) and the step's start T_0:
 T_b = T_n; mean Q_t = Q_p - C (T_n - T_0) / interval (the basin balance, exact for the predicted
-path); mean air flow from the preset's fan law with the minute's weather (known physics, not
+path; Q_p the heat the water takes, the preset's load meter applied as the truth's physics does: the
+reward and the reported mean Q_p are the load as given, in both envs); mean air flow from the preset's fan law with the minute's weather (known physics, not
 learned); the K·s integrals by the trapezoid rule over the minute grid; dT_b/dt at the end =
 (T_n - T_{n-1}) / 60 s. The truth integrates RK4 at 60 s with the same bookkeeping.
 
@@ -229,7 +230,9 @@ def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: n
         excess_ks = 0.0
         violation_ks = 0.0
         first_load_w = process_heat_w[minute[b] % n_weather]
+        first_true_w = physics.true_load_w(first_load_w, params)
         load_deviation_sum = 0.0
+        true_deviation_sum = 0.0  # of the heat the water takes (the preset's load meter applied)
         excess_load_deviation = 0.0
         bits = 0
         excess_prev, violation_prev = physics.band_terms(prev, reference_temp_c, band_low_c, band_high_c)
@@ -247,13 +250,15 @@ def _advance_batch(state: np.ndarray, member_temp_c: np.ndarray, basin_temp_c: n
             violation_ks += 30.0 * (violation_prev + violation)
             load_deviation = process_heat_w[weather_minute] - first_load_w
             load_deviation_sum += load_deviation
+            true_deviation_sum += physics.true_load_w(process_heat_w[weather_minute], params) - first_true_w
             excess_load_deviation += step_excess_ks * load_deviation
             excess_prev = excess
             violation_prev = violation
         interval_s = 60.0 * n_minutes
         mean_load_w = first_load_w + load_deviation_sum / n_minutes
         out[b, 0] = prev
-        out[b, 1] = mean_load_w - params[P_THERMAL_MASS] * (prev - temp0) / interval_s
+        mean_true_w = first_true_w + true_deviation_sum / n_minutes
+        out[b, 1] = mean_true_w - params[P_THERMAL_MASS] * (prev - temp0) / interval_s
         out[b, 2] = flow_sum / n_minutes
         out[b, 3] = excess_ks
         out[b, 4] = violation_ks

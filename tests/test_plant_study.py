@@ -155,6 +155,17 @@ def test_a_rerun_computes_nothing_and_another_plan_or_preset_is_refused(study, f
         run_plant_study(out, data, preset=preset, plan=FoldPlan(train_days=2, validate_days=2, folds=1), quick=True)
     with pytest.raises(ValueError, match=r"plan.json: this study directory was run with other preset than now"):
         run_plant_study(out, data, preset=PLANT.replace(range_k=6.0), plan=PLAN, quick=True)
+    # a plan written before the load meter's fields existed is the same preset
+    plan_file = out / "plan.json"
+    written = plan_file.read_text()
+    older = json.loads(written)
+    for field in ("load_scale", "load_offset_w"):
+        del older["preset"]["fields"][field]
+    plan_file.write_text(json.dumps(older))
+    pd.testing.assert_frame_equal(run_plant_study(out, data, preset=preset, plan=PLAN, quick=True, workers=1), table)
+    with pytest.raises(ValueError, match="other preset than now"):
+        run_plant_study(out, data, preset=PLANT.replace(load_scale=0.9), plan=PLAN, quick=True)
+    plan_file.write_text(written)
 
 
 def test_the_study_command_on_a_log_writes_the_report_and_its_figures(study, files, capsys):

@@ -75,7 +75,7 @@ def test_same_spaces_names_and_start_observation_as_the_truth(model_path):
     assert set(info_surrogate) - set(info_truth) == set(TRUST_KEYS)
 
 
-def test_step_bookkeeping_follows_the_basin_balance(model_path):
+def test_step_bookkeeping_follows_the_basin_balance(model_path, tmp_path):
     env = gym.make(SURROGATE, model_path=model_path)
     _, info = env.reset(seed=1)
     temp0 = info["basin_temp_c"]
@@ -84,6 +84,17 @@ def test_step_bookkeeping_follows_the_basin_balance(model_path):
     expected_heat = task.process_heat_w - task.preset.thermal_mass_j_k * (info["basin_temp_c"] - temp0) / 900.0
     assert info["heat_rejection_w"] == pytest.approx(expected_heat, rel=1e-12)
     assert info["air_flow_kg_s"] > task.preset.natural_air_flow_kg_s
+    # with a load meter the balance takes the heat the water takes, as the truth's physics does
+    metered = task.preset.replace(load_scale=0.8, load_offset_w=-1.0e6)
+    env = gym.make(SURROGATE, model_path=_untrained(tmp_path, "metered", preset=metered), preset=metered)
+    _, info = env.reset(seed=1)
+    temp0 = info["basin_temp_c"]
+    _, _, _, _, info = env.step(np.array([150.0, 150.0], dtype=np.float32))
+    (load_w,) = np.unique(task.process_heat_w)  # the paper's constant load
+    assert info["process_heat_w"] == load_w  # the load as given
+    true_heat_w = 0.8 * load_w - 1.0e6
+    expected_heat = true_heat_w - metered.thermal_mass_j_k * (info["basin_temp_c"] - temp0) / 900.0
+    assert info["heat_rejection_w"] == pytest.approx(expected_heat, rel=1e-12)
 
 
 @pytest.mark.parametrize("n_envs, members", [(3, 1), (64, 1), (64, 3)])  # 64: the threaded build (PARALLEL_MIN_TOWERS)

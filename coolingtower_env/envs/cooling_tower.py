@@ -114,7 +114,9 @@ class CoolingTowerEnv(gym.Env):
       :func:`coolingtower_env.info_datetime` gives its ``datetime64[m]``. ``start_minute`` (int64): the
       episode's start as a weather minute index.
     - the step's ``fan_power_kw`` (applied, per fan), ``action_clipped``, ``air_flow_kg_s``,
-      ``heat_rejection_w`` and ``process_heat_w`` (step means), ``price_eur_per_mwh`` (paid),
+      ``heat_rejection_w`` and ``process_heat_w`` (step means; ``process_heat_w`` the load as given, as the
+      reward's process energy takes it: with a preset's load meter, ``load_scale`` and ``load_offset_w``, the
+      water takes max(scale Q + offset, 0) of it), ``price_eur_per_mwh`` (paid),
       ``fan_energy_kwh``, ``process_energy_kwh``, ``cost_eur``, ``violation_kh`` and the reward's terms:
       0 (False) at reset, where nothing was applied yet.
     - ``basin_temp_c`` and ``basin_temp_rate_k_per_h``: T_b and dT_b/dt now, unclipped (at reset the start

@@ -330,6 +330,31 @@ def rk4_step_and_slope_array(basin_temp_c: np.ndarray, air_flow_kg_s: np.ndarray
 
 
 @_jit
+def rk4_minutes_and_slopes(temp_c: np.ndarray, flow: np.ndarray, enthalpy: np.ndarray, pressure: np.ndarray,
+                           heat: np.ndarray, dt_s: float, params: np.ndarray, slope: bool, low_c: float,
+                           high_c: float, slope_step_k: float, out_temp_c: np.ndarray, out_slope: np.ndarray) -> None:
+    """One RK4 step of every element (1-D float64, the step's start clamped to [``low_c``, ``high_c``]) and, with
+    ``slope``, its derivative w.r.t. the start T_b: :func:`rk4_step_and_slope`'s in the saturated mode, else a forward
+    difference of ``slope_step_k`` [K]; 0 where the start was clamped. The Hybrid's white box
+    (:mod:`surrogates.hybrid`); here, so that its compiled cache follows every change of these equations."""
+    saturated = params[P_HEAT_MODE] == HEAT_SATURATED_HOT_WATER
+    for i in range(temp_c.shape[0]):
+        start = min(max(temp_c[i], low_c), high_c)
+        if saturated and slope:
+            out_temp_c[i], out_slope[i] = rk4_step_and_slope(start, flow[i], enthalpy[i], pressure[i], heat[i], dt_s,
+                                                             params)
+        else:
+            out_temp_c[i] = physics_step(start, flow[i], enthalpy[i], pressure[i], heat[i], dt_s, METHOD_RK4,
+                                         params)[0]
+            if slope:
+                up = physics_step(start + slope_step_k, flow[i], enthalpy[i], pressure[i], heat[i], dt_s,
+                                  METHOD_RK4, params)[0]
+                out_slope[i] = (up - out_temp_c[i]) / slope_step_k
+        if slope and start != temp_c[i]:
+            out_slope[i] = 0.0
+
+
+@_jit
 def basin_temp_rate_k_s(basin_temp_c: float, fan1_w: float, fan2_w: float, dry_bulb_c: float,
                         hum_ratio: float, pressure_pa: float, process_heat_w: float,
                         params: np.ndarray) -> float:

@@ -60,7 +60,7 @@ from coolingtower_env.data.columns import PROCESS_HEAT_COLUMN, SEGMENT_COLUMN
 from coolingtower_env.data.format import load_dataset, segment_bounds
 from coolingtower_env.utils.files import atomic_write, atomic_write_text
 from coolingtower_env.utils.jobs import read_result, run_jobs, store_results
-from coolingtower_env.tower.presets import TowerPreset, preset_to_fields
+from coolingtower_env.tower.presets import TowerPreset, preset_from_fields, preset_to_fields
 from surrogates.baselines import BASELINES, Persistence, StaticRegression
 from surrogates.exclusion import drop_excluded, preset_exclusions
 from surrogates.features import check_input_set, uses_load
@@ -346,6 +346,11 @@ def _check_plan(path: Path, record: dict[str, Any], data: str | Path) -> None:
     record = json.loads(json.dumps(record))
     if path.is_file():
         stored = json.loads(path.read_text(encoding="utf-8"))
+        preset = stored.get("preset")
+        if isinstance(preset, dict) and isinstance(preset.get("fields"), dict):
+            # a plan written before a preset field existed holds the field's default
+            fields = preset_from_fields(preset["fields"], source=str(path), complete=False)
+            stored["preset"] = {**preset, "fields": preset_to_fields(fields)}
         changed = sorted(key for key in record if stored.get(key) != record[key])
         if changed:
             raise ValueError(f"{path}: this study directory was run with other {', '.join(changed)} than now; use "
