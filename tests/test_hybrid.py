@@ -22,8 +22,10 @@ from surrogates.training import TrainingConfig, WindowData, _physics_params, fit
 
 torch.set_num_threads(1)
 START_INDEX = 40 * 1440 + 7
-PRESET_NAMES = ("paper", "synthetic_plant", pytest.param(MERKEL_PLANT, id="synthetic_plant_merkel"))
-"""A saturated-hot-water tower, an e-NTU one and a Merkel one: the branches of the step's slope (exact; a difference)."""
+PRESET_NAMES = ("paper", "synthetic_plant", pytest.param(MERKEL_PLANT, id="synthetic_plant_merkel"),
+                pytest.param(PRESETS["synthetic_plant"].replace(load_scale=0.75, load_offset_w=-5e4), id="metered"))
+"""A saturated-hot-water tower, an e-NTU one and a Merkel one: the branches of the step's slope (exact; a difference);
+and one with a calibrated load meter."""
 
 
 @pytest.fixture(scope="module")
