@@ -289,7 +289,7 @@ NUMBERS: dict[str, Number] = {
     "suite_with_install_s": measured("readme_test_suite", "with_install_s", fmt="{:.0f}"),
     # docs/real_plant (the faulty synthetic plant, seed 0, and the clean one)
     "plant_white_box_24h": Number(REAL_PLANT, json_at(REAL_PLANT, "faulty, seed 0", "held_out_mae_k",
-                                                      "calibrated white box", "24 h"), "{:.1f}"),
+                                                      "calibrated white box", "24 h"), "{:.2f}"),
     "plant_white_box_24h_3": real_plant_mae("faulty, seed 0", "calibrated white box"),
     "plant_phylstm_24h": real_plant_mae("faulty, seed 0", "PhyLSTM_WF on its preset"),
     "plant_lstm_24h": real_plant_mae("faulty, seed 0", "LSTM (same inputs and budget)"),
@@ -309,10 +309,11 @@ NUMBERS: dict[str, Number] = {
     "plant3_lstm_24h": real_plant_mae("faulty, seed 3", "LSTM (same inputs and budget)"),
     "clean_plant_white_box_24h": real_plant_mae("clean, seed 0", "calibrated white box"),
     "clean_plant_phylstm_24h": real_plant_mae("clean, seed 0", "PhyLSTM_WF on its preset"),
-    "plant_seed3_air_flow_low_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
-        CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 3", field="design_air_flow_kg_s"), -100.0), "{:.0f}"),
-    "plant_seed3_air_flow_se_pct": Number(CALIBRATION_VS_TRUTH, relative_std_error_pct(
-        "faulty, seed 3", "design_air_flow_kg_s"), "{:.1f}"),
+    "plant_load_scale_low_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
+        CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 0", field="load_scale"), -100.0), "{:.0f}"),
+    "plant_load_scale_se_pct": Number(CALIBRATION_VS_TRUTH, relative_std_error_pct(
+        "faulty, seed 0", "load_scale"), "{:.1f}"),
+    "plant3_white_box_24h": real_plant_mae("faulty, seed 3", "calibrated white box"),
     "plant_import_s": Number(REAL_PLANT, json_at(REAL_PLANT, "wall_s", "faulty0: import-log"), "{:.0f}"),
     "plant_calibrate_clean_s": Number(REAL_PLANT, json_at(REAL_PLANT, "wall_s", "clean0: calibrate"), "{:.0f}"),
     "plant_calibrate_faulty_s": Number(REAL_PLANT, json_at(REAL_PLANT, "wall_s", "faulty0: calibrate"), "{:.0f}"),
@@ -531,6 +532,7 @@ NOT_RESULTS: tuple[NotResult, ...] = (
     NotResult("differ by at most\n0.1", "the transfer rule"),
     NotResult("(within 25 %)", "the structure rule's tie (calibration.STRUCTURE_TIE)"),
     NotResult("(beyond 10 %)", "the structure rule's agreement (calibration.STRUCTURE_AGREEMENT)"),
+    NotResult("validation days 10 % better", "fit_load auto's gain (calibration.LOAD_GAIN)"),
 )
 """The short list of numbers with a result's unit that are settings, definitions or targets."""
 
