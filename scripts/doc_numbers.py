@@ -304,8 +304,8 @@ NUMBERS: dict[str, Number] = {
                                              "{:.1f}"),
     "plant_mpc_saving_pct": Number(PLANT_SAVINGS, csv_cell(PLANT_SAVINGS, "saving_pct", controller="mpc",
                                                            against="logged"), "{:.1f}"),
-    "plant_benchmark_wall_min": Number(f"{PLANT_BENCHMARK}/run_info.json",
-                                       scaled(json_at(f"{PLANT_BENCHMARK}/run_info.json", "wall_s"), 1 / 60), "{:.0f}"),
+    "plant_benchmark_mpc_min": Number(f"{PLANT_BENCHMARK}/run_info.json", scaled(json_at(
+        f"{PLANT_BENCHMARK}/run_info.json", "job_wall_s", "mpc"), 1 / 60), "{:.0f}"),
     "plant3_lstm_24h": real_plant_mae("faulty, seed 3", "LSTM (same inputs and budget)"),
     "clean_plant_white_box_24h": real_plant_mae("clean, seed 0", "calibrated white box"),
     "clean_plant_phylstm_24h": real_plant_mae("clean, seed 0", "PhyLSTM_WF on its preset"),
