@@ -65,7 +65,7 @@ import pandas as pd
 
 from coolingtower_env.data.columns import PROCESS_HEAT_COLUMN
 from coolingtower_env.tower import physics
-from coolingtower_env.tower.presets import (N_PARAMS, P_NATURAL_FLOW, P_NTU_C, P_NTU_N, P_THERMAL_MASS, P_WATER_FLOW,
+from coolingtower_env.tower.presets import (P_NATURAL_FLOW, P_NTU_C, P_NTU_N, P_THERMAL_MASS, P_WATER_FLOW,
                                       TowerPreset)
 
 MINUTES_PER_DAY = 1440
@@ -187,6 +187,8 @@ def fault_streams(seed: int) -> dict[str, np.random.Generator]:
 
 # -- the plant: a pure minute-by-minute closed loop (numba) ---------------------------------------------------
 
+# cache=True keys a kernel's cache on this file only: what it compiles in from physics (and the vector's length,
+# taken from the arrays, never from a constant) is stale after an edit there until this file changes too
 _jit = numba.njit(cache=True, nogil=True)
 
 
@@ -254,7 +256,7 @@ def tower_heat_rejection_array(basin_temp_c: np.ndarray, fan_w: np.ndarray, air_
                                two_cells: bool, base: np.ndarray, cell_base: np.ndarray) -> np.ndarray:
     """Q_t [W] of the foreign tower at each row (state, fans [W], inlet air, load, bypass, cell 2, fouling)."""
     out = np.empty(basin_temp_c.shape[0])
-    cells = np.empty((2, N_PARAMS))
+    cells = np.empty((2, base.shape[0]))
     air = np.empty(2)
     share = np.empty(2)
     for k in range(basin_temp_c.shape[0]):
@@ -313,7 +315,7 @@ def simulate_faulty_plant(basin_temp0_c: float, schedule_w: np.ndarray, air_fact
     the step-mean Q_t [W].
     """
     inv_mass = 1.0 / base[P_THERMAL_MASS]
-    cells = np.empty((2, N_PARAMS))
+    cells = np.empty((2, base.shape[0]))
     air = np.empty(2)
     share = np.empty(2)
     speeds = np.empty(2)
