@@ -36,7 +36,11 @@ Identifiability: an unknown at a bound of its range, or *insensitive* (the resid
 alone or in a combination with others), has no standard error and is not identifiable; of a pair
 correlated beyond :data:`FIX_CORRELATION`, the one with the larger relative standard error is not
 either. With ``fix_non_identifiable`` (the default) such an unknown is held at its nameplate start and
-the rest refitted, until none is left; the report's ``identifiability`` says which and why. Otherwise
+the rest refitted, until none is left; the report's ``identifiability`` says which and why. Of unknowns the
+data fix only in a combination (an exact degeneracy: in the saturated structure the heat rejected is linear
+in the air flow, so the load meter's scale and both air flows scale together), only the one with the largest
+share in what the data do not fix is held; the others are then determined relative to it, and are reported
+as not identifiable for that reason. Otherwise
 a fitted value is identifiable when its standard error is at most :data:`IDENTIFIABLE_RELATIVE_STD` of
 it. Pairs correlated beyond :data:`HIGH_CORRELATION` are named: the data fix their combination rather
 than each one.
@@ -205,10 +209,11 @@ def _nameplate_initial(start: TowerPreset, names: tuple[str, ...]) -> dict[str, 
     return {name: float(values.get(name, 1.0)) for name in names}
 
 
-def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str],
+def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str], given: dict[str, str],
               bootstrap: dict[str, Any] | None) -> dict[str, dict[str, Any]]:
     """Per unknown: the preset field (or load correction) it fixes, with its value, standard errors, status
-    ("fitted", "fixed", "at bound", "insensitive") and identifiability (module docstring)."""
+    ("fitted", "fixed", "at bound", "insensitive") and identifiability (module docstring). An unknown of
+    ``given`` is determined only relative to the held one it maps to, so it is not identifiable."""
     report = model.fit_report
     out = {}
     for name, value in model.parameters.items():
@@ -226,6 +231,9 @@ def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str],
             status, reasons = "insensitive", ["insensitive: the residuals do not depend on it, alone or with others"]
         else:
             status, reasons = "fitted", []
+            if name in given:
+                reasons.append(f"the data fix it only together with {_FIELDS[given[name]][0]}, held at its "
+                               "nameplate start: its value is relative to that one's")
             if relative is None or not relative <= IDENTIFIABLE_RELATIVE_STD:
                 share = "infinite" if relative is None else f"{relative:.1%}"
                 reasons.append(f"standard error {share} of the value, above {IDENTIFIABLE_RELATIVE_STD:.0%}")
@@ -275,12 +283,28 @@ def _correlated_pairs(model: GreyBox, limit: float = HIGH_CORRELATION) -> list[d
             for a, b, c in sorted(pairs, key=lambda pair: -abs(pair[2]))]
 
 
-def _non_identifiable(model: GreyBox) -> dict[str, str]:
+def _non_identifiable(model: GreyBox) -> tuple[dict[str, str], dict[str, str]]:
     """Unknowns the fit does not determine, with why: at a bound, insensitive, or correlated beyond
-    :data:`FIX_CORRELATION` with another (of such a pair, the one with the larger relative standard error)."""
+    :data:`FIX_CORRELATION` with another (of such a pair, the one with the larger relative standard error).
+
+    Of unknowns the data fix only in a combination (an exact degeneracy, such as the load meter's scale with the
+    air flows and the volume when the heat rejected is linear in the air flow), one is enough to hold: the one
+    with the largest share in what the data do not fix. Returns the reasons and, for each of its partners,
+    the unknown held (module docstring: Identifiability)."""
     report = model.fit_report
     out = {name: "it ran to a bound of its range" for name in report["at_bound"]}
-    out.update({name: "the residuals do not depend on it" for name in report["insensitive"]})
+    weight = report["null_space_weight"]
+    alone = [name for name in report["insensitive"] if weight[name] is None or weight[name] >= 1.0 - 1e-9]
+    out.update({name: "the residuals do not depend on it" for name in alone})
+    combined = [name for name in report["insensitive"] if name not in alone]
+    given = {}
+    if combined:
+        held = max(combined, key=lambda name: weight[name])
+        partners = [name for name in combined if name != held]
+        out[held] = ("the data fix it only in a combination with "
+                     f"{', '.join(_FIELDS[name][0] for name in partners) or 'others'} "
+                     f"({weight[held]:.0%} of it is not fixed); holding it fixes the rest")
+        given = dict.fromkeys(partners, held)
     for pair in _correlated_pairs(model, FIX_CORRELATION):
         a, b = pair["names"]
         if a in out or b in out:
@@ -288,24 +312,27 @@ def _non_identifiable(model: GreyBox) -> dict[str, str]:
         worse, other = (a, b) if report["relative_std"][a] >= report["relative_std"][b] else (b, a)
         out[worse] = (f"correlation {pair['correlation']:+.3f} with {_FIELDS[other][0]}, the larger relative "
                       "standard error of the two")
-    return out
+    return out, given
 
 
 def _identified_fit(rows: pd.DataFrame, start: TowerPreset, names: tuple[str, ...], *, stretch_minutes: int,
-                    loss: str, f_scale_k: float, fix: bool) -> tuple[GreyBox, dict[str, str]]:
+                    loss: str, f_scale_k: float, fix: bool) -> tuple[GreyBox, dict[str, str], dict[str, str]]:
     """Fit ``names`` on ``rows`` from the nameplate; with ``fix``, an unknown the fit does not determine
     (:func:`_non_identifiable`) is held at its nameplate start and the rest refitted, until none is left
-    (module docstring). Returns the model and the held unknowns' reasons."""
+    (module docstring). Returns the model, the held unknowns' reasons, and the unknowns the data fix only given
+    a held one (to that one's name)."""
     initial = _nameplate_initial(start, names)
     fixed_why: dict[str, str] = {}
+    given: dict[str, str] = {}
     while True:
         model = GreyBox(start, unknowns=names)
         model.fit(rows, segment_minutes=stretch_minutes, initial=initial, loss=loss, f_scale_k=f_scale_k,
                   fixed={name: initial[name] for name in fixed_why} or None)
-        new = _non_identifiable(model) if fix else {}
+        new, new_given = _non_identifiable(model) if fix else ({}, {})
         if not new or len(fixed_why) + len(new) >= len(names):
-            return model, fixed_why
+            return model, fixed_why, {name: held for name, held in given.items() if name not in fixed_why}
         fixed_why.update(new)
+        given.update(new_given)
 
 
 def _excluded_rows(frame: pd.DataFrame, intervals: list[dict[str, Any]]) -> np.ndarray:
@@ -343,12 +370,12 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
     known = by_hand + stuck
     manual = {part: _excluded_rows(rows, known) for part, rows in parts.items()}
 
-    def fit(drop: np.ndarray, fit_loss: str) -> tuple[GreyBox, dict[str, str], pd.DataFrame]:
+    def fit(drop: np.ndarray, fit_loss: str) -> tuple[GreyBox, dict[str, str], dict[str, str], pd.DataFrame]:
         rows = drop_rows(train, drop)
         return (*_identified_fit(rows, start, names, stretch_minutes=stretch_minutes, loss=fit_loss,
                                  f_scale_k=f_scale_k, fix=fix), rows)
 
-    model, fixed_why, rows = fit(manual["train"], AUTO_LOSS if auto else loss)
+    model, fixed_why, given, rows = fit(manual["train"], AUTO_LOSS if auto else loss)
     flags = np.zeros(0, dtype=bool)
     limits, rounds = None, 0
     for round_ in range(AUTO_ROUNDS if auto else 0):
@@ -362,7 +389,7 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
             break
         flags |= new
         train_flags = flags & (table["part"] == "train").to_numpy()
-        model, fixed_why, rows = fit(manual["train"] | _excluded_rows(train, _piece_intervals(table[train_flags], "auto")),
+        model, fixed_why, given, rows = fit(manual["train"] | _excluded_rows(train, _piece_intervals(table[train_flags], "auto")),
                                      loss)
         rounds += 1
     table = _tables(model, parts, stretch_minutes)
@@ -371,7 +398,8 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
                                  np.where(_overlaps(table, stuck), STUCK_WHY, np.where(flags if flags.size else False,
                                                                                         "auto", None)))
     table["flagged"] = table["excluded"].notna()
-    return {"model": model, "start": start, "rows": rows, "fixed_why": fixed_why, "table": table, "limits": limits,
+    return {"model": model, "start": start, "rows": rows, "fixed_why": fixed_why, "given": given, "table": table,
+            "limits": limits,
             "rounds": rounds,
             "intervals": sorted(known + auto_intervals, key=lambda item: item["from"])}
 
@@ -434,7 +462,7 @@ def _scored(results: dict[Any, dict[str, Any]]) -> dict[Any, dict[str, Any]]:
                   "fit_rmse_k": result["model"].fit_report["rmse_k"],
                   "fitted": {field: {"value": entry["value"], "identifiable": entry["identifiable"]}
                              for field, entry in _physical(result["model"], result["start"],
-                                                           result["fixed_why"], None).items()}}
+                                                           result["fixed_why"], result["given"], None).items()}}
             for key, result in results.items()}
 
 
@@ -562,7 +590,7 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     report_fit = model.fit_report
     train_errors, _ = held_out_errors(model, fit_rows)
     held_errors, table = held_out_errors(model, held_out)
-    physical = _structure_checked(_physical(model, start, result["fixed_why"], boot), structure)
+    physical = _structure_checked(_physical(model, start, result["fixed_why"], result["given"], boot), structure)
     pieces = result["table"]
     report = {
         "nameplate": {"rated_fan_kw": float(rated_fan_kw), "design_load_w": float(design_load_w),

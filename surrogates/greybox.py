@@ -50,7 +50,8 @@ at the solution, with s² the residual variance, J a finite-difference Jacobian 
 free and not at a bound (an unknown at a bound is listed in ``at_bound`` and has no standard error),
 and the pseudo-inverse through an SVD with a rank tolerance, so the covariance is PSD and every
 correlation lies in [-1, 1]. An unknown the residuals do not depend on, alone or in a combination with
-others, is listed in ``insensitive`` and has no standard error (None) either. With a robust loss, J and
+others, is listed in ``insensitive`` and has no standard error (None) either; ``null_space_weight`` says how
+much of each is not fixed (1: the residuals do not depend on it at all). With a robust loss, J and
 the residuals carry the loss's weights at the solution. Free-run residuals are autocorrelated (one
 minute's error carries into the next), which that formula ignores; ``std_error`` inflates it by the
 AR(1) factor sqrt((1 + rho) / (1 - rho)) of the residuals' lag-1 autocorrelation rho within segments
@@ -454,6 +455,8 @@ class GreyBox:
                             for name, value, std in zip(self.names, self._from_fit_space(x), fit_std)])
         insensitive = np.zeros(len(self.names), dtype=bool)
         insensitive[moving] = ~cov.determined
+        null_weight = np.full(len(self.names), np.nan)
+        null_weight[moving] = cov.null_weight
         return {
             "relative_std": _jsonable(dict(zip(self.names, np.abs(std_iid / self._from_fit_space(x))))),
             "std_error": _jsonable(dict(zip(self.names, std_iid * inflation))),
@@ -462,6 +465,7 @@ class GreyBox:
             "residual_lag1_autocorrelation": float(rho),
             "correlation": {name: _jsonable(dict(zip(self.names, row))) for name, row in zip(self.names, corr)},
             "insensitive": [name for name, flag in zip(self.names, insensitive) if flag],
+            "null_space_weight": _jsonable(dict(zip(self.names, null_weight))),
             "jacobian_rank": cov.rank,
         }
 

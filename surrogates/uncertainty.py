@@ -49,6 +49,10 @@ class Covariance:
     """Number of singular values kept."""
     singular_values: np.ndarray
     """Of the column-normalised Jacobian, descending."""
+    null_weight: np.ndarray
+    """(p,) the squared length of each parameter's unit vector in the dropped singular vectors: 0 when the data
+    fix it alone, 1 when they do not depend on it at all (a ~0 Jacobian column), between when they fix only a
+    combination of it with others."""
 
 
 def covariance(jacobian: np.ndarray, residual_variance: float) -> Covariance:
@@ -63,6 +67,7 @@ def covariance(jacobian: np.ndarray, residual_variance: float) -> Covariance:
     sensitive = norms > INSENSITIVE_RTOL * norms.max() if p and norms.max() > 0 else np.zeros(p, dtype=bool)
     matrix = np.full((p, p), np.nan)
     determined = sensitive.copy()
+    null_weight = np.where(sensitive, 0.0, 1.0)
     singular = np.zeros(0)
     rank = 0
     if sensitive.any():
@@ -72,12 +77,15 @@ def covariance(jacobian: np.ndarray, residual_variance: float) -> Covariance:
         rank = int(keep.sum())
         v_kept, v_null = vt[keep].T, vt[~keep].T
         inner = (v_kept / singular[keep] ** 2) @ v_kept.T / np.outer(norms[sensitive], norms[sensitive])
-        fixed_by_data = np.sum(v_null**2, axis=1) <= NULL_SPACE_WEIGHT
+        weight = np.sum(v_null**2, axis=1)
+        fixed_by_data = weight <= NULL_SPACE_WEIGHT
         columns = np.flatnonzero(sensitive)
+        null_weight[columns] = weight
         determined[columns[~fixed_by_data]] = False
         ok = columns[fixed_by_data]
         matrix[np.ix_(ok, ok)] = residual_variance * inner[np.ix_(fixed_by_data, fixed_by_data)]
-    return Covariance(matrix=matrix, determined=determined, rank=rank, singular_values=singular)
+    return Covariance(matrix=matrix, determined=determined, rank=rank, singular_values=singular,
+                      null_weight=null_weight)
 
 
 def correlation(cov: Covariance) -> np.ndarray:

@@ -114,6 +114,31 @@ def test_a_biased_load_meter_is_found_with_fit_load(plant_frame):
     assert held_out_mae_k(fitted.replace(load_scale=1.0, load_offset_w=0.0)) > 0.1
 
 
+def test_a_meter_degenerate_with_the_air_flows_is_broken_by_holding_one_unknown():
+    """Saturated air leaving at T_b + range: the heat rejected is linear in the air flow, so the meter's scale and
+    offset, and both air flows, can all be scaled together without changing a single residual. Holding all four at
+    the nameplate (they are all undetermined) throws away the meter; holding the one with the largest share in
+    what the data do not fix determines the rest, relative to it."""
+    truth = TRUTH.replace(heat_rejection="saturated_hot_water", range_k=3.0)
+    frame = _cut(generate_dataset(schedule="rich", days=6, seed=5, preset=truth, start="2017-06-01",
+                                  noise_std_k=0.05, load_profile="chiller", weather=SAND_POINT))
+    frame["process_heat_w"] /= 1.15  # the meter reads 13 % low
+    model, report, _ = calibrate(frame, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, fit_load=True,
+                                 heat_rejection="saturated_hot_water", design_load_w=2.0e6, bootstrap=0)
+    fixed = report["identifiability"]["fixed"]
+    assert len(fixed) == 1 and "combination" in next(iter(fixed.values()))["why"], fixed
+    (held,) = fixed
+    partners = [field for field, entry in report["fitted"].items()
+                if entry["status"] == "fitted" and "together with" in (entry["why_not"] or "")]
+    assert partners, report["fitted"]
+    for field in partners:
+        assert not report["fitted"][field]["identifiable"] and held in report["fitted"][field]["why_not"]
+    # the ratio the data fix is the truth's: the load scale over the design air flow
+    ratio = report["preset"]["load_scale"] / report["preset"]["design_air_flow_kg_s"]
+    assert ratio == pytest.approx(1.15 / truth.design_air_flow_kg_s, rel=0.03)
+    assert report["mae_held_out"]["mae_1440min_k"] < 0.05
+
+
 @pytest.mark.parametrize("meter_scale", [1.0, 1.15])
 def test_fit_load_auto_fits_the_meter_only_where_it_predicts_better(plant_frame, meter_scale):
     metered = plant_frame.copy()

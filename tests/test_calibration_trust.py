@@ -81,6 +81,10 @@ def test_a_degenerate_jacobian_gives_a_psd_covariance_and_names_what_the_data_do
     jacobian = np.stack([a, b, a + b, np.zeros(500), c], axis=1)
     cov = covariance(jacobian, 1.0)
     assert cov.determined.tolist() == [False, False, False, False, True]
+    # what is not fixed: one combination of a, b and a + b (their shares sum to 1), all of the zero column
+    assert cov.null_weight[3] == 1.0 and cov.null_weight[4] < 1e-12
+    assert (0 < cov.null_weight[:3]).all() and cov.null_weight[:3].sum() == pytest.approx(1.0, rel=1e-9)
+    assert cov.null_weight[2] == pytest.approx(0.5, abs=0.05)  # a + b has twice the others' column norm squared
     assert np.isnan(cov.matrix[:4]).all() and np.isnan(cov.matrix[:, :4]).all()
     # c's variance is that of the full-rank fit on the columns a, b, c (the same range)
     reduced = np.stack([a, b, c], axis=1)
