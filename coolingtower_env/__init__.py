@@ -19,6 +19,11 @@ import os
 # explicit setting of the user's wins.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+# numba's cache of the kernels follows all their sources, not only the file of each (the module docstring)
+from coolingtower_env.utils.kernel_cache import configure_kernel_cache  # noqa: E402
+
+configure_kernel_cache()
+
 import gymnasium as gym  # noqa: E402
 
 from coolingtower_env.envs.ids import ENV_NAMES, LEGACY_ENV_IDS, env_id  # noqa: E402
