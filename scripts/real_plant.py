@@ -1,6 +1,6 @@
 """The whole plant path of issues 27 and 38, top to bottom, on the faulty synthetic plant: docs/real_plant/.
 
-    python scripts/real_plant.py --work runs/real_plant --docs docs/real_plant
+    python scripts/real_plant.py --work runs/real_plant --docs docs/real_plant --workers 2
 
 Per plant (the faulty one, ``synthetic-plant --faults default --seed 0``; a second faulty seed, 3, that
 nothing was tuned on; and the clean plant of issue 27, ``--faults none``, as a row), each stage a
@@ -17,7 +17,8 @@ nothing was tuned on; and the clean plant of issue 27, ``--faults none``, as a r
    excluded days left out of the windows and of the held-out runs; the calibrated white box (the preset's
    RK4, as the Hybrid's physics) on the same held-out rows; persistence and the static regression.
 
-Then, on the first plant's pair (the calibrated white box as the truth, its PhyLSTM_WF as the surrogate):
+The plants' chains are independent: ``--workers 2`` runs them in two processes (each on one thread, as on a
+machine of 2 cores). Then, on the first plant's pair (the calibrated white box as the truth, its PhyLSTM_WF as the surrogate):
 ``benchmark --quick --algorithms ppo`` and ``closed-loop --quick`` (``--no-pair`` skips them).
 
 The work directory holds the data and every run (large); ``--docs`` gets the small results: ``report.md``
@@ -29,7 +30,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -165,6 +168,52 @@ CALIBRATE = ("--rated-fan-kw", str(RATED_FAN_KW), "--water-flow-kg-s", str(WATER
              "--heat-rejection", "auto", "--fit-load", "auto", "--loss", "soft_l1")
 
 
+class Stages:
+    """Timed stages, each a ``coolingtower`` command; with ``resume`` a stage whose output exists and whose time is
+    in ``kept`` is kept, with ``only_done`` nothing runs. The times of the stages run go to ``walls`` (JSON)."""
+
+    def __init__(self, walls: Path, kept: dict[str, float], resume: bool, only_done: bool):
+        self.walls, self.kept, self.resume, self.only_done = walls, kept, resume, only_done
+        self.wall_s: dict[str, float] = {}
+
+    def __call__(self, stage: str, output: Path, *command: str) -> None:
+        """Run a stage (``output``: what it writes last), or with --resume keep an earlier run's."""
+        if self.resume and output.exists() and stage in self.kept:
+            self.wall_s[stage] = self.kept[stage]
+            print(f"== {stage}: kept ({self.kept[stage]:.0f} s when it ran)", flush=True)
+            return
+        if self.only_done:
+            print(f"== {stage}: not run (--only-done)", flush=True)
+            return
+        start = time.perf_counter()
+        run(*command)
+        self.wall_s[stage] = time.perf_counter() - start
+        earlier = json.loads(self.walls.read_text()) if self.walls.is_file() else {}
+        atomic_write_text(self.walls, json.dumps({**earlier, stage: self.wall_s[stage]}, indent=1))
+        print(f"== {stage}: {self.wall_s[stage]:.0f} s", flush=True)
+
+
+def plant_stages(work: Path, name: str, faults: str, seed: int, days: int, kept: dict[str, float], resume: bool,
+                 only_done: bool) -> dict[str, float]:
+    """One plant's chain in ``work``/``name`` (module docstring, 1-4), its times in ``work``/wall_s_``name``.json;
+    returns them. The plants' chains are independent, so ``--workers`` runs them side by side."""
+    torch.set_num_threads(1)
+    directory = work / name
+    stages = Stages(work / f"wall_s_{name}.json", kept, resume, only_done)
+    log, preset = directory / "plant.parquet", directory / "calibration" / "preset.json"
+    stages(f"{name}: synthetic-plant", directory / "plant" / "truth.parquet", "synthetic-plant", "--out",
+           str(directory / "plant"), "--seed", str(seed), "--days", str(days), "--faults", faults)
+    stages(f"{name}: import-log", log, "import-log", str(directory / "plant" / "plant_log.csv"), "--map",
+           str(directory / "plant" / "plant_map.toml"), "--out", str(log))
+    stages(f"{name}: calibrate", preset, "calibrate", "--data", str(log), *CALIBRATE, "--out",
+           str(directory / "calibration"))
+    for model in MODELS:
+        stages(f"{name}: train {model}", directory / model / "summary.json", "train-surrogate", "--model", model,
+               "--inputs", "weather_load", "--data", str(log), "--preset", str(preset), "--no-progress", "--out",
+               str(directory / model))
+    return stages.wall_s
+
+
 def held_out_rows(log: Path, preset: Path) -> pd.DataFrame:
     """The held-out rows of train-surrogate's default split, without the calibration's excluded spans."""
     return drop_excluded(split_by_time(load_dataset(log))[1], preset_exclusions(preset))[0]
@@ -268,49 +317,39 @@ if __name__ == "__main__":
     parser.add_argument("--resume", action="store_true",
                         help="skip a stage whose output is in --work (its wall time from wall_s.json there), so the "
                              "plants can run in turns: e.g. --seeds 0 --no-clean --no-pair first")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="run the plants' chains (synthetic-plant to train-surrogate) in this many processes")
     parser.add_argument("--only-done", action="store_true",
                         help="with --resume: run nothing, report the stages done (the others as not run)")
     args = parser.parse_args()
+    if args.workers < 1:
+        parser.error(f"--workers must be at least 1, got {args.workers}")
     torch.set_num_threads(1)
     work, docs = args.work, args.docs
     plants = {f"faulty, seed {seed}": (f"faulty{seed}", args.faults, seed)
               for seed in (int(text) for text in args.seeds.split(",") if text.strip())}
     if args.clean:
         plants["clean, seed 0"] = ("clean0", "none", 0)
-    # one file per set of plants, so that turns may run side by side; --resume reads them all
-    walls = work / f"wall_s_{'_'.join(name for name, _, _ in plants.values())}.json"
-    wall_s: dict[str, float] = {}
+    # --resume reads every turn's times (one file per plant, and the pair's)
+    kept: dict[str, float] = {}
     for path in sorted(work.glob("wall_s*.json")) if args.resume else ():
-        wall_s.update(json.loads(path.read_text()))
-
-    def timed(stage: str, output: Path, *command: str) -> None:
-        """Run a stage (``output``: what it writes last), or with --resume keep an earlier run's."""
-        if args.resume and output.exists() and stage in wall_s:
-            print(f"== {stage}: kept ({wall_s[stage]:.0f} s when it ran)", flush=True)
-            return
-        if args.only_done:
-            print(f"== {stage}: not run (--only-done)", flush=True)
-            return
-        start = time.perf_counter()
-        run(*command)
-        wall_s[stage] = time.perf_counter() - start
-        atomic_write_text(walls, json.dumps(wall_s, indent=1))
-        print(f"== {stage}: {wall_s[stage]:.0f} s", flush=True)
+        kept.update(json.loads(path.read_text()))
+    kept.pop("total", None)
+    started = time.perf_counter()
+    chains = [(work, name, faults, seed, args.days, kept, args.resume, args.only_done)
+              for name, faults, seed in plants.values()]
+    if args.workers > 1:
+        # spawn: a forked child would inherit torch's and numba's thread pools
+        with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            chain_walls = list(pool.map(plant_stages, *zip(*chains)))
+    else:
+        chain_walls = [plant_stages(*chain) for chain in chains]
+    wall_s = {stage: seconds for walls in chain_walls for stage, seconds in walls.items()}
+    timed = Stages(work / "wall_s_pair.json", kept, args.resume, args.only_done)
 
     tables, records, figures, calibrations, truths = {}, {}, {}, {}, {}
     for label, (name, faults, seed) in plants.items():
         directory = work / name
-        log, preset = directory / "plant.parquet", directory / "calibration" / "preset.json"
-        timed(f"{name}: synthetic-plant", directory / "plant" / "truth.parquet", "synthetic-plant", "--out",
-              str(directory / "plant"), "--seed", str(seed), "--days", str(args.days), "--faults", faults)
-        timed(f"{name}: import-log", log, "import-log", str(directory / "plant" / "plant_log.csv"), "--map",
-              str(directory / "plant" / "plant_map.toml"), "--out", str(log))
-        timed(f"{name}: calibrate", preset, "calibrate", "--data", str(log), *CALIBRATE, "--out",
-              str(directory / "calibration"))
-        for model in MODELS:
-            timed(f"{name}: train {model}", directory / model / "summary.json", "train-surrogate", "--model", model,
-                  "--inputs", "weather_load", "--data", str(log), "--preset", str(preset), "--no-progress", "--out",
-                  str(directory / model))
         calibrations[label] = json.loads((directory / "calibration" / "calibration.json").read_text())
         truth = load_dataset(directory / "plant" / "truth.parquet")
         tables[label], records[label], figures[f"held_out_{name}.png"] = plant_results(directory, calibrations[label])
@@ -331,7 +370,9 @@ if __name__ == "__main__":
                     for env in ("truth", "surrogate")]
         timed("closed-loop --quick", work / "closed_loop" / "summary.json", "closed-loop", "--quick", *pair,
               *[arg for run_dir in ppo_runs for arg in ("--agent", str(run_dir))], "--out", str(work / "closed_loop"))
-    wall_s.pop("total", None)
+    wall_s.update(timed.wall_s)
+    ran_now = [stage for stage in wall_s if stage not in kept]
+    elapsed_s = time.perf_counter() - started
     wall_s["total"] = sum(wall_s.values())
 
     lines = ["# The faulty synthetic plant, end to end (generated by scripts/real_plant.py)", "",
@@ -377,7 +418,12 @@ if __name__ == "__main__":
                   f"Kendall tau by cost {closed_summary['kendall_tau']['cost_eur']['tau']:.3f}.", "",
                   f"## Benchmark --quick on that pair ({', '.join(sorted(benchmark.attrs['days']))})", "",
                   markdown_table(benchmark, "controller (train env)", cell), ""]
-    lines += ["## Wall times [s]", "", markdown_table(pd.Series(wall_s).round(0).to_frame("wall [s]"), "stage", cell), ""]
+    lines += ["## Wall times [s]", "",
+              f"This run: {elapsed_s:.0f} s of wall clock with --workers {args.workers} for the "
+              f"{len(ran_now)} stage(s) it ran" + (f" (the other {len(wall_s) - 1 - len(ran_now)} kept from an earlier run)"
+                                                    if len(ran_now) < len(wall_s) - 1 else "") +
+              f"; the stages' own times sum to {wall_s['total']:.0f} s.", "",
+              markdown_table(pd.Series(wall_s).round(0).to_frame("wall [s]"), "stage", cell), ""]
     results = {label: {"held_out_mae_k": tables[label].to_dict(orient="index"),
                        **{key: value for key, value in records[label].items() if key != "calibration_vs_truth"},
                        "calibration": {key: calibrations[label][key] for key in
@@ -385,6 +431,7 @@ if __name__ == "__main__":
                                         "exclusion", "mae_held_out")}}
                for label in tables}
     results["wall_s"] = wall_s
+    results["wall_clock_s"] = {"elapsed": elapsed_s, "workers": args.workers, "stages_run": ran_now}
     if with_pair:
         results["closed_loop"] = {"kendall_tau": closed_summary["kendall_tau"],
                                   "max_abs_rel_diff_cost": float(closed["rel_diff_cost_eur"].abs().max())}
