@@ -61,10 +61,11 @@ structure calls identifiable stays so only if every such rival fits it too, iden
 structure has, the range or NTU c and n, is judged by its own). Such a field stays in the preset (the
 chosen structure predicts best with it) and the report says why it is not identifiable.
 
-Load meter: ``fit_load="auto"`` fits the structure (given, or the one ``heat_rejection="auto"`` chose without the
-meter, whose rivals the Structure rule then judges) with and without the load meter's scale and offset on the same
+Load meter: ``fit_load="auto"`` fits the structure with and without the load meter's scale and offset on the same
 rows and days and keeps the meter only when it lowers the validation days' RMSE by :data:`LOAD_GAIN`
-(the report's ``load_meter`` has both).
+(the report's ``load_meter`` has both). With ``heat_rejection="auto"`` too, every structure is fitted both ways
+and scored with what it keeps, so a structure whose fit needs the meter is not judged without it; all the fits
+are scored on the same days (those any of them flags left out).
 
 Band: the fitted preset's band of T_b (``basin_temp_min_c``, ``basin_temp_max_c``: the reward's band and
 the SoC's and process energy's reference) is the plant's, not the paper's 9-36 °C: ``band`` if given
@@ -96,8 +97,8 @@ from coolingtower_env.data.format import load_dataset
 from coolingtower_env.utils.files import atomic_write
 from coolingtower_env.tower.presets import (PRESETS, WATER_DENSITY_KG_M3, WATER_SPECIFIC_HEAT_J_KG_K, TowerPreset,
                                       preset_to_fields)
-from surrogates.exclusion import (AUTO_ROUNDS, BIAS_FLOOR_K, EXCLUDED_FILE, MAD_K, MIN_JUDGED_MINUTES, RMSE_FLOOR_K,
-                                  STUCK_MIN_MINUTES, STUCK_RUN_FACTOR, STUCK_WHY, days_of, drop_rows, exclusion_mask,
+from surrogates.exclusion import (AUTO_ROUNDS, BIAS_FLOOR_K, EXCLUDED_FILE, MAD_K, MIN_JUDGED_MINUTES,
+                                  NEIGHBOUR_SHARE, RMSE_FLOOR_K, STUCK_MIN_MINUTES, STUCK_RUN_FACTOR, STUCK_WHY, days_of, drop_rows, exclusion_mask,
                                   flagged, parse_interval, record, residual_table, stuck_spans,
                                   segment_table, thresholds)
 from surrogates.greybox import BOOTSTRAP_RESAMPLES, BOUNDS, INITIAL_GUESS, ROBUST_F_SCALE_K, GreyBox, calibration_names
@@ -384,7 +385,7 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
         if not round_:
             known_piece, flags = _overlaps(table, known), np.zeros(len(table), dtype=bool)
         limits = thresholds(table[(table["part"] == "train").to_numpy() & ~known_piece])
-        new = flagged(table, limits) & ~known_piece & ~flags
+        new = flagged(table, limits, seeds=flags) & ~known_piece & ~flags
         if round_ and not new.any():
             break
         flags |= new
@@ -471,40 +472,57 @@ def _days(days: np.ndarray) -> list[str]:
 
 
 def _choose_structure(train: pd.DataFrame, design_load_w: float, options: dict[str, Any], *, rated_fan_kw: float,
-                      water_flow_kg_s: float | None, name: str, structures: tuple[str, ...]
-                      ) -> tuple[dict[str, Any], dict[str, Any]]:
+                      water_flow_kg_s: float | None, name: str, structures: tuple[str, ...], load_auto: bool
+                      ) -> tuple[dict[str, Any], dict[str, Any] | None]:
     """``heat_rejection="auto"``: each of ``structures`` fitted on the training rows without every
     :data:`VALIDATION_EVERY_DAYS`-th day, scored on those days (the free-run stretches' RMSE, the days any
-    structure's rule flags or the hand excludes left out); the lowest wins. The held-out rows play no part.
-    Returns (the record, the chosen structure's fit on those rows)."""
+    fit's rule flags or the hand excludes left out); the lowest wins. The held-out rows play no part. With
+    ``load_auto`` (``fit_load="auto"``) each structure is also fitted with the load meter, which it keeps by
+    :func:`_meter_kept`, and is scored with what it keeps: a structure that needs a meter is not judged without one.
+    Returns (the structure's record, the chosen structure's load-meter record or None)."""
     fit_rows, validation, validation_days = _validation_split(train)
+    variants = ("without", "with") if load_auto else ("without",)
     results = {}
     for mode in structures:
         start = nameplate_preset(rated_fan_kw, design_load_w, water_flow_kg_s=water_flow_kg_s, heat_rejection=mode,
                                  name=name)
-        results[mode] = _fit_structure(fit_rows, validation, start, **options)
-    candidates = _scored(results)
+        for variant in variants:
+            results[mode, variant] = _fit_structure(fit_rows, validation, start,
+                                                    **{**options, "fit_load": options["fit_load"] or variant == "with"})
+    scored = _scored(results)
+    kept = {mode: _meter_kept(scored[mode, "with"], scored[mode, "without"]) if load_auto else "without"
+            for mode in structures}
+    candidates = {mode: {**scored[mode, kept[mode]], "load_meter": kept[mode]} for mode in structures}
     chosen = min(candidates, key=lambda mode: candidates[mode]["validation_rmse_k"])
-    return ({"chosen": chosen, "candidates": candidates, "validation_days": _days(validation_days),
-             "rule": f"every {VALIDATION_EVERY_DAYS}th training day held aside; the lowest free-run stretch RMSE "
-                     "on them wins"}, results[chosen])
+    structure = {"chosen": chosen, "candidates": candidates, "validation_days": _days(validation_days),
+                 "rule": f"every {VALIDATION_EVERY_DAYS}th training day held aside; the lowest free-run stretch RMSE "
+                         "on them wins" + (" (each structure with the load meter when it keeps it)" if load_auto else "")}
+    if not load_auto:
+        return structure, None
+    return structure, _load_record(chosen, {variant: scored[chosen, variant] for variant in variants}, validation_days)
 
 
-def _choose_load(train: pd.DataFrame, start: TowerPreset, options: dict[str, Any],
-                 without: dict[str, Any] | None) -> dict[str, Any]:
-    """``fit_load="auto"``: ``start``'s structure fitted with and without the load meter on the training rows
-    without every :data:`VALIDATION_EVERY_DAYS`-th day (``without``: that fit, when the structure's choice made
-    it), scored on those days; the meter is fitted when it lowers their RMSE by :data:`LOAD_GAIN` or more."""
-    fit_rows, validation, validation_days = _validation_split(train)
-    results = {"without": without if without is not None else _fit_structure(fit_rows, validation, start, **options),
-               "with": _fit_structure(fit_rows, validation, start, **{**options, "fit_load": True})}
-    candidates = _scored(results)
-    fitted = (candidates["with"]["validation_rmse_k"]
-              <= (1.0 - LOAD_GAIN) * candidates["without"]["validation_rmse_k"])
-    return {"chosen": "with" if fitted else "without", "candidates": candidates,
-            "validation_days": _days(validation_days),
+def _meter_kept(with_meter: dict[str, Any], without: dict[str, Any]) -> str:
+    """"with" when the load meter lowers the validation RMSE by :data:`LOAD_GAIN` or more, else "without"."""
+    return ("with" if with_meter["validation_rmse_k"] <= (1.0 - LOAD_GAIN) * without["validation_rmse_k"]
+            else "without")
+
+
+def _load_record(structure: str, candidates: dict[str, dict[str, Any]], validation_days: np.ndarray) -> dict[str, Any]:
+    """The report's ``load_meter``: both scored fits of ``structure`` and the one kept (:func:`_meter_kept`)."""
+    return {"chosen": _meter_kept(candidates["with"], candidates["without"]), "structure": structure,
+            "candidates": candidates, "validation_days": _days(validation_days),
             "rule": f"every {VALIDATION_EVERY_DAYS}th training day held aside; the load meter fitted when it lowers "
                     f"the free-run stretch RMSE on them by {LOAD_GAIN:.0%} or more"}
+
+
+def _choose_load(train: pd.DataFrame, start: TowerPreset, options: dict[str, Any]) -> dict[str, Any]:
+    """``fit_load="auto"`` on a given structure: ``start``'s fitted with and without the load meter on the training
+    rows without every :data:`VALIDATION_EVERY_DAYS`-th day and scored on those days (:func:`_load_record`)."""
+    fit_rows, validation, validation_days = _validation_split(train)
+    results = {variant: _fit_structure(fit_rows, validation, start, **{**options, "fit_load": variant == "with"})
+               for variant in ("without", "with")}
+    return _load_record(start.heat_rejection, _scored(results), validation_days)
 
 
 def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float | None = None,
@@ -567,16 +585,16 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
                "f_scale_k": f_scale_k,
                "by_hand": by_hand, "auto": auto, "fix": fix_non_identifiable}
     began = time.perf_counter()
-    structure, chosen_fit = None, None
+    structure, load_meter = None, None
     if heat_rejection == "auto":
-        structure, chosen_fit = _choose_structure(train, design_load_w, options, rated_fan_kw=rated_fan_kw,
-                                                  water_flow_kg_s=water_flow_kg_s, name=name, structures=structures)
+        structure, load_meter = _choose_structure(train, design_load_w, options, rated_fan_kw=rated_fan_kw,
+                                                  water_flow_kg_s=water_flow_kg_s, name=name, structures=structures,
+                                                  load_auto=fit_load == "auto")
         heat_rejection = structure["chosen"]
     start = nameplate_preset(rated_fan_kw, design_load_w, water_flow_kg_s=water_flow_kg_s,
                              heat_rejection=heat_rejection, name=name)
-    load_meter = None
     if fit_load == "auto":
-        load_meter = _choose_load(train, start, options, chosen_fit)
+        load_meter = load_meter or _choose_load(train, start, options)
         options["fit_load"] = load_meter["chosen"] == "with"
     result = _fit_structure(train, held_out, start, **options)
     model, fit_rows = result["model"], result["rows"]
@@ -628,6 +646,7 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
                | {"seconds": fit_seconds},
         "exclusion": {"rule": None if not auto else {
                           "mad_k": MAD_K, "rmse_floor_k": RMSE_FLOOR_K, "bias_floor_k": BIAS_FLOOR_K,
+                          "neighbour_share": NEIGHBOUR_SHARE,
                           "min_judged_minutes": MIN_JUDGED_MINUTES, "stuck_min_minutes": STUCK_MIN_MINUTES,
                           "stuck_run_factor": STUCK_RUN_FACTOR, "limits": result["limits"],
                           "refits": result["rounds"], "first_fit_loss": AUTO_LOSS},

@@ -259,13 +259,15 @@ def _calibrate(args: argparse.Namespace) -> int:
     structure = report["structure"]
     if structure is not None:
         for mode, entry in structure["candidates"].items():
+            meter_note = {"with": ", with the load meter", "without": ", without the load meter"}.get(
+                entry.get("load_meter"), "")
             print(f"  structure {mode:20s} validation rmse {entry['validation_rmse_k']:.3f} K "
-                  f"({entry['validation_minutes']} min of {len(structure['validation_days'])} days)"
+                  f"({entry['validation_minutes']} min of {len(structure['validation_days'])} days{meter_note})"
                   f"{'   <- chosen' if mode == structure['chosen'] else ''}")
     meter = report["load_meter"]
     if meter is not None:
         for option, entry in meter["candidates"].items():
-            print(f"  load meter {option:19s} validation rmse {entry['validation_rmse_k']:.3f} K"
+            print(f"  load meter {option:19s} validation rmse {entry['validation_rmse_k']:.3f} K ({meter['structure']})"
                   f"{'   <- chosen' if option == meter['chosen'] else ''}")
     boot = report["bootstrap"]
     print(f"  {'field':24s} {'value':>10s}   std error (AR(1) x{report['std_inflation'] or float('inf'):.2f})"
@@ -292,7 +294,9 @@ def _calibrate(args: argparse.Namespace) -> int:
     exclusion = report["exclusion"]
     if exclusion["rule"] is not None:
         limits = exclusion["rule"]["limits"]
-        print(f"exclude auto: a day's rmse above {limits['rmse_k']:.3f} K or |bias| above {limits['abs_bias_k']:.3f} K "
+        share = exclusion["rule"]["neighbour_share"]
+        print(f"exclude auto: a day's rmse above {limits['rmse_k']:.3f} K or |bias| above {limits['abs_bias_k']:.3f} K, "
+              f"next to a flagged day with a bias of the same sign above {share:.0%} of those "
               f"({exclusion['rule']['refits']} refit(s))")
         for span in exclusion["intervals"]:
             if span["why"] == STUCK_WHY:

@@ -12,7 +12,9 @@ The rule (``--exclude auto``, :func:`thresholds` and :func:`flagged`): a piece o
 :data:`MIN_JUDGED_MINUTES` is flagged when its RMSE or its |bias| exceeds median + :data:`MAD_K` x
 1.4826 MAD of the training pieces' values (a robust 5-sigma: the median and MAD ignore the bad days
 themselves), and at least the floors :data:`RMSE_FLOOR_K` and :data:`BIAS_FLOOR_K` (a fit near the
-sensor noise would otherwise flag ordinary days). :func:`surrogates.calibration.calibrate` fits
+sensor noise would otherwise flag ordinary days). A fault lasts days, and its weaker days lie beside its strong
+ones: a piece next to a flagged one (the same or the next calendar day), with a bias of the same sign, is flagged
+beyond :data:`NEIGHBOUR_SHARE` of the limits, and so on outward (hysteresis, as an edge detector's). :func:`surrogates.calibration.calibrate` fits
 robustly first (soft_l1), flags, refits without the flagged days and flags again with that fit, at most
 :data:`AUTO_ROUNDS` refits; flags only accumulate. A segment is flagged when every judged piece of it is.
 Held-out pieces are judged with the training pieces' thresholds and listed too (never fitted on).
@@ -60,6 +62,7 @@ from coolingtower_env.data.columns import PROCESS_HEAT_COLUMN, SEGMENT_COLUMN
 from surrogates.held_out import with_segments
 
 __all__ = ["AUTO_ROUNDS", "BIAS_FLOOR_K", "EXCLUDED_FILE", "FLAT_TOLERANCE_K", "MAD_K", "MIN_JUDGED_MINUTES",
+           "NEIGHBOUR_SHARE",
            "RMSE_FLOOR_K", "STUCK_MIN_MINUTES", "STUCK_RUN_FACTOR", "STUCK_WHY", "drop_excluded", "drop_rows",
            "excluded_days", "excluded_intervals", "exclusion_mask", "flagged", "parse_interval", "preset_exclusions",
            "residual_table", "segment_table", "stuck_spans", "thresholds"]
@@ -76,6 +79,10 @@ MIN_JUDGED_MINUTES = 120
 """Shorter pieces (a segment's ragged end) are listed but not judged: too few minutes for a verdict."""
 AUTO_ROUNDS = 2
 """Refits of the auto rule after the robust fit."""
+NEIGHBOUR_SHARE = 0.75
+"""A piece next to a flagged one, its bias of the same sign, is flagged beyond this share of the limits: a fault lasts
+days, and its weaker days lie beside its strong ones (chosen on the faulty plant's seeds 0-6: the offset's five days;
+0.5 flagged clean days there, 1.0 missed the offset's weaker days)."""
 _MAD_TO_SIGMA = 1.4826  # MAD of a normal distribution x this = its standard deviation
 STUCK_MIN_MINUTES = 120
 """A flat run of the logged T_b shorter than this is never called stuck [min]."""
@@ -208,11 +215,33 @@ def thresholds(table: pd.DataFrame) -> dict[str, float]:
     return out
 
 
-def flagged(table: pd.DataFrame, limits: dict[str, float]) -> np.ndarray:
-    """Per piece of ``table``: judged and beyond one of ``limits`` (:func:`thresholds`)."""
+def flagged(table: pd.DataFrame, limits: dict[str, float], seeds: np.ndarray | None = None) -> np.ndarray:
+    """Per piece of ``table``: judged and beyond one of ``limits`` (:func:`thresholds`), or judged, beyond
+    :data:`NEIGHBOUR_SHARE` of one of them, and next to a flagged piece (or one of ``seeds``, earlier flags) with a
+    bias of the same sign; a neighbour is the piece before or after in time within the same ``part`` (when the
+    table has one), on the same or the next calendar day. The growth repeats until no piece is added."""
     judged = table["minutes"].to_numpy() >= MIN_JUDGED_MINUTES
-    beyond = (table["rmse_k"].to_numpy() > limits["rmse_k"]) | (table["bias_k"].abs().to_numpy() > limits["abs_bias_k"])
-    return judged & beyond
+    rmse, bias = table["rmse_k"].to_numpy(), table["bias_k"].to_numpy()
+
+    def beyond(share: float) -> np.ndarray:
+        return judged & ((rmse > share * limits["rmse_k"]) | (np.abs(bias) > share * limits["abs_bias_k"]))
+
+    out = beyond(1.0) | (np.zeros(len(table), dtype=bool) if seeds is None else np.asarray(seeds, dtype=bool))
+    near = beyond(NEIGHBOUR_SHARE)
+    part = table["part"].to_numpy() if "part" in table.columns else np.zeros(len(table))
+    order = np.lexsort((table["first"].to_numpy(), part))
+    day = pd.to_datetime(table["day"]).to_numpy()[order]
+    before, after = order[:-1], order[1:]
+    pairs = (part[before] == part[after]) & (day[1:] - day[:-1] <= np.timedelta64(1, "D")) \
+        & (bias[before] * bias[after] > 0)
+    before, after = before[pairs], after[pairs]
+    while True:
+        grown = out.copy()
+        grown[after] |= out[before] & near[after]
+        grown[before] |= out[after] & near[before]
+        if (grown == out).all():
+            return out
+        out = grown
 
 
 def segment_table(table: pd.DataFrame) -> pd.DataFrame:

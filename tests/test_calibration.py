@@ -139,6 +139,23 @@ def test_a_meter_degenerate_with_the_air_flows_is_broken_by_holding_one_unknown(
     assert report["mae_held_out"]["mae_1440min_k"] < 0.05
 
 
+def test_with_both_autos_each_structure_is_scored_with_the_meter_it_keeps(plant_frame):
+    """The meter reads 13 % low: each structure is fitted with and without it on the same validation days, and judged
+    with what it keeps, so the tower's own structure is not judged without the meter it needs."""
+    metered = plant_frame.copy()
+    metered.attrs["metadata"] = plant_frame.attrs["metadata"]
+    metered["process_heat_w"] = plant_frame["process_heat_w"] / 1.15
+    _, report, _ = calibrate(metered, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, fit_load="auto",
+                             heat_rejection="auto", design_load_w=2.0e6, bootstrap=0)
+    structure, meter = report["structure"], report["load_meter"]
+    assert structure["chosen"] == meter["structure"] == "effectiveness_ntu" == report["nameplate"]["heat_rejection"]
+    assert meter["chosen"] == "with" and structure["candidates"]["effectiveness_ntu"]["load_meter"] == "with"
+    assert structure["candidates"]["effectiveness_ntu"]["validation_rmse_k"] == meter["candidates"]["with"][
+        "validation_rmse_k"] <= 0.9 * meter["candidates"]["without"]["validation_rmse_k"]
+    assert {entry["load_meter"] for entry in structure["candidates"].values()} <= {"with", "without"}
+    assert report["preset"]["load_scale"] == pytest.approx(1.15, rel=0.03)
+
+
 @pytest.mark.parametrize("meter_scale", [1.0, 1.15])
 def test_fit_load_auto_fits_the_meter_only_where_it_predicts_better(plant_frame, meter_scale):
     metered = plant_frame.copy()

@@ -20,8 +20,8 @@ from coolingtower_env.data.generate import generate_dataset
 from coolingtower_env.plant.faults import first_order_lag
 from helpers import SAND_POINT, gapped_plant_log
 from surrogates.calibration import _structure_checked, calibrate
-from surrogates.exclusion import (STUCK_MIN_MINUTES, drop_rows, excluded_days, excluded_intervals, exclusion_mask,
-                                  parse_interval, stuck_spans)
+from surrogates.exclusion import (NEIGHBOUR_SHARE, STUCK_MIN_MINUTES, drop_rows, excluded_days, excluded_intervals,
+                                  exclusion_mask, flagged, parse_interval, stuck_spans)
 from surrogates.greybox import GreyBox
 from surrogates.uncertainty import correlation, covariance
 
@@ -250,6 +250,31 @@ def _calibrated(frame: pd.DataFrame, tmp_path: Path, name: str, *options: str) -
     assert main(["calibrate", "--data", str(data), "--rated-fan-kw", "11", "--water-flow-kg-s", "85", "--bootstrap",
                  "0", "--out", str(out), *options]) == 0
     return out, json.loads((out / "calibration.json").read_text())
+
+
+def test_a_faults_weaker_days_are_flagged_beside_its_strong_ones():
+    """Limits 1 K: day 5 is beyond them; days 4, 6 and 7 are beyond NEIGHBOUR_SHARE of them with the same sign, so the
+    flag grows from day 5 to all three; day 8 has the other sign, day 2 has no flagged neighbour, and day 12 lies
+    after a gap of days; a short piece is never judged."""
+    assert NEIGHBOUR_SHARE == 0.75
+    days = [f"2017-06-{day:02d}" for day in (1, 2, 3, 4, 5, 6, 7, 8, 12)]
+    bias = np.array([0.1, 0.8, 0.1, 0.8, 1.2, 0.8, 0.8, -0.8, 0.8])
+    table = pd.DataFrame({"day": days, "first": [f"{day}T00:00" for day in days], "minutes": 1440,
+                          "rmse_k": np.abs(bias), "bias_k": bias})
+    limits = {"rmse_k": 5.0, "abs_bias_k": 1.0}
+    expected = [False, False, False, True, True, True, True, False, False]
+    assert flagged(table, limits).tolist() == expected
+    # an earlier round's flag (day 8) seeds the growth too, to its neighbours of its own sign only
+    seeds = np.zeros(9, dtype=bool)
+    seeds[7] = True
+    table.loc[8, ["day", "first"]] = ["2017-06-09", "2017-06-09T00:00"]
+    assert flagged(table, limits, seeds=seeds).tolist() == expected[:7] + [True, False]
+    table.loc[8, "bias_k"] = -0.8
+    assert flagged(table, limits, seeds=seeds).tolist() == expected[:7] + [True, True]
+    # training and held-out pieces are never neighbours, and a piece too short to judge is never flagged
+    parts = table.assign(part=["train"] * 4 + ["held_out"] * 5)
+    assert flagged(parts, limits).tolist()[3] is False
+    assert not flagged(table.assign(minutes=60), limits).any()
 
 
 def test_exclude_auto_flags_an_injected_regime_and_the_refit_is_the_clean_one(regime_frames, tmp_path, capsys):
