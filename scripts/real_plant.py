@@ -372,6 +372,7 @@ if __name__ == "__main__":
               *[arg for run_dir in ppo_runs for arg in ("--agent", str(run_dir))], "--out", str(work / "closed_loop"))
     wall_s.update(timed.wall_s)
     ran_now = [stage for stage in wall_s if stage not in kept]
+    n_kept = len(wall_s) - len(ran_now)
     elapsed_s = time.perf_counter() - started
     wall_s["total"] = sum(wall_s.values())
 
@@ -420,8 +421,7 @@ if __name__ == "__main__":
                   markdown_table(benchmark, "controller (train env)", cell), ""]
     lines += ["## Wall times [s]", "",
               f"This run: {elapsed_s:.0f} s of wall clock with --workers {args.workers} for the "
-              f"{len(ran_now)} stage(s) it ran" + (f" (the other {len(wall_s) - 1 - len(ran_now)} kept from an earlier run)"
-                                                    if len(ran_now) < len(wall_s) - 1 else "") +
+              f"{len(ran_now)} stage(s) it ran" + (f" (the other {n_kept} kept from an earlier run)" if n_kept else "") +
               f"; the stages' own times sum to {wall_s['total']:.0f} s.", "",
               markdown_table(pd.Series(wall_s).round(0).to_frame("wall [s]"), "stage", cell), ""]
     results = {label: {"held_out_mae_k": tables[label].to_dict(orient="index"),

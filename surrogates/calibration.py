@@ -98,8 +98,9 @@ from coolingtower_env.utils.files import atomic_write
 from coolingtower_env.tower.presets import (PRESETS, WATER_DENSITY_KG_M3, WATER_SPECIFIC_HEAT_J_KG_K, TowerPreset,
                                       preset_to_fields)
 from surrogates.exclusion import (AUTO_ROUNDS, BIAS_FLOOR_K, EXCLUDED_FILE, MAD_K, MIN_JUDGED_MINUTES,
-                                  NEIGHBOUR_SHARE, RMSE_FLOOR_K, STUCK_MIN_MINUTES, STUCK_RUN_FACTOR, STUCK_WHY, days_of, drop_rows, exclusion_mask,
-                                  flagged, parse_interval, record, residual_table, stuck_spans,
+                                  NEIGHBOUR_SHARE, RMSE_FLOOR_K, STUCK_MIN_MINUTES, STUCK_RUN_FACTOR, STUCK_WHY,
+                                  days_of, drop_rows, exclusion_mask, flagged, parse_interval, record, residual_table,
+                                  stuck_spans,
                                   segment_table, thresholds)
 from surrogates.greybox import BOOTSTRAP_RESAMPLES, BOUNDS, INITIAL_GUESS, ROBUST_F_SCALE_K, GreyBox, calibration_names
 from surrogates.held_out import PROTOCOL, held_out_errors, split_by_time
@@ -390,8 +391,8 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
             break
         flags |= new
         train_flags = flags & (table["part"] == "train").to_numpy()
-        model, fixed_why, given, rows = fit(manual["train"] | _excluded_rows(train, _piece_intervals(table[train_flags], "auto")),
-                                     loss)
+        dropped = manual["train"] | _excluded_rows(train, _piece_intervals(table[train_flags], "auto"))
+        model, fixed_why, given, rows = fit(dropped, loss)
         rounds += 1
     table = _tables(model, parts, stretch_minutes)
     auto_intervals = _piece_intervals(table[flags], "auto") if flags.size else []
@@ -400,8 +401,7 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
                                                                                         "auto", None)))
     table["flagged"] = table["excluded"].notna()
     return {"model": model, "start": start, "rows": rows, "fixed_why": fixed_why, "given": given, "table": table,
-            "limits": limits,
-            "rounds": rounds,
+            "limits": limits, "rounds": rounds,
             "intervals": sorted(known + auto_intervals, key=lambda item: item["from"])}
 
 

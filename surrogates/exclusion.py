@@ -14,8 +14,8 @@ The rule (``--exclude auto``, :func:`thresholds` and :func:`flagged`): a piece o
 themselves), and at least the floors :data:`RMSE_FLOOR_K` and :data:`BIAS_FLOOR_K` (a fit near the
 sensor noise would otherwise flag ordinary days). A fault lasts days, and its weaker days lie beside its strong
 ones: a piece next to a flagged one (the same or the next calendar day), with a bias of the same sign, is flagged
-beyond :data:`NEIGHBOUR_SHARE` of the limits, and so on outward (hysteresis, as an edge detector's). :func:`surrogates.calibration.calibrate` fits
-robustly first (soft_l1), flags, refits without the flagged days and flags again with that fit, at most
+beyond :data:`NEIGHBOUR_SHARE` of the limits, and so on outward (hysteresis, as an edge detector's).
+:func:`surrogates.calibration.calibrate` fits robustly first (soft_l1), flags, refits without the flagged days and flags again with that fit, at most
 :data:`AUTO_ROUNDS` refits; flags only accumulate. A segment is flagged when every judged piece of it is.
 Held-out pieces are judged with the training pieces' thresholds and listed too (never fitted on).
 
