@@ -12,9 +12,9 @@ nothing was tuned on; and the clean plant of issue 27, ``--faults none``, as a r
    85 kg/s): the flagged days against the truth's fault days, the fitted values against the plant's preset (the load
    meter's scale against 1 / (1 + the ``load_meter`` fault's error));
 4. ``train-surrogate`` of PhyLSTM_WF, the Hybrid and the plain LSTM on weather_load with the calibrated preset
-   and the defaults on a log (:mod:`surrogates.log_recipe`: free run, a 6-h horizon, the physics weight chosen
-   on validation rows inside the training rows), held out by time (the last segment), the calibration's
-   excluded days left out of the windows and of the held-out runs; the calibrated white box (the preset's
+   and the defaults on a log (:mod:`surrogates.log_recipe`: free run, a 6-h horizon, the physics weight and the
+   L-BFGS budget chosen on validation rows inside the training rows), held out by time (the last segment), the
+   calibration's excluded days left out of the windows and of the held-out runs; the calibrated white box (the preset's
    RK4, as the Hybrid's physics) on the same held-out rows; persistence and the static regression.
 
 The plants' chains are independent: ``--workers 2`` runs them in two processes (each on one thread, as on a
@@ -289,6 +289,15 @@ def plant_results(directory: Path, calibration: dict[str, Any]) -> tuple[pd.Data
     return table, {"models": records, "white_box_calibration_held_out_all_rows": calibration["mae_held_out"]}, figure
 
 
+def recipe_choice(recipe: dict[str, Any]) -> str:
+    """What train-surrogate's recipe chose on validation (surrogates/log_recipe.py), in words."""
+    if recipe.get("chosen_white_box"):
+        return "the white box alone"
+    weight = recipe.get("chosen_physics_weight")
+    return (f"physics weight {weight:g}, " if weight is not None else "") + \
+        f"{recipe.get('chosen_lbfgs_evaluations')} L-BFGS evaluations"
+
+
 def physics_verdicts(table: pd.DataFrame) -> dict[str, Any] | None:
     """The issue's model target: the best physics-informed model <= 0.20 K at 24 h and below every other row at
     every horizon."""
@@ -386,8 +395,8 @@ if __name__ == "__main__":
         truth_table = record["calibration_vs_truth"]
         identifiable = truth_table[truth_table["identifiable"]]
         within = identifiable["within_10_percent"]
-        weights = {kind: (model["log_recipe"] or {}).get("chosen_physics_weight") if isinstance(model, dict) else model
-                   for kind, model in record["models"].items()}
+        choices = "; ".join(f"{kind} {recipe_choice(model['log_recipe'])}" for kind, model in record["models"].items()
+                            if isinstance(model, dict) and model.get("log_recipe"))
         lines += [f"## {label}", "",
                   f"Calibration: structure {report['nameplate']['heat_rejection']}, fit RMSE {report['fit']['rmse_k']:.3f} K "
                   f"on 6-h stretches, excluded days {', '.join(report['exclusion']['days']) or 'none'}.", "",
@@ -402,7 +411,7 @@ if __name__ == "__main__":
                   + f". Missed: {', '.join(flags['missed_fault_days']) or 'none'}; clean days flagged: "
                   f"{', '.join(flags['flagged_clean_days']) or 'none'}.", "",
                   "Held-out MAE [K] (train-surrogate's protocol):", "", markdown_table(table, "model", cell), "",
-                  f"Chosen physics weights: {weights}. " + ("No physics-informed model finished." if verdicts is None else
+                  f"Chosen on the validation rows: {choices}. " + ("No physics-informed model finished." if verdicts is None else
                   f"Best physics-informed model: {verdicts['best']} ({verdicts['mae_24h_k']:.3f} K at 24 h; target <= "
                   f"{BEST_24H_TARGET_K} K: {'met' if verdicts['meets_24h_target'] else 'missed'}); below every other "
                   "row: " + ", ".join(f"{h} {'yes' if ok else 'no'}" for h, ok in verdicts["below_all_others"].items())),

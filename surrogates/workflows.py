@@ -41,7 +41,7 @@ from surrogates.checkpoint import save
 from surrogates.calibration import STRETCH_MINUTES
 from surrogates.greybox import GreyBox, calibration_names
 from surrogates.exclusion import EXCLUDED_FILE, drop_excluded, preset_exclusions
-from surrogates.log_recipe import choose_physics_weight, log_config
+from surrogates.log_recipe import choose_on_validation, log_config
 from surrogates.held_out import PROTOCOL, held_out_errors, split_by_time, with_segments
 from surrogates.metrics import HORIZONS_MIN, Evaluation, evaluate_on_frame
 from coolingtower_env.utils.checks import check_number
@@ -148,8 +148,8 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
     given, the physics of the residual (and GreyBox's structure) over the data's ``preset_fields``;
     the summary says which was used (``physics_preset``). ``log_defaults`` (``train-surrogate`` without a
     budget option): on data held out by time a learned model trains by the recipe of
-    :mod:`surrogates.log_recipe` (free run, a 6-h horizon, the physics weight chosen on validation segments
-    inside the training rows; ``config`` gives only its seed, threads, device and progress), recorded in
+    :mod:`surrogates.log_recipe` (free run, a 6-h horizon, the physics weight and the L-BFGS budget chosen on
+    validation segments inside the training rows; ``config`` gives only its seed, threads, device and progress), recorded in
     ``summary["log_recipe"]``. A calibration's preset file carries its
     excluded days (:func:`surrogates.exclusion.preset_exclusions`): on data held out by time their rows
     are dropped from the training and the held-out part (after the split, so that the held-out part is
@@ -207,9 +207,7 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
     if log_defaults and held_out and model_kind(kind).learned:
         config = dataclasses.replace(log_config(kind), **{field: getattr(config, field) for field in
                                                           ("seed", "torch_threads", "device", "progress")})
-        if model_kind(kind).model_class().physics_informed:
-            weight, recipe = choose_physics_weight(kind, train_frame, tower, input_set, config)
-            config = dataclasses.replace(config, physics_weight=weight)
+        config, recipe = choose_on_validation(kind, train_frame, tower, input_set, config)
     model, history = fit_model(kind, train_frame, tower, input_set, config, preset_given=preset is not None)
     training_s = time.perf_counter() - began
 
@@ -222,8 +220,8 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
                                "physics_preset": {"name": tower.name, "source": tower_source},
                                "config": dataclasses.asdict(config) if model_kind(kind).learned else None,
                                "training_seconds": training_s, "validation": {}}
-    if log_defaults and held_out and model_kind(kind).learned:
-        summary["log_recipe"] = recipe or {"chosen_physics_weight": None, "rule": "no physics residual: trained once"}
+    if recipe is not None:
+        summary["log_recipe"] = recipe
     summary["data"].pop("preset_fields", None)
     if held_out and excluded:
         summary["excluded"] = {"file": str(Path(preset).with_name(EXCLUDED_FILE)), "intervals": len(excluded),
