@@ -12,10 +12,11 @@ nothing was tuned on; and the clean plant of issue 27, ``--faults none``, as a r
    85 kg/s): the flagged days against the truth's fault days, the fitted values against the plant's preset (the load
    meter's scale against 1 / (1 + the ``load_meter`` fault's error));
 4. ``train-surrogate`` of PhyLSTM_WF, the Hybrid and the plain LSTM on weather_load with the calibrated preset
-   and the defaults on a log (:mod:`surrogates.log_recipe`: free run, a 6-h horizon, the physics weight and the
-   L-BFGS budget chosen on validation rows inside the training rows), held out by time (the last segment), the
-   calibration's excluded days left out of the windows and of the held-out runs; the calibrated white box (the preset's
-   RK4, as the Hybrid's physics) on the same held-out rows; persistence and the static regression.
+   and the defaults on a log (:mod:`surrogates.log_recipe`: free run, a 6-h horizon, the physics weight chosen
+   on validation rows inside the training rows, the Hybrid's white box alone among the candidates), held out by
+   time (the last segment), the calibration's excluded days left out of the windows and of the held-out runs;
+   the calibrated white box (the preset's RK4, as the Hybrid's physics) on the same held-out rows; persistence
+   and the static regression.
 
 The plants' chains are independent: ``--workers 2`` runs them in two processes (each on one thread, as on a
 machine of 2 cores). Then, on the first plant's pair (the calibrated white box as the truth, its PhyLSTM_WF as the surrogate):
@@ -294,8 +295,7 @@ def recipe_choice(recipe: dict[str, Any]) -> str:
     if recipe.get("chosen_white_box"):
         return "the white box alone"
     weight = recipe.get("chosen_physics_weight")
-    return (f"physics weight {weight:g}, " if weight is not None else "") + \
-        f"{recipe.get('chosen_lbfgs_evaluations')} L-BFGS evaluations"
+    return "trained once (no physics residual)" if weight is None else f"physics weight {weight:g}"
 
 
 def physics_verdicts(table: pd.DataFrame) -> dict[str, Any] | None:

@@ -22,24 +22,19 @@ TRAINING_OPTIONS = ("adam_iterations", "lbfgs_max_evaluations", "learning_rate",
 
 
 def _print_recipe(recipe: dict, config: dict) -> None:
-    """The log recipe's choice and each candidate's validation score, one line per training run."""
-    from surrogates.log_recipe import validation_score
-
-    trained = ("the white box alone, untrained" if recipe["chosen_white_box"] else
+    """The log recipe's choice and each candidate's validation errors."""
+    trained = ("the white box alone, untrained" if recipe.get("chosen_white_box") else
                f"{config['adam_iterations']} Adam / {config['lbfgs_max_evaluations']} L-BFGS, physics weight "
                f"{recipe['chosen_physics_weight']}")
     print(f"the recipe on a log (no budget option given; surrogates/log_recipe.py): {config['training_mode']}, "
           f"{config['segment_minutes']}-min horizon, {trained} ({recipe['rule']})")
-    runs: dict[str, list[dict]] = {}
-    for candidate in recipe["candidates"]:
-        label = ("the white box alone" if candidate.get("white_box") else "no physics residual"
-                 if candidate["physics_weight"] is None else f"physics weight {candidate['physics_weight']:g}")
-        runs.setdefault(label, []).append(candidate)
-    print(f"  validation {recipe['validation']['from']} to {recipe['validation']['to']}, MAE at 24 h (the segment "
-          "where no run fits) after L-BFGS evaluations:")
-    for label, candidates in runs.items():
-        scores = ", ".join(f"{c['lbfgs_evaluations']}: {validation_score(c['errors']):.3f} K" for c in candidates)
-        print(f"    {label}: {scores} ({candidates[0]['training_s']:.0f} s)")
+    for candidate in recipe.get("candidates", []):
+        errors = candidate["errors"]
+        label = ("the white box alone" if candidate.get("white_box") else
+                 f"physics weight {candidate['physics_weight']:g}")
+        print(f"  validation {recipe['validation']['from']} to {recipe['validation']['to']}, {label}: 24 h "
+              f"{errors['mae_1440min_k']:.3f} K, segment {errors['mae_segment_k']:.3f} K "
+              f"({candidate['training_s']:.0f} s)")
 
 
 def _train_surrogate(args: argparse.Namespace) -> int:

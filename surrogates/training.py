@@ -78,7 +78,7 @@ class TrainingConfig:
     may add a few evaluations.
 
     ``lbfgs_snapshot_evaluations``: smaller L-BFGS budgets at which a copy of the weights is kept
-    (``TrainingResult.lbfgs_snapshots``; 0: the weights after Adam), so that one run answers what each budget of the ladder
+    (``TrainingResult.lbfgs_snapshots``), so that one run answers what each budget of the ladder
     gives. L-BFGS then runs in chunks up to each budget; its state carries over, so the path is
     the one of a single run, but each resumed chunk re-evaluates its start point once (counted).
 
@@ -129,8 +129,8 @@ class TrainingConfig:
                 raise ValueError(f"TrainingConfig.{name} must be a finite number >= 0, got {value!r}")
         snapshots = self.lbfgs_snapshot_evaluations
         if (not isinstance(snapshots, tuple) or any(isinstance(n, bool) or not isinstance(n, numbers.Integral)
-                                                    or not 0 <= n < self.lbfgs_max_evaluations for n in snapshots)):
-            raise ValueError("TrainingConfig.lbfgs_snapshot_evaluations must be a tuple of ints in [0, "
+                                                    or not 0 < n < self.lbfgs_max_evaluations for n in snapshots)):
+            raise ValueError("TrainingConfig.lbfgs_snapshot_evaluations must be a tuple of ints in (0, "
                              f"lbfgs_max_evaluations={self.lbfgs_max_evaluations}), got {snapshots!r}")
         if self.training_mode not in TRAINING_MODES:
             raise ValueError(f"TrainingConfig.training_mode must be one of {TRAINING_MODES}, got {self.training_mode!r}")

@@ -148,8 +148,8 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
     given, the physics of the residual (and GreyBox's structure) over the data's ``preset_fields``;
     the summary says which was used (``physics_preset``). ``log_defaults`` (``train-surrogate`` without a
     budget option): on data held out by time a learned model trains by the recipe of
-    :mod:`surrogates.log_recipe` (free run, a 6-h horizon, the physics weight and the L-BFGS budget chosen on
-    validation segments inside the training rows; ``config`` gives only its seed, threads, device and progress), recorded in
+    :mod:`surrogates.log_recipe` (free run, a 6-h horizon, the physics weight chosen on validation segments
+    inside the training rows, the Hybrid's white box alone among the candidates; ``config`` gives only its seed, threads, device and progress), recorded in
     ``summary["log_recipe"]``. A calibration's preset file carries its
     excluded days (:func:`surrogates.exclusion.preset_exclusions`): on data held out by time their rows
     are dropped from the training and the held-out part (after the split, so that the held-out part is
@@ -207,7 +207,9 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
     if log_defaults and held_out and model_kind(kind).learned:
         config = dataclasses.replace(log_config(kind), **{field: getattr(config, field) for field in
                                                           ("seed", "torch_threads", "device", "progress")})
-        config, recipe = choose_on_validation(kind, train_frame, tower, input_set, config)
+        recipe = {"chosen_physics_weight": None, "rule": "no physics residual: trained once"}
+        if model_kind(kind).model_class().physics_informed:
+            config, recipe = choose_on_validation(kind, train_frame, tower, input_set, config)
     model, history = fit_model(kind, train_frame, tower, input_set, config, preset_given=preset is not None)
     training_s = time.perf_counter() - began
 

@@ -162,7 +162,7 @@ def test_lbfgs_snapshots_are_the_weights_of_the_smaller_budgets_on_one_path(fram
     assert resumed[:12] == single_lbfgs[:12]
 
 
-@pytest.mark.parametrize("snapshots", [(6,), (-1,), [3], (2.5,), (True,)])
+@pytest.mark.parametrize("snapshots", [(6,), (0,), [3], (2.5,), (True,)])
 def test_lbfgs_snapshots_must_lie_below_the_budget(snapshots):
     with pytest.raises(ValueError, match="TrainingConfig.lbfgs_snapshot_evaluations"):
         TrainingConfig(lbfgs_max_evaluations=6, lbfgs_snapshot_evaluations=snapshots)
