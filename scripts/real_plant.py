@@ -176,6 +176,7 @@ class Stages:
     def __init__(self, walls: Path, kept: dict[str, float], resume: bool, only_done: bool):
         self.walls, self.kept, self.resume, self.only_done = walls, kept, resume, only_done
         self.wall_s: dict[str, float] = {}
+        self.ran: list[str] = []
 
     def __call__(self, stage: str, output: Path, *command: str) -> None:
         """Run a stage (``output``: what it writes last), or with --resume keep an earlier run's."""
@@ -189,15 +190,16 @@ class Stages:
         start = time.perf_counter()
         run(*command)
         self.wall_s[stage] = time.perf_counter() - start
+        self.ran.append(stage)
         earlier = json.loads(self.walls.read_text()) if self.walls.is_file() else {}
         atomic_write_text(self.walls, json.dumps({**earlier, stage: self.wall_s[stage]}, indent=1))
         print(f"== {stage}: {self.wall_s[stage]:.0f} s", flush=True)
 
 
 def plant_stages(work: Path, name: str, faults: str, seed: int, days: int, kept: dict[str, float], resume: bool,
-                 only_done: bool) -> dict[str, float]:
+                 only_done: bool) -> tuple[dict[str, float], list[str]]:
     """One plant's chain in ``work``/``name`` (module docstring, 1-4), its times in ``work``/wall_s_``name``.json;
-    returns them. The plants' chains are independent, so ``--workers`` runs them side by side."""
+    returns them and the stages it ran (not kept). The plants' chains are independent, so ``--workers`` runs them side by side."""
     torch.set_num_threads(1)
     directory = work / name
     stages = Stages(work / f"wall_s_{name}.json", kept, resume, only_done)
@@ -212,7 +214,7 @@ def plant_stages(work: Path, name: str, faults: str, seed: int, days: int, kept:
         stages(f"{name}: train {model}", directory / model / "summary.json", "train-surrogate", "--model", model,
                "--inputs", "weather_load", "--data", str(log), "--preset", str(preset), "--no-progress", "--out",
                str(directory / model))
-    return stages.wall_s
+    return stages.wall_s, stages.ran
 
 
 def held_out_rows(log: Path, preset: Path) -> pd.DataFrame:
@@ -353,7 +355,7 @@ if __name__ == "__main__":
             chain_walls = list(pool.map(plant_stages, *zip(*chains)))
     else:
         chain_walls = [plant_stages(*chain) for chain in chains]
-    wall_s = {stage: seconds for walls in chain_walls for stage, seconds in walls.items()}
+    wall_s = {stage: seconds for walls, _ in chain_walls for stage, seconds in walls.items()}
     timed = Stages(work / "wall_s_pair.json", kept, args.resume, args.only_done)
 
     tables, records, figures, calibrations, truths = {}, {}, {}, {}, {}
@@ -380,7 +382,7 @@ if __name__ == "__main__":
         timed("closed-loop --quick", work / "closed_loop" / "summary.json", "closed-loop", "--quick", *pair,
               *[arg for run_dir in ppo_runs for arg in ("--agent", str(run_dir))], "--out", str(work / "closed_loop"))
     wall_s.update(timed.wall_s)
-    ran_now = [stage for stage in wall_s if stage not in kept]
+    ran_now = [stage for _, ran in chain_walls for stage in ran] + timed.ran
     n_kept = len(wall_s) - len(ran_now)
     elapsed_s = time.perf_counter() - started
     wall_s["total"] = sum(wall_s.values())

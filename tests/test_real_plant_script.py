@@ -158,3 +158,22 @@ def test_the_coverage_counts_the_identifiable_fields_within_two_standard_errors(
     assert coverage.shares(table) == {
         "clean": {"identifiable": 2, "within_2_std": 1, "share": 0.5, "within_10_percent": 2},
         "faulty": {"identifiable": 2, "within_2_std": 1, "share": 0.5, "within_10_percent": 1}}
+
+
+def test_resume_reruns_a_stage_whose_output_is_gone_and_counts_it_as_run(real_plant, tmp_path, monkeypatch):
+    """--resume keeps a stage only when its output exists; the report's count of stages run is what ran."""
+    commands = []
+
+    def fake_run(*command):
+        commands.append(command)
+        Path(command[-1]).write_text("done")
+
+    monkeypatch.setattr(real_plant, "run", fake_run)
+    kept, gone = tmp_path / "kept.txt", tmp_path / "gone.txt"
+    kept.write_text("earlier")
+    stages = real_plant.Stages(tmp_path / "wall_s.json", {"a": 5.0, "b": 7.0}, resume=True, only_done=False)
+    stages("a", kept, "cmd", str(kept))
+    stages("b", gone, "cmd", str(gone))
+    stages("c", tmp_path / "new.txt", "cmd", str(tmp_path / "new.txt"))
+    assert stages.ran == ["b", "c"] and [command[-1] for command in commands] == [str(gone), str(tmp_path / "new.txt")]
+    assert stages.wall_s["a"] == 5.0 and stages.wall_s["b"] != 7.0 and kept.read_text() == "earlier"
