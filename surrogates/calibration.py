@@ -35,12 +35,12 @@ lies in [-1, 1]; and checked by a block bootstrap over days (``bootstrap`` resam
 Identifiability: an unknown at a bound of its range, or *insensitive* (the residuals do not depend on it,
 alone or in a combination with others), has no standard error and is not identifiable; of a pair
 correlated beyond :data:`FIX_CORRELATION`, the one with the larger relative standard error is not
-either. With ``fix_non_identifiable`` (the default) such an unknown is held at its nameplate start and
+either, and the other is determined only relative to it once it is held. With ``fix_non_identifiable`` (the default) such an unknown is held at its nameplate start and
 the rest refitted, until none is left; the report's ``identifiability`` says which and why. Of unknowns the
 data fix only in a combination (an exact degeneracy: in the saturated structure the heat rejected is linear
 in the air flow, so the load meter's scale and both air flows scale together), only the one with the largest
 share in what the data do not fix is held; the others are then determined relative to it, and are reported
-as not identifiable for that reason. Otherwise
+as not identifiable for that reason, as is the other one of a correlated pair. Otherwise
 a fitted value is identifiable when its standard error is at most :data:`IDENTIFIABLE_RELATIVE_STD` of
 it. Pairs correlated beyond :data:`HIGH_CORRELATION` are named: the data fix their combination rather
 than each one.
@@ -287,7 +287,8 @@ def _correlated_pairs(model: GreyBox, limit: float = HIGH_CORRELATION) -> list[d
 
 def _non_identifiable(model: GreyBox) -> tuple[dict[str, str], dict[str, str]]:
     """Unknowns the fit does not determine, with why: at a bound, insensitive, or correlated beyond
-    :data:`FIX_CORRELATION` with another (of such a pair, the one with the larger relative standard error).
+    :data:`FIX_CORRELATION` with another (of such a pair, the one with the larger relative standard error; the other
+    is then a partner of it).
 
     Of unknowns the data fix only in a combination (an exact degeneracy, such as the load meter's scale with the
     air flows and the volume when the heat rejected is linear in the air flow), one is enough to hold: the one
@@ -314,6 +315,8 @@ def _non_identifiable(model: GreyBox) -> tuple[dict[str, str], dict[str, str]]:
         worse, other = (a, b) if report["relative_std"][a] >= report["relative_std"][b] else (b, a)
         out[worse] = (f"correlation {pair['correlation']:+.3f} with {_FIELDS[other][0]}, the larger relative "
                       "standard error of the two")
+        # the data fix the pair's combination: the other one's value is relative to the held one's start
+        given[other] = worse
     return out, given
 
 

@@ -19,7 +19,7 @@ from coolingtower_env.data.format import save_dataset
 from coolingtower_env.data.generate import generate_dataset
 from coolingtower_env.plant.faults import first_order_lag
 from helpers import SAND_POINT, gapped_plant_log
-from surrogates.calibration import _structure_checked, calibrate
+from surrogates.calibration import _non_identifiable, _structure_checked, calibrate
 from surrogates.exclusion import (NEIGHBOUR_SHARE, STUCK_MIN_MINUTES, drop_rows, excluded_days, excluded_intervals,
                                   exclusion_mask, flagged, parse_interval, stuck_spans)
 from surrogates.greybox import GreyBox
@@ -227,6 +227,22 @@ def test_an_unknown_without_sensitivity_has_no_standard_error(plant_frame):
     _, held, _ = calibrate(busy, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, bootstrap=0)
     assert held["fitted"]["natural_air_flow_kg_s"]["status"] == "fixed"
     assert "do not depend" in held["identifiability"]["fixed"]["natural_air_flow_kg_s"]["why"]
+
+
+def test_the_other_one_of_a_correlated_pair_is_held_relative_to_it():
+    """NTU c and the meter's scale at +0.998 (the faulty plant's e-NTU fit with its meter): c, the worse determined,
+    is held, and the scale is then a value relative to c's nameplate start, never identifiable on its own."""
+    from types import SimpleNamespace
+
+    names = ("ntu_c", "load_scale", "ntu_n")
+    correlation = {a: {b: 1.0 if a == b else 0.1 for b in names} for a in names}
+    correlation["ntu_c"]["load_scale"] = correlation["load_scale"]["ntu_c"] = 0.998
+    model = SimpleNamespace(names=names, fit_report={
+        "at_bound": [], "insensitive": [], "null_space_weight": dict.fromkeys(names, 0.0), "correlation": correlation,
+        "relative_std": {"ntu_c": 0.2, "load_scale": 0.01, "ntu_n": 0.05}})
+    held, given = _non_identifiable(model)
+    assert list(held) == ["ntu_c"] and "+0.998 with load_scale" in held["ntu_c"]
+    assert given == {"load_scale": "ntu_c"}
 
 
 # ------------------------------------------------------------------ exclusion
