@@ -199,7 +199,8 @@ class Stages:
 def plant_stages(work: Path, name: str, faults: str, seed: int, days: int, kept: dict[str, float], resume: bool,
                  only_done: bool) -> tuple[dict[str, float], list[str]]:
     """One plant's chain in ``work``/``name`` (module docstring, 1-4), its times in ``work``/wall_s_``name``.json;
-    returns them and the stages it ran (not kept). The plants' chains are independent, so ``--workers`` runs them side by side."""
+    returns them and the stages it ran (not kept). The plants' chains are independent, so ``--workers`` runs them
+    side by side."""
     torch.set_num_threads(1)
     directory = work / name
     stages = Stages(work / f"wall_s_{name}.json", kept, resume, only_done)

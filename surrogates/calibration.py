@@ -32,18 +32,17 @@ of JᵀJ with a rank tolerance), inflated for the residuals' AR(1) autocorrelati
 lies in [-1, 1]; and checked by a block bootstrap over days (``bootstrap`` resamples, seeded:
 :meth:`~surrogates.greybox.GreyBox.bootstrap`), reported next to them (``std_error_bootstrap``).
 
-Identifiability: an unknown at a bound of its range, or *insensitive* (the residuals do not depend on it,
-alone or in a combination with others), has no standard error and is not identifiable; of a pair
-correlated beyond :data:`FIX_CORRELATION`, the one with the larger relative standard error is not
-either, and the other is determined only relative to it once it is held. With ``fix_non_identifiable`` (the default) such an unknown is held at its nameplate start and
-the rest refitted, until none is left; the report's ``identifiability`` says which and why. Of unknowns the
-data fix only in a combination (an exact degeneracy: in the saturated structure the heat rejected is linear
-in the air flow, so the load meter's scale and both air flows scale together), only the one with the largest
-share in what the data do not fix is held; the others are then determined relative to it, and are reported
-as not identifiable for that reason, as is the other one of a correlated pair. Otherwise
-a fitted value is identifiable when its standard error is at most :data:`IDENTIFIABLE_RELATIVE_STD` of
-it. Pairs correlated beyond :data:`HIGH_CORRELATION` are named: the data fix their combination rather
-than each one.
+Identifiability: an unknown at a bound of its range, or *insensitive* (the residuals do not depend on it, alone or
+in a combination with others), has no standard error and is not identifiable; of a pair correlated beyond
+:data:`FIX_CORRELATION`, the one with the larger relative standard error is not either, and the other is
+determined only relative to it once it is held. With ``fix_non_identifiable`` (the default) such an unknown is
+held at its nameplate start and the rest refitted, until none is left; the report's ``identifiability`` says which
+and why. Of unknowns the data fix only in a combination (an exact degeneracy: in the saturated structure the heat
+rejected is linear in the air flow, so the load meter's scale and both air flows scale together), only the one
+with the largest share in what the data do not fix is held; the others are then determined relative to it, and are
+reported as not identifiable for that reason, as is the other one of a correlated pair. Otherwise a fitted value
+is identifiable when its standard error is at most :data:`IDENTIFIABLE_RELATIVE_STD` of it. Pairs correlated
+beyond :data:`HIGH_CORRELATION` are named: the data fix their combination rather than each one.
 
 Bad stretches: ``loss`` "soft_l1" or "huber" (scale ``f_scale_k``,
 :data:`surrogates.greybox.ROBUST_F_SCALE_K`) weighs large residuals less; ``exclude`` leaves days out

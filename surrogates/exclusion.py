@@ -9,15 +9,15 @@ mean approach T_b - T_wb [K] (measured basin), load [MW] and total fan power [kW
 :func:`segment_table` sums it per segment.
 
 The rule (``--exclude auto``, :func:`thresholds` and :func:`flagged`): a piece of at least
-:data:`MIN_JUDGED_MINUTES` is flagged when its RMSE or its |bias| exceeds median + :data:`MAD_K` x
-1.4826 MAD of the training pieces' values (a robust 5-sigma: the median and MAD ignore the bad days
-themselves), and at least the floors :data:`RMSE_FLOOR_K` and :data:`BIAS_FLOOR_K` (a fit near the
-sensor noise would otherwise flag ordinary days). A fault lasts days, and its weaker days lie beside its strong
-ones: a piece next to a flagged one (the same or the next calendar day), with a bias of the same sign, is flagged
-beyond :data:`NEIGHBOUR_SHARE` of the limits, and so on outward (hysteresis, as an edge detector's).
-:func:`surrogates.calibration.calibrate` fits robustly first (soft_l1), flags, refits without the flagged days and flags again with that fit, at most
-:data:`AUTO_ROUNDS` refits; flags only accumulate. A segment is flagged when every judged piece of it is.
-Held-out pieces are judged with the training pieces' thresholds and listed too (never fitted on).
+:data:`MIN_JUDGED_MINUTES` is flagged when its RMSE or its |bias| exceeds median + :data:`MAD_K` x 1.4826 MAD of
+the training pieces' values (a robust 5-sigma: the median and MAD ignore the bad days themselves), and at least
+the floors :data:`RMSE_FLOOR_K` and :data:`BIAS_FLOOR_K` (a fit near the sensor noise would otherwise flag
+ordinary days). A fault lasts days, and its weaker days lie beside its strong ones: a piece next to a flagged one
+(the same or the next calendar day), with a bias of the same sign, is flagged beyond :data:`NEIGHBOUR_SHARE` of
+the limits, and so on outward (hysteresis, as an edge detector's). :func:`surrogates.calibration.calibrate` fits
+robustly first (soft_l1), flags, refits without the flagged days and flags again with that fit, at most
+:data:`AUTO_ROUNDS` refits; flags only accumulate. A segment is flagged when every judged piece of it is. Held-out
+pieces are judged with the training pieces' thresholds and listed too (never fitted on).
 
 Stuck sensors (also ``--exclude auto``, :func:`stuck_spans`, before any fit and whatever the model): a run
 of at least :data:`STUCK_MIN_MINUTES` minutes in one segment over which the logged T_b does not change at all

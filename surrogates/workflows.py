@@ -149,8 +149,8 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
     the summary says which was used (``physics_preset``). ``log_defaults`` (``train-surrogate`` without a
     budget option): on data held out by time a learned model trains by the recipe of
     :mod:`surrogates.log_recipe` (free run, a 6-h horizon, the physics weight chosen on validation segments
-    inside the training rows, the Hybrid's white box alone among the candidates; ``config`` gives only its seed, threads, device and progress), recorded in
-    ``summary["log_recipe"]``. A calibration's preset file carries its
+    inside the training rows, the Hybrid's white box alone among the candidates; ``config`` gives only its seed,
+    threads, device and progress), recorded in ``summary["log_recipe"]``. A calibration's preset file carries its
     excluded days (:func:`surrogates.exclusion.preset_exclusions`): on data held out by time their rows
     are dropped from the training and the held-out part (after the split, so that the held-out part is
     the calibration's), so no training window and no held-out run touches them (``summary["excluded"]``).
