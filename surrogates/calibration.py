@@ -40,7 +40,9 @@ held at its nameplate start and the rest refitted, until none is left; the repor
 and why. Of unknowns the data fix only in a combination (an exact degeneracy: in the saturated structure the heat
 rejected is linear in the air flow, so the load meter's scale and both air flows scale together), only the one
 with the largest share in what the data do not fix is held; the others are then determined relative to it, and are
-reported as not identifiable for that reason, as is the other one of a correlated pair. Otherwise a fitted value
+reported as not identifiable for that reason, as is the other one of a correlated pair and any unknown correlated
+beyond :data:`HIGH_CORRELATION` with a held one (held at its nameplate, the held one's error moves into it: on the
+faulty plant's e-NTU fits NTU's exponent took up a held NTU c and came out 29-31 % off). Otherwise a fitted value
 is identifiable when its standard error is at most :data:`IDENTIFIABLE_RELATIVE_STD` of it. Pairs correlated
 beyond :data:`HIGH_CORRELATION` are named: the data fix their combination rather than each one.
 
@@ -316,6 +318,11 @@ def _non_identifiable(model: GreyBox) -> tuple[dict[str, str], dict[str, str]]:
                       "standard error of the two")
         # the data fix the pair's combination: the other one's value is relative to the held one's start
         given[other] = worse
+    for pair in _correlated_pairs(model, HIGH_CORRELATION):
+        # so is any value that moved with a held one beyond HIGH_CORRELATION: it will absorb the held one's error
+        for held, other in (pair["names"], pair["names"][::-1]):
+            if held in out and other not in out:
+                given.setdefault(other, held)
     return out, given
 
 
@@ -381,17 +388,19 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
 
     model, fixed_why, given, rows = fit(manual["train"], AUTO_LOSS if auto else loss)
     flags = np.zeros(0, dtype=bool)
-    limits, rounds = None, 0
-    for round_ in range(AUTO_ROUNDS if auto else 0):
+    limits, rounds, converged = None, 0, not auto
+    for _ in range(AUTO_ROUNDS if auto else 0):
         # the pieces depend on the rows only, so every round's table has the same pieces in the same order
         table = _tables(model, parts, stretch_minutes)
-        if not round_:
-            known_piece, flags = _overlaps(table, known), np.zeros(len(table), dtype=bool)
+        if not rounds:
+            known_piece = _overlaps(table, known)
         limits = thresholds(table[(table["part"] == "train").to_numpy() & ~known_piece])
-        new = flagged(table, limits, seeds=flags) & ~known_piece & ~flags
-        if round_ and not new.any():
+        # every piece judged anew by the newest fit: a day that only a fit through a fault missed is cleared
+        judged = flagged(table, limits) & ~known_piece
+        if rounds and (judged == flags).all():
+            converged = True
             break
-        flags |= new
+        flags = judged
         train_flags = flags & (table["part"] == "train").to_numpy()
         dropped = manual["train"] | _excluded_rows(train, _piece_intervals(table[train_flags], "auto"))
         model, fixed_why, given, rows = fit(dropped, loss)
@@ -403,7 +412,7 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
                                                                                         "auto", None)))
     table["flagged"] = table["excluded"].notna()
     return {"model": model, "start": start, "rows": rows, "fixed_why": fixed_why, "given": given, "table": table,
-            "limits": limits, "rounds": rounds,
+            "limits": limits, "rounds": rounds, "converged": converged,
             "intervals": sorted(known + auto_intervals, key=lambda item: item["from"])}
 
 
@@ -651,7 +660,8 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
                           "neighbour_share": NEIGHBOUR_SHARE,
                           "min_judged_minutes": MIN_JUDGED_MINUTES, "stuck_min_minutes": STUCK_MIN_MINUTES,
                           "stuck_run_factor": STUCK_RUN_FACTOR, "limits": result["limits"],
-                          "refits": result["rounds"], "first_fit_loss": AUTO_LOSS},
+                          "refits": result["rounds"], "converged": result["converged"],
+                          "first_fit_loss": AUTO_LOSS},
                       "intervals": [{**item, "from": item["from"].isoformat(), "to": item["to"].isoformat()}
                                     for item in result["intervals"]],
                       "days": [day.isoformat() for day in days_of([(item["from"], item["to"])

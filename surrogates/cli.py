@@ -304,7 +304,8 @@ def _calibrate(args: argparse.Namespace) -> int:
         share = exclusion["rule"]["neighbour_share"]
         print(f"exclude auto: a day's rmse above {limits['rmse_k']:.3f} K or |bias| above {limits['abs_bias_k']:.3f} K, "
               f"next to a flagged day with a bias of the same sign above {share:.0%} of those "
-              f"({exclusion['rule']['refits']} refit(s))")
+              f"({exclusion['rule']['refits']} refit(s), "
+              f"{'converged' if exclusion['rule']['converged'] else 'not converged: the last refit changed the flags'})")
         for span in exclusion["intervals"]:
             if span["why"] == STUCK_WHY:
                 print(f"  stuck sensor: T_b held at {span['value_c']:.2f} °C for {span['minutes']} min from "

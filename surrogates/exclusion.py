@@ -15,9 +15,12 @@ the floors :data:`RMSE_FLOOR_K` and :data:`BIAS_FLOOR_K` (a fit near the sensor 
 ordinary days). A fault lasts days, and its weaker days lie beside its strong ones: a piece next to a flagged one
 (the same or the next calendar day), with a bias of the same sign, is flagged beyond :data:`NEIGHBOUR_SHARE` of
 the limits, and so on outward (hysteresis, as an edge detector's). :func:`surrogates.calibration.calibrate` fits
-robustly first (soft_l1), flags, refits without the flagged days and flags again with that fit, at most
-:data:`AUTO_ROUNDS` refits; flags only accumulate. A segment is flagged when every judged piece of it is. Held-out
-pieces are judged with the training pieces' thresholds and listed too (never fitted on).
+robustly first (soft_l1), flags, refits without the flagged days, and judges every piece anew with that fit (its
+own limits), until the flags are the ones the fit left out (converged) or after :data:`AUTO_ROUNDS` refits. A day
+flagged only by a fit pulled through a fault is cleared again: on the faulty plant of seed 0 (docs/real_plant), the
+first fit missed three ordinary held-out days by 3 K; the fit without the fault's days misses them by 0.25-0.39 K.
+A segment is flagged when every judged piece of it is. Held-out pieces are judged with the training pieces'
+thresholds and listed too (never fitted on).
 
 Stuck sensors (also ``--exclude auto``, :func:`stuck_spans`, before any fit and whatever the model): a run
 of at least :data:`STUCK_MIN_MINUTES` minutes in one segment over which the logged T_b does not change at all
@@ -77,8 +80,8 @@ BIAS_FLOOR_K = 0.4
 """A piece whose |bias| is at most this is never flagged for it [K]."""
 MIN_JUDGED_MINUTES = 120
 """Shorter pieces (a segment's ragged end) are listed but not judged: too few minutes for a verdict."""
-AUTO_ROUNDS = 2
-"""Refits of the auto rule after the robust fit."""
+AUTO_ROUNDS = 4
+"""Refits of the auto rule after the robust fit, at most (module docstring)."""
 NEIGHBOUR_SHARE = 0.75
 """A piece next to a flagged one, its bias of the same sign, is flagged beyond this share of the limits: a fault lasts
 days, and its weaker days lie beside its strong ones (chosen on the faulty plant's seeds 0-6: the offset's five days;
@@ -215,10 +218,9 @@ def thresholds(table: pd.DataFrame) -> dict[str, float]:
     return out
 
 
-def flagged(table: pd.DataFrame, limits: dict[str, float], seeds: np.ndarray | None = None) -> np.ndarray:
+def flagged(table: pd.DataFrame, limits: dict[str, float]) -> np.ndarray:
     """Per piece of ``table``: judged and beyond one of ``limits`` (:func:`thresholds`), or judged, beyond
-    :data:`NEIGHBOUR_SHARE` of one of them, and next to a flagged piece (or one of ``seeds``, earlier flags) with a
-    bias of the same sign; a neighbour is the piece before or after in time within the same ``part`` (when the
+    :data:`NEIGHBOUR_SHARE` of one of them, and next to a flagged piece with a bias of the same sign; a neighbour is the piece before or after in time within the same ``part`` (when the
     table has one), on the same or the next calendar day. The growth repeats until no piece is added."""
     judged = table["minutes"].to_numpy() >= MIN_JUDGED_MINUTES
     rmse, bias = table["rmse_k"].to_numpy(), table["bias_k"].to_numpy()
@@ -226,7 +228,7 @@ def flagged(table: pd.DataFrame, limits: dict[str, float], seeds: np.ndarray | N
     def beyond(share: float) -> np.ndarray:
         return judged & ((rmse > share * limits["rmse_k"]) | (np.abs(bias) > share * limits["abs_bias_k"]))
 
-    out = beyond(1.0) | (np.zeros(len(table), dtype=bool) if seeds is None else np.asarray(seeds, dtype=bool))
+    out = beyond(1.0)
     near = beyond(NEIGHBOUR_SHARE)
     part = table["part"].to_numpy() if "part" in table.columns else np.zeros(len(table))
     order = np.lexsort((table["first"].to_numpy(), part))

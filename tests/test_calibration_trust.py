@@ -19,6 +19,7 @@ from coolingtower_env.data.format import save_dataset
 from coolingtower_env.data.generate import generate_dataset
 from coolingtower_env.plant.faults import first_order_lag
 from helpers import SAND_POINT, gapped_plant_log
+import surrogates.calibration as calibration_module
 from surrogates.calibration import _non_identifiable, _structure_checked, calibrate
 from surrogates.exclusion import (NEIGHBOUR_SHARE, STUCK_MIN_MINUTES, drop_rows, excluded_days, excluded_intervals,
                                   exclusion_mask, flagged, parse_interval, stuck_spans)
@@ -243,6 +244,12 @@ def test_the_other_one_of_a_correlated_pair_is_held_relative_to_it():
     held, given = _non_identifiable(model)
     assert list(held) == ["ntu_c"] and "+0.998 with load_scale" in held["ntu_c"]
     assert given == {"load_scale": "ntu_c"}
+    # an unknown that moved with the held one beyond HIGH_CORRELATION (0.95) is relative to it too; 0.95 itself is not
+    for value, relative in ((-0.96, True), (0.95, False)):
+        correlation["ntu_c"]["ntu_n"] = correlation["ntu_n"]["ntu_c"] = value
+        held, given = _non_identifiable(model)
+        assert list(held) == ["ntu_c"]
+        assert given == ({"load_scale": "ntu_c", "ntu_n": "ntu_c"} if relative else {"load_scale": "ntu_c"})
 
 
 # ------------------------------------------------------------------ exclusion
@@ -280,13 +287,6 @@ def test_a_faults_weaker_days_are_flagged_beside_its_strong_ones():
     limits = {"rmse_k": 5.0, "abs_bias_k": 1.0}
     expected = [False, False, False, True, True, True, True, False, False]
     assert flagged(table, limits).tolist() == expected
-    # an earlier round's flag (day 8) seeds the growth too, to its neighbours of its own sign only
-    seeds = np.zeros(9, dtype=bool)
-    seeds[7] = True
-    table.loc[8, ["day", "first"]] = ["2017-06-09", "2017-06-09T00:00"]
-    assert flagged(table, limits, seeds=seeds).tolist() == expected[:7] + [True, False]
-    table.loc[8, "bias_k"] = -0.8
-    assert flagged(table, limits, seeds=seeds).tolist() == expected[:7] + [True, True]
     # training and held-out pieces are never neighbours, and a piece too short to judge is never flagged
     parts = table.assign(part=["train"] * 4 + ["held_out"] * 5)
     assert flagged(parts, limits).tolist()[3] is False
@@ -321,6 +321,42 @@ def test_exclude_auto_flags_an_injected_regime_and_the_refit_is_the_clean_one(re
     _, none_flagged, _ = calibrate(clean, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, exclude="auto",
                                    bootstrap=0)
     assert none_flagged["exclusion"]["days"] == []
+
+
+def test_a_day_flagged_only_by_the_fit_through_a_fault_is_cleared_by_the_refit(monkeypatch):
+    """The exclusion rounds with a stand-in fit: day 2 is a fault under every fit; day 5 is missed by 3 K only by a
+    fit that holds day 2 (pulled through the fault). The first round flags both, the refit without them judges day
+    5 ordinary, and the rule settles on day 2 alone (flags that only accumulated would keep day 5 out)."""
+    days = pd.date_range("2017-06-01", periods=8, freq="D")
+    times = pd.date_range(days[0], periods=8 * 1440, freq="min")
+    frame = pd.DataFrame({"time": times, "segment": 0, "basin_temp_noisy_c": np.random.default_rng(0).normal(
+        20.0, 0.1, len(times))})
+    train, held_out = frame.iloc[:7 * 1440].reset_index(drop=True), frame.iloc[7 * 1440:].reset_index(drop=True)
+    fits = []
+
+    def fit(rows, start, names, **kwargs):
+        fits.append(frozenset(rows["time"].dt.date))
+        return fits[-1], {}, {}
+
+    def tables(fitted_days, parts, stretch_minutes):
+        rmse = 0.3 + 0.01 * np.arange(8)
+        rmse[1] = 5.0
+        if days[1].date() in fitted_days:
+            rmse[4] = 3.0
+        return pd.DataFrame({"part": ["train"] * 7 + ["held_out"], "segment": 0, "day": days.strftime("%Y-%m-%d"),
+                             "first": days.strftime("%Y-%m-%dT00:00"), "last": days.strftime("%Y-%m-%dT23:59"),
+                             "minutes": 1440, "rmse_k": rmse, "bias_k": np.where(np.arange(8) % 2, 0.05, -0.05),
+                             "approach_k": 4.0, "load_mw": 1.0, "fan_kw": 10.0})
+
+    monkeypatch.setattr(calibration_module, "_identified_fit", fit)
+    monkeypatch.setattr(calibration_module, "_tables", tables)
+    result = calibration_module._fit_structure(train, held_out, TRUTH, fit_load=False, sensor_lag=False,
+                                               stretch_minutes=360, loss="linear", f_scale_k=0.5, by_hand=[],
+                                               auto=True, fix=True)
+    assert [item["from"].date() for item in result["intervals"]] == [days[1].date()]
+    assert result["converged"] and result["rounds"] == 2
+    assert days[4].date() in fits[-1] and days[1].date() not in fits[-1]
+    assert result["table"].loc[result["table"]["flagged"], "day"].tolist() == ["2017-06-02"]
 
 
 def _series(values, segment=None):
