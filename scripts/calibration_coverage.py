@@ -8,6 +8,8 @@ auto --heat-rejection auto --fit-load auto --loss soft_l1``), then each fitted f
 (:func:`real_plant.calibration_vs_truth`, the load meter against :func:`real_plant.truth_preset`'s): its error in
 standard errors, and whether it lies within 2 of them.
 The target: at least 90 % of the identifiable fields within 2 standard errors, over the seeds of each plant.
+The flags of ``--exclude auto`` are scored too (:func:`real_plant.flag_summary`: the fault days flagged, and the clean
+days), per seed and summed over the seeds of each plant, against issue 38's targets (:data:`real_plant.FLAG_TARGETS`).
 
 The work directory holds each plant's data and calibration (``--resume`` keeps those done); ``coverage.json`` and
 ``coverage.csv`` there get the table and the shares.
@@ -24,9 +26,10 @@ from pathlib import Path
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from real_plant import CALIBRATE, calibration_vs_truth, run, truth_preset  # noqa: E402
+from real_plant import CALIBRATE, FLAG_TARGETS, calibration_vs_truth, flag_summary, run, truth_preset  # noqa: E402
 
 from coolingtower_env.data.format import load_dataset  # noqa: E402
+from coolingtower_env.plant.faults import fault_days  # noqa: E402
 from coolingtower_env.tower.presets import PRESETS, TowerPreset  # noqa: E402
 from coolingtower_env.utils.files import atomic_write_text  # noqa: E402
 
@@ -72,6 +75,21 @@ def shares(table: pd.DataFrame) -> dict[str, dict]:
     return out
 
 
+def flag_totals(flags: dict[str, dict]) -> dict[str, dict]:
+    """Per plant, :func:`real_plant.flag_summary`'s counts summed over its seeds (``flags``: "plant seed" -> summary),
+    with the shares of fault and of clean days flagged (None without such days)."""
+    out: dict[str, dict] = {}
+    for label, summary in flags.items():
+        total = out.setdefault(label.split()[0], dict.fromkeys(("fault_days", "fault_days_flagged", "clean_days",
+                                                                 "clean_days_flagged"), 0))
+        for key in total:
+            total[key] += summary[key]
+    for total in out.values():
+        total["fault_share"] = total["fault_days_flagged"] / total["fault_days"] if total["fault_days"] else None
+        total["clean_share"] = total["clean_days_flagged"] / total["clean_days"] if total["clean_days"] else None
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=Path("runs/coverage"), help="data and calibrations")
@@ -79,18 +97,22 @@ def main() -> int:
     parser.add_argument("--resume", action="store_true", help="keep the plants already calibrated")
     args = parser.parse_args()
     seeds = [int(seed) for seed in args.seeds.split(",")]
-    tables = []
+    tables, flags = [], {}
     for seed in seeds:
         for plant, faults in PLANTS.items():
             began = time.perf_counter()
             directory = args.work / f"{plant}{seed}"
             report = calibrated(directory, seed, faults, args.resume)
-            truth = truth_preset(load_dataset(directory / "plant" / "truth.parquet"))
+            truth_log = load_dataset(directory / "plant" / "truth.parquet")
+            truth = truth_preset(truth_log)
             tables.append(against_truth(report["fitted"], plant, seed, truth, report["nameplate"]["design_load_w"]))
+            flags[f"{plant} {seed}"] = flag_summary(report["residual_days"], fault_days(truth_log))
             print(f"{plant} seed {seed}: {time.perf_counter() - began:.0f} s", flush=True)
     table = pd.concat(tables, ignore_index=True)
     by_plant = shares(table)
-    result = {"seeds": seeds, "target": COVERAGE_TARGET, "shares": by_plant,
+    flag_shares = flag_totals(flags)
+    result = {"seeds": seeds, "target": COVERAGE_TARGET, "shares": by_plant, "flag_targets": FLAG_TARGETS,
+              "flags": flags, "flag_shares": flag_shares,
               "rows": json.loads(table.to_json(orient="records"))}
     atomic_write_text(args.work / "coverage.json", json.dumps(result, indent=2) + "\n")
     atomic_write_text(args.work / "coverage.csv", table.to_csv(index=False))
@@ -99,6 +121,16 @@ def main() -> int:
     for plant, share in by_plant.items():
         print(f"{plant}: {share['within_2_std']} of {share['identifiable']} identifiable fields within 2 standard "
               f"errors (target >= {COVERAGE_TARGET:.0%}), {share['within_10_percent']} within 10 %")
+    for label, summary in flags.items():
+        print(f"flags, {label}: {summary['fault_days_flagged']} of {summary['fault_days']} fault days "
+              f"(missed {', '.join(summary['missed_fault_days']) or 'none'}), {summary['clean_days_flagged']} of "
+              f"{summary['clean_days']} clean days ({', '.join(summary['flagged_clean_days']) or 'none'})")
+    for plant, total in flag_shares.items():
+        fault = "no fault days" if total["fault_share"] is None else (
+            f"{total['fault_days_flagged']} of {total['fault_days']} fault days ({total['fault_share']:.0%}, target >= "
+            f"{FLAG_TARGETS['fault_days_flagged']:.0%})")
+        print(f"flags, {plant}: {fault}, {total['clean_days_flagged']} of {total['clean_days']} clean days "
+              f"({total['clean_share']:.1%}, target <= {FLAG_TARGETS['clean_days_flagged']:.0%})")
     return 0
 
 

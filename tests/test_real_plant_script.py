@@ -177,3 +177,18 @@ def test_resume_reruns_a_stage_whose_output_is_gone_and_counts_it_as_run(real_pl
     stages("c", tmp_path / "new.txt", "cmd", str(tmp_path / "new.txt"))
     assert stages.ran == ["b", "c"] and [command[-1] for command in commands] == [str(gone), str(tmp_path / "new.txt")]
     assert stages.wall_s["a"] == 5.0 and stages.wall_s["b"] != 7.0 and kept.read_text() == "earlier"
+
+
+def test_the_coverage_sums_each_plants_flags_over_its_seeds():
+    spec = importlib.util.spec_from_file_location("calibration_coverage", SCRIPT.with_name("calibration_coverage.py"))
+    coverage = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(coverage)
+
+    def summary(fault, fault_flagged, clean, clean_flagged):
+        return {"fault_days": fault, "fault_days_flagged": fault_flagged, "clean_days": clean,
+                "clean_days_flagged": clean_flagged}
+
+    totals = coverage.flag_totals({"faulty 1": summary(12, 12, 78, 0), "faulty 2": summary(12, 9, 78, 4),
+                                   "clean 1": summary(0, 0, 90, 0)})
+    assert totals["faulty"] == {**summary(24, 21, 156, 4), "fault_share": 21 / 24, "clean_share": 4 / 156}
+    assert totals["clean"] == {**summary(0, 0, 90, 0), "fault_share": None, "clean_share": 0.0}
