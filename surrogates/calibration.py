@@ -40,9 +40,11 @@ held at its nameplate start and the rest refitted, until none is left; the repor
 and why. Of unknowns the data fix only in a combination (an exact degeneracy: in the saturated structure the heat
 rejected is linear in the air flow, so the load meter's scale and both air flows scale together), only the one
 with the largest share in what the data do not fix is held; the others are then determined relative to it, and are
-reported as not identifiable for that reason, as is the other one of a correlated pair and any unknown correlated
-beyond :data:`HIGH_CORRELATION` with a held one (held at its nameplate, the held one's error moves into it: on the
-faulty plant's e-NTU fits NTU's exponent took up a held NTU c and came out 29-31 % off). Otherwise a fitted value
+reported as not identifiable for that reason, as is the other one of a correlated pair. Holding a guess does not
+make the rest better known: after a hold for a correlation, each unknown's standard error is the larger of the
+refit's and the one it had while the held unknown was still free (the refit's alone is conditional on the guess;
+on the faulty plant's e-NTU fits, NTU's exponent, correlated +0.90 with the held NTU c, came out 0.035 from the
+refit, 29-38 % off its truth). Otherwise a fitted value
 is identifiable when its standard error is at most :data:`IDENTIFIABLE_RELATIVE_STD` of it. Pairs correlated
 beyond :data:`HIGH_CORRELATION` are named: the data fix their combination rather than each one.
 
@@ -213,16 +215,19 @@ def _nameplate_initial(start: TowerPreset, names: tuple[str, ...]) -> dict[str, 
 
 
 def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str], given: dict[str, str],
-              bootstrap: dict[str, Any] | None) -> dict[str, dict[str, Any]]:
+              free_std: dict[str, tuple[float, str]], bootstrap: dict[str, Any] | None) -> dict[str, dict[str, Any]]:
     """Per unknown: the preset field (or load correction) it fixes, with its value, standard errors, status
     ("fitted", "fixed", "at bound", "insensitive") and identifiability (module docstring). An unknown of
-    ``given`` is determined only relative to the held one it maps to, so it is not identifiable."""
+    ``given`` is determined only relative to the held one it maps to, so it is not identifiable; one of ``free_std``
+    (:func:`_identified_fit`) has at least that standard error."""
     report = model.fit_report
     out = {}
     for name, value in model.parameters.items():
         field, base = _FIELDS[name][0], _unit_base(name, start)
         std, boot = report["std_error"][name], (bootstrap or {}).get("std_error", {}).get(name)
-        std = None if std is None else std * base
+        free, held = free_std.get(name, (None, None))
+        widened = std is not None and free is not None and free > std
+        std = None if std is None else max(std, free) * base if widened else std * base
         fitted, initial = value * base, report["initial"][name] * base
         low, high = (bound * base for bound in BOUNDS[name])
         relative = abs(std / fitted) if std is not None and fitted else None
@@ -239,7 +244,8 @@ def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str], giv
                                "nameplate start: its value is relative to that one's")
             if relative is None or not relative <= IDENTIFIABLE_RELATIVE_STD:
                 share = "infinite" if relative is None else f"{relative:.1%}"
-                reasons.append(f"standard error {share} of the value, above {IDENTIFIABLE_RELATIVE_STD:.0%}")
+                source = f" (its fit's with {_FIELDS[held][0]} free)" if widened else ""
+                reasons.append(f"standard error {share} of the value{source}, above {IDENTIFIABLE_RELATIVE_STD:.0%}")
         out[field] = {"value": fitted, "std_error": std, "std_error_bootstrap": None if boot is None else boot * base,
                       "relative_std_error": relative, "initial": initial, "bounds": [low, high], "status": status,
                       "identifiable": not reasons, "why_not": "; ".join(reasons) or None}
@@ -318,30 +324,34 @@ def _non_identifiable(model: GreyBox) -> tuple[dict[str, str], dict[str, str]]:
                       "standard error of the two")
         # the data fix the pair's combination: the other one's value is relative to the held one's start
         given[other] = worse
-    for pair in _correlated_pairs(model, HIGH_CORRELATION):
-        # so is any value that moved with a held one beyond HIGH_CORRELATION: it will absorb the held one's error
-        for held, other in (pair["names"], pair["names"][::-1]):
-            if held in out and other not in out:
-                given.setdefault(other, held)
     return out, given
 
 
 def _identified_fit(rows: pd.DataFrame, start: TowerPreset, names: tuple[str, ...], *, stretch_minutes: int,
-                    loss: str, f_scale_k: float, fix: bool) -> tuple[GreyBox, dict[str, str], dict[str, str]]:
+                    loss: str, f_scale_k: float, fix: bool
+                    ) -> tuple[GreyBox, dict[str, str], dict[str, str], dict[str, tuple[float, str]]]:
     """Fit ``names`` on ``rows`` from the nameplate; with ``fix``, an unknown the fit does not determine
     (:func:`_non_identifiable`) is held at its nameplate start and the rest refitted, until none is left
-    (module docstring). Returns the model, the held unknowns' reasons, and the unknowns the data fix only given
-    a held one (to that one's name)."""
+    (module docstring). Returns the model, the held unknowns' reasons, the unknowns the data fix only given
+    a held one (to that one's name), and per unknown the largest standard error it had in a fit with an unknown
+    free that was then held for a correlation (fit units, with that unknown's name)."""
     initial = _nameplate_initial(start, names)
     fixed_why: dict[str, str] = {}
     given: dict[str, str] = {}
+    free_std: dict[str, tuple[float, str]] = {}
     while True:
         model = GreyBox(start, unknowns=names)
         model.fit(rows, segment_minutes=stretch_minutes, initial=initial, loss=loss, f_scale_k=f_scale_k,
                   fixed={name: initial[name] for name in fixed_why} or None)
         new, new_given = _non_identifiable(model) if fix else ({}, {})
         if not new or len(fixed_why) + len(new) >= len(names):
-            return model, fixed_why, {name: held for name, held in given.items() if name not in fixed_why}
+            return (model, fixed_why, {name: held for name, held in given.items() if name not in fixed_why},
+                    {name: entry for name, entry in free_std.items() if name not in fixed_why})
+        report = model.fit_report
+        for held in (name for name in new if name not in report["at_bound"] and name not in report["insensitive"]):
+            for name, std in report["std_error"].items():
+                if name not in new and std is not None and std > free_std.get(name, (0.0, ""))[0]:
+                    free_std[name] = (std, held)
         fixed_why.update(new)
         given.update(new_given)
 
@@ -381,12 +391,12 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
     known = by_hand + stuck
     manual = {part: _excluded_rows(rows, known) for part, rows in parts.items()}
 
-    def fit(drop: np.ndarray, fit_loss: str) -> tuple[GreyBox, dict[str, str], dict[str, str], pd.DataFrame]:
+    def fit(drop: np.ndarray, fit_loss: str) -> tuple[Any, ...]:
         rows = drop_rows(train, drop)
         return (*_identified_fit(rows, start, names, stretch_minutes=stretch_minutes, loss=fit_loss,
                                  f_scale_k=f_scale_k, fix=fix), rows)
 
-    model, fixed_why, given, rows = fit(manual["train"], AUTO_LOSS if auto else loss)
+    model, fixed_why, given, free_std, rows = fit(manual["train"], AUTO_LOSS if auto else loss)
     flags = np.zeros(0, dtype=bool)
     limits, rounds, converged = None, 0, not auto
     for _ in range(AUTO_ROUNDS if auto else 0):
@@ -403,7 +413,7 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
         flags = judged
         train_flags = flags & (table["part"] == "train").to_numpy()
         dropped = manual["train"] | _excluded_rows(train, _piece_intervals(table[train_flags], "auto"))
-        model, fixed_why, given, rows = fit(dropped, loss)
+        model, fixed_why, given, free_std, rows = fit(dropped, loss)
         rounds += 1
     table = _tables(model, parts, stretch_minutes)
     auto_intervals = _piece_intervals(table[flags], "auto") if flags.size else []
@@ -411,7 +421,8 @@ def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPres
                                  np.where(_overlaps(table, stuck), STUCK_WHY, np.where(flags if flags.size else False,
                                                                                         "auto", None)))
     table["flagged"] = table["excluded"].notna()
-    return {"model": model, "start": start, "rows": rows, "fixed_why": fixed_why, "given": given, "table": table,
+    return {"model": model, "start": start, "rows": rows, "fixed_why": fixed_why, "given": given,
+            "free_std": free_std, "table": table,
             "limits": limits, "rounds": rounds, "converged": converged,
             "intervals": sorted(known + auto_intervals, key=lambda item: item["from"])}
 
@@ -474,7 +485,8 @@ def _scored(results: dict[Any, dict[str, Any]]) -> dict[Any, dict[str, Any]]:
                   "fit_rmse_k": result["model"].fit_report["rmse_k"],
                   "fitted": {field: {"value": entry["value"], "identifiable": entry["identifiable"]}
                              for field, entry in _physical(result["model"], result["start"],
-                                                           result["fixed_why"], result["given"], None).items()}}
+                                                           result["fixed_why"], result["given"],
+                                                           result["free_std"], None).items()}}
             for key, result in results.items()}
 
 
@@ -619,7 +631,8 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     report_fit = model.fit_report
     train_errors, _ = held_out_errors(model, fit_rows)
     held_errors, table = held_out_errors(model, held_out)
-    physical = _structure_checked(_physical(model, start, result["fixed_why"], result["given"], boot), structure)
+    physical = _structure_checked(_physical(model, start, result["fixed_why"], result["given"], result["free_std"],
+                                            boot), structure)
     pieces = result["table"]
     report = {
         "nameplate": {"rated_fan_kw": float(rated_fan_kw), "design_load_w": float(design_load_w),

@@ -244,12 +244,47 @@ def test_the_other_one_of_a_correlated_pair_is_held_relative_to_it():
     held, given = _non_identifiable(model)
     assert list(held) == ["ntu_c"] and "+0.998 with load_scale" in held["ntu_c"]
     assert given == {"load_scale": "ntu_c"}
-    # an unknown that moved with the held one beyond HIGH_CORRELATION (0.95) is relative to it too; 0.95 itself is not
-    for value, relative in ((-0.96, True), (0.95, False)):
-        correlation["ntu_c"]["ntu_n"] = correlation["ntu_n"]["ntu_c"] = value
-        held, given = _non_identifiable(model)
-        assert list(held) == ["ntu_c"]
-        assert given == ({"load_scale": "ntu_c", "ntu_n": "ntu_c"} if relative else {"load_scale": "ntu_c"})
+
+
+def test_holding_a_guess_leaves_the_rest_no_better_known(monkeypatch):
+    """A stand-in fit: NTU c and the meter's scale at +0.998, so c is held at its nameplate start; n moved with c
+    (+0.90), and its standard error falls from 0.05 to 0.02 once c is held, only because c's error is no longer
+    counted. Its reported error is the larger one, 0.05: 6.7 % of -0.75, not identifiable; the volume, which did
+    not move with c, keeps its refit's error."""
+    from types import SimpleNamespace
+
+    names = ("ntu_c", "load_scale", "ntu_n", "thermal_mass_scale")
+
+    class Fit:
+        def __init__(self, start, unknowns):
+            self.names = unknowns
+
+        def fit(self, rows, fixed=None, **kwargs):
+            held = "ntu_c" in (fixed or {})
+            free = [name for name in self.names if not (held and name == "ntu_c")]
+            correlation = {a: {b: (1.0 if a == b else 0.1) if a in free and b in free else None for b in self.names}
+                           for a in self.names}
+            if not held:
+                correlation["ntu_c"]["load_scale"] = correlation["load_scale"]["ntu_c"] = 0.998
+                correlation["ntu_c"]["ntu_n"] = correlation["ntu_n"]["ntu_c"] = 0.90
+            std = {"ntu_c": None if held else 0.3, "load_scale": 0.01, "ntu_n": 0.02 if held else 0.05,
+                   "thermal_mass_scale": 0.01}
+            self.parameters = {"ntu_c": 1.0, "load_scale": 0.7, "ntu_n": -0.75, "thermal_mass_scale": 1.0}
+            self.fit_report = {"at_bound": [], "insensitive": [], "null_space_weight": dict.fromkeys(self.names, 0.0),
+                               "correlation": correlation, "std_error": std, "initial": dict(self.parameters),
+                               "relative_std": {name: abs((std[name] or 0.0) / self.parameters[name])
+                                                for name in self.names}}
+
+    monkeypatch.setattr(calibration_module, "GreyBox", Fit)
+    model, fixed_why, given, free_std = calibration_module._identified_fit(
+        SimpleNamespace(), TRUTH, names, stretch_minutes=360, loss="linear", f_scale_k=0.5, fix=True)
+    assert list(fixed_why) == ["ntu_c"] and given == {"load_scale": "ntu_c"}
+    assert free_std["ntu_n"] == (0.05, "ntu_c")
+    physical = calibration_module._physical(model, TRUTH, fixed_why, given, free_std, None)
+    assert physical["ntu_n"]["std_error"] == pytest.approx(0.05) and not physical["ntu_n"]["identifiable"]
+    assert "6.7% of the value (its fit's with ntu_c free)" in physical["ntu_n"]["why_not"]
+    assert physical["basin_volume_m3"]["std_error"] == pytest.approx(0.01 * TRUTH.basin_volume_m3)
+    assert physical["basin_volume_m3"]["identifiable"]
 
 
 # ------------------------------------------------------------------ exclusion
@@ -336,7 +371,7 @@ def test_a_day_flagged_only_by_the_fit_through_a_fault_is_cleared_by_the_refit(m
 
     def fit(rows, start, names, **kwargs):
         fits.append(frozenset(rows["time"].dt.date))
-        return fits[-1], {}, {}
+        return fits[-1], {}, {}, {}
 
     def tables(fitted_days, parts, stretch_minutes):
         rmse = 0.3 + 0.01 * np.arange(8)
