@@ -311,8 +311,10 @@ NUMBERS: dict[str, Number] = {
     "clean_plant_phylstm_24h": real_plant_mae("clean, seed 0", "PhyLSTM_WF on its preset"),
     "plant_load_scale_low_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
         CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 0", field="load_scale"), -100.0), "{:.0f}"),
-    "plant_load_scale_se_pct": Number(CALIBRATION_VS_TRUTH, relative_std_error_pct(
-        "faulty, seed 0", "load_scale"), "{:.1f}"),
+    "plant_volume_high_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
+        CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 0", field="basin_volume_m3"), 100.0), "{:.0f}"),
+    "plant_volume_se_pct": Number(CALIBRATION_VS_TRUTH, relative_std_error_pct(
+        "faulty, seed 0", "basin_volume_m3"), "{:.0f}"),
     "plant3_white_box_24h": real_plant_mae("faulty, seed 3", "calibrated white box"),
     "plant_import_s": Number(REAL_PLANT, json_at(REAL_PLANT, "wall_s", "faulty0: import-log"), "{:.0f}"),
     "plant_calibrate_clean_s": Number(REAL_PLANT, json_at(REAL_PLANT, "wall_s", "clean0: calibrate"), "{:.0f}"),
