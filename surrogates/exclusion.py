@@ -18,7 +18,7 @@ the limits, and so on outward (hysteresis, as an edge detector's). :func:`surrog
 robustly first (soft_l1), flags, refits without the flagged days, and judges every piece anew with that fit (its
 own limits), until the flags are the ones the fit left out (converged) or after :data:`AUTO_ROUNDS` refits. A day
 flagged only by a fit pulled through a fault is cleared again: on the faulty plant of seed 0 (docs/real_plant), the
-first fit missed three ordinary held-out days by 3 K; the fit without the fault's days misses them by 0.25-0.39 K.
+first fit flagged three ordinary held-out days that the fit without the fault's days misses by 0.25-0.39 K.
 A segment is flagged when every judged piece of it is. Held-out pieces are judged with the training pieces'
 thresholds and listed too (never fitted on).
 
