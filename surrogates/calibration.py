@@ -227,7 +227,7 @@ def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str], giv
         std, boot = report["std_error"][name], (bootstrap or {}).get("std_error", {}).get(name)
         free, held = free_std.get(name, (None, None))
         widened = std is not None and free is not None and free > std
-        std = None if std is None else max(std, free) * base if widened else std * base
+        std = None if std is None else (free if widened else std) * base
         fitted, initial = value * base, report["initial"][name] * base
         low, high = (bound * base for bound in BOUNDS[name])
         relative = abs(std / fitted) if std is not None and fitted else None
@@ -348,10 +348,10 @@ def _identified_fit(rows: pd.DataFrame, start: TowerPreset, names: tuple[str, ..
             return (model, fixed_why, {name: held for name, held in given.items() if name not in fixed_why},
                     {name: entry for name, entry in free_std.items() if name not in fixed_why})
         report = model.fit_report
-        for held in (name for name in new if name not in report["at_bound"] and name not in report["insensitive"]):
-            for name, std in report["std_error"].items():
-                if name not in new and std is not None and std > free_std.get(name, (0.0, ""))[0]:
-                    free_std[name] = (std, held)
+        held = [name for name in new if name not in report["at_bound"] and name not in report["insensitive"]]
+        for name, std in report["std_error"].items() if held else ():
+            if name not in new and std is not None and std > free_std.get(name, (0.0, ""))[0]:
+                free_std[name] = (std, held[0])
         fixed_why.update(new)
         given.update(new_given)
 

@@ -220,8 +220,9 @@ def thresholds(table: pd.DataFrame) -> dict[str, float]:
 
 def flagged(table: pd.DataFrame, limits: dict[str, float]) -> np.ndarray:
     """Per piece of ``table``: judged and beyond one of ``limits`` (:func:`thresholds`), or judged, beyond
-    :data:`NEIGHBOUR_SHARE` of one of them, and next to a flagged piece with a bias of the same sign; a neighbour is the piece before or after in time within the same ``part`` (when the
-    table has one), on the same or the next calendar day. The growth repeats until no piece is added."""
+    :data:`NEIGHBOUR_SHARE` of one of them, and next to a flagged piece with a bias of the same sign; a neighbour is
+    the piece before or after in time within the same ``part`` (when the table has one), on the same or the next
+    calendar day. The growth repeats until no piece is added."""
     judged = table["minutes"].to_numpy() >= MIN_JUDGED_MINUTES
     rmse, bias = table["rmse_k"].to_numpy(), table["bias_k"].to_numpy()
 

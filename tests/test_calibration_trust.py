@@ -8,6 +8,7 @@ import datetime as dt
 import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -233,8 +234,6 @@ def test_an_unknown_without_sensitivity_has_no_standard_error(plant_frame):
 def test_the_other_one_of_a_correlated_pair_is_held_relative_to_it():
     """NTU c and the meter's scale at +0.998 (the faulty plant's e-NTU fit with its meter): c, the worse determined,
     is held, and the scale is then a value relative to c's nameplate start, never identifiable on its own."""
-    from types import SimpleNamespace
-
     names = ("ntu_c", "load_scale", "ntu_n")
     correlation = {a: {b: 1.0 if a == b else 0.1 for b in names} for a in names}
     correlation["ntu_c"]["load_scale"] = correlation["load_scale"]["ntu_c"] = 0.998
@@ -251,8 +250,6 @@ def test_holding_a_guess_leaves_the_rest_no_better_known(monkeypatch):
     (+0.90), and its standard error falls from 0.05 to 0.02 once c is held, only because c's error is no longer
     counted. Its reported error is the larger one, 0.05: 6.7 % of -0.75, not identifiable; the volume, which did
     not move with c, keeps its refit's error."""
-    from types import SimpleNamespace
-
     names = ("ntu_c", "load_scale", "ntu_n", "thermal_mass_scale")
 
     class Fit:
