@@ -62,6 +62,8 @@ WATER_FLOW_KG_S = 85.0
 
 MODE_FIELDS = {"saturated_hot_water": ("range_k",), "effectiveness_ntu": ("ntu_c", "ntu_n"), "merkel": ("ntu_c", "ntu_n")}
 """The preset fields only one heat-rejection structure has."""
+FAULT_FIELDS = {"cells": ("fan2_flow_ratio",)}
+"""The preset fields a plant fault leaves without a truth equivalent: unequal fills are not unequal air."""
 
 
 def run(*args: str) -> None:
@@ -77,14 +79,21 @@ def truth_preset(truth: pd.DataFrame) -> TowerPreset:
     return PRESETS["synthetic_plant"].replace(load_scale=1.0 / (1.0 + error))
 
 
+def without_equivalent(truth: pd.DataFrame) -> set[str]:
+    """The preset fields the faults of a truth.parquet's frame leave without a truth equivalent (:data:`FAULT_FIELDS`)."""
+    sizes = truth.attrs["metadata"].get("faults", {}).get("sizes", {})
+    return {field for fault, fields in FAULT_FIELDS.items() if fault in sizes for field in fields}
+
+
 def calibration_vs_truth(fitted: dict[str, dict[str, Any]], truth: TowerPreset,
-                         design_load_w: float | None = None) -> pd.DataFrame:
+                         design_load_w: float | None = None, no_equivalent: set[str] = frozenset()) -> pd.DataFrame:
     """One row per fitted preset field of a calibration.json's ``fitted``: value, standard error, the true
     value and the relative error, identifiability, and whether it meets the 10 % target. A field of the other
     heat-rejection structure than the truth's (the range of a saturated fit of an e-NTU plant, NTU c and n of the
-    reverse) has no truth equivalent: NaN, and never within. The load meter's offset (true 0) is relative to the
-    calibration's ``design_load_w`` [W]."""
-    other = {field for fields in MODE_FIELDS.values() for field in fields} - set(MODE_FIELDS[truth.heat_rejection])
+    reverse), or one of ``no_equivalent`` (:func:`without_equivalent`), has no truth equivalent: NaN, and never
+    within. The load meter's offset (true 0) is relative to the calibration's ``design_load_w`` [W]."""
+    other = ({field for fields in MODE_FIELDS.values() for field in fields} - set(MODE_FIELDS[truth.heat_rejection])
+             | set(no_equivalent))
     rows = []
     for field, entry in fitted.items():
         true = float("nan") if field in other else float(getattr(truth, field))
@@ -367,7 +376,8 @@ if __name__ == "__main__":
         tables[label], records[label], figures[f"held_out_{name}.png"] = plant_results(directory, calibrations[label])
         records[label]["flags"] = flag_summary(calibrations[label]["residual_days"], fault_days(truth))
         records[label]["calibration_vs_truth"] = calibration_vs_truth(
-            calibrations[label]["fitted"], truth_preset(truth), calibrations[label]["nameplate"]["design_load_w"])
+            calibrations[label]["fitted"], truth_preset(truth), calibrations[label]["nameplate"]["design_load_w"],
+            without_equivalent(truth))
         records[label]["correlations_in_range"] = all(-1.0 <= value <= 1.0 for value in
                                                       correlations(calibrations[label]))
         records[label]["verdicts"] = physics_verdicts(tables[label])

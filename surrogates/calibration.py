@@ -11,12 +11,14 @@ Starting point (:func:`nameplate_preset`), from what a plant's owner knows or th
 | design load Q_des | ``--design-load-kw``, else the log's 99th percentile of Q_p | |
 | water flow m_w | ``--water-flow-kg-s``, else Q_des / (c_w x 5.6 K) | a 10 °F design range, the CTI rating's |
 | design air flow m_a,des | m_w (L/G = 1) | towers are rated at L/G 0.75-1.5 |
+| fan 2's air flow over fan 1's | 1 | identical cells |
 | free convection floor | 0.1 m_a,des | a few per cent of design flow move with the fans off |
 | NTU = c (m_w/m_a)^(1+n) (e-NTU and Merkel) | c = 1.0, n = -0.5 | generic (Braun et al.'s towers: c 1-3, n -0.4 to -0.8) |
 | range (saturated mode) | 5.6 K | the design range |
 | basin and circuit volume | 5 minutes of m_w | a basin holds a few minutes of circulation |
 
-Fitted (:func:`surrogates.greybox.calibration_names`): the design air flow, the free-convection floor,
+Fitted (:func:`surrogates.greybox.calibration_names`): the design air flow, fan 2's over fan 1's (cells that
+cool unequally: the basin then depends on which fan leads), the free-convection floor,
 NTU c and n (or the range), the volume, with ``fit_load`` a scale and offset of the metered load (the preset's
 ``load_scale`` and ``load_offset_w``: every physics path applies them to the loads it is given), with
 ``sensor_lag`` the logged sensor's delay and first-order lag (of the measurement: reported, not in the preset),
@@ -153,7 +155,8 @@ BAND_ROUNDING_K = 0.5
 """Relative slack above the rated power before a logged fan power is refused (rounding in the import)."""
 
 # unknown -> (preset field it sets, how: "scale" multiplies the nameplate value, "value" is the field)
-_FIELDS = {"airflow_scale": ("design_air_flow_kg_s", "scale"), "natural_flow_scale": ("natural_air_flow_kg_s", "scale"),
+_FIELDS = {"airflow_scale": ("design_air_flow_kg_s", "scale"), "fan2_flow_ratio": ("fan2_flow_ratio", "value"),
+           "natural_flow_scale": ("natural_air_flow_kg_s", "scale"),
            "ntu_c": ("ntu_c", "value"), "ntu_n": ("ntu_n", "value"), "range_k": ("range_k", "value"),
            "thermal_mass_scale": ("basin_volume_m3", "scale"), "load_scale": ("load_scale", "value"),
            "load_offset_fraction": ("load_offset_w", "scale_by_design_load"),

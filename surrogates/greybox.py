@@ -10,6 +10,8 @@ rollout costs one compiled batch simulation. The unknowns (:data:`UNKNOWNS`):
   (``P_FLOW_COEF``, ``P_NATURAL_FLOW``): the true dry-air flow over the preset's.
 - ``natural_flow_scale`` [-]: multiplies the free-convection floor (``P_NATURAL_FLOW``) in place of
   ``airflow_scale``, which otherwise scales it too.
+- ``fan2_flow_ratio`` [-]: fan 2's air flow over fan 1's at the same power (``P_FAN2_FLOW_RATIO``): two cells
+  that cool unequally, which a log shows as the basin depending on which fan leads.
 - ``range_k`` [K] ("saturated_hot_water" towers): the hot-water range dT_range; the air leaves
   saturated at T_b + dT_range (``P_RANGE``).
 - ``ntu_c`` [-] and ``ntu_n`` [-] ("effectiveness_ntu" and "merkel" towers): c and n in
@@ -77,6 +79,7 @@ from coolingtower_env.utils.checks import check_choice, check_int, check_number
 from coolingtower_env.tower import physics
 from coolingtower_env.data.format import segment_bounds
 from coolingtower_env.tower.presets import (
+    P_FAN2_FLOW_RATIO,
     P_FLOW_COEF,
     P_LOAD_OFFSET_W,
     P_LOAD_SCALE,
@@ -134,6 +137,7 @@ class Unknown:
 UNKNOWNS = {
     "airflow_scale": Unknown("-", (0.05, 20.0), 1.0),
     "natural_flow_scale": Unknown("-", (0.01, 20.0), 1.0),
+    "fan2_flow_ratio": Unknown("-", (0.2, 5.0), 1.0),
     "range_k": Unknown("K", (0.5, 30.0), 6.0, modes=("saturated_hot_water",)),
     "ntu_c": Unknown("-", (0.05, 20.0), 1.0, modes=NTU_MODES),
     "ntu_n": Unknown("-", (-1.5, 0.5), -0.5, log=False, modes=NTU_MODES),
@@ -162,13 +166,14 @@ def parameter_names(preset: str | TowerPreset) -> tuple[str, ...]:
 
 
 def calibration_names(preset: str | TowerPreset, fit_load: bool = False, sensor_lag: bool = False) -> tuple[str, ...]:
-    """The unknowns of a calibration on ``preset``: air flow, free-convection floor, range or NTU c and n,
-    thermal mass, with ``fit_load`` the load meter's scale and offset, with ``sensor_lag`` the sensor's delay and lag."""
+    """The unknowns of a calibration on ``preset``: air flow, fan 2's over fan 1's, free-convection floor, range or
+    NTU c and n, thermal mass, with ``fit_load`` the load meter's scale and offset, with ``sensor_lag`` the sensor's
+    delay and lag."""
     tower = get_preset(preset)
     exchange = ("range_k",) if tower.heat_rejection == "saturated_hot_water" else ("ntu_c", "ntu_n")
     load = ("load_scale", "load_offset_fraction") if fit_load else ()
     lag = ("sensor_delay_min", "sensor_lag_min") if sensor_lag else ()
-    return ("airflow_scale", "natural_flow_scale", *exchange, "thermal_mass_scale", *load, *lag)
+    return ("airflow_scale", "fan2_flow_ratio", "natural_flow_scale", *exchange, "thermal_mass_scale", *load, *lag)
 
 
 def _check_loss(loss: Any, f_scale_k: Any) -> None:
@@ -265,6 +270,8 @@ class GreyBox:
             if name in value:
                 vector[entry] = value[name]
         vector[P_THERMAL_MASS] *= value.get("thermal_mass_scale", 1.0)
+        if "fan2_flow_ratio" in value:
+            vector[P_FAN2_FLOW_RATIO] = value["fan2_flow_ratio"]
         # the load unknowns replace the preset's load meter (the physics applies it: physics.true_load_w)
         if "load_scale" in value:
             vector[P_LOAD_SCALE] = value["load_scale"]
@@ -273,8 +280,8 @@ class GreyBox:
         return vector
 
     def fitted_preset(self, name: str | None = None) -> TowerPreset:
-        """The preset with the fitted air flow, free-convection floor, range or NTU constants, water
-        volume and load meter (``load_scale``, ``load_offset_w``) folded into its fields.
+        """The preset with the fitted air flow, fan 2's share of it, free-convection floor, range or NTU constants,
+        water volume and load meter (``load_scale``, ``load_offset_w``) folded into its fields.
 
         Air flow: "design_point" presets scale ``design_air_flow_kg_s``; "fan_law" presets scale
         ``fan_efficiency`` by the cube (the flow goes with its cube root). The floor scales with the air
@@ -290,7 +297,8 @@ class GreyBox:
             changes["design_air_flow_kg_s"] = tower.design_air_flow_kg_s * airflow
         else:
             changes["fan_efficiency"] = tower.fan_efficiency * airflow**3
-        changes.update({key: value[key] for key in ("range_k", "ntu_c", "ntu_n", "load_scale") if key in value})
+        changes.update({key: value[key] for key in ("fan2_flow_ratio", "range_k", "ntu_c", "ntu_n", "load_scale")
+                        if key in value})
         if "load_offset_fraction" in value:
             changes["load_offset_w"] = value["load_offset_fraction"] * tower.process_heat_w
         return tower.replace(name=tower.name if name is None else name, **changes)

@@ -38,6 +38,7 @@ from coolingtower_env.tower.presets import (
     HEAT_SATURATED_HOT_WATER,
     P_AIRFLOW_MODEL,
     P_DENSITY_EXP,
+    P_FAN2_FLOW_RATIO,
     P_FLOW_COEF,
     P_HEAT_MODE,
     P_LOAD_OFFSET_W,
@@ -174,8 +175,8 @@ def cbrt(x: torch.Tensor) -> torch.Tensor:
 
 
 def fan_term(fan1_w: torch.Tensor, fan2_w: torch.Tensor, params: torch.Tensor) -> torch.Tensor:
-    """The fans' part of the air flow, P_FLOW_COEF (P_1^(1/3) + P_2^(1/3)), powers in W."""
-    return params[P_FLOW_COEF] * (cbrt(fan1_w) + cbrt(fan2_w))
+    """The fans' part of the air flow, P_FLOW_COEF (P_1^(1/3) + r P_2^(1/3)), powers in W, r ``fan2_flow_ratio``."""
+    return params[P_FLOW_COEF] * (cbrt(fan1_w) + params[P_FAN2_FLOW_RATIO] * cbrt(fan2_w))
 
 
 def dry_air_flow_kg_s(fan_term_value: torch.Tensor, air_factor: torch.Tensor, params: torch.Tensor) -> torch.Tensor:

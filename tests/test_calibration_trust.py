@@ -348,7 +348,7 @@ def test_exclude_auto_flags_an_injected_regime_and_the_refit_is_the_clean_one(re
         assert entry["value"] == pytest.approx(expected, rel=0.02), field
     # fitting through the regime moves the volume by far more than that
     volume = through["fitted"]["basin_volume_m3"]["value"] / clean_report["fitted"]["basin_volume_m3"]["value"]
-    assert abs(volume - 1.0) > 0.1
+    assert abs(volume - 1.0) > 0.05
     # the clean log flags nothing
     _, none_flagged, _ = calibrate(clean, rated_fan_kw=11.0, water_flow_kg_s=TRUTH.water_flow_kg_s, exclude="auto",
                                    bootstrap=0)

@@ -73,6 +73,16 @@ def test_fit_recovers_a_non_nominal_tower(weather):
     assert model.fit_report["n_segments"] == 2 * TRAIN_DAYS
 
 
+def test_fit_recovers_cells_that_cool_unequally(weather):
+    """Fan 2 moving 0.7 of fan 1's air at the same power (``fan2_flow_ratio``): the fit finds the ratio, and the
+    fitted preset carries it."""
+    truth = PRESETS["package"].replace(fan2_flow_ratio=0.7)
+    frame = generate_dataset(schedule="rich", days=TRAIN_DAYS, seed=5, preset=truth, weather=weather, start=200 * 1440)
+    model = GreyBox("package", unknowns=("airflow_scale", "fan2_flow_ratio", "ntu_c", "thermal_mass_scale")).fit(frame)
+    _assert_within(model.parameters, {**TRUE_PACKAGE, "fan2_flow_ratio": 0.7}, 0.01)
+    assert model.fitted_preset().fan2_flow_ratio == model.parameters["fan2_flow_ratio"]
+
+
 def test_fit_on_noise_free_data_is_exact(weather):
     """Without noise the segments reproduce the data exactly at the truth: any misalignment of a
     segment's start value, inputs or targets by a minute would leave a residual."""

@@ -162,6 +162,27 @@ def test_paper_tower_magnitudes(weather):
     assert 29.0 < temps.min() and temps.max() < 40.0
 
 
+@pytest.mark.parametrize("name", ["paper", "synthetic_plant"])
+def test_fan2_flow_ratio_scales_fan_2s_air_only(name, weather):
+    """r = fan2_flow_ratio: fan 2 alone moves r times fan 1's air at the same power, fan 1 alone as with r = 1."""
+    tower = PRESETS[name]
+    unequal = tower.replace(fan2_flow_ratio=0.7).as_vector()
+    params = tower.as_vector()
+    power_w = 0.8 * tower.fan_power_max_kw * 1e3
+    factor, _ = physics.inlet_air(weather.dry_bulb_c[JULY], weather.hum_ratio[JULY], weather.pressure_pa[JULY], params)
+
+    def flow(fan1_w, fan2_w, vector):
+        return physics.dry_air_flow_kg_s(physics.fan_term(fan1_w, fan2_w, vector), factor, vector)
+
+    assert flow(0.0, power_w, unequal) == pytest.approx(0.7 * flow(power_w, 0.0, unequal), rel=1e-12)
+    assert flow(power_w, 0.0, unequal) == flow(power_w, 0.0, params) == flow(0.0, power_w, params)
+    assert flow(power_w, power_w, unequal) == pytest.approx(1.7 / 2.0 * flow(power_w, power_w, params), rel=1e-12)
+    fans = np.zeros((1440, 2))
+    fans[:, 1] = tower.fan_power_max_kw
+    lagging = simulate(fans, weather, preset=tower.replace(fan2_flow_ratio=0.7), start=JULY)
+    assert lagging[-1] > simulate(fans, weather, preset=tower, start=JULY)[-1] + 0.1  # less air: a warmer basin
+
+
 def _readme_free_convection_kg_s() -> float:
     """The README's free convection worked out by hand: 0.5 x the dry-air flow of one paper fan at
     110 kW, at 20 °C, 50 % RH, 101,325 Pa. Fan law (SPEC §2): V = (2 eta_fan eta_motor A_fr² P / (K rho))^(1/3),

@@ -29,17 +29,17 @@ def test_a_custom_preset_round_trips_and_get_preset_takes_its_path(tmp_path):
         get_preset(str(tmp_path / "missing.json"))
 
 
-def test_a_file_written_before_the_load_meter_reads_as_true_loads(tmp_path):
-    metered = PRESETS["package"].replace(name="metered", load_scale=0.9, load_offset_w=-1500.0)
+def test_a_file_written_before_the_load_meter_and_the_cells_reads_as_true_loads_and_identical_cells(tmp_path):
+    metered = PRESETS["package"].replace(name="metered", load_scale=0.9, load_offset_w=-1500.0, fan2_flow_ratio=0.8)
     path = save_preset(metered, tmp_path / "preset.json")
     assert load_preset(path) == metered
     fields = preset_to_fields(metered)
-    for field in ("load_scale", "load_offset_w"):
+    for field in ("load_scale", "load_offset_w", "fan2_flow_ratio"):
         fields.pop(field)
     path.write_text(json.dumps(fields))
     older = load_preset(path)
-    assert (older.load_scale, older.load_offset_w) == (1.0, 0.0) and older == metered.replace(load_scale=1.0,
-                                                                                               load_offset_w=0.0)
+    assert (older.load_scale, older.load_offset_w, older.fan2_flow_ratio) == (1.0, 0.0, 1.0)
+    assert older == metered.replace(load_scale=1.0, load_offset_w=0.0, fan2_flow_ratio=1.0)
 
 
 def _written(tmp_path, change) -> str:
@@ -61,6 +61,8 @@ BAD_FILES = {
     "NaN": (lambda f: f.update(ntu_n=math.nan), r"field 'ntu_n' must be a finite number, got nan"),
     "unknown mode": (lambda f: f.update(heat_rejection="poppe"), "heat_rejection must be"),
     "a meter scale of zero": (lambda f: f.update(load_scale=0.0), "TowerPreset.load_scale must be a positive"),
+    "a negative fan 2": (lambda f: f.update(fan2_flow_ratio=-0.5),
+                         r"TowerPreset.fan2_flow_ratio must be a positive finite number, got -0.5"),
 }
 
 

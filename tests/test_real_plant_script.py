@@ -69,6 +69,20 @@ def test_the_load_meter_is_judged_against_the_faults_meter(real_plant):
     assert real_plant.truth_preset(clean) == PRESETS["synthetic_plant"]
 
 
+def test_fan_2s_air_has_a_truth_only_where_the_cells_are_equal(real_plant):
+    """Unequal fills (the ``cells`` fault) are not unequal air: fan2_flow_ratio has no truth there; on a plant of
+    identical cells its truth is 1."""
+    cells, clean = pd.DataFrame({"time": []}), pd.DataFrame({"time": []})
+    cells.attrs["metadata"] = {"faults": {"sizes": {"cells": 0.6, "load_meter": 0.1}}}
+    clean.attrs["metadata"] = {}
+    assert real_plant.without_equivalent(cells) == {"fan2_flow_ratio"} and real_plant.without_equivalent(clean) == set()
+    fitted = {"fan2_flow_ratio": {"value": 0.78, "std_error": 0.01, "initial": 1.0, "identifiable": True}}
+    faulty = real_plant.calibration_vs_truth(fitted, real_plant.truth_preset(cells), 2e6, real_plant.without_equivalent(cells))
+    assert np.isnan(faulty["true"].iloc[0]) and not faulty["within_10_percent"].iloc[0]
+    plain = real_plant.calibration_vs_truth(fitted, real_plant.truth_preset(clean), 2e6, real_plant.without_equivalent(clean))
+    assert plain["true"].iloc[0] == 1.0 and plain["relative_error"].iloc[0] == pytest.approx(-0.22)
+
+
 def test_the_physics_verdict_names_the_best_physics_model_and_judges_it_against_every_other_row(real_plant):
     table = real_plant.held_out_table({name: _errors(values) for name, values in ERRORS.items()}).rename(
         index=real_plant.MODEL_LABELS)

@@ -26,6 +26,9 @@ TOWERS = {
     "package-merkel": MERKEL_PACKAGE,
     # a calibrated load meter (the offset zeroes the smallest loads: the clamp's branch)
     "package-metered": PRESETS["package"].replace(load_scale=0.8, load_offset_w=-2_000.0),
+    # two cells that cool unequally, under each airflow model
+    "package-unequal-cells": PRESETS["package"].replace(fan2_flow_ratio=0.7),
+    "paper-unequal-cells": PRESETS["paper"].replace(fan2_flow_ratio=1.3),
 }
 
 

@@ -52,6 +52,7 @@ from coolingtower_env.tower.presets import (
     HEAT_SATURATED_HOT_WATER,
     P_AIRFLOW_MODEL,
     P_DENSITY_EXP,
+    P_FAN2_FLOW_RATIO,
     P_FLOW_COEF,
     P_HEAT_MODE,
     P_NATURAL_FLOW,
@@ -108,8 +109,9 @@ def inlet_air(dry_bulb_c: float, hum_ratio: float, pressure_pa: float, params: n
 
 @_jit
 def fan_term(fan1_w: float, fan2_w: float, params: np.ndarray) -> float:
-    """The fans' part of the air flow, P_FLOW_COEF (P_1^(1/3) + P_2^(1/3)) for powers in W."""
-    return params[P_FLOW_COEF] * (np.cbrt(fan1_w) + np.cbrt(fan2_w))
+    """The fans' part of the air flow, P_FLOW_COEF (P_1^(1/3) + r P_2^(1/3)) for powers in W, r the preset's
+    ``fan2_flow_ratio`` (1: identical cells)."""
+    return params[P_FLOW_COEF] * (np.cbrt(fan1_w) + params[P_FAN2_FLOW_RATIO] * np.cbrt(fan2_w))
 
 
 @_jit

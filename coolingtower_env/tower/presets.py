@@ -67,6 +67,10 @@ class TowerPreset:
     """Free-convection dry-air flow floor when the fans are (nearly) off [kg/s]; <0 = derive."""
     heat_rejection: HeatRejectionMode
     n_fans: int = 2
+    fan2_flow_ratio: float = 1.0
+    """Fan 2's dry-air flow over fan 1's at the same power and air [-] (both airflow models): 1 for identical
+    cells; a calibration fits it where the cells differ (fills, fans, louvres, a damaged cell), as one cell
+    cooling better than the other shows up in a log as the basin depending on which fan leads."""
     # fan law ("fan_law")
     frontal_area_m2: float = 0.0
     """Tower frontal area A_fr per fan cell [m²]."""
@@ -108,7 +112,7 @@ class TowerPreset:
 
     def __post_init__(self) -> None:
         positive = ["basin_volume_m3", "fan_power_max_kw", "water_specific_heat_j_kg_k", "water_density_kg_m3",
-                    "load_scale"]
+                    "load_scale", "fan2_flow_ratio"]
         if self.airflow_model == "fan_law":
             positive += ["frontal_area_m2", "fan_diameter_m", "fan_efficiency", "motor_efficiency"]
         elif self.airflow_model == "design_point":
@@ -158,7 +162,7 @@ class TowerPreset:
         vector[P_HEAT_MODE] = HEAT_REJECTION_MODES[self.heat_rejection]
         vector[P_THERMAL_MASS] = self.thermal_mass_j_k
         vector[P_WATER_CP] = self.water_specific_heat_j_kg_k
-        # dry-air flow = P_FLOW_COEF (P_1^(1/3) + P_2^(1/3)) x air factor (physics.inlet_air)
+        # dry-air flow = P_FLOW_COEF (P_1^(1/3) + r P_2^(1/3)) x air factor (physics.inlet_air), r fan2_flow_ratio
         if self.airflow_model == "fan_law":
             eta = self.fan_efficiency * self.motor_efficiency
             vector[P_FLOW_COEF] = (2.0 * eta * self.frontal_area_m2**2 / self.fan_loss_coefficient) ** (1 / 3)
@@ -175,12 +179,13 @@ class TowerPreset:
         vector[P_NTU_N] = self.ntu_n
         vector[P_LOAD_SCALE] = self.load_scale
         vector[P_LOAD_OFFSET_W] = self.load_offset_w
+        vector[P_FAN2_FLOW_RATIO] = self.fan2_flow_ratio
         return vector
 
 
 (P_AIRFLOW_MODEL, P_HEAT_MODE, P_THERMAL_MASS, P_WATER_CP, P_FLOW_COEF, P_DENSITY_EXP,
- P_NATURAL_FLOW, P_RANGE, P_WATER_FLOW, P_NTU_C, P_NTU_N, P_LOAD_SCALE, P_LOAD_OFFSET_W) = range(13)
-N_PARAMS = 13
+ P_NATURAL_FLOW, P_RANGE, P_WATER_FLOW, P_NTU_C, P_NTU_N, P_LOAD_SCALE, P_LOAD_OFFSET_W, P_FAN2_FLOW_RATIO) = range(14)
+N_PARAMS = 14
 
 
 def _design_density_kg_m3() -> float:
@@ -283,7 +288,7 @@ def get_preset(preset: str | os.PathLike[str] | TowerPreset) -> TowerPreset:
 
 PRESET_FILE_SUFFIX = ".json"
 _TEXT_FIELDS = ("name", "airflow_model", "heat_rejection")
-_LATER_FIELDS = ("load_scale", "load_offset_w")
+_LATER_FIELDS = ("fan2_flow_ratio", "load_scale", "load_offset_w")
 """Fields a preset file may lack (they take their defaults): files written before the fields existed."""
 
 
@@ -317,8 +322,8 @@ def _field_value(name: str, value: Any, source: str) -> Any:
 def preset_from_fields(fields: Any, *, source: str = "preset fields", complete: bool = True) -> TowerPreset:
     """A :class:`TowerPreset` from :func:`preset_to_fields` output, checked field by field.
 
-    ``complete``: every field must be present (a preset file), but for the load meter's (:data:`_LATER_FIELDS`,
-    default: true loads); False lets absent fields take the dataclass defaults (metadata of older files). An unknown or missing field, a value of the
+    ``complete``: every field must be present (a preset file), but for the later ones (:data:`_LATER_FIELDS`,
+    default: identical cells and true loads); False lets absent fields take the dataclass defaults (metadata of older files). An unknown or missing field, a value of the
     wrong type or a non-physical one (``TowerPreset.__post_init__``) is a ValueError naming
     ``source`` and the field. Returns the shared ``PRESETS`` instance when the fields equal a named preset.
     """
