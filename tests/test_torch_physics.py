@@ -10,7 +10,7 @@ from coolingtower_env import PRESETS, simulate
 from coolingtower_env.tower import physics
 from coolingtower_env.tower import psychrometrics as psy
 from coolingtower_env.data.generate import rich_schedule
-from coolingtower_env.tower.presets import (P_FLOW_COEF, P_LOAD_OFFSET_W, P_LOAD_SCALE, P_NATURAL_FLOW, P_NTU_C, P_NTU_N,
+from coolingtower_env.tower.presets import (P_FAN2_FLOW_RATIO, P_FLOW_COEF, P_LOAD_OFFSET_W, P_LOAD_SCALE, P_NATURAL_FLOW, P_NTU_C, P_NTU_N,
                                             P_RANGE, P_WATER_CP, P_WATER_FLOW)
 from helpers import MERKEL_PACKAGE
 from surrogates import torch_physics as tp
@@ -110,7 +110,8 @@ def test_rate_float32(name):
     params = tower.as_vector()
     heat = np.maximum(params[P_LOAD_SCALE] * heat + params[P_LOAD_OFFSET_W], 0.0)  # the heat the water takes
     factor, air_enthalpy = physics.inlet_air_table(dry_bulb, hum_ratio, pressure, params).T
-    flow = np.maximum(params[P_FLOW_COEF] * (np.cbrt(fan1 * 1000.0) + np.cbrt(fan2 * 1000.0)) * factor,
+    flow = np.maximum(params[P_FLOW_COEF] * (np.cbrt(fan1 * 1000.0) + params[P_FAN2_FLOW_RATIO] * np.cbrt(fan2 * 1000.0))
+                      * factor,
                       params[P_NATURAL_FLOW])
     if tower.heat_rejection == "saturated_hot_water":
         leaving = basin + params[P_RANGE]
