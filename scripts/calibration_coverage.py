@@ -27,7 +27,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from real_plant import (CALIBRATE, FLAG_TARGETS, calibration_vs_truth, flag_summary, run, truth_preset,  # noqa: E402
-                        without_equivalent)
+                        truth_values)
 
 from coolingtower_env.data.format import load_dataset  # noqa: E402
 from coolingtower_env.plant.faults import fault_days  # noqa: E402
@@ -54,11 +54,11 @@ def calibrated(directory: Path, seed: int, faults: str, resume: bool) -> dict:
 
 
 def against_truth(fitted: dict[str, dict], plant: str, seed: int, truth: TowerPreset = PRESETS["synthetic_plant"],
-                  design_load_w: float | None = None, no_equivalent: set[str] = frozenset()) -> pd.DataFrame:
+                  design_load_w: float | None = None, values: dict[str, float] | None = None) -> pd.DataFrame:
     """:func:`real_plant.calibration_vs_truth` of a calibration.json's ``fitted`` against ``truth`` (the load meter's
-    offset relative to ``design_load_w``, ``no_equivalent`` fields without a truth), with each field's error in
+    offset relative to ``design_load_w``, the truths ``values`` holds beside the preset's), with each field's error in
     standard errors (NaN without one) and whether it lies within :data:`STANDARD_ERRORS` of them."""
-    table = calibration_vs_truth(fitted, truth, design_load_w, no_equivalent).assign(plant=plant, seed=seed)
+    table = calibration_vs_truth(fitted, truth, design_load_w, values).assign(plant=plant, seed=seed)
     table["errors_in_std"] = (table["calibrated"] - table["true"]) / table["std_error"].astype(float)
     table["within_2_std"] = table["errors_in_std"].abs() <= STANDARD_ERRORS
     return table
@@ -107,7 +107,7 @@ def main() -> int:
             truth_log = load_dataset(directory / "plant" / "truth.parquet")
             truth = truth_preset(truth_log)
             tables.append(against_truth(report["fitted"], plant, seed, truth, report["nameplate"]["design_load_w"],
-                                        without_equivalent(truth_log)))
+                                        truth_values(truth_log)))
             flags[f"{plant} {seed}"] = flag_summary(report["residual_days"], fault_days(truth_log))
             print(f"{plant} seed {seed}: {time.perf_counter() - began:.0f} s", flush=True)
     table = pd.concat(tables, ignore_index=True)

@@ -63,7 +63,7 @@ WATER_FLOW_KG_S = 85.0
 MODE_FIELDS = {"saturated_hot_water": ("range_k",), "effectiveness_ntu": ("ntu_c", "ntu_n"), "merkel": ("ntu_c", "ntu_n")}
 """The preset fields only one heat-rejection structure has."""
 FAULT_FIELDS = {"cells": ("fan2_flow_ratio",)}
-"""The preset fields a plant fault leaves without a truth equivalent: unequal fills are not unequal air."""
+"""The fitted fields a plant fault leaves without a truth equivalent: unequal fills are not unequal air."""
 
 
 def run(*args: str) -> None:
@@ -79,24 +79,28 @@ def truth_preset(truth: pd.DataFrame) -> TowerPreset:
     return PRESETS["synthetic_plant"].replace(load_scale=1.0 / (1.0 + error))
 
 
-def without_equivalent(truth: pd.DataFrame) -> set[str]:
-    """The preset fields the faults of a truth.parquet's frame leave without a truth equivalent (:data:`FAULT_FIELDS`)."""
+def truth_values(truth: pd.DataFrame) -> dict[str, float]:
+    """The truths of a truth.parquet's frame that its preset does not hold: the fouling's rate (its ``fouling``
+    fault's size, 0 without it), and NaN for the fields its faults leave without an equivalent (:data:`FAULT_FIELDS`)."""
     sizes = truth.attrs["metadata"].get("faults", {}).get("sizes", {})
-    return {field for fault, fields in FAULT_FIELDS.items() if fault in sizes for field in fields}
+    return {"fouling_per_30d": float(sizes.get("fouling", 0.0)),
+            **{field: float("nan") for fault, fields in FAULT_FIELDS.items() if fault in sizes for field in fields}}
 
 
 def calibration_vs_truth(fitted: dict[str, dict[str, Any]], truth: TowerPreset,
-                         design_load_w: float | None = None, no_equivalent: set[str] = frozenset()) -> pd.DataFrame:
-    """One row per fitted preset field of a calibration.json's ``fitted``: value, standard error, the true
-    value and the relative error, identifiability, and whether it meets the 10 % target. A field of the other
-    heat-rejection structure than the truth's (the range of a saturated fit of an e-NTU plant, NTU c and n of the
-    reverse), or one of ``no_equivalent`` (:func:`without_equivalent`), has no truth equivalent: NaN, and never
-    within. The load meter's offset (true 0) is relative to the calibration's ``design_load_w`` [W]."""
-    other = ({field for fields in MODE_FIELDS.values() for field in fields} - set(MODE_FIELDS[truth.heat_rejection])
-             | set(no_equivalent))
+                         design_load_w: float | None = None, values: dict[str, float] | None = None) -> pd.DataFrame:
+    """One row per fitted field of a calibration.json's ``fitted``: value, standard error, the true value and the
+    relative error, identifiability, and whether it meets the 10 % target. The true value is ``values``' (from
+    :func:`truth_values`) where it has one, else the preset ``truth``'s. A field of the other heat-rejection
+    structure than the truth's (the range of a saturated fit of an e-NTU plant, NTU c and n of the reverse), or NaN
+    in ``values``, has no truth equivalent: NaN, and never within; nor has a truth of 0 a relative error. The load
+    meter's offset (true 0) is relative to the calibration's ``design_load_w`` [W]."""
+    other = {field for fields in MODE_FIELDS.values() for field in fields} - set(MODE_FIELDS[truth.heat_rejection])
+    values = values or {}
     rows = []
     for field, entry in fitted.items():
-        true = float("nan") if field in other else float(getattr(truth, field))
+        true = (float("nan") if field in other else
+                float(values[field]) if field in values else float(getattr(truth, field)))
         if field == "load_offset_w":
             error = (entry["value"] - true) / design_load_w if design_load_w else float("nan")
         else:
@@ -377,7 +381,7 @@ if __name__ == "__main__":
         records[label]["flags"] = flag_summary(calibrations[label]["residual_days"], fault_days(truth))
         records[label]["calibration_vs_truth"] = calibration_vs_truth(
             calibrations[label]["fitted"], truth_preset(truth), calibrations[label]["nameplate"]["design_load_w"],
-            without_equivalent(truth))
+            truth_values(truth))
         records[label]["correlations_in_range"] = all(-1.0 <= value <= 1.0 for value in
                                                       correlations(calibrations[label]))
         records[label]["verdicts"] = physics_verdicts(tables[label])

@@ -14,12 +14,14 @@ Starting point (:func:`nameplate_preset`), from what a plant's owner knows or th
 | fan 2's air flow over fan 1's | 1 | identical cells |
 | free convection floor | 0.1 m_a,des | a few per cent of design flow move with the fans off |
 | NTU = c (m_w/m_a)^(1+n) (e-NTU and Merkel) | c = 1.0, n = -0.5 | generic (Braun et al.'s towers: c 1-3, n -0.4 to -0.8) |
+| fouling (e-NTU and Merkel) | none | a clean fill |
 | range (saturated mode) | 5.6 K | the design range |
 | basin and circuit volume | 5 minutes of m_w | a basin holds a few minutes of circulation |
 
 Fitted (:func:`surrogates.greybox.calibration_names`): the design air flow, fan 2's over fan 1's (cells that
 cool unequally: the basin then depends on which fan leads), the free-convection floor,
-NTU c and n (or the range), the volume, with ``fit_load`` a scale and offset of the metered load (the preset's
+NTU c and n and the fouling (NTU's loss per 30 days; c is then the tower as of the fitted rows' last minute, and so
+is the preset) or the range, the volume, with ``fit_load`` a scale and offset of the metered load (the preset's
 ``load_scale`` and ``load_offset_w``: every physics path applies them to the loads it is given), with
 ``sensor_lag`` the logged sensor's delay and first-order lag (of the measurement: reported, not in the preset),
 within :data:`surrogates.greybox.BOUNDS` around the starting values (a factor 20 either way for the
@@ -157,7 +159,8 @@ BAND_ROUNDING_K = 0.5
 # unknown -> (preset field it sets, how: "scale" multiplies the nameplate value, "value" is the field)
 _FIELDS = {"airflow_scale": ("design_air_flow_kg_s", "scale"), "fan2_flow_ratio": ("fan2_flow_ratio", "value"),
            "natural_flow_scale": ("natural_air_flow_kg_s", "scale"),
-           "ntu_c": ("ntu_c", "value"), "ntu_n": ("ntu_n", "value"), "range_k": ("range_k", "value"),
+           "ntu_c": ("ntu_c", "value"), "ntu_n": ("ntu_n", "value"), "fouling_per_30d": ("fouling_per_30d", "value"),
+           "range_k": ("range_k", "value"),
            "thermal_mass_scale": ("basin_volume_m3", "scale"), "load_scale": ("load_scale", "value"),
            "load_offset_fraction": ("load_offset_w", "scale_by_design_load"),
            "sensor_delay_min": ("sensor_delay_min", "value"), "sensor_lag_min": ("sensor_lag_min", "value")}
@@ -213,6 +216,7 @@ def _unit_base(name: str, start: TowerPreset) -> float:
 def _nameplate_initial(start: TowerPreset, names: tuple[str, ...]) -> dict[str, float]:
     """The unknowns at the nameplate preset: scales 1, NTU c and n, the range and the load as the start's."""
     values = {"ntu_c": start.ntu_c, "ntu_n": start.ntu_n, "range_k": start.range_k, "load_offset_fraction": 0.0,
+              "fouling_per_30d": 0.0,
               **{name: INITIAL_GUESS[name] for name in ("sensor_delay_min", "sensor_lag_min")}}
     return {name: float(values.get(name, 1.0)) for name in names}
 

@@ -16,6 +16,11 @@ rollout costs one compiled batch simulation. The unknowns (:data:`UNKNOWNS`):
   saturated at T_b + dT_range (``P_RANGE``).
 - ``ntu_c`` [-] and ``ntu_n`` [-] ("effectiveness_ntu" and "merkel" towers): c and n in
   NTU = c (m_w / m_a)^(1 + n) (``P_NTU_C``, ``P_NTU_N``; Merkel's number is NTU m_a / m_w = c (m_w / m_a)^n).
+- ``fouling_per_30d`` [1/(30 d)] (NTU towers): the fill's fouling, NTU's fractional loss per 30 days. A stretch
+  that starts a days before the fit's last minute (its reference, ``fit_report["data_end"]``) runs with c exp(r a /
+  30 d): c is the tower as of the reference, and so is :meth:`GreyBox.fitted_preset` and :meth:`GreyBox.rollout`
+  (which has no clock). Stretches after the reference (validation or held-out days) run on with the fouling. It
+  needs the frame's ``time``.
 - ``thermal_mass_scale`` [-]: multiplies C = rho_w V_w c_w (``P_THERMAL_MASS``): the water
   really taking part in the basin balance over the preset's volume.
 - ``load_scale`` [-] and ``load_offset_fraction`` [-]: a biased load meter, Q_p,true = max(scale x
@@ -105,6 +110,8 @@ __all__ = ["BOOTSTRAP_RESAMPLES", "BOUNDS", "GreyBox", "INITIAL_GUESS", "LOSSES"
 
 DT_S = 60.0
 """Row spacing of the data and physics step of the rollout [s]."""
+FOULING_PERIOD = np.timedelta64(30 * 1440, "m")
+"""The period ``fouling_per_30d`` is given for."""
 MIN_FIT_ROWS = 61
 """Fewest data rows :meth:`GreyBox.fit` accepts: one start value and an hour of predictions."""
 CHECKPOINT_VERSION = 1
@@ -141,6 +148,7 @@ UNKNOWNS = {
     "range_k": Unknown("K", (0.5, 30.0), 6.0, modes=("saturated_hot_water",)),
     "ntu_c": Unknown("-", (0.05, 20.0), 1.0, modes=NTU_MODES),
     "ntu_n": Unknown("-", (-1.5, 0.5), -0.5, log=False, modes=NTU_MODES),
+    "fouling_per_30d": Unknown("1/(30 d)", (-0.5, 0.5), 0.0, log=False, modes=NTU_MODES),
     "thermal_mass_scale": Unknown("-", (0.05, 20.0), 1.0),
     "load_scale": Unknown("-", (0.5, 2.0), 1.0),
     "load_offset_fraction": Unknown("-", (-0.5, 0.5), 0.0, log=False),
@@ -167,10 +175,10 @@ def parameter_names(preset: str | TowerPreset) -> tuple[str, ...]:
 
 def calibration_names(preset: str | TowerPreset, fit_load: bool = False, sensor_lag: bool = False) -> tuple[str, ...]:
     """The unknowns of a calibration on ``preset``: air flow, fan 2's over fan 1's, free-convection floor, range or
-    NTU c and n, thermal mass, with ``fit_load`` the load meter's scale and offset, with ``sensor_lag`` the sensor's
+    NTU c, n and fouling, thermal mass, with ``fit_load`` the load meter's scale and offset, with ``sensor_lag`` the sensor's
     delay and lag."""
     tower = get_preset(preset)
-    exchange = ("range_k",) if tower.heat_rejection == "saturated_hot_water" else ("ntu_c", "ntu_n")
+    exchange = ("range_k",) if tower.heat_rejection == "saturated_hot_water" else ("ntu_c", "ntu_n", "fouling_per_30d")
     load = ("load_scale", "load_offset_fraction") if fit_load else ()
     lag = ("sensor_delay_min", "sensor_lag_min") if sensor_lag else ()
     return ("airflow_scale", "fan2_flow_ratio", "natural_flow_scale", *exchange, "thermal_mass_scale", *load, *lag)
@@ -362,7 +370,7 @@ class GreyBox:
         fixed = self._checked_fixed(fixed)
         start_values = np.array([fixed.get(name, value) for name, value in zip(self.names, start_values)])
         data = self._fit_data(frame)
-        problem = _SegmentProblem(data, segment_minutes, self)
+        problem = _SegmentProblem(data, segment_minutes, self, data["last_time"])
         free = np.array([name not in fixed for name in self.names])
         x0 = self._to_fit_space(start_values)
         began = time.perf_counter()
@@ -481,7 +489,7 @@ class GreyBox:
         """(rows, residuals [K]): the free-run stretches of :meth:`fit` on ``frame`` with the current
         unknowns, simulated - measured T_b of each predicted minute, and the row of ``frame`` it belongs to."""
         data = self._fit_data(frame)
-        problem = _SegmentProblem(data, check_int("segment_minutes", segment_minutes, 2), self)
+        problem = _SegmentProblem(data, check_int("segment_minutes", segment_minutes, 2), self, self._reference())
         return problem.rows, problem.residuals(self._to_fit_space(self._fitted_values()))
 
     def bootstrap(self, frame: pd.DataFrame, *, n_resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0,
@@ -502,7 +510,7 @@ class GreyBox:
             raise RuntimeError("bootstrap needs a fitted GreyBox: call fit() first")
         n_resamples = check_int("n_resamples", n_resamples, 2)
         data = self._fit_data(frame)
-        problem = _SegmentProblem(data, report["segment_minutes"], self)
+        problem = _SegmentProblem(data, report["segment_minutes"], self, self._reference())
         if data["n_rows"] != report["n_rows"] or problem.measured.size != report["n_residuals"]:
             raise ValueError(f"frame has {data['n_rows']} rows, the fit had {report['n_rows']}: give the fit's data")
         day_of_row = (pd.to_datetime(frame["time"]).dt.normalize().to_numpy() if "time" in frame.columns
@@ -529,6 +537,10 @@ class GreyBox:
         std = np.where(refitted, samples.std(axis=0, ddof=1), np.nan)
         return {"std_error": _jsonable(dict(zip(self.names, std))), "n_resamples": n_resamples, "n_days": len(days),
                 "seed": seed, "refit": bool(refit)}
+
+    def _reference(self) -> str | None:
+        """The fit's last minute (ISO), the time the fouling is referred to; None before a fit on timed rows."""
+        return (self.fit_report or {}).get("data_end")
 
     def _jacobian(self, problem: _SegmentProblem, x: np.ndarray, columns: np.ndarray) -> np.ndarray:
         """Forward-difference Jacobian of ``problem``'s residuals at ``x`` (fit space) in the unknowns ``columns``
@@ -570,7 +582,7 @@ class GreyBox:
         if "dt_s" in metadata and float(metadata["dt_s"]) != DT_S:
             raise ValueError(f"frame.attrs['metadata']['dt_s'] must be {DT_S} s (minute rows), "
                              f"got {metadata['dt_s']!r}")
-        data["first_time"] = data["last_time"] = None
+        data["first_time"] = data["last_time"] = data["time"] = None
         data["bounds"] = bounds = segment_bounds(frame)
         if (bounds[:, 1] - bounds[:, 0]).max() < MIN_FIT_ROWS:
             raise ValueError(f"frame has no segment of at least {MIN_FIT_ROWS} minutes to fit on: {describe(bounds)}")
@@ -583,6 +595,7 @@ class GreyBox:
                 bad = int(np.argmax(wrong))
                 raise ValueError(f"frame['time'] must advance by 1 minute per row within a segment; rows {bad} -> "
                                  f"{bad + 1} advance by {steps[bad]}")
+            data["time"] = times.astype("datetime64[m]")
             data["first_time"] = str(np.datetime_as_string(times[0], unit="m"))
             data["last_time"] = str(np.datetime_as_string(times[-1], unit="m"))
         return data
@@ -633,7 +646,7 @@ class GreyBox:
                                inlet_air_table(weather, self.preset),
                                np.ascontiguousarray(weather.pressure_pa, dtype=np.float64),
                                np.ascontiguousarray(inputs.minute_index[:, k], dtype=np.int64), heat, DT_S,
-                               physics.METHOD_RK4, self.params_vector(values), out, scratch_heat, scratch_flow)
+                               physics.METHOD_RK4, self.params_vector(values)[None], out, scratch_heat, scratch_flow)
         out = self._seen(out, inputs.history_c[:, -1], values)
         return out[0] if inputs.single else out
 
@@ -695,7 +708,7 @@ class GreyBox:
 class _SegmentProblem:
     """Residuals simulated - measured over the segments of one dataset, for least_squares."""
 
-    def __init__(self, data: dict[str, Any], segment_minutes: int, model: GreyBox):
+    def __init__(self, data: dict[str, Any], segment_minutes: int, model: GreyBox, reference: str | None):
         # shooting segments inside each data segment (one for a frame without gaps), never across a gap
         bounds = data["bounds"]
         anchors = np.concatenate([np.arange(start, stop - 1, segment_minutes) for start, stop in bounds])
@@ -717,6 +730,15 @@ class _SegmentProblem:
         self.air_table = physics.inlet_air_table(data["dry_bulb_c"], data["hum_ratio"], self.pressure,
                                                  model.preset.as_vector())
         self.model = model
+        self.age_periods = None
+        """Per stretch, (reference - its first minute) in fouling periods, with ``fouling_per_30d`` an unknown."""
+        if "fouling_per_30d" in model.names:
+            if data["time"] is None:
+                raise ValueError("the unknown fouling_per_30d needs the frame's 'time' column")
+            if reference is None:
+                raise RuntimeError("fouling_per_30d needs the fit's last minute: call fit() first")
+            self.age_periods = (np.datetime64(reference, "m") - data["time"][anchors + 1]) / FOULING_PERIOD
+            self._fouling = model.names.index("fouling_per_30d")
         shape = rows.shape
         self._out = np.empty(shape)
         self._scratch_heat = np.empty(shape)
@@ -726,7 +748,10 @@ class _SegmentProblem:
         """Simulated - measured T_b [K] of every predicted minute, for the unknowns in fit space (ln(value)
         for the log unknowns)."""
         values = self.model._from_fit_space(fit_values)
-        params = self.model.params_vector(values)
+        params = self.model.params_vector(values)[None]
+        if self.age_periods is not None:
+            params = np.repeat(params, self.n_segments, axis=0)
+            params[:, P_NTU_C] *= np.exp(values[self._fouling] * self.age_periods)
         physics.simulate_batch(self.temp0, self.fan_w, self.air_table, self.pressure, self.starts, self.heat, DT_S,
                                physics.METHOD_RK4, params, self._out, self._scratch_heat, self._scratch_flow)
         residual = self.model._seen(self._out, self.temp0, values)[self.mask] - self.measured

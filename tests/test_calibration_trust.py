@@ -345,7 +345,8 @@ def test_exclude_auto_flags_an_injected_regime_and_the_refit_is_the_clean_one(re
     np.testing.assert_allclose(shift.loc["kept"], 0.0, atol=1e-9)
     for field, entry in report["fitted"].items():
         expected = clean_report["fitted"][field]["value"]
-        assert entry["value"] == pytest.approx(expected, rel=0.02), field
+        # the fouling's rate is ~0 on this clean plant: 1e-3 of NTU per 30 days is nothing
+        assert entry["value"] == pytest.approx(expected, rel=0.02, abs=1e-3), field
     # fitting through the regime moves the volume by far more than that
     volume = through["fitted"]["basin_volume_m3"]["value"] / clean_report["fitted"]["basin_volume_m3"]["value"]
     assert abs(volume - 1.0) > 0.05

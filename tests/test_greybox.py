@@ -8,6 +8,7 @@ import torch
 
 from coolingtower_env import PRESETS, simulate
 from coolingtower_env.data.generate import generate_dataset
+from coolingtower_env.plant.synthetic import synthetic_plant
 from surrogates.greybox import INITIAL_GUESS, GreyBox, _SegmentProblem
 
 torch.set_num_threads(1)
@@ -83,6 +84,35 @@ def test_fit_recovers_cells_that_cool_unequally(weather):
     assert model.fitted_preset().fan2_flow_ratio == model.parameters["fan2_flow_ratio"]
 
 
+@pytest.fixture(scope="module")
+def fouled_plant():
+    """The 12-day synthetic plant whose fill loses 25 % of its NTU per 30 days (no other fault), its truth frame."""
+    return synthetic_plant(seed=0, days=12, faults="fouling=0.25").truth
+
+
+def test_fit_finds_the_fouling_and_c_as_of_the_fits_last_minute(fouled_plant):
+    """The truth's NTU is c0 (1 - 0.25 t / 30 d). Fitted on 10 days, the rate is its log-slope there and c the
+    tower's as of the last fitted minute; the stretches after it run on with the fouling, and a fit without the
+    rate misses by more. A frame without its time cannot be fitted with a fouling."""
+    fit_rows, after = fouled_plant.iloc[:10 * 1440], fouled_plant.iloc[10 * 1440:]
+    names = ("airflow_scale", "ntu_c", "fouling_per_30d", "thermal_mass_scale")
+    model = GreyBox("synthetic_plant", unknowns=names).fit(fit_rows, segment_minutes=360)
+    end_factor = fit_rows["ntu_factor"].iloc[-1]
+    mid_slope = 0.25 / fit_rows["ntu_factor"].iloc[len(fit_rows) // 2]
+    assert model.parameters["fouling_per_30d"] == pytest.approx(mid_slope, rel=0.1)
+    assert model.parameters["ntu_c"] == pytest.approx(PRESETS["synthetic_plant"].ntu_c * end_factor, rel=0.02)
+    assert model.fit_report["data_end"] == str(fit_rows["time"].iloc[-1])[:16].replace(" ", "T")
+    assert model.fitted_preset().ntu_c == model.parameters["ntu_c"]
+    _, later = model.stretch_residuals(after, segment_minutes=360)
+    clean = GreyBox("synthetic_plant", unknowns=tuple(name for name in names if name != "fouling_per_30d"))
+    clean.fit(fit_rows, segment_minutes=360)
+    _, later_clean = clean.stretch_residuals(after, segment_minutes=360)
+    assert model.fit_report["rmse_k"] < 0.8 * clean.fit_report["rmse_k"]
+    assert np.sqrt(np.mean(later**2)) < 0.8 * np.sqrt(np.mean(later_clean**2))
+    with pytest.raises(ValueError, match="fouling_per_30d needs the frame's 'time' column"):
+        GreyBox("synthetic_plant", unknowns=names).fit(fit_rows.drop(columns="time"), segment_minutes=360)
+
+
 def test_fit_on_noise_free_data_is_exact(weather):
     """Without noise the segments reproduce the data exactly at the truth: any misalignment of a
     segment's start value, inputs or targets by a minute would leave a residual."""
@@ -95,7 +125,7 @@ def test_fit_on_noise_free_data_is_exact(weather):
 def test_diverging_simulation_gives_finite_residuals(paper_rich):
     """Huge air flow on a tiny water mass makes RK4 at 60 s blow up; least_squares needs finite residuals."""
     model = GreyBox("paper")
-    problem = _SegmentProblem(model._fit_data(paper_rich.iloc[:1440]), 1440, model)
+    problem = _SegmentProblem(model._fit_data(paper_rich.iloc[:1440]), 1440, model, None)
     residuals = problem.residuals(np.log([20.0, 0.5, 0.05]))
     assert np.all(np.isfinite(residuals)) and np.max(residuals) == 1e3
     assert np.all(np.abs(problem.residuals(np.log([1.0, 9.0, 1.0]))) < 0.5)

@@ -211,7 +211,7 @@ def test_a_merkel_preset_round_trips_and_the_env_runs_it(tmp_path):
     assert load_preset(path) == MERKEL_PACKAGE
     assert parameter_names(MERKEL_PACKAGE) == ("airflow_scale", "ntu_c", "thermal_mass_scale")
     assert calibration_names(MERKEL_PACKAGE) == ("airflow_scale", "fan2_flow_ratio", "natural_flow_scale", "ntu_c",
-                                                 "ntu_n", "thermal_mass_scale")
+                                                 "ntu_n", "fouling_per_30d", "thermal_mass_scale")
     env = gym.make("CoolingTower-v0", preset=str(path))
     env.reset(seed=3)
     braun = gym.make("CoolingTower-v0", preset=MERKEL_PACKAGE.replace(heat_rejection="effectiveness_ntu"))

@@ -69,18 +69,23 @@ def test_the_load_meter_is_judged_against_the_faults_meter(real_plant):
     assert real_plant.truth_preset(clean) == PRESETS["synthetic_plant"]
 
 
-def test_fan_2s_air_has_a_truth_only_where_the_cells_are_equal(real_plant):
+def test_the_truths_beside_the_preset_the_fouling_and_fan_2s_air_where_the_cells_are_equal(real_plant):
     """Unequal fills (the ``cells`` fault) are not unequal air: fan2_flow_ratio has no truth there; on a plant of
-    identical cells its truth is 1."""
+    identical cells its truth is the preset's 1. The fouling's truth is its fault's size, 0 on a clean plant."""
     cells, clean = pd.DataFrame({"time": []}), pd.DataFrame({"time": []})
-    cells.attrs["metadata"] = {"faults": {"sizes": {"cells": 0.6, "load_meter": 0.1}}}
+    cells.attrs["metadata"] = {"faults": {"sizes": {"cells": 0.6, "fouling": 0.03, "load_meter": 0.1}}}
     clean.attrs["metadata"] = {}
-    assert real_plant.without_equivalent(cells) == {"fan2_flow_ratio"} and real_plant.without_equivalent(clean) == set()
-    fitted = {"fan2_flow_ratio": {"value": 0.78, "std_error": 0.01, "initial": 1.0, "identifiable": True}}
-    faulty = real_plant.calibration_vs_truth(fitted, real_plant.truth_preset(cells), 2e6, real_plant.without_equivalent(cells))
+    faulty_values = real_plant.truth_values(cells)
+    assert faulty_values["fouling_per_30d"] == 0.03 and np.isnan(faulty_values["fan2_flow_ratio"])
+    assert real_plant.truth_values(clean) == {"fouling_per_30d": 0.0}
+    entry = {"std_error": 0.01, "initial": 1.0, "identifiable": True}
+    fitted = {"fan2_flow_ratio": {**entry, "value": 0.78}, "fouling_per_30d": {**entry, "value": 0.028}}
+    faulty = real_plant.calibration_vs_truth(fitted, real_plant.truth_preset(cells), 2e6, faulty_values)
     assert np.isnan(faulty["true"].iloc[0]) and not faulty["within_10_percent"].iloc[0]
-    plain = real_plant.calibration_vs_truth(fitted, real_plant.truth_preset(clean), 2e6, real_plant.without_equivalent(clean))
-    assert plain["true"].iloc[0] == 1.0 and plain["relative_error"].iloc[0] == pytest.approx(-0.22)
+    assert faulty["relative_error"].iloc[1] == pytest.approx(0.028 / 0.03 - 1.0) and faulty["within_10_percent"].iloc[1]
+    plain = real_plant.calibration_vs_truth(fitted, real_plant.truth_preset(clean), 2e6, real_plant.truth_values(clean))
+    assert plain["true"].tolist() == [1.0, 0.0] and plain["relative_error"].iloc[0] == pytest.approx(-0.22)
+    assert np.isnan(plain["relative_error"].iloc[1]) and not plain["within_10_percent"].iloc[1]
 
 
 def test_the_physics_verdict_names_the_best_physics_model_and_judges_it_against_every_other_row(real_plant):

@@ -425,11 +425,12 @@ def simulate_batch(basin_temp0_c: np.ndarray, fan_w: np.ndarray, air_table: np.n
                    pressure_pa: np.ndarray, start_minute: np.ndarray, process_heat_w: np.ndarray,
                    dt_s: float, method: int, params: np.ndarray, out_basin_temp_c: np.ndarray,
                    out_heat_w: np.ndarray, out_air_flow_kg_s: np.ndarray) -> None:
-    """:func:`simulate_trajectory` for a batch of towers (leading axis), in parallel."""
+    """:func:`simulate_trajectory` for a batch of towers (leading axis), in parallel; ``params`` (P, N_PARAMS): one
+    preset vector for all (P = 1) or one per tower (P = batch: a tower that changes between runs, e.g. fouling)."""
     for b in numba.prange(fan_w.shape[0]):
         simulate_trajectory(basin_temp0_c[b], fan_w[b], air_table, pressure_pa, start_minute[b],
-                            process_heat_w[b], dt_s, method, params, out_basin_temp_c[b], out_heat_w[b],
-                            out_air_flow_kg_s[b])
+                            process_heat_w[b], dt_s, method, params[b % params.shape[0]], out_basin_temp_c[b],
+                            out_heat_w[b], out_air_flow_kg_s[b])
 
 
 @_jit

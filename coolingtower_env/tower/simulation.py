@@ -113,7 +113,7 @@ def simulate(fan_power_kw, weather, *, preset: str | TowerPreset = "paper", basi
     out_flow = np.empty((batch, n_steps))
     air_table = inlet_air_table(weather, tower)
     physics.simulate_batch(temp0, fan_w, air_table, pressure, starts, heat, float(dt_s),
-                           physics.METHODS[method], params, out_temp, out_heat, out_flow)
+                           physics.METHODS[method], params[None], out_temp, out_heat, out_flow)
     result = Trajectory(out_temp, out_heat, out_flow)
     if single:
         result = Trajectory(*(array[0] for array in result))
