@@ -313,9 +313,17 @@ NUMBERS: dict[str, Number] = {
         CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 0", field="load_scale"), -100.0), "{:.0f}"),
     "plant_volume_high_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
         CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 0", field="basin_volume_m3"), 100.0), "{:.0f}"),
+    "plant3_volume_high_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
+        CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 3", field="basin_volume_m3"), 100.0), "{:.0f}"),
     "plant_volume_se_pct": Number(CALIBRATION_VS_TRUTH, relative_std_error_pct(
         "faulty, seed 0", "basin_volume_m3"), "{:.0f}"),
     "plant3_white_box_24h": real_plant_mae("faulty, seed 3", "calibrated white box"),
+    "plant_fan2_flow_ratio": Number(CALIBRATION_VS_TRUTH, csv_cell(
+        CALIBRATION_VS_TRUTH, "calibrated", plant="faulty, seed 0", field="fan2_flow_ratio"), "{:.2f}"),
+    "plant_fouling_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
+        CALIBRATION_VS_TRUTH, "calibrated", plant="faulty, seed 0", field="fouling_per_30d"), 100.0), "{:.1f}"),
+    "plant_fouling_se_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
+        CALIBRATION_VS_TRUTH, "std_error", plant="faulty, seed 0", field="fouling_per_30d"), 100.0), "{:.1f}"),
     "plant_import_s": Number(REAL_PLANT, json_at(REAL_PLANT, "wall_s", "faulty0: import-log"), "{:.0f}"),
     "plant_calibrate_clean_s": Number(REAL_PLANT, json_at(REAL_PLANT, "wall_s", "clean0: calibrate"), "{:.0f}"),
     "plant_calibrate_faulty_s": Number(REAL_PLANT, json_at(REAL_PLANT, "wall_s", "faulty0: calibrate"), "{:.0f}"),
@@ -535,6 +543,7 @@ NOT_RESULTS: tuple[NotResult, ...] = (
     NotResult("(within 25 %)", "the structure rule's tie (calibration.STRUCTURE_TIE)"),
     NotResult("(beyond 10 %)", "the structure rule's agreement (calibration.STRUCTURE_AGREEMENT)"),
     NotResult("validation days 10 % better", "fit_load auto's gain (calibration.LOAD_GAIN)"),
+    NotResult("seed 0, 3 % per 30 days", "the faulty plant's fouling (faults.FAULTS['fouling'].default)"),
 )
 """The short list of numbers with a result's unit that are settings, definitions or targets."""
 
