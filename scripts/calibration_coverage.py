@@ -7,7 +7,8 @@ Per seed and plant (``synthetic-plant --faults none`` and ``--faults default``):
 auto --heat-rejection auto --fit-load auto --loss soft_l1``), then each fitted field against the plant's truth
 (:func:`real_plant.calibration_vs_truth`, the load meter against :func:`real_plant.truth_preset`'s): its error in
 standard errors, and whether it lies within 2 of them.
-The target: at least 90 % of the identifiable fields within 2 standard errors, over the seeds of each plant.
+The target: at least 90 % of the identifiable fields with a truth equivalent within 2 standard errors, over the seeds
+of each plant.
 The flags of ``--exclude auto`` are scored too (:func:`real_plant.flag_summary`: the fault days flagged, and the clean
 days), per seed and summed over the seeds of each plant, against issue 38's targets (:data:`real_plant.FLAG_TARGETS`).
 
@@ -37,7 +38,7 @@ from coolingtower_env.utils.files import atomic_write_text  # noqa: E402
 PLANTS = {"clean": "none", "faulty": "default"}
 """Plant label -> synthetic-plant --faults."""
 COVERAGE_TARGET = 0.90
-"""Issue 38: at least this share of the identifiable fields within 2 standard errors of their truth."""
+"""Issue 38: at least this share of the identifiable fields with a truth within 2 standard errors of it."""
 STANDARD_ERRORS = 2.0
 
 
@@ -65,14 +66,17 @@ def against_truth(fitted: dict[str, dict], plant: str, seed: int, truth: TowerPr
 
 
 def shares(table: pd.DataFrame) -> dict[str, dict]:
-    """Per plant, over its identifiable fields: how many, how many within 2 standard errors (and the share, None
-    when none is identifiable), and how many within 10 % of the truth."""
+    """Per plant, over its identifiable fields that have a truth equivalent (the target's "where one exists"): how
+    many, how many within 2 standard errors (and the share, None when there is none), and how many within 10 % of
+    the truth; and how many identifiable fields have no truth equivalent."""
     out = {}
     for plant, rows in table.groupby("plant", sort=False):
-        part = rows[rows["identifiable"].astype(bool)]
+        identifiable = rows[rows["identifiable"].astype(bool)]
+        part = identifiable[identifiable["true"].notna()]
         out[plant] = {"identifiable": int(len(part)), "within_2_std": int(part["within_2_std"].sum()),
                       "share": float(part["within_2_std"].mean()) if len(part) else None,
-                      "within_10_percent": int(part["within_10_percent"].sum())}
+                      "within_10_percent": int(part["within_10_percent"].sum()),
+                      "identifiable_without_truth": int(len(identifiable) - len(part))}
     return out
 
 
@@ -121,8 +125,9 @@ def main() -> int:
     print(table[["plant", "seed", "field", "calibrated", "std_error", "true", "errors_in_std", "identifiable"]]
           .to_string(index=False, float_format=lambda value: f"{value:.4g}"))
     for plant, share in by_plant.items():
-        print(f"{plant}: {share['within_2_std']} of {share['identifiable']} identifiable fields within 2 standard "
-              f"errors (target >= {COVERAGE_TARGET:.0%}), {share['within_10_percent']} within 10 %")
+        print(f"{plant}: {share['within_2_std']} of {share['identifiable']} identifiable fields with a truth within 2 "
+              f"standard errors (target >= {COVERAGE_TARGET:.0%}), {share['within_10_percent']} within 10 %; "
+              f"{share['identifiable_without_truth']} identifiable without one")
     for label, summary in flags.items():
         print(f"flags, {label}: {summary['fault_days_flagged']} of {summary['fault_days']} fault days "
               f"(missed {', '.join(summary['missed_fault_days']) or 'none'}), {summary['clean_days_flagged']} of "

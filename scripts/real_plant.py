@@ -410,7 +410,7 @@ if __name__ == "__main__":
         record, report = records[label], calibrations[label]
         flags, verdicts = record["flags"], record["verdicts"]
         truth_table = record["calibration_vs_truth"]
-        identifiable = truth_table[truth_table["identifiable"]]
+        identifiable = truth_table[truth_table["identifiable"] & truth_table["true"].notna()]
         within = identifiable["within_10_percent"]
         choices = "; ".join(f"{kind} {recipe_choice(model['log_recipe'])}" for kind, model in record["models"].items()
                             if isinstance(model, dict) and model.get("log_recipe"))
@@ -418,8 +418,9 @@ if __name__ == "__main__":
                   f"Calibration: structure {report['nameplate']['heat_rejection']}, fit RMSE {report['fit']['rmse_k']:.3f} K "
                   f"on 6-h stretches, excluded days {', '.join(report['exclusion']['days']) or 'none'}.", "",
                   markdown_table(truth_table.set_index("field"), "field", cell), "",
-                  f"Identifiable parameters within 10 % of the truth's equivalent: {int(within.sum())} of "
-                  f"{len(identifiable)}; every correlation in [-1, 1]: {record['correlations_in_range']}.", "",
+                  f"Identifiable parameters with a truth equivalent within 10 % of it: {int(within.sum())} of "
+                  f"{len(identifiable)} ({int(truth_table['identifiable'].sum()) - len(identifiable)} identifiable "
+                  f"without one); every correlation in [-1, 1]: {record['correlations_in_range']}.", "",
                   f"Flags: {flags['fault_days_flagged']} of {flags['fault_days']} regime/sensor-fault days "
                   f"({percent(flags['fault_share'])}; target >= {FLAG_TARGETS['fault_days_flagged']:.0%}), "
                   f"{flags['clean_days_flagged']} of {flags['clean_days']} clean days ({percent(flags['clean_share'])}; "

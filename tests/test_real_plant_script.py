@@ -168,15 +168,17 @@ def test_the_coverage_counts_the_identifiable_fields_within_two_standard_errors(
                                     "ntu_c": entry(truth.ntu_c + 0.01, 0.02),  # 0.5
                                     "ntu_n": entry(-0.9, None, identifiable=False)}, "clean", 1)
     faulty = coverage.against_truth({"design_air_flow_kg_s": entry(truth.design_air_flow_kg_s * 0.99, 1.0),  # 0.8
-                                     "range_k": entry(6.0, 0.1)}, "faulty", 1)  # no truth equivalent: never within
+                                     "range_k": entry(6.0, 0.1)}, "faulty", 1)  # no truth equivalent: not counted
     table = pd.concat([clean, faulty], ignore_index=True)
     np.testing.assert_allclose(table["errors_in_std"].iloc[:2], [2.5, 0.5])
     none = coverage.against_truth({"ntu_c": entry(1.0, None, identifiable=False)}, "none", 1)
     assert coverage.shares(none)["none"] == {"identifiable": 0, "within_2_std": 0, "share": None,
-                                             "within_10_percent": 0}
+                                             "within_10_percent": 0, "identifiable_without_truth": 0}
     assert coverage.shares(table) == {
-        "clean": {"identifiable": 2, "within_2_std": 1, "share": 0.5, "within_10_percent": 2},
-        "faulty": {"identifiable": 2, "within_2_std": 1, "share": 0.5, "within_10_percent": 1}}
+        "clean": {"identifiable": 2, "within_2_std": 1, "share": 0.5, "within_10_percent": 2,
+                  "identifiable_without_truth": 0},
+        "faulty": {"identifiable": 1, "within_2_std": 1, "share": 1.0, "within_10_percent": 1,
+                   "identifiable_without_truth": 1}}
 
 
 def test_resume_reruns_a_stage_whose_output_is_gone_and_counts_it_as_run(real_plant, tmp_path, monkeypatch):
