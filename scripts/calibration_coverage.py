@@ -28,7 +28,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from real_plant import (CALIBRATE, FLAG_TARGETS, calibration_vs_truth, flag_summary, run, truth_preset,  # noqa: E402
-                        truth_values)
+                        truth_values, with_truth)
 
 from coolingtower_env.data.format import load_dataset  # noqa: E402
 from coolingtower_env.plant.faults import fault_days  # noqa: E402
@@ -71,12 +71,11 @@ def shares(table: pd.DataFrame) -> dict[str, dict]:
     the truth; and how many identifiable fields have no truth equivalent."""
     out = {}
     for plant, rows in table.groupby("plant", sort=False):
-        identifiable = rows[rows["identifiable"].astype(bool)]
-        part = identifiable[identifiable["true"].notna()]
+        part = with_truth(rows)
         out[plant] = {"identifiable": int(len(part)), "within_2_std": int(part["within_2_std"].sum()),
                       "share": float(part["within_2_std"].mean()) if len(part) else None,
                       "within_10_percent": int(part["within_10_percent"].sum()),
-                      "identifiable_without_truth": int(len(identifiable) - len(part))}
+                      "identifiable_without_truth": int(rows["identifiable"].astype(bool).sum() - len(part))}
     return out
 
 

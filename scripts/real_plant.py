@@ -87,6 +87,12 @@ def truth_values(truth: pd.DataFrame) -> dict[str, float]:
             **{field: float("nan") for fault, fields in FAULT_FIELDS.items() if fault in sizes for field in fields}}
 
 
+def with_truth(table: pd.DataFrame) -> pd.DataFrame:
+    """The identifiable rows of a :func:`calibration_vs_truth` table that have a truth equivalent: what the 10 % and
+    the coverage targets count (issue 38: "where one exists")."""
+    return table[table["identifiable"].astype(bool) & table["true"].notna()]
+
+
 def calibration_vs_truth(fitted: dict[str, dict[str, Any]], truth: TowerPreset,
                          design_load_w: float | None = None, values: dict[str, float] | None = None) -> pd.DataFrame:
     """One row per fitted field of a calibration.json's ``fitted``: value, standard error, the true value and the
@@ -410,7 +416,7 @@ if __name__ == "__main__":
         record, report = records[label], calibrations[label]
         flags, verdicts = record["flags"], record["verdicts"]
         truth_table = record["calibration_vs_truth"]
-        identifiable = truth_table[truth_table["identifiable"] & truth_table["true"].notna()]
+        identifiable = with_truth(truth_table)
         within = identifiable["within_10_percent"]
         choices = "; ".join(f"{kind} {recipe_choice(model['log_recipe'])}" for kind, model in record["models"].items()
                             if isinstance(model, dict) and model.get("log_recipe"))
