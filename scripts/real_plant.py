@@ -305,7 +305,8 @@ def plant_results(directory: Path, calibration: dict[str, Any]) -> tuple[pd.Data
         for baseline in BASELINES:  # fitted on the same training rows by each run: the first run's
             baselines.setdefault(baseline, summary["held_out"]["errors"][baseline])
         records[kind] = {"training_s": summary["training_seconds"], "config": summary["config"],
-                         "log_recipe": summary.get("log_recipe"), "excluded": summary.get("excluded")}
+                         "log_recipe": summary.get("log_recipe"), "excluded": summary.get("excluded"),
+                         "approach_map": summary.get("approach_map")}
     table = held_out_table({**errors, **baselines}).rename(index=MODEL_LABELS)
     figure = held_out_figure(model_runs(directory, kinds, grey_runs),
                              f"{directory.name}: held-out segment without the excluded days; models and baselines")
@@ -314,10 +315,20 @@ def plant_results(directory: Path, calibration: dict[str, Any]) -> tuple[pd.Data
 
 def recipe_choice(recipe: dict[str, Any]) -> str:
     """What train-surrogate's recipe chose on validation (surrogates/log_recipe.py), in words."""
+    mapped = " with its approach map" if recipe.get("chosen_approach_map") else ""
     if recipe.get("chosen_white_box"):
-        return "the white box alone"
+        return f"the white box{mapped} alone"
     weight = recipe.get("chosen_physics_weight")
-    return "trained once (no physics residual)" if weight is None else f"physics weight {weight:g}"
+    return "trained once (no physics residual)" if weight is None else f"physics weight {weight:g}{mapped}"
+
+
+def approach_map_text(record: dict[str, Any] | None) -> str:
+    """The Hybrid's approach map (surrogates/hybrid.py) in words, "" without one."""
+    if record is None:
+        return ""
+    return (f" (T_b - T_wb = {record['gain']:.3f} x the white box's {record['offset_k']:+.3f} K, fitted on "
+            f"{record['minutes']:,} training minutes: their free runs' MAE {record['fit_mae_before_k']:.3f} -> "
+            f"{record['fit_mae_after_k']:.3f} K)")
 
 
 def physics_verdicts(table: pd.DataFrame) -> dict[str, Any] | None:
@@ -418,7 +429,8 @@ if __name__ == "__main__":
         truth_table = record["calibration_vs_truth"]
         identifiable = with_truth(truth_table)
         within = identifiable["within_10_percent"]
-        choices = "; ".join(f"{kind} {recipe_choice(model['log_recipe'])}" for kind, model in record["models"].items()
+        choices = "; ".join(f"{kind} {recipe_choice(model['log_recipe'])}" + approach_map_text(model.get("approach_map"))
+                            for kind, model in record["models"].items()
                             if isinstance(model, dict) and model.get("log_recipe"))
         lines += [f"## {label}", "",
                   f"Calibration: structure {report['nameplate']['heat_rejection']}, fit RMSE {report['fit']['rmse_k']:.3f} K "

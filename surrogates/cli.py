@@ -23,15 +23,19 @@ TRAINING_OPTIONS = ("adam_iterations", "lbfgs_max_evaluations", "learning_rate",
 
 def _print_recipe(recipe: dict, config: dict) -> None:
     """The log recipe's choice and each candidate's validation errors."""
-    trained = ("the white box alone, untrained" if recipe.get("chosen_white_box") else
+    mapped = " with its approach map" if recipe.get("chosen_approach_map") else ""
+    trained = (f"the white box{mapped} alone, untrained" if recipe.get("chosen_white_box") else
                f"{config['adam_iterations']} Adam / {config['lbfgs_max_evaluations']} L-BFGS, physics weight "
-               f"{recipe['chosen_physics_weight']}")
+               f"{recipe['chosen_physics_weight']}{' on the white box' + mapped if mapped else ''}")
     print(f"the recipe on a log (no budget option given; surrogates/log_recipe.py): {config['training_mode']}, "
           f"{config['segment_minutes']}-min horizon, {trained} ({recipe['rule']})")
     for candidate in recipe.get("candidates", []):
         errors = candidate["errors"]
+        approach_map = candidate.get("approach_map")
         label = ("the white box alone" if candidate.get("white_box") else
                  f"physics weight {candidate['physics_weight']:g}")
+        if approach_map is not None:
+            label += (f", approach map gain {approach_map['gain']:.3f} offset {approach_map['offset_k']:+.3f} K")
         print(f"  validation {recipe['validation']['from']} to {recipe['validation']['to']}, {label}: 24 h "
               f"{errors['mae_1440min_k']:.3f} K, segment {errors['mae_segment_k']:.3f} K "
               f"({candidate['training_s']:.0f} s)")

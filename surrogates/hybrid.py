@@ -23,6 +23,15 @@ T_b[k] - RK4(T_b[k-1]): the weight penalises departing from the white box. The g
 RK4 step in free run: its derivative dT_new/dT_b comes from the compiled step (exact in the saturated mode,
 a forward difference of 1e-4 K in the e-NTU and Merkel modes), not from autograd through the heat balance.
 
+The approach map (optional, :meth:`Hybrid.fit_approach_map`, ``TrainingConfig.approach_map``): a gain g and an
+offset c [K] between the white box's approach to the wet bulb T_wb and the measured one, T_b - T_wb = g (x - T_wb) + c,
+x the white box's own T_b. Each minute maps the fed T_b to x (with that minute's T_wb), takes the RK4 step there and
+maps back; the step's slope is unchanged (the gain cancels). Fitted by a robust (soft_l1) line through the white
+box's free runs on the training rows before the network trains. It is what a white box of the wrong structure leaves
+in its steady state: on the faulty synthetic plant (two cells with unequal fills) the white box's approach varies
+about 10 % too much with the conditions (docs/real_plant, BENCHMARKS.md). Without a map (the default) the step is
+the white box's, bit for bit.
+
 Engines: in free run the fused engines of :mod:`surrogates.lstm_autograd` (what training uses) carry the white
 box's step in their recursion (:class:`WindowPhysics`: the step's value forward, its slope in the backward
 chain); "autograd", the reference, records each minute's LSTM step and :func:`physics_next_c` (and serves
@@ -31,15 +40,22 @@ teacher forcing); :meth:`rollout` runs the reference in float64 without autograd
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
+import pandas as pd
 import torch
+from scipy.optimize import least_squares
 
 from coolingtower_env.tower import physics
+from coolingtower_env.tower import psychrometrics as psy
 from surrogates.features import INPUT_SETS, LOAD_FEATURE
+from surrogates.held_out import held_out_errors
 from surrogates.models import UNROLL_ENGINES, RecurrentSurrogate
 from surrogates.torch_physics import air_side
 
-__all__ = ["Hybrid", "WindowPhysics", "physics_next_c", "white_box_step"]
+__all__ = ["APPROACH_MAP_F_SCALE_K", "Hybrid", "WindowPhysics", "physics_next_c", "white_box_step"]
 
 DT_S = 60.0
 PHYSICS_TEMP_RANGE_C = (-100.0, 70.0)
@@ -49,12 +65,22 @@ SLOPE_STEP_K = 1e-4
 """Step of the forward difference of dT_new/dT_b in the e-NTU and Merkel modes [K]: truncation ~1e-6 of the slope (its
 curvature is ~1e-2 /K), rounding ~1e-11."""
 _PHYSICS_FEATURES = ("fan1_kw", "fan2_kw", "dry_bulb_c", "hum_ratio", "pressure_pa")
+APPROACH_MAP_F_SCALE_K = 0.5
+"""Residual scale of the approach map's soft_l1 fit [K], calibrate's default: the log's spikes weigh less."""
+Approach = tuple[torch.Tensor, float, float]
+"""(T_wb [°C] of each minute, gain, offset [K]) of an approach map, broadcastable to the T_b it maps."""
 
 
-def white_box_step(temp_c: torch.Tensor, air: tuple[torch.Tensor, ...], params: np.ndarray, slope: bool = True
-                   ) -> tuple[torch.Tensor, torch.Tensor | None]:
+def white_box_step(temp_c: torch.Tensor, air: tuple[torch.Tensor, ...], params: np.ndarray, slope: bool = True,
+                   approach: Approach | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
     """(T_b [°C] one minute after ``temp_c`` under the white box of ``params``, d of it / d ``temp_c`` or None),
-    in ``temp_c``'s dtype, no autograd; ``air`` as :func:`physics_next_c`'s."""
+    in ``temp_c``'s dtype, no autograd; ``air`` as :func:`physics_next_c`'s; ``approach``: through that approach map
+    (module docstring), None: none."""
+    if approach is not None:
+        wet_bulb, gain, offset_k = approach
+        wet_bulb = wet_bulb.to(temp_c.dtype)
+        value, slopes = white_box_step(wet_bulb + (temp_c - wet_bulb - offset_k) / gain, air, params, slope)
+        return wet_bulb + gain * (value - wet_bulb) + offset_k, slopes
     shape = temp_c.shape
     arrays = [np.ascontiguousarray(torch.broadcast_to(t.detach(), shape).reshape(-1).cpu().numpy(), dtype=np.float64)
               for t in (temp_c, *air)]
@@ -72,16 +98,16 @@ class _PhysicsStep(torch.autograd.Function):
     """T_b after the white box's RK4 minute, differentiable w.r.t. the start T_b only."""
 
     @staticmethod
-    def forward(ctx, temp_c, flow, enthalpy, pressure, heat, params):  # noqa: D102
+    def forward(ctx, temp_c, flow, enthalpy, pressure, heat, params, approach):  # noqa: D102
         value, slope = white_box_step(temp_c, (flow, enthalpy, pressure, heat), params,
-                                      slope=ctx.needs_input_grad[0])
+                                      slope=ctx.needs_input_grad[0], approach=approach)
         ctx.save_for_backward(slope if slope is not None else torch.zeros(()))
         return value
 
     @staticmethod
     def backward(ctx, grad):  # noqa: D102
         (slope,) = ctx.saved_tensors
-        return grad * slope, None, None, None, None, None
+        return grad * slope, None, None, None, None, None, None
 
 
 class WindowPhysics:
@@ -90,20 +116,25 @@ class WindowPhysics:
 
     def __init__(self, model: Hybrid, features: torch.Tensor) -> None:
         self.air = model.air(features.transpose(0, 1))
+        self.approach = model.approach(features.transpose(0, 1))
         self.params = model._params
         self.values: dict[int, torch.Tensor] = {}
         self.slopes: dict[int, torch.Tensor] = {}
 
     def step(self, fed_c: torch.Tensor, k: int) -> torch.Tensor:
         """T_b after minute k's white-box step from ``fed_c`` (B,); keeps the value and its slope."""
-        self.values[k], self.slopes[k] = white_box_step(fed_c, tuple(value[k] for value in self.air), self.params)
+        approach = None if self.approach is None else (self.approach[0][k], *self.approach[1:])
+        self.values[k], self.slopes[k] = white_box_step(fed_c, tuple(value[k] for value in self.air), self.params,
+                                                        approach=approach)
         return self.values[k]
 
 
-def physics_next_c(temp_c: torch.Tensor, air: tuple[torch.Tensor, ...], params: np.ndarray) -> torch.Tensor:
+def physics_next_c(temp_c: torch.Tensor, air: tuple[torch.Tensor, ...], params: np.ndarray,
+                   approach: Approach | None = None) -> torch.Tensor:
     """T_b [°C] one minute after ``temp_c`` under the white box of ``params`` (the preset vector); ``air``: the
-    minute's (dry-air flow [kg/s], inlet enthalpy [J/kg_da], pressure [Pa], Q_p [W]), broadcastable to it."""
-    return _PhysicsStep.apply(temp_c, *air, params)
+    minute's (dry-air flow [kg/s], inlet enthalpy [J/kg_da], pressure [Pa], Q_p [W]), broadcastable to it;
+    ``approach``: through that approach map (module docstring)."""
+    return _PhysicsStep.apply(temp_c, *air, params, approach)
 
 
 class Hybrid(RecurrentSurrogate):
@@ -129,6 +160,8 @@ class Hybrid(RecurrentSurrogate):
         self._load_column = names.index(LOAD_FEATURE) if LOAD_FEATURE in names else None
         self._params = self.preset.as_vector()
         self._params_tensor = torch.as_tensor(self._params, dtype=torch.float64)
+        self.approach_map: tuple[float, float] | None = None
+        """(gain, offset [K]) of the approach map (module docstring); None: none."""
 
     def air(self, features: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """(dry-air flow [kg/s], inlet enthalpy [J/kg_da], pressure [Pa], Q_p [W]) of each minute of ``features``
@@ -140,6 +173,63 @@ class Hybrid(RecurrentSurrogate):
             heat = (features.detach().double()[..., self._load_column] if self._load_column is not None
                     else torch.full_like(flow, self.preset.process_heat_w))
         return flow, enthalpy, pressure, heat
+
+    def to_checkpoint(self) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        """:meth:`SurrogateModel.to_checkpoint`, the approach map in the metadata (null: none)."""
+        tensors, metadata = super().to_checkpoint()
+        gain_offset = None if self.approach_map is None else dict(zip(("gain", "offset_k"), self.approach_map))
+        return tensors, {**metadata, "approach_map": gain_offset}
+
+    @classmethod
+    def from_checkpoint(cls, tensors: dict[str, torch.Tensor], metadata: dict[str, Any]) -> Hybrid:
+        """:meth:`SurrogateModel.from_checkpoint` with the approach map (a checkpoint without the field has none)."""
+        model = super().from_checkpoint(tensors, metadata)
+        gain_offset = metadata.get("approach_map")
+        if gain_offset is not None:
+            if not isinstance(gain_offset, dict) or set(gain_offset) != {"gain", "offset_k"}:
+                raise ValueError(f"metadata approach_map must be null or have gain and offset_k, got {gain_offset!r}")
+            model.set_approach_map(gain_offset["gain"], gain_offset["offset_k"])
+        return model
+
+    def approach(self, features: torch.Tensor) -> Approach | None:
+        """The approach map's (T_wb [°C] of each minute of ``features`` (..., n_features) in physical units, gain,
+        offset [K]), None without a map."""
+        if self.approach_map is None:
+            return None
+        columns = features.detach().double()[..., self._physics_columns].numpy()
+        wet_bulb = psy.wet_bulb_from_hum_ratio(columns[..., 2], columns[..., 3], columns[..., 4])
+        return torch.from_numpy(np.asarray(wet_bulb, dtype=np.float64)), *self.approach_map
+
+    def set_approach_map(self, gain: float, offset_k: float) -> None:
+        """Use the approach map T_b - T_wb = ``gain`` (x - T_wb) + ``offset_k`` (module docstring)."""
+        if not (isinstance(gain, float | int) and math.isfinite(gain) and gain > 0):
+            raise ValueError(f"approach map gain must be a finite number > 0, got {gain!r}")
+        if not (isinstance(offset_k, float | int) and math.isfinite(offset_k)):
+            raise ValueError(f"approach map offset_k must be a finite number [K], got {offset_k!r}")
+        self.approach_map = (float(gain), float(offset_k))
+
+    def fit_approach_map(self, frame: pd.DataFrame) -> dict[str, Any]:
+        """Fit and set the approach map on ``frame``'s rows (a training frame with segments) from the free runs of
+        the model as it is (normally untrained: its white box), each segment's from its first 60 measured minutes;
+        returns the record (gain, offset, the runs' minutes and MAE [K] before and after, against the noisy T_b)."""
+        if self.approach_map is not None:
+            raise ValueError("the Hybrid already has an approach map: fit it on the white box alone")
+        _, runs = held_out_errors(self, frame)
+        rows = frame.set_index("time").loc[runs["time"].to_numpy()]
+        wet_bulb = np.asarray(psy.wet_bulb_from_hum_ratio(rows["dry_bulb_c"].to_numpy(), rows["hum_ratio"].to_numpy(),
+                                                          rows["pressure_pa"].to_numpy()), dtype=np.float64)
+        measured = rows["basin_temp_noisy_c"].to_numpy(dtype=np.float64)
+        approach = runs["basin_temp_predicted_c"].to_numpy(dtype=np.float64) - wet_bulb
+
+        def residual(coefficients: np.ndarray) -> np.ndarray:
+            return wet_bulb + coefficients[0] * approach + coefficients[1] - measured
+
+        fitted = least_squares(residual, np.array([1.0, 0.0]), loss="soft_l1", f_scale=APPROACH_MAP_F_SCALE_K)
+        gain, offset_k = (float(value) for value in fitted.x)
+        self.set_approach_map(gain, offset_k)
+        return {"gain": gain, "offset_k": offset_k, "minutes": int(measured.size),
+                "fit_mae_before_k": float(np.abs(residual(np.array([1.0, 0.0]))).mean()),
+                "fit_mae_after_k": float(np.abs(residual(fitted.x)).mean()), "f_scale_k": APPROACH_MAP_F_SCALE_K}
 
     def correction(self, predicted_c: torch.Tensor, prev_c: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
         """T_b[k] - RK4(T_b[k-1]) [K]: what the network added to the white box's step (the physics residual).
@@ -153,12 +243,12 @@ class Hybrid(RecurrentSurrogate):
             values = torch.stack([physics.values[k] for k in minutes], dim=1)
             slopes = torch.stack([physics.slopes[k] for k in minutes], dim=1)
             return predicted_c - (values + slopes * (prev_c - prev_c.detach()))
-        return predicted_c - physics_next_c(prev_c, self.air(features), self._params)
+        return predicted_c - physics_next_c(prev_c, self.air(features), self._params, self.approach(features))
 
     def step(self, state, features_k: torch.Tensor, prev_basin_temp_c: torch.Tensor | None = None):
         """:meth:`RecurrentSurrogate.step` with the white box's step under the correction."""
         corrected, state = super().step(state, features_k, prev_basin_temp_c)
-        white_box = physics_next_c(prev_basin_temp_c, self.air(features_k), self._params)
+        white_box = physics_next_c(prev_basin_temp_c, self.air(features_k), self._params, self.approach(features_k))
         return white_box + (corrected - prev_basin_temp_c), state
 
     def unroll(self, features: torch.Tensor, measured_c: torch.Tensor, warmup: int, free_run: bool = False,
@@ -178,6 +268,7 @@ class Hybrid(RecurrentSurrogate):
         features_t = features.transpose(0, 1)
         projected = self._project(self.normalize_features(features_t))
         air = self.air(features_t[warmup:])
+        approach = self.approach(features_t[warmup:])
         measured_t = measured_c.t()
         measured_prev = torch.cat([measured_t[:1], measured_t[:-1]])
         state = self.initial_state(features.shape[0])
@@ -187,7 +278,8 @@ class Hybrid(RecurrentSurrogate):
             corrected, state = self._step_projected(state, projected[k], fed)
             if k >= warmup:  # the warm-up minutes' outputs are discarded: no physics there
                 minute = tuple(value[k - warmup] for value in air)
-                temp = physics_next_c(fed, minute, self._params) + (corrected - fed)
+                minute_approach = None if approach is None else (approach[0][k - warmup], *approach[1:])
+                temp = physics_next_c(fed, minute, self._params, minute_approach) + (corrected - fed)
                 temps.append(temp)
                 prevs.append(fed)
         return torch.stack(temps, dim=1), torch.stack(prevs, dim=1)
@@ -199,6 +291,7 @@ class Hybrid(RecurrentSurrogate):
         measured = np.concatenate([history_c, np.zeros((history_c.shape[0], features.shape[1] - k))], axis=1)
         double = type(self)(self.input_set, self.normalization, self.preset, **self.hyperparameters()).double()
         double.load_state_dict(self.state_dict())
+        double.approach_map = self.approach_map
         with torch.inference_mode():
             out, _ = double.unroll(torch.from_numpy(np.ascontiguousarray(physical)), torch.from_numpy(measured), k,
                                    free_run=True)

@@ -20,8 +20,10 @@ a learned model trains with :data:`LOG_CONFIG` instead of the paper's budget:
   segment MAE where no 24-h run fits) wins. The held-out rows of the log play no part. The model is then
   trained on all the training rows with that weight. Models without a physics residual (NN, LSTM) train
   once.
-- the Hybrid also scores its white box alone (the correction at zero, what an untrained Hybrid is); when that
-  wins, the Hybrid is its white box, untrained. On the faulty plant's logs a learned correction can run away
+- the Hybrid also scores its white box alone (the correction at zero, what an untrained Hybrid is), and its white
+  box with the approach map (:mod:`surrogates.hybrid`: a gain and an offset of the approach to the wet bulb, fitted
+  on the training rows' free runs); the corrections at each weight then train on the better of the two. When one
+  of those two wins, the Hybrid is that white box, its network untrained. On the faulty plant's logs a learned correction can run away
   in free run (validation 24 h 0.75-5.2 K against the white box's 0.29 K on seed 3), because what it learns of
   the training weeks does not hold in later ones; with this candidate the Hybrid cannot lose to its own white
   box on the validation rows.
@@ -93,22 +95,38 @@ def choose_on_validation(kind: str, frame: pd.DataFrame, tower: TowerPreset, inp
                          weights: tuple[float, ...] = PHYSICS_WEIGHTS) -> tuple[TrainingConfig, dict[str, Any]]:
     """(``config`` with the physics weight that won on validation, the record of the choice) for the physics-informed
     ``kind`` trained on the rows of ``frame`` before its validation part (module docstring). When the Hybrid's white
-    box alone wins, the config trains nothing (0 Adam iterations, 0 L-BFGS evaluations)."""
+    box alone wins (with or without its approach map), the config trains nothing (0 Adam iterations, 0 L-BFGS
+    evaluations)."""
     inner, validation = validation_split(frame)
-    trials = [(weight, dataclasses.replace(config, physics_weight=weight), False) for weight in weights]
-    if getattr(model_kind(kind).model_class(), "physics_in_step", False):
-        trials.insert(0, (None, dataclasses.replace(config, adam_iterations=0, lbfgs_max_evaluations=0), True))
-    candidates = []
-    for weight, trial, white_box in trials:
+    trials: list[tuple[float | None, TrainingConfig, bool]] = []
+    candidates: list[dict[str, Any]] = []
+    fitted_map: dict[str, Any] | None = None  # the approach map on ``inner``, fitted once
+
+    def score(weight: float | None, trial: TrainingConfig, white_box: bool) -> float:
+        nonlocal fitted_map
         began = time.perf_counter()
-        model, _ = fit(kind, inner, input_set=input_set, config=trial, preset=tower)
+        model, _ = fit(kind, inner, input_set=input_set, config=trial, preset=tower,
+                       **({"approach_map": fitted_map} if trial.approach_map else {}))
         errors, _ = held_out_errors(model, validation)
-        candidates.append({"physics_weight": weight, **({"white_box": True} if white_box else {}), "errors": errors,
+        approach_map = model.training_info.get("approach_map")
+        fitted_map = fitted_map or approach_map
+        trials.append((weight, trial, white_box))
+        candidates.append({"physics_weight": weight, **({"white_box": True} if white_box else {}),
+                           **({"approach_map": approach_map} if approach_map is not None else {}), "errors": errors,
                            "training_s": time.perf_counter() - began})
+        return validation_score(errors)
+
+    if getattr(model_kind(kind).model_class(), "physics_in_step", False):
+        untrained = dataclasses.replace(config, adam_iterations=0, lbfgs_max_evaluations=0)
+        plain = score(None, untrained, True)
+        mapped = score(None, dataclasses.replace(untrained, approach_map=True), True)
+        config = dataclasses.replace(config, approach_map=bool(mapped < plain))
+    for weight in weights:
+        score(weight, dataclasses.replace(config, physics_weight=weight), False)
     best = int(np.nanargmin([validation_score(candidate["errors"]) for candidate in candidates]))
     weight, chosen, white_box = trials[best]
     times = validation["time"].to_numpy()
     return chosen, {"validation": {"from": str(np.datetime_as_string(times[0], unit="m")),
                                    "to": str(np.datetime_as_string(times[-1], unit="m")), "minutes": len(validation)},
                     "train_minutes": len(inner), "candidates": candidates, "chosen_physics_weight": weight,
-                    "chosen_white_box": white_box, "rule": RULE}
+                    "chosen_white_box": white_box, "chosen_approach_map": chosen.approach_map, "rule": RULE}

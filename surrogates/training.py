@@ -82,6 +82,9 @@ class TrainingConfig:
     gives. L-BFGS then runs in chunks up to each budget; its state carries over, so the path is
     the one of a single run, but each resumed chunk re-evaluates its start point once (counted).
 
+    ``approach_map`` (the Hybrid only): before the network trains, fit the white box's approach map on the training
+    rows (:meth:`surrogates.hybrid.Hybrid.fit_approach_map`); the network then corrects the mapped white box.
+
     Early stopping of Adam (off when ``adam_plateau_window`` is 0, the paper's fixed budget):
     the mean loss of each block of ``adam_plateau_window`` iterations is compared with the best
     block so far; after ``adam_plateau_patience`` blocks in a row without a relative improvement
@@ -108,6 +111,7 @@ class TrainingConfig:
     adam_plateau_patience: int = 4
     adam_plateau_min_improvement: float = 0.005
     lbfgs_snapshot_evaluations: tuple[int, ...] = ()
+    approach_map: bool = False
     seed: int = 0
     torch_threads: int | None = 1
     device: str = "cpu"
@@ -137,6 +141,8 @@ class TrainingConfig:
         if self.training_mode == "free_run" and self.adam_plateau_window:
             raise ValueError("TrainingConfig.adam_plateau_window must be 0 with training_mode 'free_run' (its "
                              f"horizon curriculum raises the loss by design), got {self.adam_plateau_window}")
+        if not isinstance(self.approach_map, bool):
+            raise ValueError(f"TrainingConfig.approach_map must be a bool, got {self.approach_map!r}")
         if self.torch_threads is not None and (not isinstance(self.torch_threads, int) or self.torch_threads < 1):
             raise ValueError(f"TrainingConfig.torch_threads must be None or an int >= 1, got {self.torch_threads!r}")
         try:
@@ -452,18 +458,29 @@ def _data_range(frame: pd.DataFrame) -> dict[str, Any]:
 
 def fit(kind: str, frame: pd.DataFrame, *, input_set: str = "weather", config: TrainingConfig = TrainingConfig(),
         preset: str | TowerPreset | None = None, model_seed: int | None = None,
-        **hyperparameters: Any) -> tuple[SurrogateModel, TrainingResult]:
+        approach_map: dict[str, Any] | None = None, **hyperparameters: Any) -> tuple[SurrogateModel, TrainingResult]:
     """A new model of ``kind`` z-scored on ``frame`` and trained on it; returns (model, loss history).
 
     ``preset`` (the physics of the residual) defaults to the frame's metadata preset;
-    ``model_seed`` (the weight init) to ``config.seed``. ``model.training_info`` records the data
-    range, the configuration and the timings for the checkpoint.
+    ``model_seed`` (the weight init) to ``config.seed``. With ``config.approach_map``, ``approach_map`` (a record of
+    :meth:`surrogates.hybrid.Hybrid.fit_approach_map` on the same rows) is used instead of fitting the map again.
+    ``model.training_info`` records the data range, the configuration and the timings for the checkpoint.
     """
     features = frame_features(frame, input_set)
     normalization = Normalization.fit(features, frame["basin_temp_noisy_c"].to_numpy(dtype=np.float64),
                                       segment_bounds(frame))
     model = make_model(kind, input_set, normalization, _preset_of(frame, preset),
                        seed=config.seed if model_seed is None else model_seed, **hyperparameters)
+    if config.approach_map:
+        if not hasattr(model, "fit_approach_map"):
+            raise ValueError(f"TrainingConfig.approach_map is the Hybrid's (its white box's approach map), not {kind}'s")
+        if approach_map is None:
+            approach_map = model.fit_approach_map(frame)
+        else:
+            model.set_approach_map(approach_map["gain"], approach_map["offset_k"])
+    else:
+        approach_map = None
     result = train_model(model, frame, config)
-    model.training_info = {"data": _data_range(frame), "config": dataclasses.asdict(config), **result.summary()}
+    model.training_info = {"data": _data_range(frame), "config": dataclasses.asdict(config), **result.summary(),
+                           **({"approach_map": approach_map} if approach_map is not None else {})}
     return model, result

@@ -224,6 +224,8 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
                                "training_seconds": training_s, "validation": {}}
     if recipe is not None:
         summary["log_recipe"] = recipe
+    if "approach_map" in getattr(model, "training_info", {}):
+        summary["approach_map"] = model.training_info["approach_map"]
     summary["data"].pop("preset_fields", None)
     if held_out and excluded:
         summary["excluded"] = {"file": str(Path(preset).with_name(EXCLUDED_FILE)), "intervals": len(excluded),

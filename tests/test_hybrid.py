@@ -163,3 +163,105 @@ def test_the_fused_free_run_equals_the_autograd_reference_in_value_and_gradient(
         assert results[engine][1] == pytest.approx(reference[1], rel=1e-3)
         for ours, theirs in zip(results[engine][2], reference[2]):
             np.testing.assert_allclose(ours, theirs, rtol=2e-3, atol=1e-6 * float(theirs.abs().max()))
+
+
+# The approach map: T_b - T_wb = gain (x - T_wb) + offset around the white box's step (surrogates/hybrid.py).
+
+MAP = (0.9, 0.5)
+
+
+def _mapped(frame, head_seed=1, preset="paper"):
+    model = _hybrid(frame, preset, head_seed=head_seed)
+    model.set_approach_map(*MAP)
+    return model
+
+
+def test_the_approach_map_is_applied_around_the_step_and_keeps_its_slope(frame):
+    """One minute: T_b -> x = T_wb + (T_b - T_wb - c) / g, the RK4 step, back; d/dT_b is the step's slope."""
+    model = _mapped(frame)
+    features = torch.as_tensor(frame_features(frame, "weather")[[10, 500, 1200]])
+    approach = model.approach(features)
+    wet_bulb = approach[0].numpy()
+    np.testing.assert_allclose(wet_bulb, frame["wet_bulb_c"].to_numpy()[[10, 500, 1200]], atol=1e-6)
+    temp = torch.tensor([24.0, 28.0, 33.0], dtype=torch.float64, requires_grad=True)
+    air = model.air(features)
+    mapped = physics_next_c(temp, air, model._params, approach)
+    (slope,) = torch.autograd.grad(mapped.sum(), temp)
+    inside = torch.as_tensor(wet_bulb) + (temp.detach() - torch.as_tensor(wet_bulb) - MAP[1]) / MAP[0]
+    plain = physics_next_c(inside.requires_grad_(), air, model._params)
+    (plain_slope,) = torch.autograd.grad(plain.sum(), inside)
+    expected = torch.as_tensor(wet_bulb) + MAP[0] * (plain.detach() - torch.as_tensor(wet_bulb)) + MAP[1]
+    np.testing.assert_allclose(mapped.detach().numpy(), expected.numpy(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(slope.numpy(), plain_slope.numpy(), rtol=0, atol=1e-12)
+    assert np.abs(mapped.detach().numpy() - physics_next_c(temp.detach(), air, model._params).numpy()).min() > 0.01
+
+
+def test_a_mapped_hybrid_s_rollout_step_and_engines_agree(frame, weather):
+    """The rollout (float64) is the float32 unroll of every engine, and step is the mapped white box's step."""
+    model = _mapped(frame)
+    rows = np.array([0, 300, 900])
+    window = rows[:, None] + np.arange(150)
+    features = torch.as_tensor(frame_features(frame, "weather")[window], dtype=torch.float32)
+    measured = frame["basin_temp_noisy_c"].to_numpy()[window]
+    fans = frame[["fan1_kw", "fan2_kw"]].to_numpy()[window]
+    rolled = model.rollout(fans[:, 60:], weather, START_INDEX + rows + 60, 90, measured[:, :60],
+                           history_fan_power_kw=fans[:, :60])
+    for engine in ("fused", "fused_torch", "autograd"):
+        unrolled, _ = model.unroll(features, torch.as_tensor(measured, dtype=torch.float32), 60, free_run=True,
+                                   engine=engine)
+        assert np.abs(rolled - unrolled.detach().numpy()).max() < 2e-4, engine
+    unmapped = _hybrid(frame, head_seed=1).rollout(fans[:, 60:], weather, START_INDEX + rows + 60, 90,
+                                                   measured[:, :60], history_fan_power_kw=fans[:, :60])
+    assert np.abs(rolled - unmapped).max() > 0.05, "the map moves the prediction"
+    features_k = features[:, 60]
+    prev = torch.as_tensor(measured[:, 59], dtype=torch.float32)
+    stepped, _ = model.step(model.initial_state(3), features_k, prev)
+    corrected, _ = super(Hybrid, model).step(model.initial_state(3), features_k, prev)
+    expected = physics_next_c(prev, model.air(features_k), model._params, model.approach(features_k)) - prev
+    assert torch.allclose(stepped - corrected, expected, rtol=0, atol=1e-5)
+    assert torch.abs(expected - (physics_next_c(prev, model.air(features_k), model._params) - prev)).min() > 1e-3
+
+
+def test_the_approach_map_is_fitted_from_the_white_box_s_free_runs(weather):
+    """On a log whose T_b is the white box's own with its approach scaled by 0.9 and shifted by +0.5 K (plus
+    noise), the fit finds that map, and the mapped white box then misses by far less."""
+    tower = get_preset("synthetic_plant")
+    frame = generate_dataset(schedule="rich", days=4, seed=5, weather=weather, start=START_INDEX, preset=tower)
+    truth, wet_bulb = frame["basin_temp_c"].to_numpy(), frame["wet_bulb_c"].to_numpy()
+    noise = np.random.default_rng(0).normal(0.0, 0.1, len(frame))
+    frame["basin_temp_noisy_c"] = wet_bulb + MAP[0] * (truth - wet_bulb) + MAP[1] + noise
+    frame["basin_temp_c"] = frame["basin_temp_noisy_c"]
+    model = make_model("Hybrid", "weather", Normalization.fit(frame_features(frame, "weather"), truth), tower)
+    record = model.fit_approach_map(frame)
+    assert model.approach_map == (record["gain"], record["offset_k"])
+    assert record["gain"] == pytest.approx(MAP[0], abs=0.02) and record["offset_k"] == pytest.approx(MAP[1], abs=0.15)
+    assert record["fit_mae_after_k"] < 0.5 * record["fit_mae_before_k"]
+    with pytest.raises(ValueError, match="already has an approach map"):
+        model.fit_approach_map(frame)
+
+
+def test_the_approach_map_travels_in_the_checkpoint_and_is_checked(frame, weather, tmp_path, rng):
+    model = _mapped(frame)
+    loaded = surrogates.load(surrogates.save(model, tmp_path / "mapped.safetensors"))
+    assert loaded.approach_map == MAP
+    fans, history = rng.uniform(0.0, 150.0, (2, 90, 2)), rng.uniform(24.0, 30.0, (2, 60))
+    np.testing.assert_array_equal(loaded.rollout(fans, weather, [100, 9000], 90, history),
+                                  model.rollout(fans, weather, [100, 9000], 90, history))
+    tensors, metadata = model.to_checkpoint()
+    assert Hybrid.from_checkpoint(tensors, {**metadata, "approach_map": None}).approach_map is None
+    assert Hybrid.from_checkpoint(tensors, {k: v for k, v in metadata.items() if k != "approach_map"}).approach_map is None
+    with pytest.raises(ValueError, match="approach_map must be null or have gain and offset_k"):
+        Hybrid.from_checkpoint(tensors, {**metadata, "approach_map": {"gain": 0.9}})
+    for gain, offset, field in ((0.0, 0.0, "gain"), (float("nan"), 0.0, "gain"), (1.0, float("inf"), "offset_k")):
+        with pytest.raises(ValueError, match=f"approach map {field}"):
+            model.set_approach_map(gain, offset)
+
+
+def test_training_config_approach_map_is_the_hybrid_s_only(frame):
+    with pytest.raises(ValueError, match="TrainingConfig.approach_map must be a bool"):
+        TrainingConfig(approach_map="yes")
+    with pytest.raises(ValueError, match="approach_map is the Hybrid's"):
+        fit("LSTM", frame, config=dataclasses.replace(TINY_TRAINING, approach_map=True))
+    model, _ = fit("Hybrid", frame, config=dataclasses.replace(TINY_TRAINING, approach_map=True, adam_iterations=0,
+                                                               lbfgs_max_evaluations=0), preset="paper")
+    assert model.approach_map is not None and model.training_info["approach_map"]["gain"] == model.approach_map[0]

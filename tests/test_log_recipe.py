@@ -94,7 +94,9 @@ def test_the_hybrid_s_white_box_alone_is_a_candidate(files, tmp_path, tiny_recip
     monkeypatch.setattr(log_recipe, "held_out_errors", rigged)
     summary = _train(files, tmp_path / "hybrid", model="hybrid")
     recipe, config = summary["log_recipe"], summary["config"]
-    assert recipe["candidates"][0]["white_box"] and len(recipe["candidates"]) == 1 + len(log_recipe.PHYSICS_WEIGHTS)
+    assert recipe["candidates"][0]["white_box"] and len(recipe["candidates"]) == 2 + len(log_recipe.PHYSICS_WEIGHTS)
+    assert recipe["candidates"][1]["white_box"] and recipe["candidates"][1]["approach_map"]["gain"] > 0
+    assert "approach_map" not in recipe["candidates"][0] and not recipe["chosen_approach_map"]  # a tie keeps none
     assert recipe["chosen_white_box"] is white_box_wins
     assert ("the white box alone, untrained" in capsys.readouterr().out) is white_box_wins
     if white_box_wins:
@@ -122,3 +124,28 @@ def test_validation_rows_without_a_24_h_run_are_refused(files):
     frame = load_dataset(files[0]).iloc[:4000]
     with pytest.raises(ValueError, match="hold no 60 \\+ 1440 minutes in one segment"):
         log_recipe.validation_split(frame)
+
+
+def test_the_hybrid_s_corrections_train_on_its_mapped_white_box_when_that_wins(files, tmp_path, tiny_recipe,
+                                                                             monkeypatch, capsys):
+    """The white box with its approach map beats the white box alone: the weights then train on the mapped one,
+    and the model that trains on all the training rows carries its map into the summary and the checkpoint."""
+    import surrogates
+
+    scored = log_recipe.held_out_errors
+
+    def rigged(model, frame):  # the mapped white box beats the plain one, every correction beats both
+        errors, table = scored(model, frame)
+        score = (0.3 if model.approach_map is None else 0.2) if _untrained(model) else 0.1
+        return {**errors, "mae_1440min_k": score}, table
+
+    monkeypatch.setattr(log_recipe, "held_out_errors", rigged)
+    summary = _train(files, tmp_path / "hybrid", model="hybrid")
+    recipe, config = summary["log_recipe"], summary["config"]
+    assert recipe["chosen_approach_map"] and config["approach_map"] and not recipe["chosen_white_box"]
+    assert all("approach_map" in candidate for candidate in recipe["candidates"][1:])
+    printed = capsys.readouterr().out
+    assert "on the white box with its approach map" in printed and "approach map gain" in printed
+    model = surrogates.load(tmp_path / "hybrid" / "model.safetensors")
+    assert model.approach_map == (summary["approach_map"]["gain"], summary["approach_map"]["offset_k"])
+    assert summary["approach_map"]["minutes"] > recipe["candidates"][1]["approach_map"]["minutes"]

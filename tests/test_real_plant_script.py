@@ -213,3 +213,13 @@ def test_the_coverage_sums_each_plants_flags_over_its_seeds():
                                    "clean 1": summary(0, 0, 90, 0)})
     assert totals["faulty"] == {**summary(24, 21, 156, 4), "fault_share": 21 / 24, "clean_share": 4 / 156}
     assert totals["clean"] == {**summary(0, 0, 90, 0), "fault_share": None, "clean_share": 0.0}
+
+
+def test_the_report_names_the_hybrid_s_choice_and_its_approach_map(real_plant):
+    assert real_plant.recipe_choice({"chosen_white_box": True, "chosen_approach_map": True}) == (
+        "the white box with its approach map alone")
+    assert real_plant.recipe_choice({"chosen_white_box": False, "chosen_physics_weight": 100.0}) == "physics weight 100"
+    text = real_plant.approach_map_text({"gain": 0.9071, "offset_k": 0.5163, "minutes": 65752,
+                                         "fit_mae_before_k": 0.266, "fit_mae_after_k": 0.197})
+    assert "0.907 x the white box's +0.516 K" in text and "65,752" in text and "0.266 -> 0.197 K" in text
+    assert real_plant.approach_map_text(None) == ""
