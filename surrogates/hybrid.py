@@ -55,7 +55,7 @@ from surrogates.held_out import held_out_errors
 from surrogates.models import UNROLL_ENGINES, RecurrentSurrogate
 from surrogates.torch_physics import air_side
 
-__all__ = ["APPROACH_MAP_F_SCALE_K", "Hybrid", "WindowPhysics", "physics_next_c", "white_box_step"]
+__all__ = ["APPROACH_MAP_F_SCALE_K", "APPROACH_MAP_FOLDS", "Hybrid", "WindowPhysics", "physics_next_c", "white_box_step"]
 
 DT_S = 60.0
 PHYSICS_TEMP_RANGE_C = (-100.0, 70.0)
@@ -67,8 +67,24 @@ curvature is ~1e-2 /K), rounding ~1e-11."""
 _PHYSICS_FEATURES = ("fan1_kw", "fan2_kw", "dry_bulb_c", "hum_ratio", "pressure_pa")
 APPROACH_MAP_F_SCALE_K = 0.5
 """Residual scale of the approach map's soft_l1 fit [K], calibrate's default: the log's spikes weigh less."""
+APPROACH_MAP_FOLDS = 5
+"""Blocks of consecutive days the approach map is cross-validated over (:meth:`Hybrid.cross_validate_approach_map`)."""
 Approach = tuple[torch.Tensor, float, float]
 """(T_wb [°C] of each minute, gain, offset [K]) of an approach map, broadcastable to the T_b it maps."""
+
+
+def _approach_line(runs: dict[str, np.ndarray]) -> tuple[float, float]:
+    """(gain, offset [K]) of the soft_l1 line T_b - T_wb = gain (predicted - T_wb) + offset through ``runs``."""
+    approach = runs["predicted_c"] - runs["wet_bulb_c"]
+    fitted = least_squares(lambda c: runs["wet_bulb_c"] + c[0] * approach + c[1] - runs["measured_c"],
+                           np.array([1.0, 0.0]), loss="soft_l1", f_scale=APPROACH_MAP_F_SCALE_K)
+    return float(fitted.x[0]), float(fitted.x[1])
+
+
+def _approach_mae(runs: dict[str, np.ndarray], gain: float, offset_k: float) -> float:
+    """MAE [K] of ``runs``' predictions through the approach map (gain, offset) applied to their output."""
+    wet_bulb = runs["wet_bulb_c"]
+    return float(np.abs(wet_bulb + gain * (runs["predicted_c"] - wet_bulb) + offset_k - runs["measured_c"]).mean())
 
 
 def white_box_step(temp_c: torch.Tensor, air: tuple[torch.Tensor, ...], params: np.ndarray, slope: bool = True,
@@ -208,28 +224,51 @@ class Hybrid(RecurrentSurrogate):
             raise ValueError(f"approach map offset_k must be a finite number [K], got {offset_k!r}")
         self.approach_map = (float(gain), float(offset_k))
 
-    def fit_approach_map(self, frame: pd.DataFrame) -> dict[str, Any]:
-        """Fit and set the approach map on ``frame``'s rows (a training frame with segments) from the free runs of
-        the model as it is (normally untrained: its white box), each segment's from its first 60 measured minutes;
-        returns the record (gain, offset, the runs' minutes and MAE [K] before and after, against the noisy T_b)."""
+    def _white_box_runs(self, frame: pd.DataFrame) -> dict[str, np.ndarray]:
+        """The free runs the approach map is fitted on: per minute of ``frame``'s segments after their first 60, the
+        wet bulb [°C], the noisy T_b [°C], the model's T_b [°C] (each segment one run) and the day."""
         if self.approach_map is not None:
             raise ValueError("the Hybrid already has an approach map: fit it on the white box alone")
         _, runs = held_out_errors(self, frame)
         rows = frame.set_index("time").loc[runs["time"].to_numpy()]
-        wet_bulb = np.asarray(psy.wet_bulb_from_hum_ratio(rows["dry_bulb_c"].to_numpy(), rows["hum_ratio"].to_numpy(),
-                                                          rows["pressure_pa"].to_numpy()), dtype=np.float64)
-        measured = rows["basin_temp_noisy_c"].to_numpy(dtype=np.float64)
-        approach = runs["basin_temp_predicted_c"].to_numpy(dtype=np.float64) - wet_bulb
+        wet_bulb = psy.wet_bulb_from_hum_ratio(rows["dry_bulb_c"].to_numpy(), rows["hum_ratio"].to_numpy(),
+                                               rows["pressure_pa"].to_numpy())
+        return {"wet_bulb_c": np.asarray(wet_bulb, dtype=np.float64),
+                "measured_c": rows["basin_temp_noisy_c"].to_numpy(dtype=np.float64),
+                "predicted_c": runs["basin_temp_predicted_c"].to_numpy(dtype=np.float64),
+                "day": runs["time"].dt.floor("D").to_numpy()}
 
-        def residual(coefficients: np.ndarray) -> np.ndarray:
-            return wet_bulb + coefficients[0] * approach + coefficients[1] - measured
-
-        fitted = least_squares(residual, np.array([1.0, 0.0]), loss="soft_l1", f_scale=APPROACH_MAP_F_SCALE_K)
-        gain, offset_k = (float(value) for value in fitted.x)
+    def fit_approach_map(self, frame: pd.DataFrame) -> dict[str, Any]:
+        """Fit and set the approach map on ``frame``'s rows (a training frame with segments) from the free runs of
+        the model as it is (normally untrained: its white box), each segment's from its first 60 measured minutes;
+        returns the record (gain, offset, the runs' minutes and MAE [K] before and after, against the noisy T_b)."""
+        runs = self._white_box_runs(frame)
+        gain, offset_k = _approach_line(runs)
         self.set_approach_map(gain, offset_k)
-        return {"gain": gain, "offset_k": offset_k, "minutes": int(measured.size),
-                "fit_mae_before_k": float(np.abs(residual(np.array([1.0, 0.0]))).mean()),
-                "fit_mae_after_k": float(np.abs(residual(fitted.x)).mean()), "f_scale_k": APPROACH_MAP_F_SCALE_K}
+        return {"gain": gain, "offset_k": offset_k, "minutes": int(runs["measured_c"].size),
+                "fit_mae_before_k": _approach_mae(runs, 1.0, 0.0), "fit_mae_after_k": _approach_mae(runs, gain, offset_k),
+                "f_scale_k": APPROACH_MAP_F_SCALE_K}
+
+    def cross_validate_approach_map(self, frame: pd.DataFrame, folds: int = APPROACH_MAP_FOLDS) -> dict[str, Any]:
+        """Whether the approach map predicts days it was not fitted on: ``frame``'s days cut into ``folds`` blocks
+        of consecutive days, each block scored (MAE [K] against the noisy T_b) with the map fitted on the others and
+        without a map, all on one set of the model's free runs (the map applied to their output). The model is not
+        changed. ``mapped_better``: the map's mean over the blocks is the lower."""
+        runs = self._white_box_runs(frame)
+        blocks = np.array_split(np.unique(runs["day"]), folds)
+        if min(len(block) for block in blocks) < 1:
+            raise ValueError(f"the approach map's cross-validation needs at least {folds} days of free runs, got "
+                             f"{len(np.unique(runs['day']))}")
+        plain, mapped = [], []
+        for block in blocks:
+            inside = np.isin(runs["day"], block)
+            fitted = _approach_line({name: values[~inside] for name, values in runs.items()})
+            scored = {name: values[inside] for name, values in runs.items()}
+            plain.append(_approach_mae(scored, 1.0, 0.0))
+            mapped.append(_approach_mae(scored, *fitted))
+        return {"folds": folds, "days": int(sum(len(block) for block in blocks)), "fold_mae_white_box_k": plain,
+                "fold_mae_mapped_k": mapped, "mae_white_box_k": float(np.mean(plain)),
+                "mae_mapped_k": float(np.mean(mapped)), "mapped_better": bool(np.mean(mapped) < np.mean(plain))}
 
     def correction(self, predicted_c: torch.Tensor, prev_c: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
         """T_b[k] - RK4(T_b[k-1]) [K]: what the network added to the white box's step (the physics residual).

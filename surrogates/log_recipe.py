@@ -20,10 +20,13 @@ a learned model trains with :data:`LOG_CONFIG` instead of the paper's budget:
   segment MAE where no 24-h run fits) wins. The held-out rows of the log play no part. The model is then
   trained on all the training rows with that weight. Models without a physics residual (NN, LSTM) train
   once.
-- the Hybrid also scores its white box alone (the correction at zero, what an untrained Hybrid is), and its white
-  box with the approach map (:mod:`surrogates.hybrid`: a gain and an offset of the approach to the wet bulb, fitted
-  on the training rows' free runs); the corrections at each weight then train on the better of the two. When one
-  of those two wins, the Hybrid is that white box, its network untrained. On the faulty plant's logs a learned correction can run away
+- the Hybrid's white box gets its approach map (:mod:`surrogates.hybrid`: a gain and an offset of the approach to
+  the wet bulb, fitted on the white box's free runs) when the map predicts better on days it was not fitted on:
+  all the training rows' days in :data:`~surrogates.hybrid.APPROACH_MAP_FOLDS` blocks, each scored with the map
+  fitted on the others (two numbers and no training loop, so one free run serves every block). The last 20 %
+  alone would be one block: on the faulty plant's seed 3 it is the one block of five where the map does not help.
+  The Hybrid then also scores that white box alone (the correction at zero, what an untrained Hybrid is) beside
+  the corrections at each weight, which train on it; when it wins, the Hybrid is its white box, untrained. On the faulty plant's logs a learned correction can run away
   in free run (validation 24 h 0.75-5.2 K against the white box's 0.29 K on seed 3), because what it learns of
   the training weeks does not hold in later ones; with this candidate the Hybrid cannot lose to its own white
   box on the validation rows.
@@ -95,8 +98,8 @@ def choose_on_validation(kind: str, frame: pd.DataFrame, tower: TowerPreset, inp
                          weights: tuple[float, ...] = PHYSICS_WEIGHTS) -> tuple[TrainingConfig, dict[str, Any]]:
     """(``config`` with the physics weight that won on validation, the record of the choice) for the physics-informed
     ``kind`` trained on the rows of ``frame`` before its validation part (module docstring). When the Hybrid's white
-    box alone wins (with or without its approach map), the config trains nothing (0 Adam iterations, 0 L-BFGS
-    evaluations)."""
+    box alone wins (with its approach map when that cross-validates better), the config trains nothing (0 Adam
+    iterations, 0 L-BFGS evaluations)."""
     inner, validation = validation_split(frame)
     trials: list[tuple[float | None, TrainingConfig, bool]] = []
     candidates: list[dict[str, Any]] = []
@@ -116,17 +119,20 @@ def choose_on_validation(kind: str, frame: pd.DataFrame, tower: TowerPreset, inp
                            "training_s": time.perf_counter() - began})
         return validation_score(errors)
 
+    cross_validation = None
     if getattr(model_kind(kind).model_class(), "physics_in_step", False):
         untrained = dataclasses.replace(config, adam_iterations=0, lbfgs_max_evaluations=0)
-        plain = score(None, untrained, True)
-        mapped = score(None, dataclasses.replace(untrained, approach_map=True), True)
-        config = dataclasses.replace(config, approach_map=bool(mapped < plain))
+        white_box, _ = fit(kind, frame, input_set=input_set, config=untrained, preset=tower)
+        cross_validation = white_box.cross_validate_approach_map(frame)
+        config = dataclasses.replace(config, approach_map=cross_validation["mapped_better"])
+        score(None, dataclasses.replace(untrained, approach_map=config.approach_map), True)
     for weight in weights:
         score(weight, dataclasses.replace(config, physics_weight=weight), False)
     best = int(np.nanargmin([validation_score(candidate["errors"]) for candidate in candidates]))
-    weight, chosen, white_box = trials[best]
+    weight, chosen, white_box_chosen = trials[best]
     times = validation["time"].to_numpy()
     return chosen, {"validation": {"from": str(np.datetime_as_string(times[0], unit="m")),
                                    "to": str(np.datetime_as_string(times[-1], unit="m")), "minutes": len(validation)},
                     "train_minutes": len(inner), "candidates": candidates, "chosen_physics_weight": weight,
-                    "chosen_white_box": white_box, "chosen_approach_map": chosen.approach_map, "rule": RULE}
+                    "chosen_white_box": white_box_chosen, "chosen_approach_map": chosen.approach_map,
+                    **({"approach_map_cross_validation": cross_validation} if cross_validation else {}), "rule": RULE}

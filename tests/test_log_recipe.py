@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import types
 
 import numpy as np
 import pytest
@@ -94,9 +95,11 @@ def test_the_hybrid_s_white_box_alone_is_a_candidate(files, tmp_path, tiny_recip
     monkeypatch.setattr(log_recipe, "held_out_errors", rigged)
     summary = _train(files, tmp_path / "hybrid", model="hybrid")
     recipe, config = summary["log_recipe"], summary["config"]
-    assert recipe["candidates"][0]["white_box"] and len(recipe["candidates"]) == 2 + len(log_recipe.PHYSICS_WEIGHTS)
-    assert recipe["candidates"][1]["white_box"] and recipe["candidates"][1]["approach_map"]["gain"] > 0
-    assert "approach_map" not in recipe["candidates"][0] and not recipe["chosen_approach_map"]  # a tie keeps none
+    assert recipe["candidates"][0]["white_box"] and len(recipe["candidates"]) == 1 + len(log_recipe.PHYSICS_WEIGHTS)
+    cross_validation = recipe["approach_map_cross_validation"]
+    assert len(cross_validation["fold_mae_mapped_k"]) == cross_validation["folds"] == 5
+    assert recipe["chosen_approach_map"] is cross_validation["mapped_better"]
+    assert all(("approach_map" in candidate) is cross_validation["mapped_better"] for candidate in recipe["candidates"])
     assert recipe["chosen_white_box"] is white_box_wins
     assert ("the white box alone, untrained" in capsys.readouterr().out) is white_box_wins
     if white_box_wins:
@@ -126,26 +129,54 @@ def test_validation_rows_without_a_24_h_run_are_refused(files):
         log_recipe.validation_split(frame)
 
 
-def test_the_hybrid_s_corrections_train_on_its_mapped_white_box_when_that_wins(files, tmp_path, tiny_recipe,
-                                                                             monkeypatch, capsys):
-    """The white box with its approach map beats the white box alone: the weights then train on the mapped one,
-    and the model that trains on all the training rows carries its map into the summary and the checkpoint."""
+def test_the_hybrid_s_corrections_train_on_its_mapped_white_box_when_that_cross_validates_better(
+        files, tmp_path, tiny_recipe, monkeypatch, capsys):
+    """The approach map is kept when it predicts the days it was not fitted on better: the white box alone and the
+    weights then run with it, and the model that trains on all the training rows carries its map into the summary
+    and the checkpoint."""
     import surrogates
+    from surrogates.hybrid import Hybrid
 
-    scored = log_recipe.held_out_errors
+    cross_validate = Hybrid.cross_validate_approach_map
+    seen = []
 
-    def rigged(model, frame):  # the mapped white box beats the plain one, every correction beats both
-        errors, table = scored(model, frame)
-        score = (0.3 if model.approach_map is None else 0.2) if _untrained(model) else 0.1
-        return {**errors, "mae_1440min_k": score}, table
+    def rigged(self, frame):  # the map wins every block
+        seen.append((frame["time"].iloc[0], frame["time"].iloc[-1]))
+        return {**cross_validate(self, frame), "mapped_better": True}
 
-    monkeypatch.setattr(log_recipe, "held_out_errors", rigged)
+    monkeypatch.setattr(Hybrid, "cross_validate_approach_map", rigged)
     summary = _train(files, tmp_path / "hybrid", model="hybrid")
     recipe, config = summary["log_recipe"], summary["config"]
-    assert recipe["chosen_approach_map"] and config["approach_map"] and not recipe["chosen_white_box"]
-    assert all("approach_map" in candidate for candidate in recipe["candidates"][1:])
+    assert recipe["chosen_approach_map"] and config["approach_map"]
+    assert all("approach_map" in candidate for candidate in recipe["candidates"])
+    # the cross-validation runs on every training row (the recipe's own and its validation rows), not the held-out
+    assert np.datetime64(recipe["validation"]["to"]) <= seen[0][1].to_datetime64() < np.datetime64(
+        summary["held_out"]["from"])
     printed = capsys.readouterr().out
-    assert "on the white box with its approach map" in printed and "approach map gain" in printed
+    assert "with its approach map" in printed and "approach map gain" in printed
     model = surrogates.load(tmp_path / "hybrid" / "model.safetensors")
     assert model.approach_map == (summary["approach_map"]["gain"], summary["approach_map"]["offset_k"])
-    assert summary["approach_map"]["minutes"] > recipe["candidates"][1]["approach_map"]["minutes"]
+    assert summary["approach_map"]["minutes"] > recipe["candidates"][0]["approach_map"]["minutes"]
+
+
+def test_the_approach_map_s_cross_validation_scores_each_block_of_days_with_a_map_fitted_on_the_others():
+    """Block by block against a direct computation, and on a log whose approach is the white box's scaled the map
+    wins; with too few days it is a ValueError."""
+    from surrogates.hybrid import Hybrid
+
+    rng = np.random.default_rng(0)
+    days = np.repeat(np.arange("2017-06-01", "2017-06-11", dtype="datetime64[D]"), 100)
+    wet_bulb = rng.uniform(15.0, 22.0, days.size)
+    predicted = wet_bulb + rng.uniform(3.0, 9.0, days.size)
+    measured = wet_bulb + 0.9 * (predicted - wet_bulb) + 0.5 + rng.normal(0.0, 0.05, days.size)
+    runs = {"wet_bulb_c": wet_bulb, "measured_c": measured, "predicted_c": predicted, "day": days}
+
+    probe = types.SimpleNamespace(_white_box_runs=lambda frame: runs)  # only the runs matter
+    record = Hybrid.cross_validate_approach_map(probe, None)
+    assert record["folds"] == 5 and record["days"] == 10 and record["mapped_better"]
+    first = np.isin(days, days[:200])
+    plain = float(np.abs(predicted[first] - measured[first]).mean())
+    assert record["fold_mae_white_box_k"][0] == pytest.approx(plain)
+    assert record["fold_mae_mapped_k"][0] < 0.1 < plain
+    with pytest.raises(ValueError, match="needs at least 20 days"):
+        Hybrid.cross_validate_approach_map(probe, None, folds=20)
