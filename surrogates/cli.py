@@ -29,6 +29,12 @@ def _print_recipe(recipe: dict, config: dict) -> None:
                f"{recipe['chosen_physics_weight']}{' on the white box' + mapped if mapped else ''}")
     print(f"the recipe on a log (no budget option given; surrogates/log_recipe.py): {config['training_mode']}, "
           f"{config['segment_minutes']}-min horizon, {trained} ({recipe['rule']})")
+    cross_validation = recipe.get("approach_map_cross_validation")
+    if cross_validation:
+        print(f"  the white box's approach map over {cross_validation['folds']} blocks of the {cross_validation['days']} "
+              f"training days, each fitted on the others: MAE {cross_validation['mae_white_box_k']:.3f} K without, "
+              f"{cross_validation['mae_mapped_k']:.3f} K with: "
+              + ("kept" if cross_validation["mapped_better"] else "not kept"))
     for candidate in recipe.get("candidates", []):
         errors = candidate["errors"]
         approach_map = candidate.get("approach_map")

@@ -1,4 +1,4 @@
-"""Hybrid: the calibrated white box's step plus an LSTM correction of the state (issue 38).
+"""Hybrid: the calibrated white box's step, through an approach map where it helps, plus an LSTM correction (issue 38).
 
 One minute k, from the previous T_b (measured in the warm-up and under teacher forcing, its own
 prediction in free run):
@@ -27,7 +27,8 @@ The approach map (optional, :meth:`Hybrid.fit_approach_map`, ``TrainingConfig.ap
 offset c [K] between the white box's approach to the wet bulb T_wb and the measured one, T_b - T_wb = g (x - T_wb) + c,
 x the white box's own T_b. Each minute maps the fed T_b to x (with that minute's T_wb), takes the RK4 step there and
 maps back; the step's slope is unchanged (the gain cancels). Fitted by a robust (soft_l1) line through the white
-box's free runs on the training rows before the network trains. It is what a white box of the wrong structure leaves
+box's free runs on the training rows before the network trains (on a log the recipe keeps it where it predicts the
+training days better, :meth:`Hybrid.cross_validate_approach_map`). It is what a white box of the wrong structure leaves
 in its steady state: on the faulty synthetic plant (two cells with unequal fills) the white box's approach varies
 about 10 % too much with the conditions (docs/real_plant, BENCHMARKS.md). Without a map (the default) the step is
 the white box's, bit for bit.
@@ -55,7 +56,8 @@ from surrogates.held_out import held_out_errors
 from surrogates.models import UNROLL_ENGINES, RecurrentSurrogate
 from surrogates.torch_physics import air_side
 
-__all__ = ["APPROACH_MAP_F_SCALE_K", "APPROACH_MAP_FOLDS", "Hybrid", "WindowPhysics", "physics_next_c", "white_box_step"]
+__all__ = ["APPROACH_MAP_F_SCALE_K", "APPROACH_MAP_FOLDS", "Hybrid", "WindowPhysics", "physics_next_c",
+           "white_box_step"]
 
 DT_S = 60.0
 PHYSICS_TEMP_RANGE_C = (-100.0, 70.0)
