@@ -255,7 +255,15 @@ class Hybrid(RecurrentSurrogate):
         """Whether the approach map predicts days it was not fitted on: ``frame``'s days cut into ``folds`` blocks
         of consecutive days, each block scored (MAE [K] against the noisy T_b) with the map fitted on the others and
         without a map, all on one set of the model's free runs (the map applied to their output). The model is not
-        changed. ``mapped_better``: the map's mean over the blocks is the lower."""
+        changed. ``mapped_better``: the map's mean over the blocks is the lower.
+
+        The fit and this score apply the map to the white box's output, while the model applies it around each step
+        with that minute's wet bulb (``step`` has no other); the two differ where the wet bulb moves faster than the
+        basin follows: on the faulty plant's held-out segments the map on the output scores 0.175 and 0.187 K, the
+        model 0.177 and 0.188 K (BENCHMARKS.md, issue 38's eighth round)."""
+        if isinstance(folds, bool) or not isinstance(folds, int) or folds < 2:
+            raise ValueError(f"folds must be an int >= 2 (blocks of days, each scored with a map fitted on the "
+                             f"others), got {folds!r}")
         runs = self._white_box_runs(frame)
         blocks = np.array_split(np.unique(runs["day"]), folds)
         if min(len(block) for block in blocks) < 1:

@@ -121,7 +121,7 @@ def choose_on_validation(kind: str, frame: pd.DataFrame, tower: TowerPreset, inp
 
     cross_validation = None
     if getattr(model_kind(kind).model_class(), "physics_in_step", False):
-        untrained = dataclasses.replace(config, adam_iterations=0, lbfgs_max_evaluations=0)
+        untrained = dataclasses.replace(config, adam_iterations=0, lbfgs_max_evaluations=0, approach_map=False)
         white_box, _ = fit(kind, frame, input_set=input_set, config=untrained, preset=tower)
         cross_validation = white_box.cross_validate_approach_map(frame)
         config = dataclasses.replace(config, approach_map=cross_validation["mapped_better"])

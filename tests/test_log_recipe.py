@@ -181,3 +181,20 @@ def test_the_approach_map_s_cross_validation_scores_each_block_of_days_with_a_ma
     assert record["fold_mae_mapped_k"][0] < 0.1 < plain
     with pytest.raises(ValueError, match="needs at least 20 days"):
         Hybrid.cross_validate_approach_map(probe, None, folds=20)
+    for folds in (1, 0, 2.0, True):
+        with pytest.raises(ValueError, match="folds must be an int >= 2"):
+            Hybrid.cross_validate_approach_map(probe, None, folds=folds)
+
+
+def test_the_recipe_cross_validates_the_plain_white_box_even_from_a_config_with_the_map(files):
+    """A caller's config with ``approach_map`` set does not fit a map before the cross-validation asks for none."""
+    from coolingtower_env.data.format import load_dataset
+    from coolingtower_env.tower.presets import load_preset
+    from surrogates.held_out import split_by_time
+
+    train, _ = split_by_time(load_dataset(files[0]))
+    config = dataclasses.replace(TINY, approach_map=True, progress=False)
+    chosen, recipe = log_recipe.choose_on_validation("Hybrid", train, load_preset(files[1]), "weather_load", config,
+                                                     weights=(1.0,))
+    assert "mapped_better" in recipe["approach_map_cross_validation"]
+    assert chosen.approach_map is recipe["approach_map_cross_validation"]["mapped_better"]
