@@ -89,6 +89,20 @@ def _approach_mae(runs: dict[str, np.ndarray], gain: float, offset_k: float) -> 
     return float(np.abs(wet_bulb + gain * (runs["predicted_c"] - wet_bulb) + offset_k - runs["measured_c"]).mean())
 
 
+def _fitted_map(runs: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The approach map's record fitted on ``runs``: gain, offset, the runs' minutes and their MAE [K] before and
+    after, against the noisy T_b."""
+    gain, offset_k = _approach_line(runs)
+    return {"gain": gain, "offset_k": offset_k, "minutes": int(runs["measured_c"].size),
+            "fit_mae_before_k": _approach_mae(runs, 1.0, 0.0), "fit_mae_after_k": _approach_mae(runs, gain, offset_k),
+            "f_scale_k": APPROACH_MAP_F_SCALE_K}
+
+
+def _at_minute(approach: Approach | None, k: int) -> Approach | None:
+    """``approach`` of every minute (minutes first) at minute ``k``; None stays None."""
+    return None if approach is None else (approach[0][k], *approach[1:])
+
+
 def white_box_step(temp_c: torch.Tensor, air: tuple[torch.Tensor, ...], params: np.ndarray, slope: bool = True,
                    approach: Approach | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
     """(T_b [°C] one minute after ``temp_c`` under the white box of ``params``, d of it / d ``temp_c`` or None),
@@ -141,9 +155,8 @@ class WindowPhysics:
 
     def step(self, fed_c: torch.Tensor, k: int) -> torch.Tensor:
         """T_b after minute k's white-box step from ``fed_c`` (B,); keeps the value and its slope."""
-        approach = None if self.approach is None else (self.approach[0][k], *self.approach[1:])
         self.values[k], self.slopes[k] = white_box_step(fed_c, tuple(value[k] for value in self.air), self.params,
-                                                        approach=approach)
+                                                        approach=_at_minute(self.approach, k))
         return self.values[k]
 
 
@@ -244,18 +257,16 @@ class Hybrid(RecurrentSurrogate):
         """Fit and set the approach map on ``frame``'s rows (a training frame with segments) from the free runs of
         the model as it is (normally untrained: its white box), each segment's from its first 60 measured minutes;
         returns the record (gain, offset, the runs' minutes and MAE [K] before and after, against the noisy T_b)."""
-        runs = self._white_box_runs(frame)
-        gain, offset_k = _approach_line(runs)
-        self.set_approach_map(gain, offset_k)
-        return {"gain": gain, "offset_k": offset_k, "minutes": int(runs["measured_c"].size),
-                "fit_mae_before_k": _approach_mae(runs, 1.0, 0.0), "fit_mae_after_k": _approach_mae(runs, gain, offset_k),
-                "f_scale_k": APPROACH_MAP_F_SCALE_K}
+        record = _fitted_map(self._white_box_runs(frame))
+        self.set_approach_map(record["gain"], record["offset_k"])
+        return record
 
     def cross_validate_approach_map(self, frame: pd.DataFrame, folds: int = APPROACH_MAP_FOLDS) -> dict[str, Any]:
         """Whether the approach map predicts days it was not fitted on: ``frame``'s days cut into ``folds`` blocks
         of consecutive days, each block scored (MAE [K] against the noisy T_b) with the map fitted on the others and
         without a map, all on one set of the model's free runs (the map applied to their output). The model is not
-        changed. ``mapped_better``: the map's mean over the blocks is the lower.
+        changed. ``mapped_better``: the map's mean over the blocks is the lower; ``fit``: the map on every day, the
+        record :meth:`fit_approach_map` would give on ``frame`` (from the same runs).
 
         The fit and this score apply the map to the white box's output, while the model applies it around each step
         with that minute's wet bulb (``step`` has no other); the two differ where the wet bulb moves faster than the
@@ -278,7 +289,8 @@ class Hybrid(RecurrentSurrogate):
             mapped.append(_approach_mae(scored, *fitted))
         return {"folds": folds, "days": int(sum(len(block) for block in blocks)), "fold_mae_white_box_k": plain,
                 "fold_mae_mapped_k": mapped, "mae_white_box_k": float(np.mean(plain)),
-                "mae_mapped_k": float(np.mean(mapped)), "mapped_better": bool(np.mean(mapped) < np.mean(plain))}
+                "mae_mapped_k": float(np.mean(mapped)), "mapped_better": bool(np.mean(mapped) < np.mean(plain)),
+                "fit": _fitted_map(runs)}
 
     def correction(self, predicted_c: torch.Tensor, prev_c: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
         """T_b[k] - RK4(T_b[k-1]) [K]: what the network added to the white box's step (the physics residual).
@@ -327,8 +339,7 @@ class Hybrid(RecurrentSurrogate):
             corrected, state = self._step_projected(state, projected[k], fed)
             if k >= warmup:  # the warm-up minutes' outputs are discarded: no physics there
                 minute = tuple(value[k - warmup] for value in air)
-                minute_approach = None if approach is None else (approach[0][k - warmup], *approach[1:])
-                temp = physics_next_c(fed, minute, self._params, minute_approach) + (corrected - fed)
+                temp = physics_next_c(fed, minute, self._params, _at_minute(approach, k - warmup)) + (corrected - fed)
                 temps.append(temp)
                 prevs.append(fed)
         return torch.stack(temps, dim=1), torch.stack(prevs, dim=1)

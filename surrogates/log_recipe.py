@@ -103,31 +103,28 @@ def choose_on_validation(kind: str, frame: pd.DataFrame, tower: TowerPreset, inp
     inner, validation = validation_split(frame)
     trials: list[tuple[float | None, TrainingConfig, bool]] = []
     candidates: list[dict[str, Any]] = []
-    fitted_map: dict[str, Any] | None = None  # the approach map on ``inner``, fitted once
 
-    def score(weight: float | None, trial: TrainingConfig, white_box: bool) -> float:
-        nonlocal fitted_map
+    def score(weight: float | None, trial: TrainingConfig, white_box: bool,
+              approach_map: dict[str, Any] | None = None) -> None:
         began = time.perf_counter()
-        model, _ = fit(kind, inner, input_set=input_set, config=trial, preset=tower,
-                       **({"approach_map": fitted_map} if trial.approach_map else {}))
+        model, _ = fit(kind, inner, input_set=input_set, config=trial, preset=tower, approach_map=approach_map)
         errors, _ = held_out_errors(model, validation)
-        approach_map = model.training_info.get("approach_map")
-        fitted_map = fitted_map or approach_map
         trials.append((weight, trial, white_box))
         candidates.append({"physics_weight": weight, **({"white_box": True} if white_box else {}),
-                           **({"approach_map": approach_map} if approach_map is not None else {}), "errors": errors,
-                           "training_s": time.perf_counter() - began})
-        return validation_score(errors)
+                           **({"approach_map": model.training_info["approach_map"]}
+                              if "approach_map" in model.training_info else {}),
+                           "errors": errors, "training_s": time.perf_counter() - began})
 
-    cross_validation = None
+    cross_validation, inner_map = None, None
     if getattr(model_kind(kind).model_class(), "physics_in_step", False):
         untrained = dataclasses.replace(config, adam_iterations=0, lbfgs_max_evaluations=0, approach_map=False)
         white_box, _ = fit(kind, frame, input_set=input_set, config=untrained, preset=tower)
         cross_validation = white_box.cross_validate_approach_map(frame)
         config = dataclasses.replace(config, approach_map=cross_validation["mapped_better"])
         score(None, dataclasses.replace(untrained, approach_map=config.approach_map), True)
+        inner_map = candidates[0].get("approach_map")  # the weights train on ``inner`` too: fitted once
     for weight in weights:
-        score(weight, dataclasses.replace(config, physics_weight=weight), False)
+        score(weight, dataclasses.replace(config, physics_weight=weight), False, inner_map)
     best = int(np.nanargmin([validation_score(candidate["errors"]) for candidate in candidates]))
     weight, chosen, white_box_chosen = trials[best]
     times = validation["time"].to_numpy()

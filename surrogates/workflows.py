@@ -109,15 +109,16 @@ def physics_preset(preset: str | Path | TowerPreset | None, metadata: dict[str, 
 
 
 def fit_model(kind: str, frame: pd.DataFrame, tower: TowerPreset, input_set: str, config: TrainingConfig,
-              preset_given: bool) -> tuple[Any, Any]:
+              preset_given: bool, approach_map: dict[str, Any] | None = None) -> tuple[Any, Any]:
     """(trained model, loss history or None for GreyBox) on ``frame`` with the physics of ``tower``.
 
     The one place where ``train-surrogate`` and the plant study (:mod:`surrogates.study.plant`) build a model,
     GreyBox included, so that both fit the same white box. With a given preset (a plant's, e.g. a calibration's
     ``preset.json``) GreyBox is the calibrated form: the calibration's unknowns (:func:`calibration_names`) on
-    its stretches, refitted around that preset on ``frame``; without one, the three default unknowns."""
+    its stretches, refitted around that preset on ``frame``; without one, the three default unknowns.
+    ``approach_map``: the Hybrid's map already fitted on ``frame`` (:func:`surrogates.training.fit`)."""
     if model_kind(kind).learned:
-        return fit(kind, frame, input_set=input_set, config=config, preset=tower)
+        return fit(kind, frame, input_set=input_set, config=config, preset=tower, approach_map=approach_map)
     if not preset_given:
         return GreyBox(tower).fit(frame), None
     # the given preset overrides the data's on purpose: GreyBox's guard against a mix-up steps aside
@@ -210,7 +211,9 @@ def train_surrogate(model_name: str, *, out_dir: str | Path, data: str | Path | 
         recipe = {"chosen_physics_weight": None, "rule": "no physics residual: trained once"}
         if model_kind(kind).model_class().physics_informed:
             config, recipe = choose_on_validation(kind, train_frame, tower, input_set, config)
-    model, history = fit_model(kind, train_frame, tower, input_set, config, preset_given=preset is not None)
+    cross_validation = recipe.get("approach_map_cross_validation") if recipe else None  # its map: all these rows
+    model, history = fit_model(kind, train_frame, tower, input_set, config, preset_given=preset is not None,
+                               approach_map=cross_validation["fit"] if cross_validation else None)
     training_s = time.perf_counter() - began
 
     # Every file goes into one atomic_write at the end: a run that fails (in validation, on a full

@@ -232,7 +232,10 @@ def test_the_approach_map_is_fitted_from_the_white_box_s_free_runs(weather):
     frame["basin_temp_noisy_c"] = wet_bulb + MAP[0] * (truth - wet_bulb) + MAP[1] + noise
     frame["basin_temp_c"] = frame["basin_temp_noisy_c"]
     model = make_model("Hybrid", "weather", Normalization.fit(frame_features(frame, "weather"), truth), tower)
+    cross_validation = model.cross_validate_approach_map(frame, folds=2)
+    assert model.approach_map is None and cross_validation["mapped_better"]
     record = model.fit_approach_map(frame)
+    assert cross_validation["fit"] == record  # the recipe's final model takes the cross-validation's instead
     assert model.approach_map == (record["gain"], record["offset_k"])
     assert record["gain"] == pytest.approx(MAP[0], abs=0.02) and record["offset_k"] == pytest.approx(MAP[1], abs=0.15)
     assert record["fit_mae_after_k"] < 0.5 * record["fit_mae_before_k"]

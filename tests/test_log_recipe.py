@@ -157,6 +157,7 @@ def test_the_hybrid_s_corrections_train_on_its_mapped_white_box_when_that_cross_
     assert "the white box's approach map over 5 blocks of the" in printed and ": kept" in printed
     model = surrogates.load(tmp_path / "hybrid" / "model.safetensors")
     assert model.approach_map == (summary["approach_map"]["gain"], summary["approach_map"]["offset_k"])
+    assert summary["approach_map"] == recipe["approach_map_cross_validation"]["fit"]  # one free run of all the rows
     assert summary["approach_map"]["minutes"] > recipe["candidates"][0]["approach_map"]["minutes"]
 
 
