@@ -110,7 +110,7 @@ def main() -> int:
             truth_log = load_dataset(directory / "plant" / "truth.parquet")
             truth = truth_preset(truth_log)
             tables.append(against_truth(report["fitted"], plant, seed, truth, report["nameplate"]["design_load_w"],
-                                        truth_values(truth_log)))
+                                        truth_values(truth_log, "sensor_delay_min" in report["fitted"])))
             flags[f"{plant} {seed}"] = flag_summary(report["residual_days"], fault_days(truth_log))
             print(f"{plant} seed {seed}: {time.perf_counter() - began:.0f} s", flush=True)
     table = pd.concat(tables, ignore_index=True)

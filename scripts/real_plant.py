@@ -8,9 +8,10 @@ nothing was tuned on; and the clean plant of issue 27, ``--faults none``, as a r
 
 1. ``synthetic-plant``: a ~2 MW tower's BMS log (92 days, gaps, 0.1 K noise) and its hidden truth;
 2. ``import-log``: the log into a dataset with segments;
-3. ``calibrate --exclude auto --heat-rejection auto --fit-load auto --loss soft_l1`` from the nameplate (11 kW fans,
-   85 kg/s): the flagged days against the truth's fault days, the fitted values against the plant's preset (the load
-   meter's scale against 1 / (1 + the ``load_meter`` fault's error));
+3. ``calibrate --exclude auto --heat-rejection auto --fit-load auto --sensor-lag lag --loss soft_l1`` from the
+   nameplate (11 kW fans, 85 kg/s; the sensor's lag fitted, as for any sensor in the supply line): the flagged
+   days against the truth's fault days, the fitted values against the plant's preset (the load meter's scale
+   against 1 / (1 + the ``load_meter`` fault's error), the sensor's lag against the fault's delay plus lag);
 4. ``train-surrogate`` of PhyLSTM_WF, the Hybrid and the plain LSTM on weather_load with the calibrated preset
    and the defaults on a log (:mod:`surrogates.log_recipe`: free run, a 6-h horizon, the physics weight chosen
    on validation rows inside the training rows, the Hybrid's white box alone among the candidates), held out by
@@ -45,7 +46,7 @@ from coolingtower.cli import main as coolingtower  # noqa: E402
 from coolingtower_env.data.format import load_dataset  # noqa: E402
 from coolingtower_env.utils.figures import pyplot  # noqa: E402
 from coolingtower_env.utils.files import atomic_write, atomic_write_text  # noqa: E402
-from coolingtower_env.plant.faults import fault_days  # noqa: E402
+from coolingtower_env.plant.faults import SENSOR_DELAY_MIN, fault_days  # noqa: E402
 from coolingtower_env.tower.presets import PRESETS, TowerPreset, load_preset  # noqa: E402
 from surrogates.exclusion import MIN_JUDGED_MINUTES, drop_excluded, preset_exclusions  # noqa: E402
 from surrogates.greybox import GreyBox  # noqa: E402
@@ -79,11 +80,15 @@ def truth_preset(truth: pd.DataFrame) -> TowerPreset:
     return PRESETS["synthetic_plant"].replace(load_scale=1.0 / (1.0 + error))
 
 
-def truth_values(truth: pd.DataFrame) -> dict[str, float]:
+def truth_values(truth: pd.DataFrame, delay_fitted: bool = False) -> dict[str, float]:
     """The truths of a truth.parquet's frame that its preset does not hold: the fouling's rate (its ``fouling``
-    fault's size, 0 without it), and NaN for the fields its faults leave without an equivalent (:data:`FAULT_FIELDS`)."""
+    fault's size, 0 without it); the sensor's lag [min] (its ``sensor_lag`` fault's time constant, plus the fault's
+    transport delay unless ``delay_fitted``: one lag stands for both; 0 without it) and delay; and NaN for the
+    fields its faults leave without an equivalent (:data:`FAULT_FIELDS`)."""
     sizes = truth.attrs["metadata"].get("faults", {}).get("sizes", {})
-    return {"fouling_per_30d": float(sizes.get("fouling", 0.0)),
+    delay = float(SENSOR_DELAY_MIN) if "sensor_lag" in sizes else 0.0
+    lag = float(sizes.get("sensor_lag", 0.0)) + (0.0 if delay_fitted else delay)
+    return {"fouling_per_30d": float(sizes.get("fouling", 0.0)), "sensor_lag_min": lag, "sensor_delay_min": delay,
             **{field: float("nan") for fault, fields in FAULT_FIELDS.items() if fault in sizes for field in fields}}
 
 
@@ -185,7 +190,7 @@ FLAG_TARGETS = {"fault_days_flagged": 0.90, "clean_days_flagged": 0.05}
 BEST_24H_TARGET_K = 0.20
 """Issue 38: the best physics-informed model (PhyLSTM_WF or the Hybrid) <= 0.20 K at 24 h, faulty plant."""
 CALIBRATE = ("--rated-fan-kw", str(RATED_FAN_KW), "--water-flow-kg-s", str(WATER_FLOW_KG_S), "--exclude", "auto",
-             "--heat-rejection", "auto", "--fit-load", "auto", "--loss", "soft_l1")
+             "--heat-rejection", "auto", "--fit-load", "auto", "--sensor-lag", "lag", "--loss", "soft_l1")
 
 
 class Stages:
@@ -398,7 +403,7 @@ if __name__ == "__main__":
         records[label]["flags"] = flag_summary(calibrations[label]["residual_days"], fault_days(truth))
         records[label]["calibration_vs_truth"] = calibration_vs_truth(
             calibrations[label]["fitted"], truth_preset(truth), calibrations[label]["nameplate"]["design_load_w"],
-            truth_values(truth))
+            truth_values(truth, "sensor_delay_min" in calibrations[label]["fitted"]))
         records[label]["correlations_in_range"] = all(-1.0 <= value <= 1.0 for value in
                                                       correlations(calibrations[label]))
         records[label]["verdicts"] = physics_verdicts(tables[label])

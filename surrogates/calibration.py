@@ -23,7 +23,8 @@ cool unequally: the basin then depends on which fan leads), the free-convection 
 NTU c and n and the fouling (NTU's loss per 30 days; c is then the tower as of the fitted rows' last minute, and so
 is the preset) or the range, the volume, with ``fit_load`` a scale and offset of the metered load (the preset's
 ``load_scale`` and ``load_offset_w``: every physics path applies them to the loads it is given), with
-``sensor_lag`` the logged sensor's delay and first-order lag (of the measurement: reported, not in the preset),
+``sensor_lag`` the logged sensor's first-order lag, or its transport delay and lag (of the measurement: reported, not
+in the preset; :data:`surrogates.greybox.SENSOR_LAGS`),
 within :data:`surrogates.greybox.BOUNDS` around the starting values (a factor 20 either way for the
 scales). The fit is :class:`~surrogates.greybox.GreyBox`'s: least squares on the free-run error of
 stretches of ``stretch_minutes`` (6 h by default) inside the training segments, each restarted from the
@@ -109,7 +110,8 @@ from surrogates.exclusion import (AUTO_ROUNDS, BIAS_FLOOR_K, EXCLUDED_FILE, MAD_
                                   days_of, drop_rows, exclusion_mask, flagged, parse_interval, record, residual_table,
                                   stuck_spans,
                                   segment_table, thresholds)
-from surrogates.greybox import BOOTSTRAP_RESAMPLES, BOUNDS, INITIAL_GUESS, ROBUST_F_SCALE_K, GreyBox, calibration_names
+from surrogates.greybox import (BOOTSTRAP_RESAMPLES, BOUNDS, INITIAL_GUESS, ROBUST_F_SCALE_K, SENSOR_LAGS, GreyBox,
+                               calibration_names)
 from surrogates.held_out import PROTOCOL, held_out_errors, split_by_time
 
 __all__ = ["AUTO_LOSS", "DESIGN_RANGE_K", "FIX_CORRELATION", "HIGH_CORRELATION", "IDENTIFIABLE_RELATIVE_STD",
@@ -382,7 +384,7 @@ def _piece_intervals(table: pd.DataFrame, why: str) -> list[dict[str, Any]]:
 
 
 def _fit_structure(train: pd.DataFrame, held_out: pd.DataFrame, start: TowerPreset, *, fit_load: bool,
-                   sensor_lag: bool, stretch_minutes: int, loss: str, f_scale_k: float,
+                   sensor_lag: str, stretch_minutes: int, loss: str, f_scale_k: float,
                    by_hand: list[dict[str, Any]], auto: bool, fix: bool) -> dict[str, Any]:
     """The fit of one structure: the rows by hand left out, with ``auto`` the stuck sensor's spans and the
     exclusion rule (:mod:`surrogates.exclusion`), with ``fix`` the non-identifiable unknowns held
@@ -557,7 +559,7 @@ def _choose_load(train: pd.DataFrame, start: TowerPreset, options: dict[str, Any
 
 def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float | None = None,
               water_flow_kg_s: float | None = None, heat_rejection: str = "effectiveness_ntu",
-              structures: tuple[str, ...] = AUTO_STRUCTURES, fit_load: bool | str = False, sensor_lag: bool = False,
+              structures: tuple[str, ...] = AUTO_STRUCTURES, fit_load: bool | str = False, sensor_lag: str = "none",
               validate_from: Any = None,
               stretch_minutes: int = STRETCH_MINUTES,
               name: str = "calibrated", loss: str = "linear", f_scale_k: float = ROBUST_F_SCALE_K,
@@ -572,9 +574,9 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
     ``structures``, two or more of :data:`STRUCTURES`; :data:`AUTO_STRUCTURES` by default).
     ``fit_load``: also fit the load meter's scale and offset (the preset's ``load_scale`` and ``load_offset_w``);
     "auto": only when it predicts the validation days :data:`LOAD_GAIN` better (the report's ``load_meter``).
-    ``sensor_lag``: also fit the logged sensor's transport delay and first-order lag [min] (``sensor_delay_min`` and
-    ``sensor_lag_min`` of
-    :mod:`surrogates.greybox`; reported with the others, not part of the preset).
+    ``sensor_lag``: "none", or also fit the logged sensor's first-order lag [min] ("lag": ``sensor_lag_min``, a delay
+    folded into it) or its transport delay and lag ("delay_lag": ``sensor_delay_min`` too), of
+    :data:`surrogates.greybox.SENSOR_LAGS`; reported with the others, not part of the preset.
     ``loss``, ``f_scale_k``: the fit's loss (:data:`surrogates.greybox.LOSSES`) and robust scale [K].
     ``exclude``: None, "auto" (the rule of :mod:`surrogates.exclusion`), "FROM..TO", or a list of those.
     ``fix_non_identifiable``: hold an unknown the data do not determine at its nameplate start.
@@ -595,6 +597,8 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
         raise ValueError(f"heat_rejection must be one of {[*STRUCTURES, 'auto']}, got {heat_rejection!r}")
     if not (isinstance(fit_load, (bool, np.bool_)) or fit_load == "auto"):
         raise ValueError(f"fit_load must be True, False or 'auto', got {fit_load!r}")
+    if sensor_lag not in SENSOR_LAGS:
+        raise ValueError(f"sensor_lag must be one of {list(SENSOR_LAGS)}, got {sensor_lag!r}")
     structures = tuple(structures)
     if len(set(structures)) < 2 or len(set(structures)) != len(structures) or not set(structures) <= set(STRUCTURES):
         raise ValueError(f"structures must be two or more different ones of {list(STRUCTURES)}, got {list(structures)}")

@@ -371,9 +371,11 @@ def add_calibrate_command(commands: argparse._SubParsersAction) -> None:
                            help="also fit a scale and offset of the load meter (the preset's load_scale and "
                                 "load_offset_w, which the plant's envs and models apply to its logged load); auto: "
                                 "only when it predicts the validation days 10%% better (default no; the flag alone: yes)")
-    calibrate.add_argument("--sensor-lag", action="store_true",
-                           help="also fit the basin sensor's transport delay and first-order lag [min] (a sensor in "
-                                "the supply line or a thermowell; reported, not part of the preset)")
+    calibrate.add_argument("--sensor-lag", nargs="?", const="lag", default="none", choices=("none", "lag", "delay_lag"),
+                           help="also fit the basin sensor's first-order lag [min] (a sensor in the supply line or a "
+                                "thermowell; reported, not part of the preset): lag (the flag alone) folds a transport "
+                                "delay into the lag, which 5-minute samples cannot tell apart; delay_lag fits both "
+                                "(default none)")
     calibrate.add_argument("--validate-from", default=None, metavar="DATE",
                            help="hold the rows from DATE out (default: the last whole segments, >= 20 %% of minutes)")
     calibrate.add_argument("--stretch-hours", type=float, default=6.0,

@@ -173,14 +173,20 @@ def parameter_names(preset: str | TowerPreset) -> tuple[str, ...]:
     return ("airflow_scale", middle, "thermal_mass_scale")
 
 
-def calibration_names(preset: str | TowerPreset, fit_load: bool = False, sensor_lag: bool = False) -> tuple[str, ...]:
+SENSOR_LAGS = {"none": (), "lag": ("sensor_lag_min",), "delay_lag": ("sensor_delay_min", "sensor_lag_min")}
+"""How a calibration models the logged sensor: not at all, one first-order lag (a transport delay folded into it: on
+5-minute samples the two trade off at -0.99, and their sum is what the data fix), or a delay and a lag."""
+
+
+def calibration_names(preset: str | TowerPreset, fit_load: bool = False, sensor_lag: str = "none") -> tuple[str, ...]:
     """The unknowns of a calibration on ``preset``: air flow, fan 2's over fan 1's, free-convection floor, range or
-    NTU c, n and fouling, thermal mass, with ``fit_load`` the load meter's scale and offset, with ``sensor_lag`` the sensor's
-    delay and lag."""
+    NTU c, n and fouling, thermal mass, with ``fit_load`` the load meter's scale and offset, with ``sensor_lag`` the
+    sensor's unknowns of :data:`SENSOR_LAGS`."""
     tower = get_preset(preset)
+    check_choice("sensor_lag", sensor_lag, tuple(SENSOR_LAGS))
     exchange = ("range_k",) if tower.heat_rejection == "saturated_hot_water" else ("ntu_c", "ntu_n", "fouling_per_30d")
     load = ("load_scale", "load_offset_fraction") if fit_load else ()
-    lag = ("sensor_delay_min", "sensor_lag_min") if sensor_lag else ()
+    lag = SENSOR_LAGS[sensor_lag]
     return ("airflow_scale", "fan2_flow_ratio", "natural_flow_scale", *exchange, "thermal_mass_scale", *load, *lag)
 
 

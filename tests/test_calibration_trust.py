@@ -383,7 +383,7 @@ def test_a_day_flagged_only_by_the_fit_through_a_fault_is_cleared_by_the_refit(m
 
     monkeypatch.setattr(calibration_module, "_identified_fit", fit)
     monkeypatch.setattr(calibration_module, "_tables", tables)
-    result = calibration_module._fit_structure(train, held_out, TRUTH, fit_load=False, sensor_lag=False,
+    result = calibration_module._fit_structure(train, held_out, TRUTH, fit_load=False, sensor_lag="none",
                                                stretch_minutes=360, loss="linear", f_scale_k=0.5, by_hand=[],
                                                auto=True, fix=True)
     assert [item["from"].date() for item in result["intervals"]] == [days[1].date()]
@@ -491,17 +491,28 @@ def lagged_frame(plant_frame):
 
 
 def test_the_sensor_lag_is_fitted_and_the_tower_is_found_behind_it(lagged_frame, tmp_path, capsys):
-    fits = {lag: _calibrated(lagged_frame, tmp_path, f"lag_{lag}", *(["--sensor-lag"] if lag else []))[1]
-            for lag in (False, True)}
+    fits = {mode: _calibrated(lagged_frame, tmp_path, f"lag_{mode}", *([] if mode == "none" else ["--sensor-lag", mode]))[1]
+            for mode in ("none", "delay_lag", "lag")}
     assert "sensor_lag_min" in capsys.readouterr().out
-    lag_fit, delay_fit = fits[True]["fitted"]["sensor_lag_min"], fits[True]["fitted"]["sensor_delay_min"]
+    lag_fit, delay_fit = fits["delay_lag"]["fitted"]["sensor_lag_min"], fits["delay_lag"]["fitted"]["sensor_delay_min"]
     assert lag_fit["value"] == pytest.approx(LAG_MIN, rel=0.15) and lag_fit["std_error"] > 0
     assert delay_fit["value"] == pytest.approx(DELAY_MIN, abs=0.5) and delay_fit["std_error"] > 0
-    assert "sensor_lag_min" not in fits[True]["preset"] and "sensor_lag_min" not in fits[False]["fitted"]
-    volume = {lag: fit["preset"]["basin_volume_m3"] / TRUTH.basin_volume_m3 - 1.0 for lag, fit in fits.items()}
+    # one lag stands for both: its time constant is about their sum (the reading's mean delay)
+    folded = fits["lag"]["fitted"]
+    assert "sensor_delay_min" not in folded and folded["sensor_lag_min"]["std_error"] > 0
+    assert folded["sensor_lag_min"]["value"] == pytest.approx(LAG_MIN + DELAY_MIN, rel=0.15)
+    assert all("sensor_lag_min" not in fit["preset"] for fit in fits.values())
+    assert "sensor_lag_min" not in fits["none"]["fitted"]
+    volume = {mode: fit["preset"]["basin_volume_m3"] / TRUTH.basin_volume_m3 - 1.0 for mode, fit in fits.items()}
     # the lag fitted, the volume is the tower's; without it the fit slows the basin to mimic the sensor
-    assert abs(volume[True]) < 0.05 < abs(volume[False])
-    assert fits[True]["mae_held_out"]["mae_1440min_k"] < fits[False]["mae_held_out"]["mae_1440min_k"]
+    assert max(abs(volume["delay_lag"]), abs(volume["lag"])) < 0.05 < abs(volume["none"])
+    for mode in ("delay_lag", "lag"):
+        assert fits[mode]["mae_held_out"]["mae_1440min_k"] < fits["none"]["mae_held_out"]["mae_1440min_k"]
+
+
+def test_an_unknown_sensor_model_is_refused_before_any_fit(lagged_frame):
+    with pytest.raises(ValueError, match="sensor_lag must be one of .*'yes'"):
+        calibration_module.calibrate(lagged_frame, rated_fan_kw=11.0, sensor_lag="yes")
 
 
 def test_a_lagged_greybox_predicts_the_reading_through_its_lag(weather):

@@ -73,11 +73,14 @@ def test_the_truths_beside_the_preset_the_fouling_and_fan_2s_air_where_the_cells
     """Unequal fills (the ``cells`` fault) are not unequal air: fan2_flow_ratio has no truth there; on a plant of
     identical cells its truth is the preset's 1. The fouling's truth is its fault's size, 0 on a clean plant."""
     cells, clean = pd.DataFrame({"time": []}), pd.DataFrame({"time": []})
-    cells.attrs["metadata"] = {"faults": {"sizes": {"cells": 0.6, "fouling": 0.03, "load_meter": 0.1}}}
+    cells.attrs["metadata"] = {"faults": {"sizes": {"cells": 0.6, "fouling": 0.03, "load_meter": 0.1, "sensor_lag": 5.0}}}
     clean.attrs["metadata"] = {}
     faulty_values = real_plant.truth_values(cells)
     assert faulty_values["fouling_per_30d"] == 0.03 and np.isnan(faulty_values["fan2_flow_ratio"])
-    assert real_plant.truth_values(clean) == {"fouling_per_30d": 0.0}
+    # one lag stands for the sensor's 2-min delay and its 5-min lag; fitted apart, each has its own truth
+    assert faulty_values["sensor_lag_min"] == 7.0 and faulty_values["sensor_delay_min"] == 2.0
+    assert real_plant.truth_values(cells, delay_fitted=True)["sensor_lag_min"] == 5.0
+    assert real_plant.truth_values(clean) == {"fouling_per_30d": 0.0, "sensor_lag_min": 0.0, "sensor_delay_min": 0.0}
     entry = {"std_error": 0.01, "initial": 1.0, "identifiable": True}
     fitted = {"fan2_flow_ratio": {**entry, "value": 0.78}, "fouling_per_30d": {**entry, "value": 0.028}}
     faulty = real_plant.calibration_vs_truth(fitted, real_plant.truth_preset(cells), 2e6, faulty_values)
