@@ -41,7 +41,8 @@ Identifiability: an unknown at a bound of its range, or *insensitive* (the resid
 in a combination with others), has no standard error and is not identifiable; of a pair correlated beyond
 :data:`FIX_CORRELATION`, the one with the larger relative standard error is not either, and the other is
 determined only relative to it once it is held. With ``fix_non_identifiable`` (the default) such an unknown is
-held at its nameplate start and the rest refitted, until none is left; the report's ``identifiability`` says which
+held at its nameplate start (the sensor's at no delay or lag, :data:`SENSOR_NAMEPLATE`) and the rest refitted, until
+none is left; the report's ``identifiability`` says which
 and why. Of unknowns the data fix only in a combination (an exact degeneracy: in the saturated structure the heat
 rejected is linear in the air flow, so the load meter's scale and both air flows scale together), only the one
 with the largest share in what the data do not fix is held; the others are then determined relative to it, and are
@@ -215,6 +216,11 @@ def _unit_base(name: str, start: TowerPreset) -> float:
     return {"scale": getattr(start, field, None), "value": 1.0, "scale_by_design_load": start.process_heat_w}[how]
 
 
+SENSOR_NAMEPLATE = {"sensor_delay_min": 0.0, "sensor_lag_min": BOUNDS["sensor_lag_min"][0]}
+"""Where a sensor's unknown the data do not fix is held: no delay and no lag, a sensor's nameplate (its fit starts
+at :data:`surrogates.greybox.INITIAL_GUESS`'s few minutes, where the residuals feel it)."""
+
+
 def _nameplate_initial(start: TowerPreset, names: tuple[str, ...]) -> dict[str, float]:
     """The unknowns at the nameplate preset: scales 1, NTU c and n, the range and the load as the start's."""
     values = {"ntu_c": start.ntu_c, "ntu_n": start.ntu_n, "range_k": start.range_k, "load_offset_fraction": 0.0,
@@ -241,7 +247,8 @@ def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str], giv
         low, high = (bound * base for bound in BOUNDS[name])
         relative = abs(std / fitted) if std is not None and fitted else None
         if name in fixed_why:
-            status, reasons = "fixed", [f"fixed at its nameplate start: {fixed_why[name]}"]
+            where = "no delay or lag (a sensor's nameplate)" if name in SENSOR_NAMEPLATE else "its nameplate start"
+            status, reasons = "fixed", [f"fixed at {where}: {fixed_why[name]}"]
         elif name in report["at_bound"]:
             status, reasons = "at bound", [f"at a bound of its range [{low:.4g}, {high:.4g}]"]
         elif name in report["insensitive"]:
@@ -351,7 +358,7 @@ def _identified_fit(rows: pd.DataFrame, start: TowerPreset, names: tuple[str, ..
     while True:
         model = GreyBox(start, unknowns=names)
         model.fit(rows, segment_minutes=stretch_minutes, initial=initial, loss=loss, f_scale_k=f_scale_k,
-                  fixed={name: initial[name] for name in fixed_why} or None)
+                  fixed={name: SENSOR_NAMEPLATE.get(name, initial[name]) for name in fixed_why} or None)
         new, new_given = _non_identifiable(model) if fix else ({}, {})
         if not new or len(fixed_why) + len(new) >= len(names):
             return (model, fixed_why, {name: held for name, held in given.items() if name not in fixed_why},

@@ -284,6 +284,36 @@ def test_holding_a_guess_leaves_the_rest_no_better_known(monkeypatch):
     assert physical["basin_volume_m3"]["identifiable"]
 
 
+def test_a_sensor_lag_the_data_do_not_fix_is_held_at_none_and_a_tower_unknown_at_its_start(monkeypatch):
+    """A stand-in fit where the lag and NTU c run to their bounds: the refit holds c at its nameplate start, and the
+    sensor at its nameplate, no lag (the lower bound), not at the few minutes its fit starts from."""
+    names = ("ntu_c", "thermal_mass_scale", "sensor_lag_min")
+    fixed_seen = []
+
+    class Fit:
+        def __init__(self, start, unknowns):
+            self.names = unknowns
+
+        def fit(self, rows, fixed=None, initial=None, **kwargs):
+            fixed_seen.append(dict(fixed or {}))
+            self.parameters = {**initial, **(fixed or {})}
+            self.fit_report = {"at_bound": [] if fixed else ["ntu_c", "sensor_lag_min"], "insensitive": [],
+                               "null_space_weight": dict.fromkeys(self.names, 0.0),
+                               "correlation": {a: {b: float(a == b) for b in self.names} for a in self.names},
+                               "std_error": {name: None if name in (fixed or {}) else 0.001 for name in self.names},
+                               "initial": dict(initial), "relative_std": dict.fromkeys(self.names, 0.001)}
+
+    monkeypatch.setattr(calibration_module, "GreyBox", Fit)
+    model, fixed_why, _, _ = calibration_module._identified_fit(
+        SimpleNamespace(), TRUTH, names, stretch_minutes=360, loss="linear", f_scale_k=0.5, fix=True)
+    assert fixed_seen == [{}, {"ntu_c": TRUTH.ntu_c, "sensor_lag_min": 0.05}]
+    assert model.fit_report["initial"]["sensor_lag_min"] == 3.0
+    physical = calibration_module._physical(model, TRUTH, fixed_why, {}, {}, None)
+    assert physical["sensor_lag_min"]["value"] == 0.05 and physical["sensor_lag_min"]["status"] == "fixed"
+    assert physical["sensor_lag_min"]["why_not"].startswith("fixed at no delay or lag")
+    assert physical["ntu_c"]["why_not"].startswith("fixed at its nameplate start")
+
+
 # ------------------------------------------------------------------ exclusion
 @pytest.fixture(scope="module")
 def regime_frames():
