@@ -4,8 +4,9 @@
 
 Per seed and plant (``synthetic-plant --faults none`` and ``--faults default``): ``synthetic-plant``,
 ``import-log`` and ``calibrate`` with docs/real_plant's settings (``real_plant.CALIBRATE``: the nameplate, ``--exclude
-auto --heat-rejection auto --fit-load auto --loss soft_l1``), then each fitted field against the plant's truth
-(:func:`real_plant.calibration_vs_truth`, the load meter against :func:`real_plant.truth_preset`'s): its error in
+auto --heat-rejection auto --fit-load auto --sensor-lag lag --loss soft_l1``), then each fitted field against the
+plant's truth (:func:`real_plant.calibration_vs_truth`, the load meter against :func:`real_plant.truth_preset`'s, the
+sensor's lag against :func:`real_plant.truth_values`'): its error in
 standard errors, and whether it lies within 2 of them.
 The target: at least 90 % of the identifiable fields with a truth equivalent within 2 standard errors, over the seeds
 of each plant.
