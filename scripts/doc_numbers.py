@@ -317,12 +317,16 @@ NUMBERS: dict[str, Number] = {
     "clean_plant_phylstm_24h": real_plant_mae("clean, seed 0", "PhyLSTM_WF on its preset"),
     "plant_load_scale_low_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
         CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 0", field="load_scale"), -100.0), "{:.0f}"),
-    "plant_volume_high_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
-        CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 0", field="basin_volume_m3"), 100.0), "{:.0f}"),
-    "plant3_volume_high_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
-        CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 3", field="basin_volume_m3"), 100.0), "{:.0f}"),
-    "plant_volume_se_pct": Number(CALIBRATION_VS_TRUTH, relative_std_error_pct(
-        "faulty, seed 0", "basin_volume_m3"), "{:.0f}"),
+    "plant_volume_error_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
+        CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 0", field="basin_volume_m3"), 100.0), "{:+.0f}"),
+    "plant3_volume_error_pct": Number(CALIBRATION_VS_TRUTH, scaled(csv_cell(
+        CALIBRATION_VS_TRUTH, "relative_error", plant="faulty, seed 3", field="basin_volume_m3"), 100.0), "{:+.0f}"),
+    "plant3_volume_se_pct": Number(CALIBRATION_VS_TRUTH, relative_std_error_pct(
+        "faulty, seed 3", "basin_volume_m3"), "{:.1f}"),
+    "plant3_sensor_lag_min": Number(CALIBRATION_VS_TRUTH, csv_cell(
+        CALIBRATION_VS_TRUTH, "calibrated", plant="faulty, seed 3", field="sensor_lag_min"), "{:.1f}"),
+    "plant3_sensor_lag_true_min": Number(CALIBRATION_VS_TRUTH, csv_cell(
+        CALIBRATION_VS_TRUTH, "true", plant="faulty, seed 3", field="sensor_lag_min"), "{:.0f}"),
     "plant3_white_box_24h": real_plant_mae("faulty, seed 3", "calibrated white box"),
     "plant_fan2_flow_ratio": Number(CALIBRATION_VS_TRUTH, csv_cell(
         CALIBRATION_VS_TRUTH, "calibrated", plant="faulty, seed 0", field="fan2_flow_ratio"), "{:.2f}"),
