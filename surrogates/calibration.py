@@ -103,6 +103,7 @@ import pandas as pd
 from coolingtower_env.data.columns import PROCESS_HEAT_COLUMN
 from coolingtower_env.utils.figures import figure_png, pyplot
 from coolingtower_env.data.format import load_dataset
+from coolingtower_env.utils.checks import check_choice
 from coolingtower_env.utils.files import atomic_write
 from coolingtower_env.tower.presets import (PRESETS, WATER_DENSITY_KG_M3, WATER_SPECIFIC_HEAT_J_KG_K, TowerPreset,
                                       preset_to_fields)
@@ -604,8 +605,7 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
         raise ValueError(f"heat_rejection must be one of {[*STRUCTURES, 'auto']}, got {heat_rejection!r}")
     if not (isinstance(fit_load, (bool, np.bool_)) or fit_load == "auto"):
         raise ValueError(f"fit_load must be True, False or 'auto', got {fit_load!r}")
-    if sensor_lag not in SENSOR_LAGS:
-        raise ValueError(f"sensor_lag must be one of {list(SENSOR_LAGS)}, got {sensor_lag!r}")
+    check_choice("sensor_lag", sensor_lag, SENSOR_LAGS)
     structures = tuple(structures)
     if len(set(structures)) < 2 or len(set(structures)) != len(structures) or not set(structures) <= set(STRUCTURES):
         raise ValueError(f"structures must be two or more different ones of {list(STRUCTURES)}, got {list(structures)}")
