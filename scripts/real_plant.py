@@ -19,9 +19,12 @@ nothing was tuned on; and the clean plant of issue 27, ``--faults none``, as a r
    the calibrated white box (the preset's RK4, as the Hybrid's physics) on the same held-out rows; persistence
    and the static regression.
 
-The plants' chains are independent: ``--workers 2`` runs them in two processes (each on one thread, as on a
-machine of 2 cores). Then, on the first plant's pair (the calibrated white box as the truth, its PhyLSTM_WF as the surrogate):
-``benchmark --quick --algorithms ppo`` and ``closed-loop --quick`` (``--no-pair`` skips them).
+And on the first plant's pair (the calibrated white box as the truth, its PhyLSTM_WF as the surrogate), once that
+PhyLSTM_WF is trained: ``benchmark --quick --algorithms ppo`` and ``closed-loop --quick`` (``--no-pair`` skips them).
+
+The stages form a graph (a plant's models need its calibration, the pair its PhyLSTM_WF): ``--workers 2`` runs it in
+two processes (each on one thread, as on a machine of 2 cores), each stage as soon as what it needs is done and a
+worker is free, the longest kinds first (:data:`RANKS`).
 
 The work directory holds the data and every run (large); ``--docs`` gets the small results: ``report.md``
 (every number against the issue's targets, the wall times), ``results.json``, CSV tables and figures.
@@ -34,9 +37,10 @@ import json
 import math
 import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import pandas as pd
 import torch
@@ -195,10 +199,10 @@ CALIBRATE = ("--rated-fan-kw", str(RATED_FAN_KW), "--water-flow-kg-s", str(WATER
 
 class Stages:
     """Timed stages, each a ``coolingtower`` command; with ``resume`` a stage whose output exists and whose time is
-    in ``kept`` is kept, with ``only_done`` nothing runs. The times of the stages run go to ``walls`` (JSON)."""
+    in ``kept`` is kept, with ``only_done`` nothing runs. ``wall_s`` holds the times, ``ran`` the stages run."""
 
-    def __init__(self, walls: Path, kept: dict[str, float], resume: bool, only_done: bool):
-        self.walls, self.kept, self.resume, self.only_done = walls, kept, resume, only_done
+    def __init__(self, kept: dict[str, float], resume: bool, only_done: bool):
+        self.kept, self.resume, self.only_done = kept, resume, only_done
         self.wall_s: dict[str, float] = {}
         self.ran: list[str] = []
 
@@ -215,31 +219,103 @@ class Stages:
         run(*command)
         self.wall_s[stage] = time.perf_counter() - start
         self.ran.append(stage)
-        earlier = json.loads(self.walls.read_text()) if self.walls.is_file() else {}
-        atomic_write_text(self.walls, json.dumps({**earlier, stage: self.wall_s[stage]}, indent=1))
         print(f"== {stage}: {self.wall_s[stage]:.0f} s", flush=True)
 
 
-def plant_stages(work: Path, name: str, faults: str, seed: int, days: int, kept: dict[str, float], resume: bool,
-                 only_done: bool) -> tuple[dict[str, float], list[str]]:
-    """One plant's chain in ``work``/``name`` (module docstring, 1-4), its times in ``work``/wall_s_``name``.json;
-    returns them and the stages it ran (not kept). The plants' chains are independent, so ``--workers`` runs them
-    side by side."""
-    torch.set_num_threads(1)
+class Task(NamedTuple):
+    """Stages that run in turn in one worker (``steps``: (stage, output, command) each), once every task of ``after``
+    is done. Of the tasks ready, the lowest ``rank`` starts first."""
+
+    steps: tuple[tuple[str, Path, Any], ...]
+    after: tuple[str, ...] = ()
+    rank: int = 0
+
+
+RANKS = {"data": 0, "calibrate": 1, "hybrid": 2, "phylstm_wf": 3, "pair": 4, "lstm": 5}
+"""The order in which ready tasks start: the longest first (the walls of the last run: calibrate 200-460 s, the Hybrid
+240-400 s, PhyLSTM_WF 220-290 s, the pair 80 s, the LSTM 40-80 s), so that two workers end close together."""
+
+
+def plant_tasks(work: Path, name: str, faults: str, seed: int, days: int) -> dict[str, Task]:
+    """One plant's tasks in ``work``/``name`` (module docstring, 1-4): its data, its calibration, then each model
+    once the calibration is done."""
     directory = work / name
-    stages = Stages(work / f"wall_s_{name}.json", kept, resume, only_done)
     log, preset = directory / "plant.parquet", directory / "calibration" / "preset.json"
-    stages(f"{name}: synthetic-plant", directory / "plant" / "truth.parquet", "synthetic-plant", "--out",
-           str(directory / "plant"), "--seed", str(seed), "--days", str(days), "--faults", faults)
-    stages(f"{name}: import-log", log, "import-log", str(directory / "plant" / "plant_log.csv"), "--map",
-           str(directory / "plant" / "plant_map.toml"), "--out", str(log))
-    stages(f"{name}: calibrate", preset, "calibrate", "--data", str(log), *CALIBRATE, "--out",
-           str(directory / "calibration"))
+    tasks = {f"{name}: data": Task((
+        (f"{name}: synthetic-plant", directory / "plant" / "truth.parquet", ("synthetic-plant", "--out",
+         str(directory / "plant"), "--seed", str(seed), "--days", str(days), "--faults", faults)),
+        (f"{name}: import-log", log, ("import-log", str(directory / "plant" / "plant_log.csv"), "--map",
+         str(directory / "plant" / "plant_map.toml"), "--out", str(log)))), rank=RANKS["data"]),
+        f"{name}: calibrate": Task(((f"{name}: calibrate", preset, ("calibrate", "--data", str(log), *CALIBRATE,
+                                     "--out", str(directory / "calibration"))),), (f"{name}: data",),
+                                   RANKS["calibrate"])}
     for model in MODELS:
-        stages(f"{name}: train {model}", directory / model / "summary.json", "train-surrogate", "--model", model,
-               "--inputs", "weather_load", "--data", str(log), "--preset", str(preset), "--no-progress", "--out",
-               str(directory / model))
+        tasks[f"{name}: train {model}"] = Task(((f"{name}: train {model}", directory / model / "summary.json", (
+            "train-surrogate", "--model", model, "--inputs", "weather_load", "--data", str(log), "--preset",
+            str(preset), "--no-progress", "--out", str(directory / model))),), (f"{name}: calibrate",), RANKS[model])
+    return tasks
+
+
+def pair_steps(work: Path, first: Path) -> tuple[tuple[str, Path, Any], ...]:
+    """``benchmark --quick`` on the first plant's pair, then ``closed-loop --quick`` of the two PPO runs it wrote
+    (a command built when its step runs: :func:`closed_loop_command`)."""
+    pair = ("--plant-log", str(first / "plant.parquet"), "--preset", str(first / "calibration" / "preset.json"),
+            "--model", str(first / "phylstm_wf" / "model.safetensors"))
+    return (("benchmark --quick (ppo)", work / "benchmark_quick" / "results.csv",
+             ("benchmark", "--quick", "--algorithms", "ppo", "--workers", "1", *pair, "--out",
+              str(work / "benchmark_quick"))),
+            ("closed-loop --quick", work / "closed_loop" / "summary.json", partial(closed_loop_command, work, pair)))
+
+
+def closed_loop_command(work: Path, pair: tuple[str, ...]) -> tuple[str, ...]:
+    """``closed-loop --quick`` on ``pair`` with an ``--agent`` of each PPO run (truth- and surrogate-trained) of the
+    benchmark in ``work``."""
+    runs = work / "benchmark_quick" / "runs"
+    agents = [next((runs / f"ppo_{env}_seed0" / "logs" / "ppo").iterdir()) for env in ("truth", "surrogate")]
+    return ("closed-loop", "--quick", *pair, *[arg for agent in agents for arg in ("--agent", str(agent))], "--out",
+            str(work / "closed_loop"))
+
+
+def run_task(task: Task, kept: dict[str, float], resume: bool, only_done: bool) -> tuple[dict[str, float], list[str]]:
+    """A task's stages in this process (on one thread, as each of 2 workers on a machine of 2 cores): their times
+    and the stages it ran (not kept). A step's command is a tuple, or a callable that builds it then."""
+    torch.set_num_threads(1)
+    stages = Stages(kept, resume, only_done)
+    for stage, output, command in task.steps:
+        skipped = stages.resume and output.exists() and stage in kept or stages.only_done
+        stages(stage, output, *(() if skipped else command() if callable(command) else command))
     return stages.wall_s, stages.ran
+
+
+def run_tasks(tasks: dict[str, Task], pool: Executor, workers: int, walls: Path, kept: dict[str, float], resume: bool,
+              only_done: bool) -> tuple[dict[str, float], list[str]]:
+    """Every task, on ``pool`` (of ``workers``), each as soon as its ``after`` are done and a worker is free (the
+    lowest rank first); a stage's time goes to ``walls`` (JSON) as its task ends. Returns the times in the tasks'
+    order and the stages run."""
+    done: set[str] = set()
+    running: dict[Any, str] = {}
+    wall_s: dict[str, float] = {}
+    ran: list[str] = []
+    order = list(tasks)
+    with pool:
+        while len(done) < len(tasks):
+            ready = sorted((name for name in order if name not in done and name not in running.values()
+                            and all(need in done for need in tasks[name].after)),
+                           key=lambda name: (tasks[name].rank, order.index(name)))
+            for name in ready[:workers - len(running)]:
+                running[pool.submit(run_task, tasks[name], kept, resume, only_done)] = name
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                task_walls, task_ran = future.result()  # a failed stage stops the script here
+                done.add(running.pop(future))
+                wall_s.update(task_walls)
+                ran += task_ran
+                if task_ran:
+                    earlier = json.loads(walls.read_text()) if walls.is_file() else {}
+                    atomic_write_text(walls, json.dumps({**earlier, **{stage: task_walls[stage] for stage in task_ran}},
+                                                        indent=1))
+    stages = [stage for name in order for stage, _, _ in tasks[name].steps]
+    return {stage: wall_s[stage] for stage in stages if stage in wall_s}, ran
 
 
 def held_out_rows(log: Path, preset: Path) -> pd.DataFrame:
@@ -365,7 +441,7 @@ if __name__ == "__main__":
                         help="skip a stage whose output is in --work (its wall time from wall_s.json there), so the "
                              "plants can run in turns: e.g. --seeds 0 --no-clean --no-pair first")
     parser.add_argument("--workers", type=int, default=1,
-                        help="run the plants' chains (synthetic-plant to train-surrogate) in this many processes")
+                        help="run the stages in this many processes (each as soon as what it needs is done)")
     parser.add_argument("--only-done", action="store_true",
                         help="with --resume: run nothing, report the stages done (the others as not run)")
     args = parser.parse_args()
@@ -377,22 +453,22 @@ if __name__ == "__main__":
               for seed in (int(text) for text in args.seeds.split(",") if text.strip())}
     if args.clean:
         plants["clean, seed 0"] = ("clean0", "none", 0)
-    # --resume reads every turn's times (one file per plant, and the pair's)
+    # --resume reads every turn's times (wall_s.json; and the per-plant files of runs before the task graph)
     kept: dict[str, float] = {}
     for path in sorted(work.glob("wall_s*.json")) if args.resume else ():
         kept.update(json.loads(path.read_text()))
     kept.pop("total", None)
     started = time.perf_counter()
-    chains = [(work, name, faults, seed, args.days, kept, args.resume, args.only_done)
-              for name, faults, seed in plants.values()]
-    if args.workers > 1:
-        # spawn: a forked child would inherit torch's and numba's thread pools
-        with ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            chain_walls = list(pool.map(plant_stages, *zip(*chains)))
-    else:
-        chain_walls = [plant_stages(*chain) for chain in chains]
-    wall_s = {stage: seconds for walls, _ in chain_walls for stage, seconds in walls.items()}
-    timed = Stages(work / "wall_s_pair.json", kept, args.resume, args.only_done)
+    tasks = {}
+    for name, faults, seed in plants.values():
+        tasks.update(plant_tasks(work, name, faults, seed, args.days))
+    first = work / next(iter(plants.values()))[0]
+    with_pair = args.pair and (not args.only_done or (work / "closed_loop" / "summary.json").is_file())
+    if with_pair:
+        tasks["pair"] = Task(pair_steps(work, first), (f"{first.name}: train phylstm_wf",), RANKS["pair"])
+    # spawn: a forked child would inherit torch's and numba's thread pools
+    pool = ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn"))
+    wall_s, ran_now = run_tasks(tasks, pool, args.workers, work / "wall_s.json", kept, args.resume, args.only_done)
 
     tables, records, figures, calibrations, truths = {}, {}, {}, {}, {}
     for label, (name, faults, seed) in plants.items():
@@ -407,19 +483,6 @@ if __name__ == "__main__":
         records[label]["correlations_in_range"] = all(-1.0 <= value <= 1.0 for value in
                                                       correlations(calibrations[label]))
         records[label]["verdicts"] = physics_verdicts(tables[label])
-    first = work / next(iter(plants.values()))[0]
-    with_pair = args.pair and (not args.only_done or (work / "closed_loop" / "summary.json").is_file())
-    if with_pair:
-        pair = ["--plant-log", str(first / "plant.parquet"), "--preset", str(first / "calibration" / "preset.json"),
-                "--model", str(first / "phylstm_wf" / "model.safetensors")]
-        timed("benchmark --quick (ppo)", work / "benchmark_quick" / "results.csv", "benchmark", "--quick",
-              "--algorithms", "ppo", "--workers", "1", *pair, "--out", str(work / "benchmark_quick"))
-        ppo_runs = [next((work / "benchmark_quick" / "runs" / f"ppo_{env}_seed0" / "logs" / "ppo").iterdir())
-                    for env in ("truth", "surrogate")]
-        timed("closed-loop --quick", work / "closed_loop" / "summary.json", "closed-loop", "--quick", *pair,
-              *[arg for run_dir in ppo_runs for arg in ("--agent", str(run_dir))], "--out", str(work / "closed_loop"))
-    wall_s.update(timed.wall_s)
-    ran_now = [stage for _, ran in chain_walls for stage in ran] + timed.ran
     n_kept = len(wall_s) - len(ran_now)
     elapsed_s = time.perf_counter() - started
     wall_s["total"] = sum(wall_s.values())

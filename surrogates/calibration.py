@@ -35,7 +35,12 @@ measured T_b. The split into training and held-out rows and the free-run MAE on 
 Uncertainty (:mod:`surrogates.uncertainty`): standard errors from a PSD covariance (the SVD pseudo-inverse
 of JᵀJ with a rank tolerance), inflated for the residuals' AR(1) autocorrelation, so every correlation
 lies in [-1, 1]; and checked by a block bootstrap over days (``bootstrap`` resamples, seeded:
-:meth:`~surrogates.greybox.GreyBox.bootstrap`), reported next to them (``std_error_bootstrap``).
+:meth:`~surrogates.greybox.GreyBox.bootstrap`). A parameter's ``std_error`` is the larger of the two
+(``std_error_covariance``, ``std_error_bootstrap``; ``std_error_from`` says which): the AR(1) inflation assumes residuals
+that one stationary process explains, and a fit of a tower that is not the model's leaves errors that change from day
+to day, which only the resampling of days sees. On the faulty plant (coverage seeds 1 and 4-6) the bootstrap's was the larger for most fields (up to 5.5x), and the volume, called
+identifiable at the covariance's 2.4-2.6 m³, lay 2.1-2.2 of those from its truth (10-11 % high); on the clean plant
+the two agree within 0.66-1.76x (docs/real_plant/coverage, the ninth round's run).
 
 Identifiability: an unknown at a bound of its range, or *insensitive* (the residuals do not depend on it, alone or
 in a combination with others), has no standard error and is not identifiable; of a pair correlated beyond
@@ -235,7 +240,7 @@ def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str], giv
     """Per unknown: the preset field (or load correction) it fixes, with its value, standard errors, status
     ("fitted", "fixed", "at bound", "insensitive") and identifiability (module docstring). An unknown of
     ``given`` is determined only relative to the held one it maps to, so it is not identifiable; one of ``free_std``
-    (:func:`_identified_fit`) has at least that standard error."""
+    (:func:`_identified_fit`) has at least that standard error, and each has at least its ``bootstrap`` one."""
     report = model.fit_report
     out = {}
     for name, value in model.parameters.items():
@@ -243,8 +248,11 @@ def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str], giv
         std, boot = report["std_error"][name], (bootstrap or {}).get("std_error", {}).get(name)
         free, held = free_std.get(name, (None, None))
         widened = std is not None and free is not None and free > std
-        std = None if std is None else (free if widened else std) * base
-        fitted, initial = value * base, report["initial"][name] * base
+        covariance = None if std is None else (free if widened else std) * base
+        boot = None if boot is None else boot * base
+        from_bootstrap = covariance is not None and boot is not None and boot > covariance
+        std = boot if from_bootstrap else covariance
+        fitted, initial = value * base, _nameplate_initial(start, (name,))[name] * base
         low, high = (bound * base for bound in BOUNDS[name])
         relative = abs(std / fitted) if std is not None and fitted else None
         if name in fixed_why:
@@ -261,9 +269,11 @@ def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str], giv
                                "nameplate start: its value is relative to that one's")
             if relative is None or not relative <= IDENTIFIABLE_RELATIVE_STD:
                 share = "infinite" if relative is None else f"{relative:.1%}"
-                source = f" (its fit's with {_FIELDS[held][0]} free)" if widened else ""
+                source = (" (the bootstrap's)" if from_bootstrap else
+                          f" (its fit's with {_FIELDS[held][0]} free)" if widened else "")
                 reasons.append(f"standard error {share} of the value{source}, above {IDENTIFIABLE_RELATIVE_STD:.0%}")
-        out[field] = {"value": fitted, "std_error": std, "std_error_bootstrap": None if boot is None else boot * base,
+        out[field] = {"value": fitted, "std_error": std, "std_error_covariance": covariance, "std_error_bootstrap": boot,
+                      "std_error_from": None if std is None else "bootstrap" if from_bootstrap else "covariance",
                       "relative_std_error": relative, "initial": initial, "bounds": [low, high], "status": status,
                       "identifiable": not reasons, "why_not": "; ".join(reasons) or None}
     return out
@@ -348,18 +358,23 @@ def _identified_fit(rows: pd.DataFrame, start: TowerPreset, names: tuple[str, ..
                     loss: str, f_scale_k: float, fix: bool
                     ) -> tuple[GreyBox, dict[str, str], dict[str, str], dict[str, tuple[float, str]]]:
     """Fit ``names`` on ``rows`` from the nameplate; with ``fix``, an unknown the fit does not determine
-    (:func:`_non_identifiable`) is held at its nameplate start and the rest refitted, until none is left
+    (:func:`_non_identifiable`) is held at its nameplate start and the rest refitted from the last fit, until none is
+    left
     (module docstring). Returns the model, the held unknowns' reasons, the unknowns the data fix only given
     a held one (to that one's name), and per unknown the largest standard error it had in a fit with an unknown
     free that was then held for a correlation (fit units, with that unknown's name)."""
-    initial = _nameplate_initial(start, names)
+    nameplate = _nameplate_initial(start, names)
+    initial = nameplate
     fixed_why: dict[str, str] = {}
     given: dict[str, str] = {}
     free_std: dict[str, tuple[float, str]] = {}
     while True:
         model = GreyBox(start, unknowns=names)
         model.fit(rows, segment_minutes=stretch_minutes, initial=initial, loss=loss, f_scale_k=f_scale_k,
-                  fixed={name: SENSOR_NAMEPLATE.get(name, initial[name]) for name in fixed_why} or None)
+                  fixed={name: SENSOR_NAMEPLATE.get(name, nameplate[name]) for name in fixed_why} or None)
+        # a refit starts where this fit ended: holding an unknown at the value it ran to (a lag at its floor of
+        # 0.05 min) leaves the rest at their optimum, and the refit then takes a few evaluations, not a whole fit
+        initial = {name: min(max(value, BOUNDS[name][0]), BOUNDS[name][1]) for name, value in model.parameters.items()}
         new, new_given = _non_identifiable(model) if fix else ({}, {})
         if not new or len(fixed_why) + len(new) >= len(names):
             return (model, fixed_why, {name: held for name, held in given.items() if name not in fixed_why},
@@ -680,8 +695,9 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
         "std_inflation": report_fit["std_inflation"],
         "bootstrap": None if boot is None else {
             **{key: boot[key] for key in ("n_resamples", "n_days", "seed", "refit")},
-            "ratio_to_std_error": {field: (entry["std_error_bootstrap"] / entry["std_error"]
-                                           if entry["std_error_bootstrap"] is not None and entry["std_error"] else None)
+            "ratio_to_std_error": {field: (entry["std_error_bootstrap"] / entry["std_error_covariance"]
+                                           if entry["std_error_bootstrap"] is not None and entry["std_error_covariance"]
+                                           else None)
                                    for field, entry in physical.items()}},
         "fit": {key: report_fit[key] for key in ("rmse_k", "nfev", "status", "message", "n_residuals", "n_segments",
                                                  "segment_minutes", "data_start", "data_end", "loss", "f_scale_k")}

@@ -39,7 +39,7 @@ def _print_recipe(recipe: dict, config: dict) -> None:
         errors = candidate["errors"]
         approach_map = candidate.get("approach_map")
         label = ("the white box alone" if candidate.get("white_box") else
-                 f"physics weight {candidate['physics_weight']:g}")
+                 f"physics weight {candidate['physics_weight']:g} ({candidate['lbfgs_max_evaluations']} L-BFGS)")
         if approach_map is not None:
             label += (f", approach map gain {approach_map['gain']:.3f} offset {approach_map['offset_k']:+.3f} K")
         print(f"  validation {recipe['validation']['from']} to {recipe['validation']['to']}, {label}: 24 h "
@@ -287,14 +287,20 @@ def _calibrate(args: argparse.Namespace) -> int:
             print(f"  load meter {option:19s} validation rmse {entry['validation_rmse_k']:.3f} K ({meter['structure']})"
                   f"{'   <- chosen' if option == meter['chosen'] else ''}")
     boot = report["bootstrap"]
-    print(f"  {'field':24s} {'value':>10s}   std error (AR(1) x{report['std_inflation'] or float('inf'):.2f})"
-          + (f"   bootstrap over days ({boot['n_resamples']} resamples)" if boot else ""))
+    inflation = f"AR(1) x{report['std_inflation'] or float('inf'):.2f}"
+    print(f"  {'field':24s} {'value':>10s}   std error" + (
+        f" (the larger of the covariance's, {inflation}, and the bootstrap's over days, {boot['n_resamples']} "
+        "resamples)" if boot else f" ({inflation})"))
+
+    def number(value: float | None) -> str:
+        return "n/a" if value is None else f"{value:.2g}"
+
     for field, entry in report["fitted"].items():
         note = "" if entry["identifiable"] else f"   NOT identifiable: {entry['why_not']}"
-        std = "n/a" if entry["std_error"] is None else f"{entry['std_error']:.2g}"
-        spread = "" if not boot else "  n/a  " if entry["std_error_bootstrap"] is None else \
-            f"  {entry['std_error_bootstrap']:.2g}"
-        print(f"  {field:24s} {entry['value']:10.4g} ± {std:7s}{spread}  (start {entry['initial']:.4g}){note}")
+        sources = (f"   (covariance {number(entry['std_error_covariance'])}, bootstrap "
+                   f"{number(entry['std_error_bootstrap'])})") if boot else ""
+        print(f"  {field:24s} {entry['value']:10.4g} ± {number(entry['std_error']):7s}{sources}  "
+              f"(start {entry['initial']:.4g}){note}")
     for pair in report["correlated_pairs"]:
         print(f"  {pair['pair'][0]} and {pair['pair'][1]} trade off (correlation {pair['correlation']:+.3f})")
     print("free-run stretch residual per segment and per day (simulated - measured; approach T_b - T_wb):")

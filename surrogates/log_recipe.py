@@ -20,6 +20,11 @@ a learned model trains with :data:`LOG_CONFIG` instead of the paper's budget:
   segment MAE where no 24-h run fits) wins. The held-out rows of the log play no part. The model is then
   trained on all the training rows with that weight. Models without a physics residual (NN, LSTM) train
   once.
+- each candidate trains with :data:`CANDIDATE_LBFGS_EVALUATIONS` L-BFGS evaluations, the model chosen (and a model
+  trained once) with :data:`LOG_CONFIG`'s 300: the choice needs a ranking, the final model its accuracy. On the
+  clean plant 300 instead of 100 took PhyLSTM_WF from 0.309 to 0.236 K at 24 h held out, and on the faulty seeds
+  0 and 3 from 0.307 and 0.262 to 0.252 and 0.213 K (at the weights chosen; BENCHMARKS.md). 1,000 Adam
+  iterations with 100 evaluations gave 0.359 K on the clean plant.
 - the Hybrid's white box gets its approach map (:mod:`surrogates.hybrid`: a gain and an offset of the approach to
   the wet bulb, fitted on the white box's free runs) when the map predicts better on days it was not fitted on:
   all the training rows' days in :data:`~surrogates.hybrid.APPROACH_MAP_FOLDS` blocks, each scored with the map
@@ -54,12 +59,14 @@ from surrogates.registry import model_kind
 from surrogates.segments import describe, free_run_starts
 from surrogates.training import TrainingConfig, fit
 
-__all__ = ["LOG_CONFIG", "PHYSICS_WEIGHTS", "VALIDATION_FRACTION", "choose_on_validation", "log_config",
+__all__ = ["CANDIDATE_LBFGS_EVALUATIONS", "LOG_CONFIG", "PHYSICS_WEIGHTS", "VALIDATION_FRACTION", "choose_on_validation", "log_config",
            "validation_score", "validation_split"]
 
-LOG_CONFIG = TrainingConfig(adam_iterations=300, lbfgs_max_evaluations=100, batch_windows=128, lbfgs_windows=256,
+LOG_CONFIG = TrainingConfig(adam_iterations=300, lbfgs_max_evaluations=300, batch_windows=128, lbfgs_windows=256,
                             segment_minutes=360, training_mode="free_run")
 """The budget on a log (module docstring); ``training_mode`` applies to the models with output feedback."""
+CANDIDATE_LBFGS_EVALUATIONS = 100
+"""The L-BFGS budget of each candidate :func:`choose_on_validation` scores (at most the config's)."""
 PHYSICS_WEIGHTS = (1.0, 100.0, 10_000.0)
 """The physics weights :func:`choose_on_validation` tries: the paper's, and the two that helped on logs."""
 VALIDATION_FRACTION = 0.2
@@ -99,7 +106,8 @@ def choose_on_validation(kind: str, frame: pd.DataFrame, tower: TowerPreset, inp
     """(``config`` with the physics weight that won on validation, the record of the choice) for the physics-informed
     ``kind`` trained on the rows of ``frame`` before its validation part (module docstring). When the Hybrid's white
     box alone wins (with its approach map when that cross-validates better), the config trains nothing (0 Adam
-    iterations, 0 L-BFGS evaluations)."""
+    iterations, 0 L-BFGS evaluations). Each candidate trains with at most :data:`CANDIDATE_LBFGS_EVALUATIONS`
+    L-BFGS evaluations; the config returned keeps ``config``'s."""
     inner, validation = validation_split(frame)
     trials: list[tuple[float | None, TrainingConfig, bool]] = []
     candidates: list[dict[str, Any]] = []
@@ -107,13 +115,15 @@ def choose_on_validation(kind: str, frame: pd.DataFrame, tower: TowerPreset, inp
     def score(weight: float | None, trial: TrainingConfig, white_box: bool,
               approach_map: dict[str, Any] | None = None) -> None:
         began = time.perf_counter()
-        model, _ = fit(kind, inner, input_set=input_set, config=trial, preset=tower, approach_map=approach_map)
+        budget = min(trial.lbfgs_max_evaluations, CANDIDATE_LBFGS_EVALUATIONS)
+        model, _ = fit(kind, inner, input_set=input_set, config=dataclasses.replace(trial, lbfgs_max_evaluations=budget),
+                       preset=tower, approach_map=approach_map)
         errors, _ = held_out_errors(model, validation)
         trials.append((weight, trial, white_box))
         candidates.append({"physics_weight": weight, **({"white_box": True} if white_box else {}),
                            **({"approach_map": model.training_info["approach_map"]}
                               if "approach_map" in model.training_info else {}),
-                           "errors": errors, "training_s": time.perf_counter() - began})
+                           "lbfgs_max_evaluations": budget, "errors": errors, "training_s": time.perf_counter() - began})
 
     cross_validation, inner_map = None, None
     if getattr(model_kind(kind).model_class(), "physics_in_step", False):

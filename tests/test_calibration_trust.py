@@ -282,13 +282,23 @@ def test_holding_a_guess_leaves_the_rest_no_better_known(monkeypatch):
     assert "6.7% of the value (its fit's with ntu_c free)" in physical["ntu_n"]["why_not"]
     assert physical["basin_volume_m3"]["std_error"] == pytest.approx(0.01 * TRUTH.basin_volume_m3)
     assert physical["basin_volume_m3"]["identifiable"]
+    # a day bootstrap that spreads the volume 6x wider: its error is the bootstrap's, 6 %, not identifiable; one
+    # narrower than the covariance's leaves that one
+    boot = {"std_error": {"thermal_mass_scale": 0.06, "load_scale": 0.001, "ntu_n": 0.01}}
+    physical = calibration_module._physical(model, TRUTH, fixed_why, given, free_std, boot)
+    volume = physical["basin_volume_m3"]
+    assert volume["std_error"] == pytest.approx(0.06 * TRUTH.basin_volume_m3) and volume["std_error_from"] == "bootstrap"
+    assert volume["std_error_covariance"] == pytest.approx(0.01 * TRUTH.basin_volume_m3) and not volume["identifiable"]
+    assert "6.0% of the value (the bootstrap's)" in volume["why_not"]
+    assert physical["ntu_n"]["std_error"] == pytest.approx(0.05) and physical["ntu_n"]["std_error_from"] == "covariance"
 
 
 def test_a_sensor_lag_the_data_do_not_fix_is_held_at_none_and_a_tower_unknown_at_its_start(monkeypatch):
     """A stand-in fit where the lag and NTU c run to their bounds: the refit holds c at its nameplate start, and the
-    sensor at its nameplate, no lag (the lower bound), not at the few minutes its fit starts from."""
+    sensor at its nameplate, no lag (the lower bound), not at the few minutes its fit starts from. The refit starts
+    from the first fit's volume."""
     names = ("ntu_c", "thermal_mass_scale", "sensor_lag_min")
-    fixed_seen = []
+    fixed_seen, starts = [], []
 
     class Fit:
         def __init__(self, start, unknowns):
@@ -296,7 +306,8 @@ def test_a_sensor_lag_the_data_do_not_fix_is_held_at_none_and_a_tower_unknown_at
 
         def fit(self, rows, fixed=None, initial=None, **kwargs):
             fixed_seen.append(dict(fixed or {}))
-            self.parameters = {**initial, **(fixed or {})}
+            starts.append(dict(initial))
+            self.parameters = {**initial, "thermal_mass_scale": 2.0 * initial["thermal_mass_scale"], **(fixed or {})}
             self.fit_report = {"at_bound": [] if fixed else ["ntu_c", "sensor_lag_min"], "insensitive": [],
                                "null_space_weight": dict.fromkeys(self.names, 0.0),
                                "correlation": {a: {b: float(a == b) for b in self.names} for a in self.names},
@@ -307,8 +318,9 @@ def test_a_sensor_lag_the_data_do_not_fix_is_held_at_none_and_a_tower_unknown_at
     model, fixed_why, _, _ = calibration_module._identified_fit(
         SimpleNamespace(), TRUTH, names, stretch_minutes=360, loss="linear", f_scale_k=0.5, fix=True)
     assert fixed_seen == [{}, {"ntu_c": TRUTH.ntu_c, "sensor_lag_min": 0.05}]
-    assert model.fit_report["initial"]["sensor_lag_min"] == 3.0
+    assert [start["thermal_mass_scale"] for start in starts] == [1.0, 2.0]
     physical = calibration_module._physical(model, TRUTH, fixed_why, {}, {}, None)
+    assert physical["sensor_lag_min"]["initial"] == 3.0  # the start reported is the nameplate's, not the refit's
     assert physical["sensor_lag_min"]["value"] == 0.05 and physical["sensor_lag_min"]["status"] == "fixed"
     assert physical["sensor_lag_min"]["why_not"].startswith("fixed at no delay or lag")
     assert physical["ntu_c"]["why_not"].startswith("fixed at its nameplate start")

@@ -57,7 +57,9 @@ def _train(files, out, *options, model="phylstm_wf"):
     return json.loads((out / "summary.json").read_text())
 
 
-def test_without_budget_options_the_physics_weight_is_chosen_on_validation_rows(files, tmp_path, tiny_recipe, capsys):
+def test_without_budget_options_the_physics_weight_is_chosen_on_validation_rows(files, tmp_path, tiny_recipe, capsys,
+                                                                              monkeypatch):
+    monkeypatch.setattr(log_recipe, "CANDIDATE_LBFGS_EVALUATIONS", 1)
     summary = _train(files, tmp_path / "wf")
     recipe, config = summary["log_recipe"], summary["config"]
     assert "the recipe on a log" in capsys.readouterr().out
@@ -66,6 +68,10 @@ def test_without_budget_options_the_physics_weight_is_chosen_on_validation_rows(
     scores = [candidate["errors"]["mae_1440min_k"] for candidate in recipe["candidates"]]
     assert recipe["chosen_physics_weight"] == weights[int(np.argmin(scores))] == config["physics_weight"]
     assert (config["training_mode"], config["segment_minutes"], config["adam_iterations"]) == ("free_run", 12, 3)
+    # the candidates rank on the smaller L-BFGS budget, the model chosen trains with the recipe's
+    assert [candidate.lbfgs_max_evaluations for _, _, candidate in tiny_recipe["fit"]] == [1, 1, 1]
+    assert [candidate["lbfgs_max_evaluations"] for candidate in recipe["candidates"]] == [1, 1, 1]
+    assert config["lbfgs_max_evaluations"] == summary["training"]["lbfgs_evaluations"] == 2
     # the candidates train before the validation rows, are scored on them, and neither touches the held-out rows
     held_from = np.datetime64(summary["held_out"]["from"])
     validation_from = np.datetime64(recipe["validation"]["from"])

@@ -9,6 +9,7 @@ test_closed_loop.py and test_plant_agents.py.
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
 import numpy as np
@@ -195,12 +196,42 @@ def test_resume_reruns_a_stage_whose_output_is_gone_and_counts_it_as_run(real_pl
     monkeypatch.setattr(real_plant, "run", fake_run)
     kept, gone = tmp_path / "kept.txt", tmp_path / "gone.txt"
     kept.write_text("earlier")
-    stages = real_plant.Stages(tmp_path / "wall_s.json", {"a": 5.0, "b": 7.0}, resume=True, only_done=False)
+    stages = real_plant.Stages({"a": 5.0, "b": 7.0}, resume=True, only_done=False)
     stages("a", kept, "cmd", str(kept))
     stages("b", gone, "cmd", str(gone))
     stages("c", tmp_path / "new.txt", "cmd", str(tmp_path / "new.txt"))
     assert stages.ran == ["b", "c"] and [command[-1] for command in commands] == [str(gone), str(tmp_path / "new.txt")]
     assert stages.wall_s["a"] == 5.0 and stages.wall_s["b"] != 7.0 and kept.read_text() == "earlier"
+
+
+def test_the_stages_run_as_a_graph_the_longest_kinds_first(real_plant, tmp_path, monkeypatch):
+    """On one worker: every plant's data, then the calibrations, then the models by rank; the pair waits for the first
+    plant's PhyLSTM_WF and its closed loop gets the benchmark's PPO runs. The times go to wall_s.json."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    commands = []
+
+    def fake_run(*command):
+        commands.append(command)
+        if command[0] == "benchmark":
+            for env in ("truth", "surrogate"):
+                (Path(command[-1]) / "runs" / f"ppo_{env}_seed0" / "logs" / "ppo" / "run_1").mkdir(parents=True)
+
+    monkeypatch.setattr(real_plant, "run", fake_run)
+    tasks = {**real_plant.plant_tasks(tmp_path, "faulty0", "default", 0, 10),
+             **real_plant.plant_tasks(tmp_path, "clean0", "none", 0, 10)}
+    tasks["pair"] = real_plant.Task(real_plant.pair_steps(tmp_path, tmp_path / "faulty0"),
+                                    ("faulty0: train phylstm_wf",), real_plant.RANKS["pair"])
+    wall_s, ran = real_plant.run_tasks(tasks, ThreadPoolExecutor(1), 1, tmp_path / "wall_s.json", {}, False, False)
+    assert ran == ["faulty0: synthetic-plant", "faulty0: import-log", "clean0: synthetic-plant", "clean0: import-log",
+                   "faulty0: calibrate", "clean0: calibrate", "faulty0: train hybrid", "clean0: train hybrid",
+                   "faulty0: train phylstm_wf", "clean0: train phylstm_wf", "benchmark --quick (ppo)",
+                   "closed-loop --quick", "faulty0: train lstm", "clean0: train lstm"]
+    assert list(wall_s)[:2] == ["faulty0: synthetic-plant", "faulty0: import-log"]  # the tasks' order, not the runs'
+    assert set(json.loads((tmp_path / "wall_s.json").read_text())) == set(ran)
+    closed_loop = commands[ran.index("closed-loop --quick")]
+    agents = [closed_loop[i + 1] for i, arg in enumerate(closed_loop) if arg == "--agent"]
+    assert [Path(agent).parts[-4] for agent in agents] == ["ppo_truth_seed0", "ppo_surrogate_seed0"]
 
 
 def test_the_coverage_sums_each_plants_flags_over_its_seeds():
