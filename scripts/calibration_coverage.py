@@ -69,14 +69,18 @@ def against_truth(fitted: dict[str, dict], plant: str, seed: int, truth: TowerPr
 def shares(table: pd.DataFrame) -> dict[str, dict]:
     """Per plant, over its identifiable fields that have a truth equivalent (the target's "where one exists"): how
     many, how many within 2 standard errors (and the share, None when there is none), and how many within 10 % of
-    the truth; and how many identifiable fields have no truth equivalent."""
+    the truth; how many identifiable fields have no truth equivalent; and the same count over every field with a
+    standard error and a truth, identifiable or not (``fitted``, ``fitted_within_2_std``): where few fields are
+    identifiable, whether the errors of the rest are honest too."""
     out = {}
     for plant, rows in table.groupby("plant", sort=False):
         part = with_truth(rows)
+        fitted = rows[rows["errors_in_std"].notna()]
         out[plant] = {"identifiable": int(len(part)), "within_2_std": int(part["within_2_std"].sum()),
                       "share": float(part["within_2_std"].mean()) if len(part) else None,
                       "within_10_percent": int(part["within_10_percent"].sum()),
-                      "identifiable_without_truth": int(rows["identifiable"].astype(bool).sum() - len(part))}
+                      "identifiable_without_truth": int(rows["identifiable"].astype(bool).sum() - len(part)),
+                      "fitted": int(len(fitted)), "fitted_within_2_std": int(fitted["within_2_std"].sum())}
     return out
 
 
@@ -127,7 +131,8 @@ def main() -> int:
     for plant, share in by_plant.items():
         print(f"{plant}: {share['within_2_std']} of {share['identifiable']} identifiable fields with a truth within 2 "
               f"standard errors (target >= {COVERAGE_TARGET:.0%}), {share['within_10_percent']} within 10 %; "
-              f"{share['identifiable_without_truth']} identifiable without one")
+              f"{share['identifiable_without_truth']} identifiable without one; of every field with a standard error "
+              f"and a truth, {share['fitted_within_2_std']} of {share['fitted']} within 2 of them")
     for label, summary in flags.items():
         print(f"flags, {label}: {summary['fault_days_flagged']} of {summary['fault_days']} fault days "
               f"(missed {', '.join(summary['missed_fault_days']) or 'none'}), {summary['clean_days_flagged']} of "

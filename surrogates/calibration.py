@@ -358,8 +358,8 @@ def _identified_fit(rows: pd.DataFrame, start: TowerPreset, names: tuple[str, ..
                     loss: str, f_scale_k: float, fix: bool
                     ) -> tuple[GreyBox, dict[str, str], dict[str, str], dict[str, tuple[float, str]]]:
     """Fit ``names`` on ``rows`` from the nameplate; with ``fix``, an unknown the fit does not determine
-    (:func:`_non_identifiable`) is held at its nameplate start and the rest refitted from the last fit, until none is
-    left
+    (:func:`_non_identifiable`) is held at its nameplate start and the rest refitted (from the nameplate, or from the
+    last fit when every unknown newly held stays where that fit left it), until none is left
     (module docstring). Returns the model, the held unknowns' reasons, the unknowns the data fix only given
     a held one (to that one's name), and per unknown the largest standard error it had in a fit with an unknown
     free that was then held for a correlation (fit units, with that unknown's name)."""
@@ -372,9 +372,6 @@ def _identified_fit(rows: pd.DataFrame, start: TowerPreset, names: tuple[str, ..
         model = GreyBox(start, unknowns=names)
         model.fit(rows, segment_minutes=stretch_minutes, initial=initial, loss=loss, f_scale_k=f_scale_k,
                   fixed={name: SENSOR_NAMEPLATE.get(name, nameplate[name]) for name in fixed_why} or None)
-        # a refit starts where this fit ended: holding an unknown at the value it ran to (a lag at its floor of
-        # 0.05 min) leaves the rest at their optimum, and the refit then takes a few evaluations, not a whole fit
-        initial = {name: min(max(value, BOUNDS[name][0]), BOUNDS[name][1]) for name, value in model.parameters.items()}
         new, new_given = _non_identifiable(model) if fix else ({}, {})
         if not new or len(fixed_why) + len(new) >= len(names):
             return (model, fixed_why, {name: held for name, held in given.items() if name not in fixed_why},
@@ -384,6 +381,15 @@ def _identified_fit(rows: pd.DataFrame, start: TowerPreset, names: tuple[str, ..
         for name, std in report["std_error"].items() if held else ():
             if name not in new and std is not None and std > free_std.get(name, (0.0, ""))[0]:
                 free_std[name] = (std, held[0])
+        # Holding unknowns where this fit left them (a lag at its floor, the sensor's nameplate) leaves the rest at
+        # their optimum: the refit starts there and takes a few evaluations. Any other hold restarts from the
+        # nameplate: a warm start from a fit whose held unknown sat elsewhere can end in another optimum (on the
+        # faulty plant's seed 0, a free-convection floor of 13 kg/s against the truth's 8, 3 % standard error).
+        where = {name: SENSOR_NAMEPLATE.get(name, nameplate[name]) for name in new}
+        in_place = all(abs(model.parameters[name] - value) <= 1e-6 * max(1.0, BOUNDS[name][1] - BOUNDS[name][0])
+                       for name, value in where.items())
+        initial = ({name: min(max(value, BOUNDS[name][0]), BOUNDS[name][1]) for name, value in
+                    {**model.parameters, **where}.items()} if in_place else nameplate)
         fixed_why.update(new)
         given.update(new_given)
 

@@ -293,10 +293,13 @@ def test_holding_a_guess_leaves_the_rest_no_better_known(monkeypatch):
     assert physical["ntu_n"]["std_error"] == pytest.approx(0.05) and physical["ntu_n"]["std_error_from"] == "covariance"
 
 
-def test_a_sensor_lag_the_data_do_not_fix_is_held_at_none_and_a_tower_unknown_at_its_start(monkeypatch):
-    """A stand-in fit where the lag and NTU c run to their bounds: the refit holds c at its nameplate start, and the
-    sensor at its nameplate, no lag (the lower bound), not at the few minutes its fit starts from. The refit starts
-    from the first fit's volume."""
+@pytest.mark.parametrize("lag_fitted_min", [0.05, 0.9])
+def test_a_sensor_lag_the_data_do_not_fix_is_held_at_none_and_a_tower_unknown_at_its_start(monkeypatch,
+                                                                                           lag_fitted_min):
+    """A stand-in fit where the lag and NTU c are not identifiable (NTU c where it started): the refit holds c at its
+    nameplate start, and the sensor at its nameplate, no lag (the lower bound), not at the few minutes its fit starts
+    from. When the fit left both where they are held (the lag at its floor), the refit starts from the first fit's
+    volume; else from the nameplate."""
     names = ("ntu_c", "thermal_mass_scale", "sensor_lag_min")
     fixed_seen, starts = [], []
 
@@ -307,7 +310,8 @@ def test_a_sensor_lag_the_data_do_not_fix_is_held_at_none_and_a_tower_unknown_at
         def fit(self, rows, fixed=None, initial=None, **kwargs):
             fixed_seen.append(dict(fixed or {}))
             starts.append(dict(initial))
-            self.parameters = {**initial, "thermal_mass_scale": 2.0 * initial["thermal_mass_scale"], **(fixed or {})}
+            self.parameters = {**initial, "thermal_mass_scale": 2.0 * initial["thermal_mass_scale"],
+                               "sensor_lag_min": lag_fitted_min, **(fixed or {})}
             self.fit_report = {"at_bound": [] if fixed else ["ntu_c", "sensor_lag_min"], "insensitive": [],
                                "null_space_weight": dict.fromkeys(self.names, 0.0),
                                "correlation": {a: {b: float(a == b) for b in self.names} for a in self.names},
@@ -318,7 +322,7 @@ def test_a_sensor_lag_the_data_do_not_fix_is_held_at_none_and_a_tower_unknown_at
     model, fixed_why, _, _ = calibration_module._identified_fit(
         SimpleNamespace(), TRUTH, names, stretch_minutes=360, loss="linear", f_scale_k=0.5, fix=True)
     assert fixed_seen == [{}, {"ntu_c": TRUTH.ntu_c, "sensor_lag_min": 0.05}]
-    assert [start["thermal_mass_scale"] for start in starts] == [1.0, 2.0]
+    assert [start["thermal_mass_scale"] for start in starts] == [1.0, 2.0 if lag_fitted_min == 0.05 else 1.0]
     physical = calibration_module._physical(model, TRUTH, fixed_why, {}, {}, None)
     assert physical["sensor_lag_min"]["initial"] == 3.0  # the start reported is the nameplate's, not the refit's
     assert physical["sensor_lag_min"]["value"] == 0.05 and physical["sensor_lag_min"]["status"] == "fixed"

@@ -159,10 +159,16 @@ def test_benchmark_totals_sum_each_controller_and_train_env_over_the_days(real_p
     assert totals.attrs["days"] == ["2017-07-30", "2017-07-31"]
 
 
-def test_the_coverage_counts_the_identifiable_fields_within_two_standard_errors():
+def _coverage_script():
     spec = importlib.util.spec_from_file_location("calibration_coverage", SCRIPT.with_name("calibration_coverage.py"))
     coverage = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(coverage)
+    return coverage
+
+
+def test_the_coverage_counts_the_identifiable_fields_within_two_standard_errors():
+    """The target counts identifiable fields with a truth; beside it, every field with a standard error and a truth."""
+    coverage = _coverage_script()
     truth = PRESETS["synthetic_plant"]
 
     def entry(value, std_error, identifiable=True):
@@ -170,19 +176,21 @@ def test_the_coverage_counts_the_identifiable_fields_within_two_standard_errors(
 
     clean = coverage.against_truth({"basin_volume_m3": entry(truth.basin_volume_m3 * 1.01, 0.2),  # 2.5 errors off
                                     "ntu_c": entry(truth.ntu_c + 0.01, 0.02),  # 0.5
-                                    "ntu_n": entry(-0.9, None, identifiable=False)}, "clean", 1)
+                                    "ntu_n": entry(-0.9, None, identifiable=False),
+                                    "natural_air_flow_kg_s": entry(12.0, 0.1, identifiable=False)}, "clean", 1)
     faulty = coverage.against_truth({"design_air_flow_kg_s": entry(truth.design_air_flow_kg_s * 0.99, 1.0),  # 0.8
                                      "range_k": entry(6.0, 0.1)}, "faulty", 1)  # no truth equivalent: not counted
     table = pd.concat([clean, faulty], ignore_index=True)
     np.testing.assert_allclose(table["errors_in_std"].iloc[:2], [2.5, 0.5])
     none = coverage.against_truth({"ntu_c": entry(1.0, None, identifiable=False)}, "none", 1)
     assert coverage.shares(none)["none"] == {"identifiable": 0, "within_2_std": 0, "share": None,
-                                             "within_10_percent": 0, "identifiable_without_truth": 0}
+                                             "within_10_percent": 0, "identifiable_without_truth": 0,
+                                             "fitted": 0, "fitted_within_2_std": 0}
     assert coverage.shares(table) == {
         "clean": {"identifiable": 2, "within_2_std": 1, "share": 0.5, "within_10_percent": 2,
-                  "identifiable_without_truth": 0},
+                  "identifiable_without_truth": 0, "fitted": 3, "fitted_within_2_std": 1},
         "faulty": {"identifiable": 1, "within_2_std": 1, "share": 1.0, "within_10_percent": 1,
-                   "identifiable_without_truth": 1}}
+                   "identifiable_without_truth": 1, "fitted": 1, "fitted_within_2_std": 1}}
 
 
 def test_resume_reruns_a_stage_whose_output_is_gone_and_counts_it_as_run(real_plant, tmp_path, monkeypatch):
@@ -235,9 +243,7 @@ def test_the_stages_run_as_a_graph_the_longest_kinds_first(real_plant, tmp_path,
 
 
 def test_the_coverage_sums_each_plants_flags_over_its_seeds():
-    spec = importlib.util.spec_from_file_location("calibration_coverage", SCRIPT.with_name("calibration_coverage.py"))
-    coverage = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(coverage)
+    coverage = _coverage_script()
 
     def summary(fault, fault_flagged, clean, clean_flagged):
         return {"fault_days": fault, "fault_days_flagged": fault_flagged, "clean_days": clean,
