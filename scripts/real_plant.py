@@ -206,6 +206,10 @@ class Stages:
         self.wall_s: dict[str, float] = {}
         self.ran: list[str] = []
 
+    def skips(self, stage: str, output: Path) -> bool:
+        """Whether ``stage`` will not run: kept from an earlier run (--resume), or nothing runs (--only-done)."""
+        return self.resume and output.exists() and stage in self.kept or self.only_done
+
     def __call__(self, stage: str, output: Path, *command: str) -> None:
         """Run a stage (``output``: what it writes last), or with --resume keep an earlier run's."""
         if self.resume and output.exists() and stage in self.kept:
@@ -232,8 +236,8 @@ class Task(NamedTuple):
 
 
 RANKS = {"data": 0, "calibrate": 1, "hybrid": 2, "phylstm_wf": 3, "pair": 4, "lstm": 5}
-"""The order in which ready tasks start: the longest first (the walls of the last run: calibrate 200-460 s, the Hybrid
-240-400 s, PhyLSTM_WF 220-290 s, the pair 80 s, the LSTM 40-80 s), so that two workers end close together."""
+"""The order in which ready tasks start: the longest kinds first (docs/real_plant's run: calibrate 151-443 s, the
+Hybrid 202-297 s, PhyLSTM_WF 238-257 s, the pair 65 s, the LSTM 46-48 s), so that two workers end close together."""
 
 
 def plant_tasks(work: Path, name: str, faults: str, seed: int, days: int) -> dict[str, Task]:
@@ -276,46 +280,74 @@ def closed_loop_command(work: Path, pair: tuple[str, ...]) -> tuple[str, ...]:
             str(work / "closed_loop"))
 
 
-def run_task(task: Task, kept: dict[str, float], resume: bool, only_done: bool) -> tuple[dict[str, float], list[str]]:
-    """A task's stages in this process (on one thread, as each of 2 workers on a machine of 2 cores): their times
-    and the stages it ran (not kept). A step's command is a tuple, or a callable that builds it then."""
+def run_task(task: Task, kept: dict[str, float], resume: bool, only_done: bool
+             ) -> tuple[dict[str, float], list[str], str | None]:
+    """A task's stages in this process (on one thread, as each of 2 workers on a machine of 2 cores): their times,
+    the stages it ran (not kept), and why it stopped (None: it did not), so that the times of the stages done before
+    a failure are kept. A step's command is a tuple, or a callable that builds it then."""
     torch.set_num_threads(1)
     stages = Stages(kept, resume, only_done)
-    for stage, output, command in task.steps:
-        skipped = stages.resume and output.exists() and stage in kept or stages.only_done
-        stages(stage, output, *(() if skipped else command() if callable(command) else command))
-    return stages.wall_s, stages.ran
+    try:
+        for stage, output, command in task.steps:
+            skipped = stages.skips(stage, output)
+            stages(stage, output, *(() if skipped else command() if callable(command) else command))
+    except (Exception, SystemExit) as error:
+        return stages.wall_s, stages.ran, f"{type(error).__name__}: {error}"
+    return stages.wall_s, stages.ran, None
 
 
 def run_tasks(tasks: dict[str, Task], pool: Executor, workers: int, walls: Path, kept: dict[str, float], resume: bool,
               only_done: bool) -> tuple[dict[str, float], list[str]]:
     """Every task, on ``pool`` (of ``workers``), each as soon as its ``after`` are done and a worker is free (the
-    lowest rank first); a stage's time goes to ``walls`` (JSON) as its task ends. Returns the times in the tasks'
-    order and the stages run."""
+    lowest rank first); a stage's time goes to ``walls`` (JSON) as it comes back. After a failed stage no task
+    starts, the running ones finish (their times kept for --resume), and SystemExit says which failed. Returns the
+    times in the tasks' order and the stages run."""
+    unknown = {need for task in tasks.values() for need in task.after} - set(tasks)
+    if unknown:
+        raise ValueError(f"tasks wait for {sorted(unknown)}, which are not among {list(tasks)}")
     done: set[str] = set()
     running: dict[Any, str] = {}
     wall_s: dict[str, float] = {}
     ran: list[str] = []
+    failures: list[str] = []
     order = list(tasks)
     with pool:
-        while len(done) < len(tasks):
-            ready = sorted((name for name in order if name not in done and name not in running.values()
-                            and all(need in done for need in tasks[name].after)),
-                           key=lambda name: (tasks[name].rank, order.index(name)))
+        while running or (len(done) < len(tasks) and not failures):
+            ready = [] if failures else sorted(
+                (name for name in order if name not in done and name not in running.values()
+                 and all(need in done for need in tasks[name].after)),
+                key=lambda name: (tasks[name].rank, order.index(name)))
             for name in ready[:workers - len(running)]:
                 running[pool.submit(run_task, tasks[name], kept, resume, only_done)] = name
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in finished:
-                task_walls, task_ran = future.result()  # a failed stage stops the script here
-                done.add(running.pop(future))
+                name = running.pop(future)
+                task_walls, task_ran, failure = future.result()
+                done.add(name)
                 wall_s.update(task_walls)
                 ran += task_ran
+                if failure:
+                    failures.append(f"{name}: {failure}")
                 if task_ran:
                     earlier = json.loads(walls.read_text()) if walls.is_file() else {}
                     atomic_write_text(walls, json.dumps({**earlier, **{stage: task_walls[stage] for stage in task_ran}},
                                                         indent=1))
+    if failures:
+        raise SystemExit("; ".join(failures))
     stages = [stage for name in order for stage, _, _ in tasks[name].steps]
     return {stage: wall_s[stage] for stage in stages if stage in wall_s}, ran
+
+
+def all_tasks(work: Path, plants: dict[str, tuple[str, str, int]], days: int, with_pair: bool) -> dict[str, Task]:
+    """Every plant's tasks (``plants``: label -> (name, faults, seed)), and with ``with_pair`` the pair of the first
+    plant once its PhyLSTM_WF is trained."""
+    tasks: dict[str, Task] = {}
+    for name, faults, seed in plants.values():
+        tasks.update(plant_tasks(work, name, faults, seed, days))
+    if with_pair:
+        first = work / next(iter(plants.values()))[0]
+        tasks["pair"] = Task(pair_steps(work, first), (f"{first.name}: train phylstm_wf",), RANKS["pair"])
+    return tasks
 
 
 def held_out_rows(log: Path, preset: Path) -> pd.DataFrame:
@@ -453,19 +485,14 @@ if __name__ == "__main__":
               for seed in (int(text) for text in args.seeds.split(",") if text.strip())}
     if args.clean:
         plants["clean, seed 0"] = ("clean0", "none", 0)
-    # --resume reads every turn's times (wall_s.json; and the per-plant files of runs before the task graph)
+    # --resume reads every turn's times: the per-plant files of runs before the task graph, then wall_s.json's
     kept: dict[str, float] = {}
-    for path in sorted(work.glob("wall_s*.json")) if args.resume else ():
-        kept.update(json.loads(path.read_text()))
+    for path in [*sorted(work.glob("wall_s_*.json")), work / "wall_s.json"] if args.resume else ():
+        kept.update(json.loads(path.read_text()) if path.is_file() else {})
     kept.pop("total", None)
     started = time.perf_counter()
-    tasks = {}
-    for name, faults, seed in plants.values():
-        tasks.update(plant_tasks(work, name, faults, seed, args.days))
-    first = work / next(iter(plants.values()))[0]
     with_pair = args.pair and (not args.only_done or (work / "closed_loop" / "summary.json").is_file())
-    if with_pair:
-        tasks["pair"] = Task(pair_steps(work, first), (f"{first.name}: train phylstm_wf",), RANKS["pair"])
+    tasks = all_tasks(work, plants, args.days, with_pair)
     # spawn: a forked child would inherit torch's and numba's thread pools
     pool = ProcessPoolExecutor(args.workers, mp_context=multiprocessing.get_context("spawn"))
     wall_s, ran_now = run_tasks(tasks, pool, args.workers, work / "wall_s.json", kept, args.resume, args.only_done)

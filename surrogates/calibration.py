@@ -40,7 +40,8 @@ lies in [-1, 1]; and checked by a block bootstrap over days (``bootstrap`` resam
 that one stationary process explains, and a fit of a tower that is not the model's leaves errors that change from day
 to day, which only the resampling of days sees. On the faulty plant (coverage seeds 1 and 4-6) the bootstrap's was the larger for most fields (up to 5.5x), and the volume, called
 identifiable at the covariance's 2.4-2.6 m³, lay 2.1-2.2 of those from its truth (10-11 % high); on the clean plant
-the two agree within 0.66-1.76x (docs/real_plant/coverage, the ninth round's run).
+the two agree within 0.66-1.76x (BENCHMARKS.md, issue 38's tenth round). The structures' candidates are
+judged by the covariance's alone (the bootstrap runs on the chosen fit only).
 
 Identifiability: an unknown at a bound of its range, or *insensitive* (the residuals do not depend on it, alone or
 in a combination with others), has no standard error and is not identifiable; of a pair correlated beyond
@@ -701,7 +702,7 @@ def calibrate(frame: pd.DataFrame, *, rated_fan_kw: float, design_load_w: float 
         "std_inflation": report_fit["std_inflation"],
         "bootstrap": None if boot is None else {
             **{key: boot[key] for key in ("n_resamples", "n_days", "seed", "refit")},
-            "ratio_to_std_error": {field: (entry["std_error_bootstrap"] / entry["std_error_covariance"]
+            "ratio_to_covariance_std_error": {field: (entry["std_error_bootstrap"] / entry["std_error_covariance"]
                                            if entry["std_error_bootstrap"] is not None and entry["std_error_covariance"]
                                            else None)
                                    for field, entry in physical.items()}},

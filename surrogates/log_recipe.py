@@ -116,8 +116,9 @@ def choose_on_validation(kind: str, frame: pd.DataFrame, tower: TowerPreset, inp
               approach_map: dict[str, Any] | None = None) -> None:
         began = time.perf_counter()
         budget = min(trial.lbfgs_max_evaluations, CANDIDATE_LBFGS_EVALUATIONS)
-        model, _ = fit(kind, inner, input_set=input_set, config=dataclasses.replace(trial, lbfgs_max_evaluations=budget),
-                       preset=tower, approach_map=approach_map)
+        capped = dataclasses.replace(trial, lbfgs_max_evaluations=budget, lbfgs_snapshot_evaluations=tuple(
+            evaluations for evaluations in trial.lbfgs_snapshot_evaluations if evaluations < budget))
+        model, _ = fit(kind, inner, input_set=input_set, config=capped, preset=tower, approach_map=approach_map)
         errors, _ = held_out_errors(model, validation)
         trials.append((weight, trial, white_box))
         candidates.append({"physics_weight": weight, **({"white_box": True} if white_box else {}),

@@ -353,6 +353,28 @@ def _calibrated(frame: pd.DataFrame, tmp_path: Path, name: str, *options: str) -
     return out, json.loads((out / "calibration.json").read_text())
 
 
+def test_calibrate_reports_the_larger_of_the_covariance_s_and_the_bootstrap_s_error(plant_frame, tmp_path, capsys):
+    """The command with a bootstrap: each error is the larger of the two, the ratio is the bootstrap's over the
+    covariance's, and each line prints both."""
+    data = save_dataset(plant_frame, tmp_path / "plant.parquet")
+    assert main(["calibrate", "--data", str(data), "--rated-fan-kw", "11", "--water-flow-kg-s", "85", "--bootstrap",
+                 "5", "--out", str(tmp_path / "calibration")]) == 0
+    report = json.loads((tmp_path / "calibration" / "calibration.json").read_text())
+    printed = capsys.readouterr().out
+    with_both = 0
+    for field, entry in report["fitted"].items():
+        covariance, boot = entry["std_error_covariance"], entry["std_error_bootstrap"]
+        line = next(text for text in printed.splitlines() if text.strip().startswith(field + " "))
+        assert "(covariance " in line and " bootstrap " in line
+        if covariance is None or boot is None:
+            continue
+        with_both += 1
+        assert entry["std_error"] == max(covariance, boot)
+        assert entry["std_error_from"] == ("bootstrap" if boot > covariance else "covariance")
+        assert report["bootstrap"]["ratio_to_covariance_std_error"][field] == pytest.approx(boot / covariance)
+    assert with_both >= 3
+
+
 def test_a_faults_weaker_days_are_flagged_beside_its_strong_ones():
     """Limits 1 K: day 5 is beyond them; days 4, 6 and 7 are beyond NEIGHBOUR_SHARE of them with the same sign, so the
     flag grows from day 5 to all three; day 8 has the other sign, day 2 has no flagged neighbour, and day 12 lies

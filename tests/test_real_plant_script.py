@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -226,20 +227,41 @@ def test_the_stages_run_as_a_graph_the_longest_kinds_first(real_plant, tmp_path,
                 (Path(command[-1]) / "runs" / f"ppo_{env}_seed0" / "logs" / "ppo" / "run_1").mkdir(parents=True)
 
     monkeypatch.setattr(real_plant, "run", fake_run)
-    tasks = {**real_plant.plant_tasks(tmp_path, "faulty0", "default", 0, 10),
-             **real_plant.plant_tasks(tmp_path, "clean0", "none", 0, 10)}
-    tasks["pair"] = real_plant.Task(real_plant.pair_steps(tmp_path, tmp_path / "faulty0"),
-                                    ("faulty0: train phylstm_wf",), real_plant.RANKS["pair"])
+    plants = {"faulty, seed 0": ("faulty0", "default", 0), "clean, seed 0": ("clean0", "none", 0)}
+    tasks = real_plant.all_tasks(tmp_path, plants, 10, with_pair=True)
+    tasks["pair"] = tasks["pair"]._replace(rank=0)  # first among the ready: it still waits for seed 0's PhyLSTM_WF
     wall_s, ran = real_plant.run_tasks(tasks, ThreadPoolExecutor(1), 1, tmp_path / "wall_s.json", {}, False, False)
     assert ran == ["faulty0: synthetic-plant", "faulty0: import-log", "clean0: synthetic-plant", "clean0: import-log",
                    "faulty0: calibrate", "clean0: calibrate", "faulty0: train hybrid", "clean0: train hybrid",
-                   "faulty0: train phylstm_wf", "clean0: train phylstm_wf", "benchmark --quick (ppo)",
-                   "closed-loop --quick", "faulty0: train lstm", "clean0: train lstm"]
+                   "faulty0: train phylstm_wf", "benchmark --quick (ppo)", "closed-loop --quick",
+                   "clean0: train phylstm_wf", "faulty0: train lstm", "clean0: train lstm"]
     assert list(wall_s)[:2] == ["faulty0: synthetic-plant", "faulty0: import-log"]  # the tasks' order, not the runs'
     assert set(json.loads((tmp_path / "wall_s.json").read_text())) == set(ran)
     closed_loop = commands[ran.index("closed-loop --quick")]
     agents = [closed_loop[i + 1] for i, arg in enumerate(closed_loop) if arg == "--agent"]
     assert [Path(agent).parts[-4] for agent in agents] == ["ppo_truth_seed0", "ppo_surrogate_seed0"]
+
+
+def test_a_failed_stage_stops_the_graph_and_keeps_the_times_of_the_stages_done(real_plant, tmp_path, monkeypatch):
+    """On two workers the clean plant's calibration fails while seed 0's runs: nothing starts after it, seed 0's
+    calibration still finishes and its time is written for --resume, and the script stops naming the failure."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def fake_run(*command):
+        if command[0] == "calibrate" and "clean0" in command[-1]:
+            raise SystemExit("coolingtower calibrate failed")
+        time.sleep(0.3 if command[0] == "calibrate" else 0.0)
+
+    monkeypatch.setattr(real_plant, "run", fake_run)
+    plants = {"faulty, seed 0": ("faulty0", "default", 0), "clean, seed 0": ("clean0", "none", 0)}
+    tasks = real_plant.all_tasks(tmp_path, plants, 10, with_pair=False)
+    with pytest.raises(SystemExit, match="clean0: calibrate: SystemExit: coolingtower calibrate failed"):
+        real_plant.run_tasks(tasks, ThreadPoolExecutor(2), 2, tmp_path / "wall_s.json", {}, False, False)
+    written = json.loads((tmp_path / "wall_s.json").read_text())
+    assert "faulty0: calibrate" in written and not any("train" in stage for stage in written)
+    with pytest.raises(ValueError, match="wait for \\['nowhere'\\]"):
+        real_plant.run_tasks({"a": real_plant.Task((), ("nowhere",))}, ThreadPoolExecutor(1), 1, tmp_path / "w.json",
+                             {}, False, False)
 
 
 def test_the_coverage_sums_each_plants_flags_over_its_seeds():
