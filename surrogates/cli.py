@@ -273,6 +273,9 @@ def _calibrate(args: argparse.Namespace) -> int:
     print(f"calibrated {args.data} in {time.perf_counter() - began:.0f} s (fit {report['fit']['seconds']:.0f} s, "
           f"{report['fit']['nfev']} evaluations, rmse {report['fit']['rmse_k']:.3f} K on "
           f"{report['fit']['segment_minutes'] // 60} h stretches, loss {report['fit']['loss']})")
+    if report["fit"]["status"] == 0:  # scipy's least_squares: the evaluation cap, not a tolerance, ended the fit
+        print(f"  NOT CONVERGED: the fit stopped at its cap of {report['fit']['nfev']} evaluations "
+              f"({report['fit']['message']}); its values and errors are those of an unfinished fit")
     structure = report["structure"]
     if structure is not None:
         for mode, entry in structure["candidates"].items():

@@ -361,6 +361,7 @@ def test_calibrate_reports_the_larger_of_the_covariance_s_and_the_bootstrap_s_er
                  "5", "--out", str(tmp_path / "calibration")]) == 0
     report = json.loads((tmp_path / "calibration" / "calibration.json").read_text())
     printed = capsys.readouterr().out
+    assert report["fit"]["status"] > 0 and "NOT CONVERGED" not in printed
     with_both = 0
     for field, entry in report["fitted"].items():
         covariance, boot = entry["std_error_covariance"], entry["std_error_bootstrap"]
@@ -373,6 +374,18 @@ def test_calibrate_reports_the_larger_of_the_covariance_s_and_the_bootstrap_s_er
         assert entry["std_error_from"] == ("bootstrap" if boot > covariance else "covariance")
         assert report["bootstrap"]["ratio_to_covariance_std_error"][field] == pytest.approx(boot / covariance)
     assert with_both >= 3
+
+
+def test_calibrate_says_when_its_fit_stopped_at_the_evaluation_cap(plant_frame, tmp_path, capsys, monkeypatch):
+    """A fit that scipy stops at its evaluation cap (status 0; here a cap of 2) is reported as not converged."""
+    import functools
+
+    import surrogates.greybox as greybox_module
+
+    monkeypatch.setattr(greybox_module, "least_squares", functools.partial(greybox_module.least_squares, max_nfev=2))
+    _, report = _calibrated(plant_frame, tmp_path, "capped")
+    assert report["fit"]["status"] == 0
+    assert "NOT CONVERGED: the fit stopped at its cap of" in capsys.readouterr().out
 
 
 def test_a_faults_weaker_days_are_flagged_beside_its_strong_ones():
