@@ -206,12 +206,9 @@ class Stages:
         self.wall_s: dict[str, float] = {}
         self.ran: list[str] = []
 
-    def skips(self, stage: str, output: Path) -> bool:
-        """Whether ``stage`` will not run: kept from an earlier run (--resume), or nothing runs (--only-done)."""
-        return self.resume and output.exists() and stage in self.kept or self.only_done
-
-    def __call__(self, stage: str, output: Path, *command: str) -> None:
-        """Run a stage (``output``: what it writes last), or with --resume keep an earlier run's."""
+    def __call__(self, stage: str, output: Path, *command: Any) -> None:
+        """Run a stage (``output``: what it writes last), or with --resume keep an earlier run's. ``command``: its
+        arguments, or one callable that builds them when the stage runs."""
         if self.resume and output.exists() and stage in self.kept:
             self.wall_s[stage] = self.kept[stage]
             print(f"== {stage}: kept ({self.kept[stage]:.0f} s when it ran)", flush=True)
@@ -220,7 +217,7 @@ class Stages:
             print(f"== {stage}: not run (--only-done)", flush=True)
             return
         start = time.perf_counter()
-        run(*command)
+        run(*(command[0]() if len(command) == 1 and callable(command[0]) else command))
         self.wall_s[stage] = time.perf_counter() - start
         self.ran.append(stage)
         print(f"== {stage}: {self.wall_s[stage]:.0f} s", flush=True)
@@ -284,13 +281,12 @@ def run_task(task: Task, kept: dict[str, float], resume: bool, only_done: bool
              ) -> tuple[dict[str, float], list[str], str | None]:
     """A task's stages in this process (on one thread, as each of 2 workers on a machine of 2 cores): their times,
     the stages it ran (not kept), and why it stopped (None: it did not), so that the times of the stages done before
-    a failure are kept. A step's command is a tuple, or a callable that builds it then."""
+    a failure are kept. A step's command is a tuple, or a callable that builds it when the step runs."""
     torch.set_num_threads(1)
     stages = Stages(kept, resume, only_done)
     try:
         for stage, output, command in task.steps:
-            skipped = stages.skips(stage, output)
-            stages(stage, output, *(() if skipped else command() if callable(command) else command))
+            stages(stage, output, *((command,) if callable(command) else command))
     except (Exception, SystemExit) as error:
         return stages.wall_s, stages.ran, f"{type(error).__name__}: {error}"
     return stages.wall_s, stages.ran, None

@@ -243,6 +243,7 @@ def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str], giv
     ``given`` is determined only relative to the held one it maps to, so it is not identifiable; one of ``free_std``
     (:func:`_identified_fit`) has at least that standard error, and each has at least its ``bootstrap`` one."""
     report = model.fit_report
+    nameplate = _nameplate_initial(start, model.names)
     out = {}
     for name, value in model.parameters.items():
         field, base = _FIELDS[name][0], _unit_base(name, start)
@@ -253,7 +254,7 @@ def _physical(model: GreyBox, start: TowerPreset, fixed_why: dict[str, str], giv
         boot = None if boot is None else boot * base
         from_bootstrap = covariance is not None and boot is not None and boot > covariance
         std = boot if from_bootstrap else covariance
-        fitted, initial = value * base, _nameplate_initial(start, (name,))[name] * base
+        fitted, initial = value * base, nameplate[name] * base
         low, high = (bound * base for bound in BOUNDS[name])
         relative = abs(std / fitted) if std is not None and fitted else None
         if name in fixed_why:
@@ -366,13 +367,15 @@ def _identified_fit(rows: pd.DataFrame, start: TowerPreset, names: tuple[str, ..
     free that was then held for a correlation (fit units, with that unknown's name)."""
     nameplate = _nameplate_initial(start, names)
     initial = nameplate
+    # where an unknown is held: the sensor's at no delay or lag, the tower's at its nameplate start
+    hold_at = {name: SENSOR_NAMEPLATE.get(name, value) for name, value in nameplate.items()}
     fixed_why: dict[str, str] = {}
     given: dict[str, str] = {}
     free_std: dict[str, tuple[float, str]] = {}
     while True:
         model = GreyBox(start, unknowns=names)
         model.fit(rows, segment_minutes=stretch_minutes, initial=initial, loss=loss, f_scale_k=f_scale_k,
-                  fixed={name: SENSOR_NAMEPLATE.get(name, nameplate[name]) for name in fixed_why} or None)
+                  fixed={name: hold_at[name] for name in fixed_why} or None)
         new, new_given = _non_identifiable(model) if fix else ({}, {})
         if not new or len(fixed_why) + len(new) >= len(names):
             return (model, fixed_why, {name: held for name, held in given.items() if name not in fixed_why},
@@ -386,7 +389,7 @@ def _identified_fit(rows: pd.DataFrame, start: TowerPreset, names: tuple[str, ..
         # their optimum: the refit starts there and takes a few evaluations. Any other hold restarts from the
         # nameplate: a warm start from a fit whose held unknown sat elsewhere can end in another optimum (on the
         # faulty plant's seed 0, a free-convection floor of 13 kg/s against the truth's 8, 3 % standard error).
-        where = {name: SENSOR_NAMEPLATE.get(name, nameplate[name]) for name in new}
+        where = {name: hold_at[name] for name in new}
         in_place = all(abs(model.parameters[name] - value) <= 1e-6 * max(1.0, BOUNDS[name][1] - BOUNDS[name][0])
                        for name, value in where.items())
         initial = ({name: min(max(value, BOUNDS[name][0]), BOUNDS[name][1]) for name, value in

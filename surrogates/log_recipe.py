@@ -59,8 +59,8 @@ from surrogates.registry import model_kind
 from surrogates.segments import describe, free_run_starts
 from surrogates.training import TrainingConfig, fit
 
-__all__ = ["CANDIDATE_LBFGS_EVALUATIONS", "LOG_CONFIG", "PHYSICS_WEIGHTS", "VALIDATION_FRACTION", "choose_on_validation", "log_config",
-           "validation_score", "validation_split"]
+__all__ = ["CANDIDATE_LBFGS_EVALUATIONS", "LOG_CONFIG", "PHYSICS_WEIGHTS", "VALIDATION_FRACTION", "choose_on_validation",
+           "log_config", "validation_score", "validation_split"]
 
 LOG_CONFIG = TrainingConfig(adam_iterations=300, lbfgs_max_evaluations=300, batch_windows=128, lbfgs_windows=256,
                             segment_minutes=360, training_mode="free_run")
